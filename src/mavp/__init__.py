@@ -1,0 +1,3 @@
+"""mavp: Map-Aware Visuomotor Policies for mobile manipulation."""
+
+__version__ = "0.1.0"
