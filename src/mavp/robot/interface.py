@@ -1,0 +1,65 @@
+"""The robot interface that the simulator and a real robot implement.
+
+The runtime loop (``mavp.control``) only sees these types: it reads an ``Observation`` and
+sends a ``Command`` at the control rate. Everything simulator-specific (ground truth) lives in
+``Observation.privileged``, which no deployment-side component reads.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from mavp.data import features as F
+
+
+@dataclass
+class Command:
+    """One control step. ``base_velocity``: body-frame (vx, vy, wz) in m/s, rad/s;
+    ``torso``: (lift m, yaw rad) targets; ``arm``: 14 joint targets (rad), left then right;
+    ``gripper``: 2 commands in [0 open, 1 closed]."""
+
+    base_velocity: np.ndarray
+    torso: np.ndarray
+    arm: np.ndarray
+    gripper: np.ndarray
+
+    def __post_init__(self):
+        for name, dim in (("base_velocity", 3), ("torso", 2), ("arm", 14), ("gripper", 2)):
+            v = np.asarray(getattr(self, name), dtype=np.float64).reshape(-1)
+            if v.shape != (dim,):
+                raise ValueError(f"Command.{name} must have {dim} values, got shape {v.shape}")
+            if not np.all(np.isfinite(v)):
+                raise ValueError(f"Command.{name} contains NaN or inf: {v}")
+            setattr(self, name, v)
+
+    def as_features(self) -> dict[str, np.ndarray]:
+        return {F.BASE_VELOCITY: self.base_velocity.astype(np.float32), F.TORSO: self.torso.astype(np.float32),
+                F.ARM: self.arm.astype(np.float32), F.GRIPPER: self.gripper.astype(np.float32)}
+
+
+@dataclass
+class Observation:
+    """What the robot reports at one control step. ``images``: camera -> (H, W, 3) uint8;
+    ``state``: (18,) in ``features.STATE_NAMES`` order; ``odom_pose``: (x, y, yaw) of the base in
+    the episode-local odometry frame; ``privileged``: simulator ground truth, empty on a robot."""
+
+    time: float
+    images: dict[str, np.ndarray]
+    state: np.ndarray
+    odom_pose: np.ndarray
+    privileged: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+class Robot(Protocol):
+    """What a robot (simulated or real) offers the runtime loop."""
+
+    control_hz: float
+
+    def observe(self) -> Observation: ...
+
+    def apply(self, command: Command) -> None:
+        """Send one command and advance one control period."""
+        ...

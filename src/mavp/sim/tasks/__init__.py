@@ -1,0 +1,44 @@
+"""The six simulated tasks, modelled on the paper's Table I."""
+
+from __future__ import annotations
+
+from mavp.sim.tasks.base import Step, Task
+
+TASK_NAMES = (
+    "drawer_packing",
+    "disassemble_and_deliver",
+    "lidded_box_packing",
+    "conveyor_picking",
+    "dual_drawer_return",
+    "bag_packing",
+)
+
+
+def _registry() -> dict[str, type[Task]]:
+    from mavp.sim.tasks.disassemble_and_deliver import DisassembleAndDeliver
+
+    reg: dict[str, type[Task]] = {DisassembleAndDeliver.name: DisassembleAndDeliver}
+    try:  # the other tasks live in their own modules
+        from mavp.sim.tasks import others
+    except ImportError:
+        others = None
+    if others is not None:
+        for cls in others.TASKS:
+            reg[cls.name] = cls
+    return reg
+
+
+def available_tasks() -> list[str]:
+    reg = _registry()
+    return [n for n in TASK_NAMES if n in reg]
+
+
+def get_task(name: str) -> Task:
+    reg = _registry()
+    if name not in reg:
+        known = ", ".join(available_tasks())
+        raise ValueError(f"unknown task {name!r}; available tasks: {known}")
+    return reg[name]()
+
+
+__all__ = ["Step", "Task", "TASK_NAMES", "available_tasks", "get_task"]
