@@ -1,0 +1,146 @@
+"""Hyper-parameter presets and how overrides resolve against them.
+
+A preset has one section per component: ``encoder`` (EncoderConfig), one per policy family
+(``act`` -> ACTConfig; DP / FM add theirs) and ``train`` (TrainConfig). Overrides name a
+field as ``"section.field"`` or, where unambiguous, just ``"field"``; ``variant.pose_input``
+/ ``variant.pose_noise`` change the variant. The resolved dict is what ``config.json`` stores.
+
+``paper``: the paper's training setup (Sec. IV): ACT with batch 32, lr 3e-5, chunk 30, 30k
+steps, mixed precision; d = 512 as in ACT. ``cpu``: sized by measurement on a 2-core CPU
+(benchmarks/bench_policy.py) to train on ~20 demos x ~300 frames in about ten minutes.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from dataclasses import dataclass
+
+from mavp.policy.act import ACTConfig
+from mavp.policy.encoder import EncoderConfig
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    steps: int = 3000
+    batch_size: int = 32
+    lr: float = 1e-4
+    weight_decay: float = 1e-4
+    warmup_steps: int = 100
+    schedule: str = "cosine"            # "cosine" (to min_lr_ratio * lr) | "constant"
+    min_lr_ratio: float = 0.1
+    grad_clip: float = 10.0             # max global grad norm; 0 disables
+    autocast: str = "none"              # "none" | "bf16"
+    device: str = "cpu"
+    num_threads: int = 0                # torch threads while training; 0 keeps torch's
+    image_shift_px: int = 2             # random-shift augmentation; 0 disables
+    val_fraction: float = 0.1           # of episodes; at least 1 when >= 5 episodes
+    val_max_samples: int = 256
+    eval_every: int = 250
+    log_every: int = 25
+    checkpoint_every: int = 500
+    keep_checkpoints: int = 2
+    include_failed: bool = False
+    mask_padded_steps: bool = False     # drop chunk steps past the episode end from the loss
+    pose_noise_sigma: tuple[float, float, float] | None = None  # (m, m, rad); else dataset's
+    min_std: float = 1e-2
+    progress: bool = True
+
+    def __post_init__(self):
+        if self.schedule not in ("cosine", "constant"):
+            raise ValueError(f"schedule must be 'cosine' or 'constant', got {self.schedule!r}")
+        if self.autocast not in ("none", "bf16"):
+            raise ValueError(f"autocast must be 'none' or 'bf16', got {self.autocast!r}")
+        for name in ("steps", "batch_size", "checkpoint_every", "log_every", "eval_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not 0 <= self.val_fraction < 1:
+            raise ValueError(f"val_fraction must be in [0, 1), got {self.val_fraction}")
+        if self.pose_noise_sigma is not None and len(self.pose_noise_sigma) != 3:
+            raise ValueError("pose_noise_sigma must be (sigma_x_m, sigma_y_m, sigma_yaw_rad)")
+
+
+SECTION_TYPES = {"encoder": EncoderConfig, "act": ACTConfig, "train": TrainConfig}
+VARIANT_FIELDS = ("pose_input", "pose_noise")
+
+PRESETS: dict[str, dict[str, dict]] = {
+    "cpu": {
+        "encoder": {"cameras": ["head_left", "wrist_left", "wrist_right"],
+                    "image_size": [64, 48], "channels": [32, 64, 128, 128]},
+        "act": {"chunk_size": 30, "d_model": 128, "n_heads": 4, "ff_dim": 512,
+                "n_encoder_layers": 2, "n_decoder_layers": 2, "n_vae_layers": 2,
+                "latent_dim": 32, "dropout": 0.1, "kl_weight": 10.0},
+        "train": {"steps": 3000, "batch_size": 32, "lr": 1e-4, "warmup_steps": 100,
+                  "schedule": "cosine", "autocast": "none", "device": "cpu",
+                  "checkpoint_every": 500, "eval_every": 250},
+    },
+    "paper": {
+        "encoder": {"cameras": ["head_left", "wrist_left", "wrist_right"],
+                    "image_size": [128, 96], "channels": [64, 128, 256, 256]},
+        "act": {"chunk_size": 30, "d_model": 512, "n_heads": 8, "ff_dim": 3200,
+                "n_encoder_layers": 4, "n_decoder_layers": 7, "n_vae_layers": 4,
+                "latent_dim": 32, "dropout": 0.1, "kl_weight": 10.0},
+        "train": {"steps": 30000, "batch_size": 32, "lr": 3e-5, "warmup_steps": 500,
+                  "schedule": "constant", "autocast": "bf16", "device": "cuda",
+                  "checkpoint_every": 2000, "eval_every": 1000},
+    },
+}
+
+
+def resolve(policy: str, preset: str, steps: int | None = None,
+            overrides: dict | None = None) -> dict:
+    """-> {"encoder": {...}, policy: {...}, "train": {...}, "variant": {...}} of plain JSON
+    values, every field filled in and validated."""
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
+    if policy not in PRESETS[preset]:
+        raise ValueError(f"unknown policy {policy!r} for preset {preset!r}; choose one of "
+                         f"{sorted(k for k in PRESETS[preset] if k not in ('encoder', 'train'))}")
+    sections = {"encoder": "encoder", policy: policy, "train": "train"}
+    hyper = {name: copy.deepcopy(PRESETS[preset][name]) for name in sections}
+    hyper["variant"] = {}
+    if steps is not None:
+        hyper["train"]["steps"] = int(steps)
+    for key, value in (overrides or {}).items():
+        section, name = _locate(key, policy)
+        hyper[section][name] = value
+    for section in sections:
+        hyper[section] = _to_json(dataclasses.asdict(build(section, hyper[section])))
+    return hyper
+
+
+def build(section: str, values: dict):
+    """The frozen config object of one section from its JSON dict."""
+    cls = SECTION_TYPES[section]
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - set(fields))
+    if unknown:
+        raise ValueError(f"unknown {section} fields {unknown}; known: {sorted(fields)}")
+    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+
+
+def _locate(key: str, policy: str) -> tuple[str, str]:
+    sections = ("encoder", policy, "train")
+    if "." in key:
+        section, name = key.split(".", 1)
+        if section == "variant" and name in VARIANT_FIELDS:
+            return section, name
+        if section in sections and name in _field_names(section):
+            return section, name
+        raise ValueError(f"unknown override {key!r}")
+    if key in VARIANT_FIELDS:
+        return "variant", key
+    owners = [s for s in sections if key in _field_names(s)]
+    if len(owners) != 1:
+        raise ValueError(f"override {key!r} " + (f"is ambiguous, write one of "
+                         f"{[f'{s}.{key}' for s in owners]}" if owners else "names no field"
+                         f" of {sections} or variant {VARIANT_FIELDS}"))
+    return owners[0], key
+
+
+def _field_names(section: str) -> set[str]:
+    return {f.name for f in dataclasses.fields(SECTION_TYPES[section])}
+
+
+def _to_json(d: dict) -> dict:
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}

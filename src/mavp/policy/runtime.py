@@ -1,0 +1,139 @@
+"""A trained policy, loaded from its run folder (safetensors + JSON only), for deployment.
+
+    policy = load_policy("runs/act_map_pose")
+    policy.reset()
+    out = policy.predict({"images": {"head_left": img, ...}, "state": q, "base_pose": b})
+    out["base"]     (H, 3)  body velocity (vx, vy, wz) m/s, rad/s, or pose target
+                            (x, y, yaw) m, rad in the variant's frame, yaw in (-pi, pi]
+    out["torso"]    (H, 2)  lift m, yaw rad
+    out["arm"]      (H, 14) joint targets rad, left then right
+    out["gripper"]  (H, 2)  0 open .. 1 closed
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from mavp.data.features import STATE_DIM
+from mavp.policy import checkpoint as ckpt_io
+from mavp.policy.encoder import images_to_float
+from mavp.policy.ensemble import TemporalEnsembler
+from mavp.policy.families import build_policy, chunk_size
+from mavp.policy.normalize import Normalizer, wrap_angle
+from mavp.policy.variants import ACTION_PARTS, VariantSpec
+
+
+class LoadedPolicy:
+    """A policy ready to act: inputs in physical units, outputs in physical units.
+
+    ``temporal_ensemble_m``: if set, ``step(obs)`` returns one temporally ensembled action
+    per call (ACT's exponential weights w_i = exp(-m i)); ``predict`` always returns chunks.
+    """
+
+    def __init__(self, model: torch.nn.Module, normalizer: Normalizer, config: dict,
+                 spec: VariantSpec, step: int, temporal_ensemble_m: float | None = None):
+        self.model, self.normalizer, self.config = model.eval(), normalizer, config
+        self.spec, self.variant, self.step_trained = spec, config["variant"], step
+        self.policy = config["policy"]
+        enc = config["hyper"]["encoder"]
+        self.cameras: tuple[str, ...] = tuple(enc["cameras"])
+        self.image_size: tuple[int, int] = tuple(enc["image_size"])  # (W, H)
+        self.chunk_size = chunk_size(self.policy, config["hyper"])
+        self._ensembler = (TemporalEnsembler(temporal_ensemble_m, self.chunk_size,
+                                             spec.action_angle_dims)
+                           if temporal_ensemble_m is not None else None)
+
+    def reset(self) -> None:
+        """Call at the start of every episode."""
+        if self._ensembler is not None:
+            self._ensembler.reset()
+
+    def predict(self, obs: dict) -> dict[str, np.ndarray]:
+        """obs: {"images": {camera: (H, W, 3) uint8, any size}, "state": (18,),
+        "base_pose": (3,) x m, y m, yaw rad, or None} -> chunks (see the module docstring)."""
+        return self._split(self._predict_physical(obs))
+
+    def step(self, obs: dict) -> dict[str, np.ndarray]:
+        """One temporally ensembled action {"base": (3,), "torso": (2,), ...}; query every
+        control step."""
+        if self._ensembler is None:
+            raise RuntimeError("load_policy(..., temporal_ensemble_m=0.01) to use step()")
+        return self._split(self._ensembler.update(self._predict_physical(obs)))
+
+    def _predict_physical(self, obs: dict) -> np.ndarray:
+        batch = self._batch(obs)
+        with torch.no_grad():
+            pred = self.model.predict(batch)[0].float()
+        return self.normalizer.decode("action", pred).numpy().astype(np.float64)
+
+    def _split(self, actions: np.ndarray) -> dict[str, np.ndarray]:
+        out = {name: actions[..., s].copy() for name, s in ACTION_PARTS.items()}
+        if self.spec.base_is_pose:
+            out["base"][..., 2] = wrap_angle(out["base"][..., 2])
+        return out
+
+    def _batch(self, obs: dict) -> dict[str, torch.Tensor]:
+        if not isinstance(obs, dict):
+            raise TypeError(f"obs must be a dict with images/state/base_pose, got {type(obs)}")
+        images = obs.get("images")
+        if not isinstance(images, dict):
+            raise ValueError(f"obs['images'] must be a dict camera -> (H, W, 3) uint8; this "
+                             f"policy needs cameras {list(self.cameras)}")
+        w, h = self.image_size
+        frames = []
+        for cam in self.cameras:
+            if cam not in images or images[cam] is None:
+                raise ValueError(f"obs['images'] lacks camera {cam!r}; this policy needs "
+                                 f"{list(self.cameras)}")
+            img = np.asarray(images[cam])
+            if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+                raise ValueError(f"image {cam!r} must be (H, W, 3) uint8, got "
+                                 f"{img.shape} {img.dtype}")
+            if img.shape[:2] != (h, w):
+                img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
+            frames.append(img)
+        state = _vector(obs.get("state"), STATE_DIM, "state")
+        batch = {"images": images_to_float(torch.from_numpy(np.stack(frames))[None]),
+                 "state": torch.from_numpy(self.normalizer.encode("state", state[None]))}
+        if self.spec.has_pose_input:
+            pose = obs.get("base_pose")
+            if pose is None:
+                raise ValueError(f"variant {self.variant!r} needs obs['base_pose'] = (x, y, "
+                                 f"yaw) in the {self.spec.pose_input} frame; got None")
+            pose = _vector(pose, 3, "base_pose")
+            batch["pose"] = torch.from_numpy(self.normalizer.encode("pose", pose[None]))
+        return batch
+
+
+def _vector(value, dim: int, name: str) -> np.ndarray:
+    if value is None:
+        raise ValueError(f"obs[{name!r}] is missing; expected ({dim},) floats")
+    v = np.asarray(value, dtype=np.float64)
+    if v.shape != (dim,):
+        raise ValueError(f"obs[{name!r}] must have shape ({dim},), got {v.shape}")
+    if not np.isfinite(v).all():
+        raise ValueError(f"obs[{name!r}] contains NaN or inf: {v}")
+    return v
+
+
+def load_policy(run_dir, checkpoint: str | Path | None = None,
+                temporal_ensemble_m: float | None = None) -> LoadedPolicy:
+    """Load the newest checkpoint of ``run_dir`` (or ``checkpoint``) on the CPU."""
+    run_dir = Path(run_dir)
+    config_path = run_dir / "config.json"
+    if not config_path.is_file():
+        raise FileNotFoundError(f"{run_dir} is not a training run (no config.json)")
+    ckpt = Path(checkpoint) if checkpoint is not None else ckpt_io.latest_checkpoint(run_dir)
+    if ckpt is None:
+        raise FileNotFoundError(f"{run_dir} has no finished checkpoint yet")
+    state = ckpt_io.read_state(ckpt)
+    config = state["config"]
+    spec = VariantSpec(**config["variant_spec"])
+    model = build_policy(config["policy"], config["hyper"], spec)
+    ckpt_io.load_model(ckpt, model)
+    return LoadedPolicy(model, Normalizer.from_json(state["normalizer"]), config, spec,
+                        int(state["step"]), temporal_ensemble_m)

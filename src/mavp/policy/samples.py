@@ -1,0 +1,164 @@
+"""Episodes in memory and the training samples drawn from them.
+
+``EpisodeArrays`` / ``ArrayDataset`` give the part of ``mavp.data.Dataset``'s API that
+training reads, over arrays already in memory (tests, notebooks, converted real data).
+``FrameTable`` decodes every image of the chosen episodes once (uint8, at the policy's
+size) and assembles batches: a sample is one frame t of one episode with its observation and
+the chunk of H action labels that starts at t (``variants.per_frame_actions``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from mavp.data import features as F
+from mavp.policy.augment import PoseNoise
+from mavp.policy.normalize import FeatureStats, Normalizer
+from mavp.policy.variants import VariantSpec, check_frames, per_frame_actions
+
+
+@dataclass
+class EpisodeArrays:
+    """One episode in memory: frames key -> (T, D) float32, images camera -> (T, H, W, 3)
+    uint8 at any resolution."""
+
+    frames: dict[str, np.ndarray]
+    images: dict[str, np.ndarray]
+    success: bool = True
+    task: str = ""
+
+    @property
+    def length(self) -> int:
+        return len(next(iter(self.frames.values())))
+
+
+@dataclass
+class ArrayDataset:
+    """A list of ``EpisodeArrays`` behind the ``mavp.data.Dataset`` API that training reads."""
+
+    episodes: Sequence[EpisodeArrays]
+    fps: float = 10.0
+    meta: dict = field(default_factory=dict)   # mavp_meta key -> value
+    root: str = "<in-memory>"
+
+    @property
+    def episode_indices(self) -> list[int]:
+        return list(range(len(self.episodes)))
+
+    @property
+    def cameras(self) -> list[str]:
+        return list(self.episodes[0].images) if self.episodes else []
+
+    def episode(self, i: int) -> EpisodeArrays:
+        return self.episodes[i]
+
+    def images(self, i: int, camera: str, size: tuple[int, int] | None = None) -> np.ndarray:
+        frames = self.episodes[i].images[camera]
+        if size is None or tuple(frames.shape[2:0:-1]) == tuple(size):
+            return frames
+        return np.stack([cv2.resize(f, tuple(size), interpolation=cv2.INTER_AREA)
+                         for f in frames])
+
+    def mavp_meta(self, key: str):
+        return self.meta.get(key)
+
+
+class FrameTable:
+    """Every frame of the chosen episodes, concatenated, with images decoded once.
+
+    images (N, N_cam, H, W, 3) uint8; state (N, 18); pose (N, 3) or None; actions (N, 21)
+    physical; ``episode_start`` / ``episode_length`` (N,) locate each frame's episode.
+    """
+
+    def __init__(self, ds, episodes: Sequence[int], spec: VariantSpec,
+                 cameras: Sequence[str], image_size: tuple[int, int], progress: bool = True):
+        w, h = image_size
+        eps = [ds.episode(i) for i in episodes]
+        lengths = [int(ep.length) for ep in eps]
+        n = sum(lengths)
+        self.episodes, self.spec = list(episodes), spec
+        self.images = np.empty((n, len(cameras), h, w, 3), dtype=np.uint8)
+        states, poses, actions, start, length = [], [], [], [], []
+        o = 0
+        bar = tqdm(total=len(eps) * len(cameras), desc="decoding images", unit="video",
+                   disable=not progress, leave=False)
+        for i, ep, t_len in zip(episodes, eps, lengths, strict=True):
+            check_frames(ep.frames, spec, where=f" (episode {i})")
+            states.append(np.asarray(ep.frames[F.STATE], dtype=np.float32))
+            if spec.pose_input_key is not None:
+                poses.append(np.asarray(ep.frames[spec.pose_input_key], dtype=np.float32))
+            actions.append(per_frame_actions(ep.frames, spec))
+            for c, cam in enumerate(cameras):
+                frames = ds.images(i, cam, size=(w, h))
+                if frames.shape != (t_len, h, w, 3):
+                    raise ValueError(f"episode {i} camera {cam}: images {frames.shape}, "
+                                     f"expected {(t_len, h, w, 3)}")
+                self.images[o:o + t_len, c] = frames
+                bar.update()
+            start.append(np.full(t_len, o))
+            length.append(np.full(t_len, t_len))
+            o += t_len
+        bar.close()
+        self.state = np.concatenate(states)
+        self.pose = np.concatenate(poses) if poses else None
+        self.actions = np.concatenate(actions)
+        self.episode_start = np.concatenate(start)
+        self.episode_length = np.concatenate(length)
+        for name, arr in (("state", self.state), ("pose", self.pose),
+                          ("actions", self.actions)):
+            if arr is not None and not np.isfinite(arr).all():
+                raise ValueError(f"{name} of episodes {list(episodes)} contains NaN or inf")
+
+    def __len__(self) -> int:
+        return len(self.state)
+
+    def compute_stats(self, min_std: float = 1e-2) -> Normalizer:
+        stats = {"state": FeatureStats.compute(self.state, min_std=min_std),
+                 "action": FeatureStats.compute(self.actions, self.spec.action_angle_dims,
+                                                min_std=min_std)}
+        if self.pose is not None:
+            stats["pose"] = FeatureStats.compute(self.pose, angle_dims=(2,), min_std=min_std)
+        return Normalizer(stats)
+
+    def chunk_rows(self, frames: np.ndarray, horizon: int) -> tuple[np.ndarray, np.ndarray]:
+        """(B,) global frame indices -> (B, H) rows of each chunk's labels, (B, H) padding
+        (action time past the episode end)."""
+        start, length = self.episode_start[frames], self.episode_length[frames]
+        t = frames - start
+        local = t[:, None] + np.arange(horizon)[None, :]
+        pad = local >= length[:, None]
+        rows = start[:, None] + np.minimum(local, (length - 1)[:, None])
+        return rows, pad
+
+
+class BatchMaker:
+    """Turns frame indices into a normalised batch of torch tensors for the policy.
+
+    ``pose_noise`` (training only) perturbs the physical pose input before it is encoded.
+    """
+
+    def __init__(self, table: FrameTable, normalizer: Normalizer, horizon: int,
+                 pose_noise: PoseNoise | None = None):
+        self.table, self.norm, self.horizon, self.pose_noise = (table, normalizer, horizon,
+                                                                pose_noise)
+        self.state = normalizer.encode("state", table.state)
+        self.actions = normalizer.encode("action", table.actions)
+
+    def __call__(self, frames: np.ndarray, rng: np.random.Generator | None = None) -> dict:
+        rows, pad = self.table.chunk_rows(frames, self.horizon)
+        batch = {"images": torch.from_numpy(self.table.images[frames]),
+                 "state": torch.from_numpy(self.state[frames]),
+                 "action": torch.from_numpy(self.actions[rows]),
+                 "action_pad": torch.from_numpy(pad)}
+        if self.table.pose is not None:
+            pose = self.table.pose[frames]
+            if self.pose_noise is not None and rng is not None:
+                pose = self.pose_noise(pose, rng)
+            batch["pose"] = torch.from_numpy(self.norm.encode("pose", pose))
+        return batch

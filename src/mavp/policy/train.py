@@ -1,0 +1,282 @@
+"""Training stage: a dataset in, a run folder out (config.json, metrics.jsonl, checkpoints).
+
+    run = train_policy("data_map/", "runs/act_map_pose", policy="act", variant="map-pose")
+
+Calling it again on the same folder resumes from the newest checkpoint (a killed run loses
+at most one checkpoint interval); a finished run returns at once. ``steps`` larger than the
+recorded one extends a finished run. Everything random comes from ``seed``: on the CPU two
+runs with the same inputs give bit-identical weights, with or without an interruption.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from collections.abc import Sequence
+from contextlib import nullcontext
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+import mavp
+from mavp.policy import checkpoint as ckpt_io
+from mavp.policy.augment import PoseNoise, random_shift
+from mavp.policy.encoder import images_to_float
+from mavp.policy.families import build_policy, chunk_size
+from mavp.policy.normalize import Normalizer
+from mavp.policy.presets import build, resolve
+from mavp.policy.samples import ArrayDataset, BatchMaker, EpisodeArrays, FrameTable
+from mavp.policy.variants import ACTION_PARTS, get_variant
+
+CONFIG_SCHEMA = "mavp.train_config/1"
+# Fields that may differ when a run is continued: they change how, not what, is trained.
+_RESUMABLE = {"steps", "progress", "num_threads", "log_every"}
+
+
+def train_policy(dataset_path_or_arrays, out_dir, policy: str = "act",
+                 variant: str = "map-pose", preset: str = "cpu", steps: int | None = None,
+                 seed: int = 0, overrides: dict | None = None) -> Path:
+    """Train (or resume) a policy; returns the run folder.
+
+    dataset_path_or_arrays: a dataset folder (``mavp.data.Dataset``), a Dataset-like object,
+    or a sequence of ``EpisodeArrays``. overrides: ``{"lr": 3e-4, "act.d_model": 64,
+    "pose_input": "none", ...}`` (see ``presets.resolve``).
+    """
+    out = Path(out_dir)
+    hyper = resolve(policy, preset, steps, overrides)
+    spec = get_variant(variant, **hyper["variant"])
+    tcfg, enc = build("train", hyper["train"]), build("encoder", hyper["encoder"])
+    ds, dataset_ref = _open_dataset(dataset_path_or_arrays)
+    if tcfg.device.startswith("cuda") and not torch.cuda.is_available():
+        raise RuntimeError(f"train.device={tcfg.device!r} but CUDA is not available; pass "
+                           "overrides={'device': 'cpu'} or use preset='cpu'")
+    missing_cams = [c for c in enc.cameras if c not in ds.cameras]
+    if missing_cams:
+        raise ValueError(f"dataset has cameras {ds.cameras}, policy needs {missing_cams}; "
+                         "set overrides={'cameras': [...]}")
+
+    train_eps, val_eps, skipped = _split_episodes(ds, tcfg, seed)
+    config = {
+        "schema": CONFIG_SCHEMA, "mavp_version": mavp.__version__,
+        "policy": policy, "variant": variant, "variant_spec": dataclasses.asdict(spec),
+        "preset": preset, "seed": seed, "hyper": hyper,
+        "dataset": dataset_ref, "fps": float(ds.fps), "map": ds.mavp_meta("map"),
+        "episodes": {"train": train_eps, "val": val_eps, "skipped_failed": skipped},
+        "action_layout": {k: [s.start, s.stop] for k, s in ACTION_PARTS.items()},
+        "pose_noise": None,
+    }
+    noise = None
+    if spec.pose_noise:
+        sigma = tcfg.pose_noise_sigma
+        noise = (PoseNoise(*sigma) if sigma is not None
+                 else PoseNoise.from_meta(ds.mavp_meta("localisation_noise")))
+        config["pose_noise"] = dataclasses.asdict(noise)
+
+    out.mkdir(parents=True, exist_ok=True)
+    last = ckpt_io.latest_checkpoint(out)
+    if (out / "config.json").is_file():
+        _check_same_run(json.loads((out / "config.json").read_text()), config, out)
+    state = ckpt_io.read_state(last) if last is not None else None
+    if state is not None and state["step"] >= tcfg.steps:
+        return out
+    (out / "config.json").write_text(json.dumps(config, indent=1))
+
+    table = FrameTable(ds, train_eps, spec, enc.cameras, enc.image_size, tcfg.progress)
+    val_table = (FrameTable(ds, val_eps, spec, enc.cameras, enc.image_size, tcfg.progress)
+                 if val_eps else None)
+    norm = (Normalizer.from_json(state["normalizer"]) if state is not None
+            else table.compute_stats(tcfg.min_std))
+    norm.save(out / "stats.json")
+    horizon = chunk_size(policy, hyper)
+    make_batch = BatchMaker(table, norm, horizon, noise)
+    val_batch = BatchMaker(val_table, norm, horizon) if val_table is not None else None
+
+    threads = torch.get_num_threads()
+    if tcfg.num_threads > 0:
+        torch.set_num_threads(tcfg.num_threads)
+    try:
+        with torch.random.fork_rng(devices=[]):
+            _loop(out, config, tcfg, spec, policy, hyper, norm, make_batch, val_batch, state,
+                  last, seed)
+    finally:
+        torch.set_num_threads(threads)
+    return out
+
+
+def _loop(out, config, tcfg, spec, policy, hyper, norm, make_batch, val_batch, state, last,
+          seed):
+    torch.manual_seed(seed)  # model init and dropout; fork_rng restores the caller's state
+    device = torch.device(tcfg.device)
+    model = build_policy(policy, hyper, spec).to(device)
+    opt = torch.optim.AdamW(model.parameters(), lr=tcfg.lr, weight_decay=tcfg.weight_decay)
+    np_rng = np.random.default_rng(seed)
+    gens = {"shift": torch.Generator().manual_seed(seed + 1),
+            "latent": torch.Generator().manual_seed(seed + 2)}
+    step = 0
+    if state is not None:
+        ckpt_io.load_model(last, model)
+        ckpt_io.load_optimizer(last, opt, state)
+        rng = ckpt_io.load_rng(last)
+        torch.set_rng_state(rng["torch_global"])
+        for name, g in gens.items():
+            g.set_state(rng[f"gen_{name}"])
+        np_rng.bit_generator.state = state["rng"]["numpy"]
+        step = int(state["step"])
+    _truncate_metrics(out / "metrics.jsonl", step)
+
+    def save(at: int) -> None:
+        rng = {"torch_global": torch.get_rng_state(),
+               **{f"gen_{n}": g.get_state() for n, g in gens.items()}}
+        body = {"config": config, "normalizer": norm.to_json(),
+                "rng": {"seed": seed, "numpy": np_rng.bit_generator.state}}
+        ckpt_io.save_checkpoint(out, at, model, opt, body, rng, keep=tcfg.keep_checkpoints)
+
+    val_frames = None
+    if val_batch is not None:
+        n_val = len(val_batch.table)
+        pick = np.random.default_rng(seed + 3).permutation(n_val)[:tcfg.val_max_samples]
+        val_frames = np.sort(pick)
+    autocast = (torch.autocast(device.type, dtype=torch.bfloat16)
+                if tcfg.autocast == "bf16" else nullcontext())
+    n_frames = len(make_batch.table)
+    bar = tqdm(total=tcfg.steps, initial=step, desc=f"train {policy}/{config['variant']}",
+               disable=not tcfg.progress, dynamic_ncols=True)
+    model.train()
+    window_t, window_n, sums = time.perf_counter(), 0, {}
+    with open(out / "metrics.jsonl", "a") as metrics:
+        while step < tcfg.steps:
+            lr = _lr_at(step, tcfg)
+            for g in opt.param_groups:
+                g["lr"] = lr
+            frames = np_rng.integers(0, n_frames, tcfg.batch_size)
+            batch = _to_model(make_batch(frames, np_rng), device, tcfg.mask_padded_steps)
+            if tcfg.image_shift_px > 0:
+                b, n = batch["images"].shape[:2]
+                shifted = random_shift(batch["images"].flatten(0, 1), tcfg.image_shift_px,
+                                       gens["shift"])
+                batch["images"] = shifted.unflatten(0, (b, n))
+            with autocast:
+                losses = model.compute_loss(batch, gens["latent"])
+            opt.zero_grad(set_to_none=True)
+            losses["loss"].backward()
+            if tcfg.grad_clip > 0:
+                gn = torch.nn.utils.clip_grad_norm_(model.parameters(), tcfg.grad_clip)
+                losses["grad_norm"] = gn
+            opt.step()
+            step += 1
+            window_n += tcfg.batch_size
+            for k, v in losses.items():
+                sums[k] = sums.get(k, 0.0) + float(v.detach())
+            if step % tcfg.log_every == 0 or step == tcfg.steps:
+                dt = time.perf_counter() - window_t
+                n_steps = window_n // tcfg.batch_size
+                row = {"step": step, "lr": lr, "samples_per_s": window_n / max(dt, 1e-9),
+                       **{k: v / n_steps for k, v in sums.items()}}
+                metrics.write(json.dumps(row) + "\n")
+                metrics.flush()
+                bar.set_postfix(loss=f"{row['loss']:.4f}",
+                                samples_s=f"{row['samples_per_s']:.0f}")
+                window_t, window_n, sums = time.perf_counter(), 0, {}
+            if val_frames is not None and (step % tcfg.eval_every == 0 or step == tcfg.steps):
+                row = {"step": step, **evaluate(model, val_batch, val_frames, device, norm)}
+                model.train()
+                metrics.write(json.dumps(row) + "\n")
+                metrics.flush()
+                bar.write(f"step {step}: val_l1 {row['val_l1']:.4f}")
+                window_t = time.perf_counter()
+            if step % tcfg.checkpoint_every == 0 or step == tcfg.steps:
+                save(step)
+                window_t = time.perf_counter()
+            bar.update()
+    bar.close()
+
+
+@torch.no_grad()
+def evaluate(model, make_batch: BatchMaker, frames: np.ndarray, device, norm: Normalizer,
+             batch_size: int = 64) -> dict:
+    """Validation with z = 0: L1 on normalised actions, and errors in physical units."""
+    model.eval()
+    l1, n, arm_err, grip_err = 0.0, 0, 0.0, 0.0
+    for i in range(0, len(frames), batch_size):
+        batch = _to_model(make_batch(frames[i:i + batch_size]), device, False)
+        pred = model.predict(batch).float()
+        l1 += float((pred - batch["action"]).abs().mean()) * len(pred)
+        n += len(pred)
+        p, t = norm.decode("action", pred.cpu()), norm.decode("action", batch["action"].cpu())
+        arm_err += float((p[..., ACTION_PARTS["arm"]] - t[..., ACTION_PARTS["arm"]]).abs()
+                         .mean()) * len(pred)
+        grip_err += float((p[..., ACTION_PARTS["gripper"]] - t[..., ACTION_PARTS["gripper"]])
+                          .abs().mean()) * len(pred)
+    return {"val_l1": l1 / n, "val_arm_mae_rad": arm_err / n, "val_gripper_mae": grip_err / n}
+
+
+def _to_model(batch: dict, device, keep_pad: bool) -> dict:
+    out = {k: v.to(device) for k, v in batch.items() if k != "action_pad" or keep_pad}
+    out["images"] = images_to_float(out["images"])
+    return out
+
+
+def _lr_at(step: int, tcfg) -> float:
+    if step < tcfg.warmup_steps:
+        return tcfg.lr * (step + 1) / tcfg.warmup_steps
+    if tcfg.schedule == "constant":
+        return tcfg.lr
+    progress = (step - tcfg.warmup_steps) / max(1, tcfg.steps - tcfg.warmup_steps)
+    cos = 0.5 * (1 + math.cos(math.pi * min(progress, 1.0)))
+    return tcfg.lr * (tcfg.min_lr_ratio + (1 - tcfg.min_lr_ratio) * cos)
+
+
+def _open_dataset(src):
+    if isinstance(src, (str, Path)):
+        try:
+            from mavp.data import Dataset
+        except ImportError as e:
+            raise ImportError("mavp.data.Dataset is not available; pass episodes in memory "
+                              "(a list of EpisodeArrays) instead") from e
+        return Dataset(src), str(Path(src).resolve())
+    if isinstance(src, Sequence) and all(isinstance(e, EpisodeArrays) for e in src):
+        src = ArrayDataset(list(src))
+    return src, str(getattr(src, "root", "<in-memory>"))
+
+
+def _split_episodes(ds, tcfg, seed: int) -> tuple[list[int], list[int], list[int]]:
+    indices = list(ds.episode_indices)
+    skipped = [] if tcfg.include_failed else [i for i in indices if not ds.episode(i).success]
+    usable = [i for i in indices if i not in skipped]
+    if not usable:
+        raise ValueError(f"no usable episodes ({len(skipped)} failed ones skipped; "
+                         "set overrides={'include_failed': True} to train on them)")
+    n_val = 0
+    if tcfg.val_fraction > 0 and len(usable) >= 5:
+        n_val = max(1, round(tcfg.val_fraction * len(usable)))
+    order = np.random.default_rng(seed).permutation(len(usable))
+    val = sorted(usable[j] for j in order[:n_val])
+    return [i for i in usable if i not in val], val, skipped
+
+
+def _check_same_run(old: dict, new: dict, out: Path) -> None:
+    def strip(c):
+        c = json.loads(json.dumps(c))
+        for k in _RESUMABLE:
+            c["hyper"]["train"].pop(k, None)
+        c.pop("mavp_version", None)
+        return c
+
+    a, b = strip(old), strip(new)
+    if a != b:
+        diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+        raise ValueError(f"{out} holds a run with a different configuration ({diff}); "
+                         "resume with the same arguments or choose a new out_dir")
+
+
+def _truncate_metrics(path: Path, step: int) -> None:
+    """Drop rows logged after the checkpoint a run resumes from (they will be redone)."""
+    if not path.is_file():
+        return
+    rows = [ln for ln in path.read_text().splitlines()
+            if ln.strip() and json.loads(ln)["step"] <= step]
+    path.write_text("".join(r + "\n" for r in rows))
