@@ -1,1 +1,34 @@
+"""The episode dataset: LeRobot v3 layout (parquet + mp4 per camera) plus mavp metadata.
 
+Recording: `DatasetWriter` (or `stage_episode` in workers, then `DatasetWriter.commit`).
+Reading: `Dataset`. Summary: `dataset_info`. Relabelling: `derive_dataset`.
+"""
+
+from mavp.data.derive import derive_dataset
+from mavp.data.errors import DatasetError, InvalidEpisodeError
+from mavp.data.reader import Dataset, Episode
+from mavp.data.staging import StagedEpisode, discard_staged, stage_episode
+from mavp.data.stats import compute_stats, merge_stats
+from mavp.data.summary import dataset_info, format_dataset_info
+from mavp.data.video import DEFAULT_VIDEO, HEAD_VIDEO, WRIST_VIDEO, VideoConfig
+from mavp.data.writer import DatasetWriter
+
+__all__ = [
+    "DEFAULT_VIDEO",
+    "HEAD_VIDEO",
+    "WRIST_VIDEO",
+    "Dataset",
+    "DatasetError",
+    "DatasetWriter",
+    "Episode",
+    "InvalidEpisodeError",
+    "StagedEpisode",
+    "VideoConfig",
+    "compute_stats",
+    "dataset_info",
+    "derive_dataset",
+    "discard_staged",
+    "format_dataset_info",
+    "merge_stats",
+    "stage_episode",
+]

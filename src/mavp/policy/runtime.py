@@ -65,7 +65,7 @@ class LoadedPolicy:
         return self._split(self._ensembler.update(self._predict_physical(obs)))
 
     def _predict_physical(self, obs: dict) -> np.ndarray:
-        batch = self._batch(obs)
+        batch = self.prepare(obs)
         with torch.no_grad():
             pred = self.model.predict(batch)[0].float()
         return self.normalizer.decode("action", pred).numpy().astype(np.float64)
@@ -76,7 +76,8 @@ class LoadedPolicy:
             out["base"][..., 2] = wrap_angle(out["base"][..., 2])
         return out
 
-    def _batch(self, obs: dict) -> dict[str, torch.Tensor]:
+    def prepare(self, obs: dict) -> dict[str, torch.Tensor]:
+        """Validate obs and turn it into the normalised batch of one the model reads."""
         if not isinstance(obs, dict):
             raise TypeError(f"obs must be a dict with images/state/base_pose, got {type(obs)}")
         images = obs.get("images")

@@ -113,7 +113,7 @@ SHOULDER_X = 0.08
 UPPER_ARM = 0.32
 FOREARM = 0.30
 HAND = 0.13  # wrist-pitch axis to pinch point
-HEAD_PITCH = math.radians(38.0)  # head looks down
+HEAD_PITCH = math.radians(42.0)  # head looks down
 STEREO_BASELINE = 0.10
 
 ARM_LIMITS = [(-3.0, 1.6), (-1.6, 1.6), (-2.9, 2.9), (-2.6, 0.1), (-2.9, 2.9), (-2.6, 2.6), (-2.9, 2.9)]
@@ -186,11 +186,11 @@ def _build_links() -> list[Link]:
              pos=(0, 0, 0.0),
              geoms=(Geom("box", (0.09, 0.25, 0.05), pos=(0.04, 0, TORSO_HEIGHT - 0.06),
                          rgba=(0.9, 0.45, 0.1, 1), material="torso_mat"),
-                    Geom("cylinder", (0.035, 0.07), pos=(0.04, 0, TORSO_HEIGHT + 0.05),
+                    Geom("cylinder", (0.035, 0.13), pos=(0.06, 0, TORSO_HEIGHT + 0.11),
                          rgba=(0.2, 0.2, 0.2, 1))),
              mass=5.0),
         Link("head_link", "torso_link", Joint("head_fixed", "fixed"),
-             pos=(0.06, 0, TORSO_HEIGHT + 0.16), rpy=(0, HEAD_PITCH, 0),
+             pos=(0.10, 0, TORSO_HEIGHT + 0.28), rpy=(0, HEAD_PITCH, 0),
              geoms=(Geom("box", (0.05, 0.09, 0.04), rgba=(0.12, 0.12, 0.14, 1)),), mass=0.5),
     ]
     links += _arm_links("left", 1.0)

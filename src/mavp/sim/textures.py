@@ -17,14 +17,17 @@ def procedural_texture(seed: int, size: int = 256, base_rgb: tuple[int, int, int
     plus random rectangles, discs and strokes."""
     rng = np.random.default_rng(seed)
     img = np.zeros((size, size, 3), np.float32)
-    for octave, amp in ((4, 40.0), (16, 22.0), (64, 10.0)):
-        grid = rng.normal(0.0, 1.0, (octave, octave, 3)).astype(np.float32)
+    for octave, amp in ((4, 30.0), (16, 18.0), (64, 9.0)):
+        # mostly luminance variation with a little colour, like real surfaces
+        lum = rng.normal(0.0, 1.0, (octave, octave, 1)).astype(np.float32)
+        chroma = 0.25 * rng.normal(0.0, 1.0, (octave, octave, 3)).astype(np.float32)
+        grid = np.repeat(lum, 3, axis=2) + chroma
         img += amp * contrast * cv2.resize(grid, (size, size), interpolation=cv2.INTER_CUBIC)
     img += np.array(base_rgb, np.float32)
     base = np.array(base_rgb, np.float32)
     for _ in range(shapes):
         # muted colours around the surface's base colour, like paint, paper and dirt
-        tone = rng.uniform(-110, 110) + rng.normal(0.0, 25.0, 3)
+        tone = rng.uniform(-100, 100) + rng.normal(0.0, 18.0, 3)
         colour = tuple(float(c) for c in np.clip(base + tone, 10, 245))
         kind = rng.integers(0, 3)
         x, y = (int(v) for v in rng.integers(0, size, 2))

@@ -1,0 +1,163 @@
+"""The runtime loop: policy at its chunk rate, base controller at the control rate.
+
+One loop runs a loaded policy on anything that implements ``mavp.robot.interface.Robot``.
+Per control step it reads an observation, obtains the base pose estimate from a
+``PoseSource`` (simulator ground truth for the early gate, odometry for the odometry-pose
+baseline, map localisation fused with odometry later), queries the policy when the current
+chunk is used up, and turns the active action into a ``Command``: velocity variants send the
+predicted base velocity directly, pose variants go through the feedforward + feedback
+controller (Sec. III). Pose-input noise (Q4) perturbs only what the policy sees.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mavp.control.base_controller import BaseController, BaseControllerConfig
+from mavp.geometry import wrap_angle
+from mavp.robot.interface import Command, Observation
+
+# Q4 pose-input noise levels (paper Sec. IV-C): (sigma_xy m, sigma_yaw rad)
+POSE_NOISE_LEVELS = {
+    "none": (0.0, 0.0),
+    "low": (0.01, np.radians(0.5)),
+    "medium": (0.02, np.radians(1.0)),
+    "high": (0.04, np.radians(2.0)),
+}
+
+
+@dataclass(frozen=True)
+class RuntimeConfig:
+    """``replan_every``: control steps executed from a chunk before the policy is queried
+    again (1 with temporal ensembling); ``temporal_ensemble``: query every step and average
+    overlapping chunks (ACT); ``pose_noise``: a level of ``POSE_NOISE_LEVELS``."""
+
+    replan_every: int = 10
+    temporal_ensemble: bool = False
+    pose_noise: str = "none"
+    controller: BaseControllerConfig = field(default_factory=BaseControllerConfig)
+
+    def __post_init__(self):
+        if self.replan_every < 1:
+            raise ValueError(f"replan_every must be >= 1, got {self.replan_every}")
+        if self.pose_noise not in POSE_NOISE_LEVELS:
+            raise ValueError(f"pose_noise must be one of {list(POSE_NOISE_LEVELS)}, got {self.pose_noise!r}")
+
+
+class PoseSource:
+    """Where the runtime's base-pose estimate comes from. ``pose(obs)`` -> (3,) or None."""
+
+    frame = "map"
+
+    def reset(self, obs: Observation) -> None:
+        pass
+
+    def pose(self, obs: Observation) -> np.ndarray | None:
+        raise NotImplementedError
+
+
+class GroundTruthPose(PoseSource):
+    """SIMULATION ONLY: the simulator's true base pose stands in for map localisation (the
+    early gate); the map frame is then the simulator's world frame."""
+
+    frame = "map"
+
+    def pose(self, obs: Observation) -> np.ndarray:
+        from mavp.data.features import GT_BASE_POSE
+
+        return np.asarray(obs.privileged[GT_BASE_POSE], float)
+
+
+class OdometryPose(PoseSource):
+    """The episode-local odometry pose (the odometry-pose baseline's frame)."""
+
+    frame = "odom"
+
+    def pose(self, obs: Observation) -> np.ndarray:
+        return np.asarray(obs.odom_pose, float)
+
+
+@dataclass
+class StepLog:
+    time: float
+    pose: np.ndarray | None
+    target: np.ndarray | None
+    command: np.ndarray
+
+
+class PolicyRunner:
+    """Turns observations into commands with a loaded policy (``mavp.policy.load_policy``)."""
+
+    def __init__(self, policy, pose_source: PoseSource, config: RuntimeConfig, rng: np.random.Generator):
+        self.policy = policy
+        self.spec = policy.spec
+        self.source = pose_source
+        self.config = config
+        self.rng = rng
+        self.controller = BaseController(config.controller)
+        self.chunk: dict[str, np.ndarray] | None = None
+        self.k = 0
+        self.latencies_ms: list[float] = []
+
+    def reset(self, obs: Observation) -> None:
+        self.policy.reset()
+        self.source.reset(obs)
+        self.controller.reset()
+        self.chunk = None
+        self.k = 0
+
+    def _policy_pose(self, pose: np.ndarray | None) -> np.ndarray | None:
+        if not self.spec.has_pose_input:
+            return None
+        if pose is None:
+            raise RuntimeError("the policy needs a base pose but the pose source has none")
+        s_xy, s_yaw = POSE_NOISE_LEVELS[self.config.pose_noise]
+        if s_xy == 0 and s_yaw == 0:
+            return pose
+        noisy = pose + self.rng.normal(0.0, 1.0, 3) * np.array([s_xy, s_xy, s_yaw])
+        noisy[2] = wrap_angle(noisy[2])
+        return noisy
+
+    def act(self, obs: Observation) -> tuple[Command, StepLog]:
+        pose = self.source.pose(obs)
+        need = self.chunk is None or self.k >= min(self.config.replan_every, len(self.chunk["arm"]))
+        if self.config.temporal_ensemble or need:
+            t0 = time.perf_counter()
+            inputs = {"images": obs.images, "state": obs.state, "base_pose": self._policy_pose(pose)}
+            if self.config.temporal_ensemble:
+                a = self.policy.step(inputs)
+                self.chunk = {k: np.asarray(v)[None] for k, v in a.items()}
+            else:
+                self.chunk = self.policy.predict(inputs)
+            self.latencies_ms.append(1000 * (time.perf_counter() - t0))
+            self.k = 0
+        k = self.k
+        c = self.chunk
+        target = None
+        if self.spec.base_is_pose:
+            target = c["base"][k]
+            nxt = c["base"][k + 1] if k + 1 < len(c["base"]) else None
+            base_v = self.controller.command(target, nxt, pose)
+        else:
+            base_v = c["base"][k]
+        cmd = Command(base_v, c["torso"][k], c["arm"][k], np.clip(c["gripper"][k], 0.0, 1.0))
+        self.k += 1
+        return cmd, StepLog(obs.time, None if pose is None else pose.copy(),
+                            None if target is None else np.asarray(target).copy(), cmd.base_velocity)
+
+
+def run_episode(robot, runner: PolicyRunner, obs: Observation, max_steps: int, stop=None) -> list[StepLog]:
+    """Run until ``stop(obs)`` is true or ``max_steps`` control steps have passed."""
+    runner.reset(obs)
+    log: list[StepLog] = []
+    for _ in range(max_steps):
+        cmd, entry = runner.act(obs)
+        log.append(entry)
+        robot.apply(cmd)
+        obs = robot.observe()
+        if stop is not None and stop(obs):
+            break
+    return log

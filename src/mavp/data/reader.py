@@ -1,0 +1,274 @@
+"""Reading a dataset: episodes' vectors, images and ground truth.
+
+`Dataset(root)` reads meta/ once (call `refresh()` to see episodes committed since); while
+a recorder is running, only committed episodes are visible, and meta files are always whole
+because the writer replaces them atomically. Every failure to read a file raises
+`DatasetError` naming the file.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow.parquet as pq
+
+from mavp.data.columns import column_array, ground_truth_arrays
+from mavp.data.errors import DatasetError
+from mavp.data.layout import (
+    EPISODES_PATH,
+    INFO_PATH,
+    MAVP_DIR,
+    TASKS_PATH,
+    check_meta_name,
+    read_json,
+    read_parquet,
+)
+from mavp.data.meta import episode_files, spec_from_info, tasks_from_table
+from mavp.data.video import VideoReader
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One episode's per-frame vectors. frames: feature key -> (T, D) float32, plus
+    "timestamp" -> (T,) float64 seconds."""
+
+    index: int
+    task: str
+    success: bool
+    fps: float
+    length: int
+    frames: dict[str, np.ndarray]
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+class Dataset:
+    """A dataset folder (LeRobot v3 layout plus meta/mavp/)."""
+
+    def __init__(self, root: str | Path):
+        self._root = Path(root)
+        if not self._root.is_dir():
+            raise DatasetError(f"{self._root}: no such dataset folder")
+        self.refresh()
+
+    def refresh(self) -> None:
+        """Reread meta/ (episodes committed since are then visible)."""
+        info_path = self._root / INFO_PATH
+        self._info = read_json(info_path)
+        if not isinstance(self._info, dict):
+            raise DatasetError(f"{info_path}: not a JSON object")
+        self._spec = spec_from_info(self._info, info_path)
+        # The episodes table first: tasks.parquet is written before it, so it holds every task.
+        episodes_path = self._root / EPISODES_PATH
+        rows = read_parquet(episodes_path).to_pylist()
+        for column in ("episode_index", "tasks", "length"):
+            if rows and column not in rows[0]:
+                raise DatasetError(f"{episodes_path}: column {column!r} is missing")
+        self._rows = {int(row["episode_index"]): row for row in rows}
+        self._tasks = tasks_from_table(read_parquet(self._root / TASKS_PATH),
+                                       self._root / TASKS_PATH)
+        # Episode -> {file name: why it is unreadable}, from a size check of every file.
+        self._broken: dict[int, dict[str, str]] = {}
+        for index, row in self._rows.items():
+            problems = self._check_files(row)
+            if problems:
+                self._broken[index] = problems
+
+    # --- metadata ---------------------------------------------------------------------------
+
+    @property
+    def root(self) -> Path:
+        return self._root
+
+    @property
+    def info(self) -> dict[str, Any]:
+        return self._info
+
+    @property
+    def fps(self) -> float:
+        return self._spec.fps
+
+    @property
+    def robot_type(self) -> str | None:
+        return self._info.get("robot_type")
+
+    @property
+    def cameras(self) -> list[str]:
+        return list(self._spec.cameras)
+
+    @property
+    def camera_shapes(self) -> dict[str, tuple[int, int]]:
+        """camera -> (H, W) pixels."""
+        return dict(self._spec.cameras)
+
+    @property
+    def vector_features(self) -> dict[str, tuple[int, list[str]]]:
+        return dict(self._spec.vector_features)
+
+    @property
+    def video_configs(self):
+        return dict(self._spec.video)
+
+    @property
+    def tasks(self) -> list[str]:
+        return list(self._tasks)
+
+    @property
+    def episode_indices(self) -> list[int]:
+        """Committed episodes whose files are all present and whole."""
+        return sorted(i for i in self._rows if i not in self._broken)
+
+    @property
+    def unreadable(self) -> dict[int, str]:
+        """Committed episodes whose files are missing or truncated -> the reason."""
+        return {index: next(iter(problems.values())) for index, problems in self._broken.items()}
+
+    def length(self, index: int) -> int:
+        return int(self._row(index)["length"])
+
+    def success(self, index: int) -> bool:
+        return bool(self._row(index).get("success"))
+
+    def task(self, index: int) -> str:
+        return self._row(index)["tasks"][0]
+
+    def has_ground_truth(self, index: int) -> bool:
+        return "ground_truth" in episode_files(self._spec, self._row(index))
+
+    @property
+    def calibration(self) -> dict[str, Any] | None:
+        return self.mavp_meta("calibration")
+
+    def mavp_meta(self, name: str) -> dict[str, Any] | None:
+        """meta/mavp/<name>.json, or None where there is none."""
+        name = check_meta_name(name.removesuffix(".json"), "mavp_meta")
+        path = self._root / MAVP_DIR / f"{name}.json"
+        return read_json(path) if path.exists() else None
+
+    def mavp_meta_names(self) -> list[str]:
+        folder = self._root / MAVP_DIR
+        return sorted(p.stem for p in folder.glob("*.json")) if folder.is_dir() else []
+
+    def mavp_file_path(self, name: str) -> Path | None:
+        """Path of meta/mavp/<name> (e.g. "robot.urdf"), or None where there is none."""
+        path = self._root / MAVP_DIR / check_meta_name(name, "mavp_files")
+        return path if path.is_file() else None
+
+    def mavp_file_names(self) -> list[str]:
+        """Files under meta/mavp/ other than the .json metadata and ground truth."""
+        folder = self._root / MAVP_DIR
+        if not folder.is_dir():
+            return []
+        return sorted(p.name for p in folder.iterdir() if p.is_file() and p.suffix != ".json"
+                      and ".tmp-" not in p.name)
+
+    def file_path(self, index: int, name: str) -> Path:
+        """Path of an episode's file: name "data", "ground_truth" or a camera."""
+        files = episode_files(self._spec, self._row(index))
+        if name not in files:
+            raise DatasetError(f"episode {index} has no {name!r} file (has {sorted(files)})")
+        return self._root / files[name][0]
+
+    # --- episode contents -------------------------------------------------------------------
+
+    def episode(self, index: int) -> Episode:
+        row = self._readable_row(index, "data")
+        path = self.file_path(index, "data")
+        table = read_parquet(path)
+        length = int(row["length"])
+        if table.num_rows != length:
+            raise DatasetError(f"{path}: {table.num_rows} rows, the episode has {length}")
+        frames = {key: column_array(table, key, path).astype(np.float32, copy=False)
+                  for key in self._spec.vector_features}
+        frames["timestamp"] = column_array(table, "timestamp", path).astype(np.float64)
+        extra = json.loads(row.get("mavp/extra") or "{}")
+        return Episode(index=index, task=row["tasks"][0], success=bool(row.get("success")),
+                       fps=self.fps, length=length, frames=frames, extra=extra)
+
+    def images(self, index: int, camera: str, size: tuple[int, int] | None = None,
+               frames: np.ndarray | None = None) -> np.ndarray:
+        """(T, H, W, 3) uint8 RGB of one camera, in frame order; size=(W, H) resizes
+        (cv2.INTER_AREA); frames: indices to decode (any order), seeking past the rest."""
+        with self._video(index, camera) as reader:
+            gop = self._spec.video[camera].gop
+            return reader.read(frames, size=size, seek_gap=gop)
+
+    def iter_images(self, index: int, camera: str,
+                    size: tuple[int, int] | None = None) -> Iterator[np.ndarray]:
+        """Each frame of one camera in order, (H, W, 3) uint8 RGB, decoded as it is read."""
+        with self._video(index, camera) as reader:
+            yield from reader.iter_rgb(size)
+
+    def ground_truth(self, index: int) -> dict[str, np.ndarray] | None:
+        """Simulator ground truth: key -> (T, ...) arrays, or None for a real-robot episode."""
+        if not self.has_ground_truth(index):
+            return None
+        row = self._readable_row(index, "ground_truth")
+        path = self.file_path(index, "ground_truth")
+        table = read_parquet(path)
+        if table.num_rows != row["length"]:
+            raise DatasetError(f"{path}: {table.num_rows} rows, the episode has {row['length']}")
+        return ground_truth_arrays(table, path)
+
+    def check_episode(self, index: int) -> str | None:
+        """Why an episode is not readable (its files' headers checked), or None."""
+        row = self._row(index)
+        problems = self._check_files(row)
+        if problems:
+            return next(iter(problems.values()))
+        for name, (relpath, _) in episode_files(self._spec, row).items():
+            path = self._root / relpath
+            try:
+                if name in self._spec.cameras:
+                    VideoReader(path, expected_frames=int(row["length"])).close()
+                else:
+                    rows = pq.read_metadata(path).num_rows
+                    if rows != row["length"]:
+                        return f"{path}: {rows} rows, the episode has {row['length']}"
+            except DatasetError as e:
+                return str(e)
+            except Exception as e:  # pyarrow's footer errors (ArrowInvalid, OSError)
+                return f"{path}: not a readable parquet file ({e})"
+        return None
+
+    # --- internals --------------------------------------------------------------------------
+
+    def _row(self, index: int) -> dict[str, Any]:
+        try:
+            return self._rows[int(index)]
+        except KeyError:
+            raise DatasetError(
+                f"{self._root}: no episode {index} (committed: {len(self._rows)})"
+            ) from None
+
+    def _readable_row(self, index: int, name: str) -> dict[str, Any]:
+        """The episode's row, if its file `name` passed the size check."""
+        row = self._row(index)
+        reason = self._broken.get(index, {}).get(name)
+        if reason:
+            raise DatasetError(reason)
+        return row
+
+    def _video(self, index: int, camera: str) -> VideoReader:
+        if camera not in self._spec.cameras:
+            raise DatasetError(f"{self._root}: no camera {camera!r} (cameras: {self.cameras})")
+        row = self._readable_row(index, camera)
+        return VideoReader(self.file_path(index, camera), expected_frames=int(row["length"]))
+
+    def _check_files(self, row: dict[str, Any]) -> dict[str, str]:
+        problems = {}
+        for name, (relpath, size) in episode_files(self._spec, row).items():
+            path = self._root / relpath
+            try:
+                actual = path.stat().st_size
+            except FileNotFoundError:
+                problems[name] = f"{path}: file is missing"
+                continue
+            if size is not None and actual != size:
+                problems[name] = (f"{path}: {actual} bytes, {size} were written "
+                                  "(truncated or modified)")
+        return problems

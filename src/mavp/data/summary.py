@@ -1,0 +1,98 @@
+"""`mavp dataset info`: a summary of a dataset (CONTRACT.md `mavp.dataset_info/1`).
+
+Works on a dataset being recorded or whose recorder was killed: episodes are those
+committed whose files read; what a recorder left half-done is listed under "incomplete".
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from mavp.data.layout import find_leftovers, staged_dirs, writer_active
+from mavp.data.reader import Dataset
+
+SCHEMA = "mavp.dataset_info/1"
+
+
+def dataset_info(root: str | Path) -> dict[str, Any]:
+    """The `mavp.dataset_info/1` summary of the dataset at `root` (raises DatasetError where
+    meta/ itself cannot be read)."""
+    root = Path(root)
+    dataset = Dataset(root)
+    committed = set(dataset.unreadable) | set(dataset.episode_indices)
+    incomplete = []
+    readable = []
+    for index in sorted(committed):
+        reason = dataset.check_episode(index)
+        if reason is None:
+            readable.append(index)
+        else:
+            incomplete.append({"episode": index, "reason": f"unreadable: {reason}"})
+
+    # What an unfinished commit or a staging worker left: episodes after the last committed.
+    next_index = max(committed, default=-1) + 1
+    leftovers = find_leftovers(root, committed)
+    staged = staged_dirs(root)
+    if leftovers or staged:
+        reason = "recording in progress" if writer_active(root) else "recording interrupted"
+        for k in range(max(1, len(staged))):
+            incomplete.append({"episode": next_index + k, "reason": reason})
+
+    fps = dataset.fps
+    per_episode = [
+        {"index": i, "frames": dataset.length(i), "success": dataset.success(i),
+         "duration_s": dataset.length(i) / fps, "task": dataset.task(i)}
+        for i in readable
+    ]
+    frames = sum(item["frames"] for item in per_episode)
+    successes = sum(item["success"] for item in per_episode)
+    return {
+        "schema": SCHEMA,
+        "path": str(root),
+        "format": "lerobot-v3",
+        "episodes": len(readable),
+        "frames": frames,
+        "fps": fps,
+        "duration_s": frames / fps,
+        "tasks": dataset.tasks,
+        "cameras": dataset.cameras,
+        "camera_info": {cam: {"width": w, "height": h}
+                        for cam, (h, w) in dataset.camera_shapes.items()},
+        "successes": successes,
+        "success_rate": successes / len(readable) if readable else 0.0,
+        "incomplete": incomplete,
+        "per_episode": per_episode,
+        "has_ground_truth": bool(readable) and all(dataset.has_ground_truth(i) for i in readable),
+        "map": dataset.mavp_meta("map"),
+        "localisation_noise": dataset.mavp_meta("localisation_noise"),
+    }
+
+
+def format_dataset_info(d: dict[str, Any]) -> str:
+    """A human-readable rendering of a `dataset_info` dict."""
+    lines = [
+        f"dataset   {d['path']}  ({d['format']})",
+        f"episodes  {d['episodes']}  ({d['frames']} frames, {d['duration_s']:.1f} s at "
+        f"{d['fps']:g} fps)",
+        f"success   {d['successes']}/{d['episodes']}  ({100 * d['success_rate']:.1f}%)",
+        f"tasks     {', '.join(d['tasks']) or '-'}",
+        "cameras   " + ", ".join(
+            f"{cam} {info['width']}x{info['height']}" for cam, info in d["camera_info"].items()
+        ),
+        f"ground truth  {'yes' if d['has_ground_truth'] else 'no'}",
+    ]
+    if d.get("map"):
+        lines.append(f"map       {d['map'].get('path', '?')}  sha256 {d['map'].get('sha256', '?')}")
+    noise = d.get("localisation_noise")
+    if noise:
+        lines.append("loc noise " + ", ".join(f"{k} {v}" for k, v in noise.items()))
+    if d["incomplete"]:
+        lines.append("incomplete:")
+        lines += [f"  episode {item['episode']}: {item['reason']}" for item in d["incomplete"]]
+    if d["per_episode"]:
+        lines.append("  index  frames  duration_s  success  task")
+        lines += [f"  {e['index']:5d}  {e['frames']:6d}  {e['duration_s']:10.1f}  "
+                  f"{'yes' if e['success'] else 'no':>7}  {e.get('task', '')}"
+                  for e in d["per_episode"]]
+    return "\n".join(lines)

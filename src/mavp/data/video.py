@@ -1,0 +1,270 @@
+"""Per-camera video files: encoding with PyAV (as LeRobot does) and frame-exact decoding.
+
+Frame i of an episode is the video frame with presentation time i / fps. Decoding returns
+(T, H, W, 3) uint8 RGB in frame order, and checks that the file holds exactly T frames.
+
+Defaults (measured by `benchmarks/bench_dataset.py` on heavily textured 320x240 frames):
+libx264 yuv444p crf 15 for the head stereo pair, which feeds SIFT mapping and localisation:
+~38 dB RGB PSNR (44 dB luma), SIFT keypoints moved by 0.08 px median, ~16 KB per frame.
+yuv420p costs the same bytes at equal crf but drops RGB PSNR to ~27 dB (chroma at half
+resolution); ffv1 (lossless) is 7x larger. The wrist cameras feed only the policy and take
+crf 18 (~37 dB); at 128x96 they are ~1.3 KB per frame either way.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import av
+import cv2
+import numpy as np
+
+from mavp.data.errors import DatasetError
+from mavp.data.layout import fsync_file
+
+# encoder -> (codec name as probed from the file, which LeRobot records, and valid crf range)
+_ENCODERS: dict[str, tuple[str, tuple[int, int] | None]] = {
+    "libx264": ("h264", (0, 51)),
+    "libsvtav1": ("av1", (0, 63)),  # LeRobot's default encoder
+    "ffv1": ("ffv1", None),          # lossless
+}
+
+
+@dataclass(frozen=True)
+class VideoConfig:
+    """How one camera's frames are encoded.
+
+    codec: an encoder in `_ENCODERS`; pix_fmt: the stored pixel format (yuv444p keeps full
+    chroma, yuv420p halves it both ways, bgr0 is ffv1's exact RGB); crf: constant quality
+    (lower is better; None for the lossless ffv1); gop: frames between keyframes, bounding
+    the frames decoded to reach one frame; preset: the encoder's speed/size trade-off
+    (libx264 names such as "medium", libsvtav1 numbers such as "8"; None: its default).
+    """
+
+    codec: str = "libx264"
+    pix_fmt: str = "yuv444p"
+    crf: int | None = 15
+    gop: int = 10
+    preset: str | None = "medium"
+
+    def __post_init__(self) -> None:
+        if self.codec not in _ENCODERS:
+            raise ValueError(f"VideoConfig.codec {self.codec!r}: choose one of {sorted(_ENCODERS)}")
+        formats = [f.name for f in (av.codec.Codec(self.codec, "w").video_formats or [])]
+        if self.pix_fmt not in formats:
+            raise ValueError(
+                f"VideoConfig.pix_fmt {self.pix_fmt!r} is not supported by {self.codec}; "
+                f"choose one of {formats}"
+            )
+        crf_range = _ENCODERS[self.codec][1]
+        if crf_range is None and self.crf is not None:
+            raise ValueError(
+                f"VideoConfig: {self.codec} is lossless and takes no crf; pass crf=None"
+            )
+        if crf_range is not None:
+            low, high = crf_range
+            if not isinstance(self.crf, int) or not low <= self.crf <= high:
+                raise ValueError(
+                    f"VideoConfig.crf for {self.codec} must be an int in [{low}, {high}]"
+                )
+        if not isinstance(self.gop, int) or self.gop < 1:
+            raise ValueError("VideoConfig.gop must be a positive int (frames between keyframes)")
+        if self.codec == "libsvtav1" and self.preset is not None and not self.preset.isdigit():
+            raise ValueError("VideoConfig.preset for libsvtav1 is a number string such as '8'")
+        if self.codec == "ffv1" and self.preset is not None:
+            raise ValueError("VideoConfig: ffv1 has no presets; pass preset=None")
+
+    @property
+    def subsampled(self) -> bool:
+        """Whether chroma is stored at reduced resolution (then H and W must be even)."""
+        return self.pix_fmt.startswith(("yuv420", "yuv422", "nv"))
+
+    def to_info(self) -> dict[str, Any]:
+        """The `info` of a LeRobot video feature, plus the mavp encoder settings."""
+        return {
+            "video.codec": _ENCODERS[self.codec][0],
+            "video.pix_fmt": self.pix_fmt,
+            "video.is_depth_map": False,
+            "video.channels": 3,
+            "has_audio": False,
+            **{f"mavp.{key}": value for key, value in asdict(self).items()},
+        }
+
+    @classmethod
+    def from_info(cls, info: Mapping[str, Any]) -> VideoConfig:
+        keys = ("codec", "pix_fmt", "crf", "gop", "preset")
+        return cls(**{key: info[f"mavp.{key}"] for key in keys if f"mavp.{key}" in info})
+
+
+HEAD_VIDEO = VideoConfig()
+WRIST_VIDEO = VideoConfig(crf=18)
+DEFAULT_VIDEO: dict[str, VideoConfig] = {"head": HEAD_VIDEO, "wrist": WRIST_VIDEO}
+
+
+def resolve_video_configs(
+    cameras: Sequence[str], video: VideoConfig | Mapping[str, VideoConfig] | None
+) -> dict[str, VideoConfig]:
+    """One config per camera. `video` is one config for all cameras, or a mapping whose keys
+    are camera names or camera groups (the name before the first '_': "head", "wrist");
+    a camera name wins over its group, and cameras not named take `DEFAULT_VIDEO`."""
+    if isinstance(video, VideoConfig):
+        return {camera: video for camera in cameras}
+    given = dict(video or {})
+    groups = {camera.split("_", 1)[0] for camera in cameras}
+    unknown = sorted(set(given) - set(cameras) - groups)
+    if unknown:
+        raise ValueError(
+            f"video config for {unknown}: not a camera {sorted(cameras)} or group {sorted(groups)}"
+        )
+    resolved = {}
+    for camera in cameras:
+        group = camera.split("_", 1)[0]
+        resolved[camera] = given.get(camera) or given.get(group) or DEFAULT_VIDEO.get(
+            group, HEAD_VIDEO
+        )
+    return resolved
+
+
+def encode_video(path: Path, images: np.ndarray, fps: float, config: VideoConfig) -> int:
+    """Encode (T, H, W, 3) uint8 RGB frames into an mp4 at `path`, fsync it; returns bytes."""
+    t, height, width, _ = images.shape
+    if config.subsampled and (height % 2 or width % 2):
+        raise ValueError(
+            f"{config.pix_fmt} needs an even width and height, got {width}x{height}; "
+            "use yuv444p or crop the image"
+        )
+    options = {"g": str(config.gop)}
+    if config.crf is not None:
+        options["crf"] = str(config.crf)
+    if config.preset is not None:
+        options["preset"] = config.preset
+    if config.codec == "libx264":
+        options["bf"] = "0"  # decode order = frame order: cheap, simple seeking
+    elif config.codec == "ffv1":
+        options["slicecrc"] = "1"  # corruption is detected when decoding
+    with av.open(str(path), "w", format="mp4") as container:
+        stream = container.add_stream(config.codec, rate=_rate(fps), options=options)
+        stream.width, stream.height, stream.pix_fmt = width, height, config.pix_fmt
+        for i in range(t):
+            frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(images[i]), format="rgb24")
+            frame.pts = i
+            container.mux(stream.encode(frame))
+        container.mux(stream.encode(None))
+    fsync_file(path)
+    return os.path.getsize(path)
+
+
+def _rate(fps: float):
+    from fractions import Fraction
+
+    return Fraction(fps).limit_denominator(1001)
+
+
+class VideoReader:
+    """An open video file; `expected_frames` is checked against the file's frame count."""
+
+    def __init__(self, path: Path, expected_frames: int | None = None):
+        self.path = Path(path)
+        try:
+            self._container = av.open(str(self.path), "r")
+        except FileNotFoundError:
+            raise DatasetError(f"{self.path}: file is missing") from None
+        except (av.FFmpegError, OSError) as e:
+            raise DatasetError(f"{self.path}: not a readable video ({e})") from None
+        if not self._container.streams.video:
+            self.close()
+            raise DatasetError(f"{self.path}: has no video stream")
+        self._stream = self._container.streams.video[0]
+        self.frames = int(self._stream.frames)
+        if expected_frames is not None and self.frames != expected_frames:
+            self.close()
+            raise DatasetError(
+                f"{self.path}: holds {self.frames} frames, the episode has {expected_frames}"
+            )
+        rate = self._stream.average_rate or self._stream.guessed_rate
+        self.fps = float(rate) if rate else None
+
+    def close(self) -> None:
+        self._container.close()
+
+    def __enter__(self) -> VideoReader:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _index(self, frame: av.VideoFrame) -> int:
+        return int(round(frame.time * self.fps))
+
+    def _frames(self) -> Iterator[av.VideoFrame]:
+        try:
+            yield from self._container.decode(self._stream)
+        except (av.FFmpegError, OSError) as e:
+            raise DatasetError(f"{self.path}: decoding failed ({e})") from None
+
+    def iter_rgb(self, size: tuple[int, int] | None = None) -> Iterator[np.ndarray]:
+        """Every frame in order as (H, W, 3) uint8 RGB; size=(W, H) resizes (INTER_AREA)."""
+        self._stream.thread_type = "AUTO"
+        count = 0
+        for frame in self._frames():
+            if self._index(frame) != count:
+                raise DatasetError(
+                    f"{self.path}: frame {count} is missing (found time {frame.time:.3f} s)"
+                )
+            yield _to_rgb(frame, size)
+            count += 1
+        if count != self.frames:
+            raise DatasetError(f"{self.path}: decoded {count} of {self.frames} frames")
+
+    def read(self, indices: np.ndarray | None = None, size: tuple[int, int] | None = None,
+             seek_gap: int = 10) -> np.ndarray:
+        """(N, H, W, 3) uint8: all frames, or those in `indices` (any order, repeats allowed).
+        A jump further ahead than `seek_gap` frames (the gop) seeks instead of decoding on."""
+        if indices is None:
+            images = list(self.iter_rgb(size))
+            return np.stack(images) if images else np.zeros((0, 0, 0, 3), np.uint8)
+        indices = np.asarray(indices)
+        if indices.ndim != 1 or not np.issubdtype(indices.dtype, np.integer):
+            raise ValueError("frames must be a 1-D array of integer frame indices")
+        if len(indices) and (indices.min() < 0 or indices.max() >= self.frames):
+            raise ValueError(f"frame indices must lie in [0, {self.frames}), got "
+                             f"[{indices.min()}, {indices.max()}]")
+        wanted = sorted(set(indices.tolist()))
+        decoded: dict[int, np.ndarray] = {}
+        frames: Iterator[av.VideoFrame] | None = None
+        last = None
+        for target in wanted:
+            if frames is None or last is None or target - last > seek_gap:
+                self._seek(target)
+                frames = self._frames()
+            for frame in frames:
+                last = self._index(frame)
+                if last == target:
+                    decoded[target] = _to_rgb(frame, size)
+                    break
+                if last > target:
+                    raise DatasetError(f"{self.path}: frame {target} is missing")
+            else:
+                raise DatasetError(f"{self.path}: frame {target} is missing (file ends early)")
+        if not wanted:
+            width, height = size or (self._stream.width, self._stream.height)
+            return np.zeros((0, height, width, 3), np.uint8)
+        return np.stack([decoded[i] for i in indices.tolist()])
+
+    def _seek(self, index: int) -> None:
+        pts = int(round(index / self.fps / self._stream.time_base))
+        try:
+            self._container.seek(pts, stream=self._stream, backward=True, any_frame=False)
+        except (av.FFmpegError, OSError) as e:
+            raise DatasetError(f"{self.path}: seeking to frame {index} failed ({e})") from None
+
+
+def _to_rgb(frame: av.VideoFrame, size: tuple[int, int] | None) -> np.ndarray:
+    image = frame.to_ndarray(format="rgb24")
+    if size is not None and (image.shape[1], image.shape[0]) != tuple(size):
+        image = cv2.resize(image, tuple(size), interpolation=cv2.INTER_AREA)
+    return image

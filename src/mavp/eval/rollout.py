@@ -1,0 +1,213 @@
+"""Closed-loop policy evaluation in the simulator (``mavp eval``).
+
+Rollouts start from held-out seeds (default 1000, 1001, ...; demonstrations are recorded from
+seed 0 up), run in worker processes on both cores, and report the CONTRACT's ``mavp.eval/1``
+JSON: success with a Wilson 95% interval, per-step success, time-weighted tracking RMSE between
+the pose estimate and the active base target, localisation counts and timing.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing as mp
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from mavp.eval.stats import wilson_interval
+
+SCHEMA = "mavp.eval/1"
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    run: str
+    task: str
+    rollouts: int = 20
+    seed: int = 1000
+    controller: str = "ff+fb"
+    pose_noise: str = "none"
+    localisation: str = "ongoing"
+    odometry: str = "sim"
+    pose_source: str = "ground-truth"  # map-frame pose: "ground-truth" (simulation only) for now
+    replan_every: int = 10
+    temporal_ensemble: bool = False
+    workers: int = 0  # 0: min(2, cpus)
+    max_duration_s: float | None = None
+    sim_params: dict | None = None  # None: the simulator parameters of the run's dataset
+
+    def __post_init__(self):
+        if self.rollouts < 1:
+            raise ValueError(f"rollouts must be >= 1, got {self.rollouts}")
+        if self.controller not in ("ff", "ff+fb"):
+            raise ValueError(f"controller must be 'ff' or 'ff+fb', got {self.controller!r}")
+        if self.pose_source != "ground-truth":
+            raise ValueError("only pose_source='ground-truth' is available until map localisation lands")
+
+
+def _dataset_sim_params(run_config: dict) -> dict | None:
+    ref = run_config.get("dataset") or {}
+    path = ref.get("path") if isinstance(ref, dict) else ref
+    if not path:
+        return None
+    sim = Path(path) / "meta" / "mavp" / "sim.json"
+    if not sim.is_file():
+        return None
+    return json.loads(sim.read_text()).get("params")
+
+
+def _worker(args) -> list[dict]:
+    cfg, seeds = args
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import torch
+
+    torch.set_num_threads(1)
+    from mavp.control.base_controller import BaseControllerConfig
+    from mavp.control.runtime import GroundTruthPose, OdometryPose, PolicyRunner, RuntimeConfig, run_episode
+    from mavp.data import features as F
+    from mavp.policy import load_policy
+    from mavp.sim.env import SimEnv
+    from mavp.sim.params import load_sim_params
+
+    policy = load_policy(cfg.run, temporal_ensemble_m=0.01 if cfg.temporal_ensemble else None)
+    params = cfg.sim_params or _dataset_sim_params(policy.config) or load_sim_params()
+    env = SimEnv(cfg.task, params=params, render=True, cameras=policy.cameras)
+    spec = policy.spec
+    source = OdometryPose() if "odom" in (spec.pose_input, spec.base_action.removesuffix("-pose")) else GroundTruthPose()
+    rcfg = RuntimeConfig(replan_every=1 if cfg.temporal_ensemble else cfg.replan_every,
+                         temporal_ensemble=cfg.temporal_ensemble, pose_noise=cfg.pose_noise,
+                         controller=BaseControllerConfig(mode=cfg.controller, dt=env.dt))
+    max_steps = int((cfg.max_duration_s or env.task.max_duration_s) * env.control_hz)
+    out = []
+    for seed in seeds:
+        rng = np.random.default_rng(np.random.SeedSequence([seed, 2]))
+        runner = PolicyRunner(policy, source, rcfg, rng)
+        obs = env.reset(seed)
+        gt = [obs.privileged[F.GT_BASE_POSE].copy()]
+
+        def stop(o, gt=gt):
+            gt.append(o.privileged[F.GT_BASE_POSE].copy())
+            return bool(o.privileged[F.GT_STEPS_DONE].all())
+
+        log = run_episode(env, runner, obs, max_steps, stop=stop)
+        pos_err, yaw_err = [], []
+        for e in log:
+            if e.target is not None and e.pose is not None:
+                pos_err.append(float(np.hypot(*(e.target[:2] - e.pose[:2]))))
+                yaw_err.append(float(abs(math.remainder(e.target[2] - e.pose[2], math.tau))))
+        out.append({
+            "seed": int(seed), "success": env.success, "steps_done": env.steps_done.tolist(),
+            "steps": len(log), "duration_s": len(log) * env.dt,
+            "trajectory": np.asarray(gt).round(4).tolist(),
+            "targets": [None if e.target is None else np.round(e.target, 4).tolist() for e in log],
+            "pos_sq": float(np.sum(np.square(pos_err))) if pos_err else None,
+            "yaw_sq": float(np.sum(np.square(yaw_err))) if yaw_err else None,
+            "n_tracked": len(pos_err),
+            "latency_ms": runner.latencies_ms,
+        })
+    env.close()
+    return out
+
+
+def evaluate(cfg: EvalConfig, out_dir: str | Path | None = None, progress: bool = True) -> dict:
+    """Run ``cfg.rollouts`` rollouts; returns the ``mavp.eval/1`` dict (and writes
+    ``eval.json``, ``rollouts.json`` and ``trajectories.png`` into ``out_dir``)."""
+    from tqdm import tqdm
+
+    from mavp.policy.runtime import load_policy
+
+    policy = load_policy(cfg.run)  # fail early, in this process, on a bad run folder
+    steps = _task_steps(cfg.task)
+    seeds = [cfg.seed + i for i in range(cfg.rollouts)]
+    workers = cfg.workers or min(2, os.cpu_count() or 1)
+    # a few seeds per task: progress shows, and each worker process loads the policy once per batch
+    per = max(1, math.ceil(len(seeds) / (4 * workers)))
+    batches = [(cfg, seeds[i:i + per]) for i in range(0, len(seeds), per)]
+    records: list[dict] = []
+    bar = tqdm(total=len(seeds), desc=f"eval {Path(cfg.run).name} on {cfg.task}", unit="rollout", disable=not progress)
+    if workers <= 1:
+        for b in batches:
+            records += _worker(b)
+            bar.update(len(b[1]))
+            bar.set_postfix(success=f"{sum(r['success'] for r in records)}/{len(records)}")
+    else:
+        with mp.get_context("spawn").Pool(workers) as pool:
+            for res in pool.imap_unordered(_worker, batches):
+                records += res
+                bar.update(len(res))
+                bar.set_postfix(success=f"{sum(r['success'] for r in records)}/{len(records)}")
+    bar.close()
+    records.sort(key=lambda r: r["seed"])
+    result = summarise(cfg, records, steps, policy)
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "eval.json").write_text(json.dumps(result, indent=2))
+        (out / "rollouts.json").write_text(json.dumps({"schema": "mavp.rollouts/1", "config": asdict(cfg) | {"sim_params": None},
+                                                       "rollouts": records}))
+        plot_trajectories({result["variant"]: records}, out / "trajectories.png", cfg.task)
+    return result
+
+
+def _task_steps(task: str) -> list[str]:
+    from mavp.sim.tasks import get_task
+
+    return [s.name for s in get_task(task).steps]
+
+
+def summarise(cfg: EvalConfig, records: list[dict], steps: list[str], policy) -> dict:
+    n = len(records)
+    succ = sum(int(r["success"]) for r in records)
+    lat = np.concatenate([r["latency_ms"] for r in records]) if records else np.zeros(0)
+    tracked = sum(r["n_tracked"] for r in records)
+    pos_rmse = yaw_rmse = None
+    if tracked:
+        pos_rmse = 100 * math.sqrt(sum(r["pos_sq"] or 0.0 for r in records) / tracked)
+        yaw_rmse = math.degrees(math.sqrt(sum(r["yaw_sq"] or 0.0 for r in records) / tracked))
+    return {
+        "schema": SCHEMA, "run": str(cfg.run), "task": cfg.task, "policy": policy.policy,
+        "variant": policy.variant, "controller": cfg.controller if policy.spec.base_is_pose else "none",
+        "localisation_mode": cfg.localisation, "pose_noise": cfg.pose_noise, "odometry": cfg.odometry,
+        "pose_source": cfg.pose_source,
+        "rollouts": n, "successes": succ, "success_rate": succ / n if n else 0.0,
+        "success_ci95": list(wilson_interval(succ, n)), "ci_method": "wilson",
+        "per_step_success": {name: float(np.mean([r["steps_done"][k] for r in records])) for k, name in enumerate(steps)},
+        "position_rmse_cm": pos_rmse, "yaw_rmse_deg": yaw_rmse,
+        "localisation": {"accepted": 0, "rejected": 0, "source": cfg.pose_source},
+        "timing": {"control_hz": 10.0,
+                   "policy_ms_p50": float(np.percentile(lat, 50)) if lat.size else None,
+                   "policy_ms_p95": float(np.percentile(lat, 95)) if lat.size else None},
+        "mean_duration_s": float(np.mean([r["duration_s"] for r in records])) if records else None,
+        "seeds": [r["seed"] for r in records],
+    }
+
+
+def plot_trajectories(groups: dict[str, list[dict]], path: str | Path, task: str | None = None) -> None:
+    """Top-down base trajectories (true poses), one panel per group; green = success."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(groups), figsize=(5.2 * len(groups), 5), squeeze=False)
+    for ax, (name, records) in zip(axes[0], groups.items(), strict=True):
+        for r in records:
+            tr = np.asarray(r["trajectory"])
+            colour = "tab:green" if r["success"] else "tab:red"
+            ax.plot(tr[:, 0], tr[:, 1], color=colour, lw=0.9, alpha=0.7)
+            ax.plot(tr[0, 0], tr[0, 1], "o", color="k", ms=2)
+            ax.plot(tr[-1, 0], tr[-1, 1], "x", color=colour, ms=4)
+        s = sum(r["success"] for r in records)
+        ax.set_title(f"{name}: {s}/{len(records)} succeeded")
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.grid(alpha=0.3)
+    if task:
+        fig.suptitle(f"base trajectories, {task} (green success, red failure)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
