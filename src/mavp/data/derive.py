@@ -81,7 +81,8 @@ def _new_vectors(index, length, new_vectors, new_features) -> dict[str, np.ndarr
                 f"new_vectors[{index}][{key!r}]: expected shape ({length}, {dim}), "
                 f"got {values.shape}"
             )
-        values = values.astype(np.float32)
+        with np.errstate(over="ignore"):
+            values = values.astype(np.float32)
         check_finite(f"new_vectors[{index}][{key!r}]", values, list(names))
         out[key] = values
     return out

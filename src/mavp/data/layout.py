@@ -15,6 +15,7 @@ import json
 import os
 import re
 import shutil
+import time
 import uuid
 from pathlib import Path
 from typing import Any
@@ -200,15 +201,19 @@ class WriterLock:
         staging_dir.mkdir(parents=True, exist_ok=True)
         self._path = staging_dir / WRITER_LOCK
         self._fd: int | None = os.open(self._path, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            os.close(self._fd)
-            self._fd = None
-            raise DatasetError(
-                f"{self._path}: another DatasetWriter is recording into this dataset; "
-                "close it first"
-            ) from None
+        # A few tries: `writer_active` (dataset_info) holds a shared lock for a moment.
+        for attempt in range(10):
+            try:
+                fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                return
+            except BlockingIOError:
+                if attempt < 9:
+                    time.sleep(0.05)
+        os.close(self._fd)
+        self._fd = None
+        raise DatasetError(
+            f"{self._path}: another DatasetWriter is recording into this dataset; close it first"
+        )
 
     def release(self) -> None:
         if self._fd is not None:

@@ -29,7 +29,7 @@ from mavp.data.layout import (
     read_parquet,
 )
 from mavp.data.meta import episode_files, spec_from_info, tasks_from_table
-from mavp.data.video import VideoReader
+from mavp.data.video import VideoConfig, VideoReader
 
 
 @dataclass(frozen=True)
@@ -110,7 +110,8 @@ class Dataset:
         return dict(self._spec.vector_features)
 
     @property
-    def video_configs(self):
+    def video_configs(self) -> dict[str, VideoConfig]:
+        """camera -> how its video was encoded."""
         return dict(self._spec.video)
 
     @property

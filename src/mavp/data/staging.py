@@ -185,7 +185,8 @@ def _validate(spec, frames, timestamps, images, task, success, ground_truth, ext
             raise InvalidEpisodeError(
                 f"{key}: expected shape ({t}, {dim}) (T={t} from timestamps), got {values.shape}"
             )
-        values = values.astype(np.float32)
+        with np.errstate(over="ignore"):  # an overflow becomes inf, reported just below
+            values = values.astype(np.float32)
         check_finite(key, values, names)
         vectors[key] = values
     _check_keys("images", images, spec.cameras)

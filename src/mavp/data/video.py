@@ -186,7 +186,10 @@ class VideoReader:
                 f"{self.path}: holds {self.frames} frames, the episode has {expected_frames}"
             )
         rate = self._stream.average_rate or self._stream.guessed_rate
-        self.fps = float(rate) if rate else None
+        if not rate:
+            self.close()
+            raise DatasetError(f"{self.path}: the video stream has no frame rate")
+        self.fps = float(rate)
 
     def close(self) -> None:
         self._container.close()
@@ -224,9 +227,10 @@ class VideoReader:
              seek_gap: int = 10) -> np.ndarray:
         """(N, H, W, 3) uint8: all frames, or those in `indices` (any order, repeats allowed).
         A jump further ahead than `seek_gap` frames (the gop) seeks instead of decoding on."""
+        width, height = size or (self._stream.width, self._stream.height)
         if indices is None:
             images = list(self.iter_rgb(size))
-            return np.stack(images) if images else np.zeros((0, 0, 0, 3), np.uint8)
+            return np.stack(images) if images else np.zeros((0, height, width, 3), np.uint8)
         indices = np.asarray(indices)
         if indices.ndim != 1 or not np.issubdtype(indices.dtype, np.integer):
             raise ValueError("frames must be a 1-D array of integer frame indices")
@@ -251,7 +255,6 @@ class VideoReader:
             else:
                 raise DatasetError(f"{self.path}: frame {target} is missing (file ends early)")
         if not wanted:
-            width, height = size or (self._stream.width, self._stream.height)
             return np.zeros((0, height, width, 3), np.uint8)
         return np.stack([decoded[i] for i in indices.tolist()])
 

@@ -105,6 +105,7 @@ class DatasetWriter:
             self._stats: dict = {}
             if has_info:
                 self._resume()
+            self._delete_leftovers()
             for name, meta in (mavp_meta or {}).items():
                 self.set_mavp_meta(name, meta)
             for name, content in (mavp_files or {}).items():
@@ -274,9 +275,13 @@ class DatasetWriter:
             raise DatasetError(f"{episodes_path}: episode_index must run 0..{len(rows) - 1}")
         self._rows = rows
         self._stats = merge_stats(row_stats(self._spec, row) for row in rows)
+
+    def _delete_leftovers(self) -> None:
+        """What a killed recorder left: staged episodes, temporary files, and files of an
+        episode whose commit did not finish."""
         for folder in staged_dirs(self.root):
             shutil.rmtree(folder, ignore_errors=True)
-        for path in find_leftovers(self.root, set(range(len(rows)))):
+        for path in find_leftovers(self.root, set(range(len(self._rows)))):
             path.unlink(missing_ok=True)
 
     def _write_episodes(self, rows: list[dict[str, Any]]) -> None:

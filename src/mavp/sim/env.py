@@ -167,6 +167,35 @@ class SimEnv:
             privileged={F.GT_BASE_POSE: self.base_pose(), F.GT_STEPS_DONE: self.steps_done.copy(),
                         F.GT_SIM_QPOS: self.data.qpos.copy()})
 
+    # ------------------------------------------------------------------ snapshots
+    def snapshot(self) -> dict:
+        """Everything needed to continue the episode from here (tests, replays)."""
+        import copy
+
+        d, m = self.data, self.model
+        return {"qpos": d.qpos.copy(), "qvel": d.qvel.copy(), "ctrl": d.ctrl.copy(), "act": d.act.copy(),
+                "eq_active": d.eq_active.copy(), "eq_data": m.eq_data.copy(), "time": self.time,
+                "held": dict(self.held), "grip_cmd": self._grip_cmd.copy(), "close_window": dict(self._close_window),
+                "steps_done": self.steps_done.copy(), "executed": self._executed.copy(),
+                "base": copy.deepcopy(self.base), "odometry": copy.deepcopy(self.odometry)}
+
+    def restore(self, snap: dict) -> None:
+        import copy
+
+        d, m = self.data, self.model
+        d.qpos[:], d.qvel[:], d.ctrl[:], d.act[:] = snap["qpos"], snap["qvel"], snap["ctrl"], snap["act"]
+        d.eq_active[:] = snap["eq_active"]
+        m.eq_data[:] = snap["eq_data"]
+        self.time = snap["time"]
+        self.held = dict(snap["held"])
+        self._grip_cmd = snap["grip_cmd"].copy()
+        self._close_window = dict(snap["close_window"])
+        self.steps_done = snap["steps_done"].copy()
+        self._executed = snap["executed"].copy()
+        self.base = copy.deepcopy(snap["base"])
+        self.odometry = copy.deepcopy(snap["odometry"])
+        mujoco.mj_forward(m, d)
+
     # ------------------------------------------------------------------ state
     def state(self) -> np.ndarray:
         d = self.data

@@ -1,0 +1,226 @@
+"""The ``mavp`` command. Every command takes ``--config FILE`` and ``--print-config``."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+import typer
+
+from mavp.cli.config import ConfigError, resolve, save_config
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                  help="MAVP: map-aware visuomotor policies for mobile manipulation.")
+sim_app = typer.Typer(no_args_is_help=True, help="The MuJoCo simulation: record demonstrations, render tasks.")
+dataset_app = typer.Typer(no_args_is_help=True, help="Inspect episode datasets.")
+bench_app = typer.Typer(no_args_is_help=True, help="The paper's experiments.")
+app.add_typer(sim_app, name="sim")
+app.add_typer(dataset_app, name="dataset")
+app.add_typer(bench_app, name="bench")
+
+ConfigOpt = typer.Option(None, "--config", help="YAML/JSON file with option values")
+PrintOpt = typer.Option(False, "--print-config", help="print the resolved configuration and exit")
+
+
+def _emit(result: dict, as_json: bool, human: str | None = None) -> None:
+    if as_json:
+        typer.echo(json.dumps(result, indent=2))
+    else:
+        typer.echo(human if human is not None else json.dumps(result, indent=2))
+
+
+# ------------------------------------------------------------------------------ sim
+@sim_app.command("record")
+def sim_record(task: str = typer.Option(None, help="task name"),
+               episodes: int = typer.Option(None, help="number of demonstrations"),
+               out: Path = typer.Option(None, help="dataset folder to write"),
+               seed: int = typer.Option(None, help="episode k uses seed SEED + k"),
+               workers: int = typer.Option(None, help="simulation processes (default: 2)"),
+               resume: bool = typer.Option(None, help="continue an interrupted recording in OUT"),
+               base_error: bool = typer.Option(None, help="--no-base-error: a perfect base (control experiment)"),
+               sim_params: Path = typer.Option(None, help="simulator parameter file (default: packaged)"),
+               config: Path = ConfigOpt, print_config: bool = PrintOpt):
+    """Record scripted demonstrations of TASK into a LeRobot v3 dataset."""
+    cfg = resolve("sim record", {"task": "disassemble_and_deliver", "episodes": 20, "out": None, "seed": 0,
+                                 "workers": 0, "resume": False, "base_error": True, "sim_params": None},
+                  dict(task=task, episodes=episodes, out=out, seed=seed, workers=workers, resume=resume,
+                       base_error=base_error, sim_params=sim_params), config, print_config)
+    if cfg["out"] is None:
+        raise ConfigError("--out DATA is required")
+    from mavp.sim.params import load_sim_params, without_base_error
+    from mavp.sim.record import record_dataset
+
+    params = load_sim_params(cfg["sim_params"])
+    if not cfg["base_error"]:
+        params = without_base_error(params)
+    record_dataset(cfg["task"], int(cfg["episodes"]), cfg["out"], seed=int(cfg["seed"]), params=params,
+                   workers=int(cfg["workers"]) or None, resume=bool(cfg["resume"]))
+    save_config(Path(cfg["out"]) / "meta" / "mavp" / "record_config.json", "sim record", cfg)
+    from mavp.data import dataset_info, format_dataset_info
+
+    typer.echo(format_dataset_info(dataset_info(cfg["out"])))
+
+
+@sim_app.command("render")
+def sim_render(task: str = typer.Option(None), out: Path = typer.Option(None, help="FILE.mp4 or FILE.png"),
+               seed: int = typer.Option(None), config: Path = ConfigOpt, print_config: bool = PrintOpt):
+    """Render one scripted demonstration of TASK as a video or an image strip."""
+    cfg = resolve("sim render", {"task": "disassemble_and_deliver", "out": None, "seed": 0},
+                  dict(task=task, out=out, seed=seed), config, print_config)
+    if cfg["out"] is None:
+        raise ConfigError("--out FILE.mp4|FILE.png is required")
+    from mavp.sim.render import render_demonstration
+
+    typer.echo(json.dumps(render_demonstration(cfg["task"], cfg["out"], seed=int(cfg["seed"]))))
+
+
+@sim_app.command("tasks")
+def sim_tasks():
+    """List the simulated tasks and their steps."""
+    from mavp.sim.tasks import available_tasks, get_task
+
+    for name in available_tasks():
+        t = get_task(name)
+        typer.echo(f"{name}: {t.description}")
+        for s in t.steps:
+            typer.echo(f"    {s.name:14s} {s.description}  (tau {100 * s.tolerance_m:.1f} cm, {s.tolerance_deg:.0f} deg)")
+
+
+# ------------------------------------------------------------------------------ dataset
+@dataset_app.command("info")
+def dataset_info_cmd(data: Path = typer.Argument(..., help="dataset folder"),
+                     as_json: bool = typer.Option(False, "--json", help="print mavp.dataset_info/1 JSON"),
+                     config: Path = ConfigOpt, print_config: bool = PrintOpt):
+    """Summarise a dataset (also one that is still being recorded)."""
+    resolve("dataset info", {"data": None, "json": False}, dict(data=str(data), json=as_json), config, print_config)
+    from mavp.data import dataset_info, format_dataset_info
+
+    info = dataset_info(data)
+    _emit(info, as_json, format_dataset_info(info))
+
+
+# ------------------------------------------------------------------------------ relabel
+@app.command("relabel")
+def relabel(data: Path = typer.Argument(..., help="recorded dataset"),
+            out: Path = typer.Option(None, help="relabelled dataset folder"),
+            map: Path = typer.Option(None, "--map", help="map folder (map localisation)"),
+            ground_truth: bool = typer.Option(None, help="SIMULATION ONLY: use the true base pose as map pose"),
+            config: Path = ConfigOpt, print_config: bool = PrintOpt):
+    """Give every demonstration frame its map-frame base pose."""
+    cfg = resolve("relabel", {"data": None, "out": None, "map": None, "ground_truth": False},
+                  dict(data=str(data), out=out, map=map, ground_truth=ground_truth), config, print_config)
+    if cfg["out"] is None:
+        raise ConfigError("--out DATA_MAP is required")
+    if cfg["map"] is not None:
+        raise ConfigError("relabelling with a map needs map localisation, which is not built yet; "
+                          "use --ground-truth on simulated data")
+    if not cfg["ground_truth"]:
+        raise ConfigError("pass --map MAP or, on simulated data, --ground-truth")
+    from mavp.localisation.relabel import relabel_ground_truth
+
+    path = relabel_ground_truth(cfg["data"], cfg["out"])
+    save_config(Path(path) / "meta" / "mavp" / "relabel_config.json", "relabel", cfg)
+    typer.echo(f"relabelled dataset written to {path} (map pose = simulator ground truth)")
+
+
+# ------------------------------------------------------------------------------ train
+@app.command("train")
+def train(data: Path = typer.Argument(..., help="relabelled dataset"),
+          policy: str = typer.Option(None, help="act"), variant: str = typer.Option(None, help="one of the six variants"),
+          out: Path = typer.Option(None, help="run folder"), preset: str = typer.Option(None, help="cpu | paper"),
+          steps: int = typer.Option(None), seed: int = typer.Option(None),
+          config: Path = ConfigOpt, print_config: bool = PrintOpt):
+    """Train (or resume) a policy on a relabelled dataset."""
+    cfg = resolve("train", {"data": None, "policy": "act", "variant": "map-pose-aug", "out": None, "preset": "cpu",
+                            "steps": None, "seed": 0, "overrides": {}},
+                  dict(data=str(data), policy=policy, variant=variant, out=out, preset=preset, steps=steps, seed=seed),
+                  config, print_config)
+    if cfg["out"] is None:
+        raise ConfigError("--out RUN is required")
+    from mavp.policy.train import train_policy
+
+    run = train_policy(cfg["data"], cfg["out"], policy=cfg["policy"], variant=cfg["variant"], preset=cfg["preset"],
+                       steps=cfg["steps"], seed=int(cfg["seed"]), overrides=cfg["overrides"] or None)
+    save_config(Path(run) / "train_command.json", "train", cfg)
+    typer.echo(f"run written to {run}")
+
+
+# ------------------------------------------------------------------------------ eval
+@app.command("eval")
+def eval_cmd(run: Path = typer.Argument(..., help="training run folder"),
+             task: str = typer.Option(None), rollouts: int = typer.Option(None), seed: int = typer.Option(None),
+             out: Path = typer.Option(None, help="folder for eval.json, rollouts.json, trajectories.png"),
+             map: Path = typer.Option(None, "--map", help="map folder (overrides the run's)"),
+             pose_noise: str = typer.Option(None, help="none | low | medium | high"),
+             controller: str = typer.Option(None, help="ff | ff+fb"),
+             localisation: str = typer.Option(None, help="ongoing | initial"),
+             odometry: str = typer.Option(None, help="sim | vo"),
+             workers: int = typer.Option(None), as_json: bool = typer.Option(False, "--json"),
+             config: Path = ConfigOpt, print_config: bool = PrintOpt):
+    """Closed-loop rollouts of a trained policy in the simulator."""
+    cfg = resolve("eval", {"run": None, "task": "disassemble_and_deliver", "rollouts": 20, "seed": 1000, "out": None,
+                           "map": None, "pose_noise": "none", "controller": "ff+fb", "localisation": "ongoing",
+                           "odometry": "sim", "workers": 0, "replan_every": 10, "temporal_ensemble": False},
+                  dict(run=str(run), task=task, rollouts=rollouts, seed=seed, out=out, map=map, pose_noise=pose_noise,
+                       controller=controller, localisation=localisation, odometry=odometry, workers=workers),
+                  config, print_config)
+    if cfg["map"] is not None or cfg["odometry"] != "sim" or cfg["localisation"] != "ongoing":
+        raise ConfigError("map localisation, visual odometry and --localisation initial are not built yet; "
+                          "evaluation uses the simulator's true pose as the map pose")
+    from mavp.eval.rollout import EvalConfig, evaluate
+
+    ecfg = EvalConfig(run=cfg["run"], task=cfg["task"], rollouts=int(cfg["rollouts"]), seed=int(cfg["seed"]),
+                      controller=cfg["controller"], pose_noise=cfg["pose_noise"], workers=int(cfg["workers"]),
+                      replan_every=int(cfg["replan_every"]), temporal_ensemble=bool(cfg["temporal_ensemble"]))
+    out_dir = cfg["out"] or Path(cfg["run"]) / f"eval_{cfg['task']}"
+    result = evaluate(ecfg, out_dir=out_dir, progress=not as_json)
+    save_config(Path(out_dir) / "eval_config.json", "eval", cfg)
+    lo, hi = result["success_ci95"]
+    _emit(result, as_json, f"{result['variant']} on {result['task']}: {result['successes']}/{result['rollouts']} "
+                           f"succeeded ({100 * result['success_rate']:.0f}%, 95% CI {100 * lo:.0f}-{100 * hi:.0f}%); "
+                           f"per step {result['per_step_success']}; written to {out_dir}")
+
+
+# ------------------------------------------------------------------------------ bench / demo
+@bench_app.command("gate")
+def bench_gate(out: Path = typer.Option(None), profile: str = typer.Option(None, help="quick | tiny"),
+               config: Path = ConfigOpt, print_config: bool = PrintOpt):
+    """The early gate: velocity vs map-pose on ground-truth poses, with and without base error."""
+    cfg = resolve("bench gate", {"out": "out/gate", "profile": "quick"}, dict(out=out, profile=profile), config,
+                  print_config)
+    from mavp.eval.gate import run_gate
+
+    result = run_gate(cfg["out"], profile=cfg["profile"])
+    typer.echo(Path(result["report"]).read_text())
+
+
+@app.command("demo")
+def demo(out: Path = typer.Option(None, help="output folder"), profile: str = typer.Option(None, help="demo | tiny"),
+         config: Path = ConfigOpt, print_config: bool = PrintOpt):
+    """The whole pipeline on one task on this machine: demos, relabel, train velocity and
+    map-pose-aug, evaluate, and a Markdown report comparing the two."""
+    cfg = resolve("demo", {"out": "out/demo", "profile": "demo"}, dict(out=out, profile=profile), config, print_config)
+    from mavp.eval.gate import run_demo
+
+    result = run_demo(cfg["out"], profile=cfg["profile"])
+    typer.echo(Path(result["report"]).read_text())
+
+
+def main() -> None:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from mavp.data import DatasetError
+
+    try:
+        app()
+    except (ConfigError, DatasetError, FileNotFoundError, ValueError) as exc:
+        typer.echo(f"mavp: error: {exc}", err=True)
+        sys.exit(2)
+    except KeyboardInterrupt:
+        typer.echo("mavp: interrupted; finished work is kept (rerun to resume)", err=True)
+        sys.exit(130)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,118 @@
+"""The simulator: scenes load and step cleanly, success checks, grasping, determinism."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mavp.data import features as F
+from mavp.robot.interface import Command
+from mavp.sim.demonstrator import Teleoperator, run_demonstration
+from mavp.sim.env import SimEnv
+from mavp.sim.tasks import available_tasks
+
+TASKS = available_tasks()
+
+
+@pytest.fixture(scope="module")
+def envs():
+    made = {name: SimEnv(name, render=False) for name in TASKS}
+    yield made
+    for e in made.values():
+        e.close()
+
+
+def idle(env) -> Command:
+    home = env.task.home_posture()
+    return Command(np.zeros(3), home["torso"], home["arm"], np.zeros(2))
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_scene_loads_and_steps_without_warnings(envs, task):
+    env = envs[task]
+    env.reset(0)
+    for _ in range(20):
+        env.apply(idle(env))
+    warnings = {i: int(env.data.warning[i].number) for i in range(len(env.data.warning))}
+    assert not any(warnings.values()), f"MuJoCo warnings in {task}: {warnings}"
+    assert np.all(np.isfinite(env.data.qpos))
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_doing_nothing_completes_no_step(envs, task):
+    env = envs[task]
+    env.reset(3)
+    for _ in range(30):
+        env.apply(idle(env))
+    assert not env.steps_done.any()
+    assert not env.success
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_scripted_demonstrations_succeed(envs, task):
+    env = envs[task]
+    results = [run_demonstration(env, seed)[0] for seed in range(6)]
+    assert sum(results) >= 5, f"{task}: demonstrations succeeded {sum(results)}/6"
+
+
+def test_grasp_needs_the_gripper_at_the_object(envs):
+    env = envs["disassemble_and_deliver"]
+    env.reset(0)
+    op = Teleoperator(env, np.random.default_rng(0))
+    # close the gripper where it is (far from every object): nothing is grasped
+    for cmd in op.gripper("right", 1.0, 0.6):
+        env.apply(cmd)
+    assert env.held["right"] is None
+    for cmd in op.gripper("right", 0.0, 0.3):
+        env.apply(cmd)
+    # drive to the table and close the hand 6 cm beside the peg: still nothing
+    for cmd in op.drive_to(env.task.table_pose()):
+        env.apply(cmd)
+    peg = env.grasp_point("peg")
+    for cmd in op.move_hand("right", peg + [0.0, -0.06, 0.0], op.hand_yaw(), 1.0):
+        env.apply(cmd)
+    for cmd in op.gripper("right", 1.0, 0.5):
+        env.apply(cmd)
+    assert env.held["right"] is None
+    # open, move onto the peg, close: now it holds it
+    for cmd in op.gripper("right", 0.0, 0.3):
+        env.apply(cmd)
+    for cmd in op.move_hand("right", peg, op.hand_yaw(), 0.8):
+        env.apply(cmd)
+    for cmd in op.gripper("right", 1.0, 0.5):
+        env.apply(cmd)
+    assert env.held["right"] == "peg"
+
+
+def test_same_seed_same_episode(envs):
+    env = envs["disassemble_and_deliver"]
+    runs = []
+    for _ in range(2):
+        poses = []
+        run_demonstration(env, 11, record=lambda obs, cmd, poses=poses: poses.append(obs.privileged[F.GT_BASE_POSE]))
+        runs.append(np.array(poses))
+    assert runs[0].shape == runs[1].shape
+    np.testing.assert_array_equal(runs[0], runs[1])
+    other = []
+    run_demonstration(env, 12, record=lambda obs, cmd: other.append(obs.privileged[F.GT_BASE_POSE]))
+    assert len(other) != len(runs[0]) or not np.allclose(other, runs[0])
+
+
+def test_observation_layout_and_rendering():
+    env = SimEnv("disassemble_and_deliver", render=True)
+    try:
+        obs = env.reset(0)
+        assert obs.state.shape == (F.STATE_DIM,)
+        assert obs.odom_pose.shape == (3,)
+        np.testing.assert_allclose(obs.odom_pose, 0.0)
+        assert set(obs.images) == set(F.CAMERAS)
+        assert obs.images[F.HEAD_LEFT].shape == (240, 320, 3)
+        assert obs.images[F.WRIST_LEFT].shape == (96, 128, 3)
+        # textured scene: the head view is far from uniform, and the stereo views differ
+        left, right = obs.images[F.HEAD_LEFT], obs.images[F.HEAD_RIGHT]
+        assert left.std() > 20
+        assert np.abs(left.astype(int) - right.astype(int)).mean() > 5
+        seg = env.rig.segmentation(env.data, F.HEAD_LEFT, env.geom_class)
+        assert set(np.unique(seg)) >= {0, 1}  # static scene and the robot's arms are in view
+    finally:
+        env.close()
