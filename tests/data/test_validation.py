@@ -41,7 +41,8 @@ def _changed(path, value):
      r"ground_truth\['sim_qpos'\]: expected shape \(20, ...\)"),
     (("task",), "", "task must be a non-empty string"),
     (("success",), "yes", "success must be a bool"),
-    (("extra",), {"seed": np.int64(3)}, "extra: must be a JSON-serialisable dict"),
+    (("extra",), {"seed": object()}, "extra: must be a JSON-serialisable dict"),
+    (("extra",), {"mean": np.float32("nan")}, "extra: must be a JSON-serialisable dict"),
 ])
 def test_shape_dtype_and_length_errors_name_the_feature(writer, path, value, message):
     with pytest.raises(InvalidEpisodeError, match=message):
@@ -104,3 +105,12 @@ def test_writer_arguments_fail_early(tmp_path):
         DatasetWriter(tmp_path / "c", 10, {"head_left": (48, 64)}, {"index": (1, ["i"])})
     with pytest.raises(ValueError, match="fps"):
         DatasetWriter(tmp_path / "d", 0, {"head_left": (48, 64)}, VECTOR_FEATURES)
+
+
+def test_extra_takes_numpy_values(writer):
+    episode = make_episode(0)
+    episode["extra"] = {"seed": np.int64(3), "steps_done": np.array([1, 0, 1], np.uint8)}
+    writer.add_episode(**episode)
+    from mavp.data import Dataset
+
+    assert Dataset(writer.root).episode(0).extra == {"seed": 3, "steps_done": [1, 0, 1]}

@@ -214,12 +214,18 @@ def _validate(spec, frames, timestamps, images, task, success, ground_truth, ext
                 )
             check_finite(f"ground_truth[{key!r}]", values.reshape(t, -1))
             gt[key] = values
-    extra_dict = dict(extra or {})
     try:
-        json.dumps(extra_dict, allow_nan=False)
+        # numpy arrays and scalars become lists and numbers; the dict is stored as JSON.
+        extra_dict = json.loads(json.dumps(dict(extra or {}), allow_nan=False, default=_to_json))
     except (TypeError, ValueError) as e:
         raise InvalidEpisodeError(f"extra: must be a JSON-serialisable dict ({e})") from None
     return vectors, ts, gt, extra_dict
+
+
+def _to_json(value: Any) -> Any:
+    if isinstance(value, np.ndarray | np.generic):
+        return value.tolist()
+    raise TypeError(f"{type(value).__name__} is not JSON-serialisable")
 
 
 def _check_keys(what: str, given: Mapping[str, Any], expected: Mapping[str, Any]) -> None:
