@@ -327,4 +327,4 @@ class RobotDescription:
 
 
 def _fmt(v) -> str:
-    return " ".join(f"{float(x):.6g}" for x in v)
+    return " ".join(f"{float(x):.10g}" for x in v)
