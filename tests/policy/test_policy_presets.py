@@ -1,0 +1,42 @@
+import pytest
+from policy_data import TINY, make_episodes
+
+from mavp.policy.presets import PRESETS, resolve
+from mavp.policy.runtime import load_policy
+from mavp.policy.train import train_policy
+
+
+def test_presets_resolve_to_full_validated_sections():
+    cpu = resolve("act", "cpu")
+    assert set(cpu) == {"encoder", "act", "train", "variant"}
+    assert cpu["act"]["chunk_size"] == PRESETS["cpu"]["act"]["chunk_size"]
+    assert cpu["train"]["weight_decay"] == 1e-4                # a default filled in
+    paper = resolve("act", "paper", steps=10)
+    assert (paper["train"]["batch_size"], paper["train"]["lr"]) == (32, 3e-5)
+    assert paper["act"]["chunk_size"] == 30 and paper["train"]["steps"] == 10
+
+
+def test_overrides_by_section_or_bare_name():
+    h = resolve("act", "cpu", overrides={"act.d_model": 64, "n_heads": 2, "lr": 1e-3,
+                                         "pose_input": "none"})
+    assert (h["act"]["d_model"], h["act"]["n_heads"], h["train"]["lr"]) == (64, 2, 1e-3)
+    assert h["variant"] == {"pose_input": "none"}
+    with pytest.raises(ValueError, match="names no field"):
+        resolve("act", "cpu", overrides={"learning_rate": 1e-3})
+    with pytest.raises(ValueError, match="divisible"):
+        resolve("act", "cpu", overrides={"d_model": 100, "n_heads": 8})
+    with pytest.raises(ValueError, match="unknown preset"):
+        resolve("act", "gpu")
+    with pytest.raises(ValueError, match="unknown policy"):
+        resolve("dp", "cpu")
+
+
+def test_odometry_pose_without_pose_input(tmp_path):
+    eps = make_episodes(2, length=8, seed=9)
+    run = train_policy(eps, tmp_path / "run", variant="odometry-pose", steps=2,
+                       overrides={**TINY, "pose_input": "none"})
+    policy = load_policy(run)
+    assert policy.spec.pose_input == "none" and policy.spec.base_action == "odom-pose"
+    out = policy.predict({"images": {c: eps[0].images[c][0] for c in policy.cameras},
+                          "state": eps[0].frames["observation.state"][0], "base_pose": None})
+    assert out["base"].shape == (6, 3)
