@@ -1,0 +1,83 @@
+"""The early-gate slice end to end on a tiny configuration: record -> relabel -> train ->
+closed-loop evaluation, through the CLI, with every reported metric present."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from mavp.cli.main import app
+from mavp.data import Dataset, dataset_info
+
+runner = CliRunner()
+
+
+def _ok(args):
+    result = runner.invoke(app, args, catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    return result.output
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    root = tmp_path_factory.mktemp("slice")
+    data, data_map, run = root / "data", root / "data_map", root / "run"
+    _ok(["sim", "record", "--task", "disassemble_and_deliver", "--episodes", "2", "--out", str(data),
+         "--workers", "2"])
+    _ok(["relabel", str(data), "--ground-truth", "--out", str(data_map)])
+    cfg = root / "train.yaml"
+    cfg.write_text("overrides:\n  progress: false\n  d_model: 32\n  ff_dim: 64\n  checkpoint_every: 10\n")
+    _ok(["train", str(data_map), "--variant", "map-pose", "--steps", "12", "--out", str(run), "--config", str(cfg)])
+    return {"data": data, "data_map": data_map, "run": run, "root": root}
+
+
+def test_recorded_dataset_is_complete(tiny):
+    info = dataset_info(tiny["data"])
+    assert info["schema"] == "mavp.dataset_info/1"
+    assert info["episodes"] == 2 and info["successes"] == 2
+    assert info["cameras"] == ["head_left", "head_right", "wrist_left", "wrist_right"]
+    assert info["has_ground_truth"]
+    ds = Dataset(tiny["data"])
+    assert ds.calibration["stereo"]["baseline_m"] == pytest.approx(0.10)
+    assert ds.mavp_meta("sim")["params_hash"].startswith("sha256:")
+    assert ds.mavp_file_path("robot.urdf").read_text().startswith("<?xml")
+    out = _ok(["dataset", "info", str(tiny["data"]), "--json"])
+    assert json.loads(out)["episodes"] == 2
+
+
+def test_relabelled_dataset_is_marked_as_ground_truth(tiny):
+    ds = Dataset(tiny["data_map"])
+    assert ds.mavp_meta("map")["source"] == "simulator-ground-truth"
+    ep = ds.episode(0)
+    gt = ds.ground_truth(0)["base_pose_world"]
+    assert ep.frames["observation.base_pose_map"].shape == (ep.length, 3)
+    assert abs(ep.frames["observation.base_pose_map"] - gt).max() < 1e-5
+
+
+def test_eval_reports_every_metric(tiny, tmp_path):
+    out = tmp_path / "ev"
+    cfg = tmp_path / "eval.yaml"
+    cfg.write_text("replan_every: 5\n")
+    text = _ok(["eval", str(tiny["run"]), "--task", "disassemble_and_deliver", "--rollouts", "2", "--out", str(out),
+                "--workers", "1", "--json", "--config", str(cfg)])
+    res = json.loads(text[text.index("{"):])
+    for key in ("schema", "run", "task", "policy", "variant", "controller", "localisation_mode", "pose_noise",
+                "odometry", "rollouts", "successes", "success_rate", "success_ci95", "ci_method",
+                "per_step_success", "position_rmse_cm", "yaw_rmse_deg", "localisation", "timing", "seeds"):
+        assert key in res, key
+    assert res["schema"] == "mavp.eval/1" and res["rollouts"] == 2 and res["seeds"] == [1000, 1001]
+    assert res["position_rmse_cm"] is not None and res["timing"]["policy_ms_p50"] > 0
+    assert (out / "trajectories.png").stat().st_size > 1000
+    assert json.loads((out / "eval.json").read_text()) == res
+
+
+def test_print_config_and_bad_config(tiny, tmp_path):
+    out = _ok(["eval", str(tiny["run"]), "--rollouts", "3", "--print-config"])
+    assert "rollouts: 3" in out and "controller: ff+fb" in out
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("rolouts: 3\n")
+    result = runner.invoke(app, ["eval", str(tiny["run"]), "--config", str(bad)])
+    assert result.exit_code != 0
+    assert "unknown option" in str(result.exception)
