@@ -14,6 +14,32 @@ rectangles and lines, like a textured room rendered without sensor noise) viewed
 moving, rotating window; head_right sees the same view shifted by a disparity; the wrist
 cameras see a closer, faster-moving view. `--noise SIGMA` adds Gaussian sensor noise
 (a real camera); noise costs bits, so real-robot videos are larger than these figures.
+
+Measured 300 frames, no noise, on the 2-core shared development machine (CPU ms per frame
+summed over encoder threads; wall times there were unreliable under load):
+
+| head 320x240, gop 10   | KB/frame | enc ms | dec ms | RGB dB | luma dB | SIFT  | px    | GB   |
+|------------------------|---------:|-------:|-------:|-------:|--------:|------:|------:|-----:|
+| x264 crf 10 yuv444p    |     27.8 |   14.5 |    4.6 |   41.9 |    47.7 | 0.884 | 0.048 | 0.93 |
+| x264 crf 12 yuv444p    |     22.5 |   14.0 |    3.6 |   40.5 |    46.4 | 0.872 | 0.057 | 0.76 |
+| x264 crf 15 yuv444p *  |     16.0 |   12.7 |    2.9 |   38.2 |    44.3 | 0.839 | 0.077 | 0.54 |
+| x264 crf 15 veryfast   |     16.2 |    3.3 |    2.8 |   36.2 |    43.5 | 0.829 | 0.086 | 0.55 |
+| x264 crf 18 yuv444p    |     11.0 |    9.7 |    2.3 |   35.9 |    42.0 | 0.804 | 0.102 | 0.38 |
+| x264 crf 23 yuv444p    |      5.7 |    8.3 |    1.5 |   32.6 |    38.2 | 0.727 | 0.170 | 0.20 |
+| x264 crf 15 yuv420p    |     15.9 |    9.5 |    2.2 |   26.5 |    42.5 | 0.849 | 0.075 | 0.54 |
+| x264 crf 18 yuv420p    |     11.6 |    8.3 |    1.5 |   26.4 |    41.2 | 0.812 | 0.097 | 0.40 |
+| x264 crf 0 yuv444p     |     68.2 |   14.2 |    7.5 |   52.0 |    53.2 | 0.941 | 0.018 | 2.41 |
+| ffv1 yuv444p           |     88.7 |    4.0 |    5.2 |   52.0 |    53.2 | 0.941 | 0.018 | 3.02 |
+| ffv1 bgr0 (lossless)   |    109.5 |    4.4 |    5.8 |  exact |   exact | 1.000 | 0.000 | 3.74 |
+| svtav1 crf 30 420 g2 + |     10.1 |   22.8 |    1.9 |   26.0 |    38.0 | 0.756 | 0.131 | 0.34 |
+
+(* the default; + LeRobot's default encoding. gop 30 saves 17% of the bytes at crf 18, gop 2
+doubles them. SIFT: the fraction of the original's keypoints found within 1.5 px after
+decoding; px: their median shift; the 0.941 of the RGB->YUV->RGB conversion alone is the
+floor for any YUV storage. GB: 50 episodes x 300 frames, 4 cameras all in that option.)
+The default episode (head crf 15 yuv444p, wrist crf 18 yuv444p): 4.9 MB per head camera,
+0.31-0.38 MB per wrist camera, 10.8 MB per episode in all (0.54 GB for 50), writing 27 ms CPU
+(17 ms wall) per frame for all four cameras, reading 2.3 ms CPU per head frame.
 """
 
 from __future__ import annotations
@@ -149,6 +175,22 @@ def sift_repeatability(original: np.ndarray, decoded: np.ndarray,
     return found / total, float(np.median(np.concatenate(shifts)))
 
 
+class _Timer:
+    """Wall time and CPU time (all threads of this process); on a shared machine the CPU
+    time is the steadier figure of the two."""
+
+    def __enter__(self) -> _Timer:
+        self._wall, self._cpu = time.perf_counter(), time.process_time()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.wall_s = time.perf_counter() - self._wall
+        self.cpu_s = time.process_time() - self._cpu
+
+    def per(self, n: int) -> dict[str, float]:
+        return {"wall": round(1000 * self.wall_s / n, 2), "cpu": round(1000 * self.cpu_s / n, 2)}
+
+
 def bench_option(name: str, config: VideoConfig, images: dict[str, np.ndarray],
                  folder: Path) -> dict:
     result = {"config": {k: getattr(config, k) for k in ("codec", "pix_fmt", "crf", "gop",
@@ -157,25 +199,20 @@ def bench_option(name: str, config: VideoConfig, images: dict[str, np.ndarray],
         frames = images[camera]
         t = len(frames)
         path = folder / f"{group}.mp4"
-        start = time.perf_counter()
-        size = encode_video(path, frames, FPS, config)
-        encode_s = time.perf_counter() - start
-        start = time.perf_counter()
-        with VideoReader(path, expected_frames=t) as reader:
+        with _Timer() as encode:
+            size = encode_video(path, frames, FPS, config)
+        with _Timer() as decode, VideoReader(path, expected_frames=t) as reader:
             decoded = reader.read()
-        decode_s = time.perf_counter() - start
         picks = np.random.default_rng(0).choice(t, 20, replace=False)
-        start = time.perf_counter()
-        with VideoReader(path, expected_frames=t) as reader:
+        with _Timer() as random, VideoReader(path, expected_frames=t) as reader:
             reader.read(picks, seek_gap=config.gop)
-        random_s = time.perf_counter() - start
         per_frame = [psnr(a, b) for a, b in zip(frames, decoded, strict=True)]
         entry = {
             "bytes_per_episode": size,
             "kb_per_frame": round(size / t / 1024, 2),
-            "encode_ms_per_frame": round(1000 * encode_s / t, 2),
-            "decode_ms_per_frame": round(1000 * decode_s / t, 2),
-            "random_access_ms_per_frame": round(1000 * random_s / len(picks), 2),
+            "encode_ms_per_frame": encode.per(t),
+            "decode_ms_per_frame": decode.per(t),
+            "random_access_ms_per_frame": random.per(len(picks)),
             "psnr_rgb_db": round(float(np.mean(per_frame)), 2),
             "psnr_rgb_min_db": round(float(np.min(per_frame)), 2),
             "psnr_luma_db": round(psnr(luma(frames), luma(decoded)), 2),
@@ -200,19 +237,17 @@ def bench_episode(images: dict[str, np.ndarray], folder: Path) -> dict:
               VECTOR_FEATURES.items()}
     cameras = {cam: images[cam].shape[1:3] for cam in CAMERAS}
     root = folder / "dataset"
-    start = time.perf_counter()
-    with DatasetWriter(root, FPS, cameras, VECTOR_FEATURES) as writer:
+    with _Timer() as write, DatasetWriter(root, FPS, cameras, VECTOR_FEATURES) as writer:
         writer.add_episode(frames, np.arange(t) / FPS, images, "bench", True,
                            {"sim_qpos": rng.normal(size=(t, 60))})
-    write_s = time.perf_counter() - start
     dataset = Dataset(root)
     bytes_per_camera = {cam: dataset.file_path(0, cam).stat().st_size for cam in CAMERAS}
     decode = {}
     quality = {}
     for cam in CAMERAS:
-        start = time.perf_counter()
-        decoded = dataset.images(0, cam)
-        decode[cam] = round(1000 * (time.perf_counter() - start) / t, 2)
+        with _Timer() as timer:
+            decoded = dataset.images(0, cam)
+        decode[cam] = timer.per(t)
         quality[cam] = round(psnr(images[cam], decoded), 2)
     total = sum(p.stat().st_size for p in root.rglob("*") if p.is_file())
     return {
@@ -223,7 +258,7 @@ def bench_episode(images: dict[str, np.ndarray], folder: Path) -> dict:
         "bytes_ground_truth": dataset.file_path(0, "ground_truth").stat().st_size,
         "bytes_total_dataset": total,
         "fifty_episodes_gb": round(50 * total / 1e9, 2),
-        "write_ms_per_frame_all_cameras": round(1000 * write_s / t, 2),
+        "write_ms_per_frame_all_cameras": write.per(t),
         "decode_ms_per_frame": decode,
         "psnr_rgb_db": quality,
     }
@@ -247,14 +282,14 @@ def main() -> None:
                 continue
             options[name] = bench_option(name, config, images, folder)
             head, wrist = options[name]["head"], options[name]["wrist"]
-            print(f"{name:30s} head {head['kb_per_frame']:7.2f} KB/f  "
-                  f"enc {head['encode_ms_per_frame']:5.2f} dec {head['decode_ms_per_frame']:5.2f} "
-                  f"rand {head['random_access_ms_per_frame']:5.2f} ms/f  "
-                  f"PSNR {head['psnr_rgb_db']:6.2f} (Y {head['psnr_luma_db']:6.2f}) dB  "
+            print(f"{name:32s} head {head['kb_per_frame']:6.2f} KB/f "
+                  f"cpu ms/f enc {head['encode_ms_per_frame']['cpu']:5.2f} "
+                  f"dec {head['decode_ms_per_frame']['cpu']:5.2f} "
+                  f"rand {head['random_access_ms_per_frame']['cpu']:5.2f} "
+                  f"PSNR {head['psnr_rgb_db']:6.2f} (Y {head['psnr_luma_db']:6.2f}) dB "
                   f"SIFT {head['sift_repeatability']:.3f} {head['sift_median_shift_px']:.3f}px | "
-                  f"wrist {wrist['kb_per_frame']:6.2f} KB/f PSNR {wrist['psnr_rgb_db']:6.2f} dB | "
-                  f"50 ep "
-                  f"{options[name]['fifty_episodes_gb']:6.2f} GB", flush=True)
+                  f"wrist {wrist['kb_per_frame']:5.2f} KB/f {wrist['psnr_rgb_db']:6.2f} dB | "
+                  f"50 ep {options[name]['fifty_episodes_gb']:5.2f} GB", flush=True)
         episode = bench_episode(images, folder)
         print("episode with the default configs:", json.dumps(episode, indent=1))
     finally:

@@ -186,7 +186,11 @@ class Dataset:
         frames = {key: column_array(table, key, path).astype(np.float32, copy=False)
                   for key in self._spec.vector_features}
         frames["timestamp"] = column_array(table, "timestamp", path).astype(np.float64)
-        extra = json.loads(row.get("mavp/extra") or "{}")
+        try:
+            extra = json.loads(row.get("mavp/extra") or "{}")
+        except json.JSONDecodeError as e:
+            raise DatasetError(f"{self._root / EPISODES_PATH}: episode {index}'s mavp/extra "
+                               f"is not JSON ({e})") from None
         return Episode(index=index, task=row["tasks"][0], success=bool(row.get("success")),
                        fps=self.fps, length=length, frames=frames, extra=extra)
 
