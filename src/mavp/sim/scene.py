@@ -30,6 +30,50 @@ class ObjectInfo:
     free: bool = True  # has a free joint (else moves through a slide/hinge joint, e.g. a drawer)
 
 
+@dataclass(frozen=True)
+class DrawerInfo:
+    """A drawer built by ``SceneBuilder.drawer_cabinet``. ``name``: the sliding body, also the
+    graspable object (grasp point: its knob). ``joint`` slides it out along the cabinet's +x,
+    from 0 (closed) to ``travel`` (m, open). ``inner_center``, ``inner_half``: the interior
+    (drawer frame, m)."""
+
+    name: str
+    joint: str
+    travel: float
+    inner_center: tuple[float, float, float]
+    inner_half: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class LidInfo:
+    """A lidded box built by ``SceneBuilder.lidded_box``. ``name``: the lid body, also the
+    graspable object (grasp point: its handle); ``joint``: its hinge along the box's back edge,
+    0 (shut) to ``open_limit`` (rad). ``inner_center``, ``inner_half``: the interior (box frame)."""
+
+    box: str
+    name: str
+    joint: str
+    open_limit: float
+    inner_center: tuple[float, float, float]
+    inner_half: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class ConveyorInfo:
+    """A belt built by ``SceneBuilder.conveyor``. Local x is the direction of travel; the belt
+    surface is at height ``surface_z`` over ``|x| <= length / 2``, ``|y| <= width / 2``.
+    ``slats``: the mocap bodies that form the moving belt surface, ``pitch`` (m) apart."""
+
+    name: str
+    center: tuple[float, float]
+    yaw: float
+    length: float
+    width: float
+    surface_z: float
+    slats: tuple[str, ...]
+    pitch: float
+
+
 @dataclass
 class SceneBuilder:
     texture_seed: int = 7
@@ -165,6 +209,161 @@ class SceneBuilder:
 
     def exclude(self, body1: str, body2: str) -> None:
         ET.SubElement(self.contact, "exclude", body1=body1, body2=body2)
+
+    # ------------------------------------------------------------------ furniture with moving parts
+    def _furniture_body(self, name: str, center_xy, yaw: float) -> ET.Element:
+        return ET.SubElement(self.world, "body", name=name, pos=f"{center_xy[0]} {center_xy[1]} 0",
+                             euler=f"0 0 {yaw}")
+
+    def drawer_cabinet(self, name: str, center_xy, yaw: float = 0.0, size=(0.40, 0.70, 0.70),
+                       drawer=(0.34, 0.40, 0.09), travel: float = 0.22, rgb=(120, 130, 110),
+                       front_rgb=(180, 70, 60)) -> DrawerInfo:
+        """A cabinet (``size``: depth, width, height, m) with one drawer (``drawer``: length,
+        width, wall height) in a slot under its top, sliding out of the front face (local +x).
+        The knob on the drawer front takes a top grasp. The slide is damped and has dry
+        friction, so a released drawer stays put; the drawer clears the carcass by a few mm."""
+        D, W, H = size
+        Ld, Wd, Hd = drawer
+        top_t, slot_h = 0.03, Hd + 0.04
+        z_slot = H - top_t - slot_h
+        mat = self.material(f"{name}_mat", rgb, 1.2, shapes=70)
+        cab = self._furniture_body(name, center_xy, yaw)
+        self.box(f"{name}_top", (0, 0, H - top_t / 2), (D / 2, W / 2, top_t / 2), material=mat,
+                 parent=cab)
+        self.box(f"{name}_lower", (0, 0, z_slot / 2), (D / 2, W / 2, z_slot / 2), material=mat,
+                 parent=cab)
+        zc = z_slot + slot_h / 2
+        for k, sy in enumerate((1, -1)):
+            self.box(f"{name}_side{k}", (0, sy * (W / 2 - 0.01), zc), (D / 2, 0.01, slot_h / 2),
+                     material=mat, parent=cab)
+        self.box(f"{name}_back", (-D / 2 + 0.01, 0, zc), (0.01, W / 2 - 0.02, slot_h / 2),
+                 material=mat, parent=cab)
+        dname = f"{name}_drawer"
+        dmat = self.material(f"{dname}_mat", front_rgb, 0.8, shapes=30)
+        drawer_pos = (D / 2 - Ld / 2 + 0.003, 0, z_slot + 0.006)
+        drw = ET.SubElement(cab, "body", name=dname, pos=_fmt(drawer_pos))
+        ET.SubElement(drw, "joint", name=f"{dname}_slide", type="slide", axis="1 0 0",
+                      range=f"0 {travel}", damping="6", frictionloss="2", armature="0.2")
+        ET.SubElement(drw, "inertial", pos="0 0 0.03", mass="1", diaginertia="0.02 0.02 0.02")
+        t = 0.005
+        parts = [((0, 0, t), (Ld / 2, Wd / 2, t)),
+                 ((0, Wd / 2 - t, Hd / 2), (Ld / 2, t, Hd / 2)),
+                 ((0, -Wd / 2 + t, Hd / 2), (Ld / 2, t, Hd / 2)),
+                 ((-Ld / 2 + t, 0, Hd / 2), (t, Wd / 2 - 2 * t, Hd / 2)),
+                 ((Ld / 2 - t, 0, Hd / 2), (t, Wd / 2 - 2 * t, Hd / 2)),
+                 ((Ld / 2 + 0.008, 0, slot_h / 2 - 0.008),
+                  (0.008, W / 2 - 0.015, slot_h / 2 + 0.004))]
+        for k, (p, sz) in enumerate(parts):
+            self.box(f"{dname}_g{k}", p, sz, material=dmat, group=GROUP_DYNAMIC, parent=drw)
+        knob = (Ld / 2 + 0.036, 0.0, slot_h / 2 - 0.008)
+        self.box(f"{dname}_knob", knob, (0.02, 0.015, 0.012), rgba=(0.15, 0.15, 0.17, 1),
+                 group=GROUP_DYNAMIC, parent=drw, contact=False)
+        self.jointed_object(dname, drw, knob)
+        self.exclude(name, dname)
+        return DrawerInfo(dname, f"{dname}_slide", travel, (0.0, 0.0, Hd / 2 + t),
+                          (Ld / 2 - 2 * t, Wd / 2 - 2 * t, Hd / 2 - t))
+
+    def lidded_box(self, name: str, center, inner_half=(0.09, 0.12), height=0.10, wall=0.01,
+                   yaw: float = 0.0, open_limit_deg: float = 100.0, rgb=(70, 120, 160),
+                   lid_rgb=(200, 170, 60)) -> LidInfo:
+        """An ``open_box`` with a lid hinged along its back edge (local -x). The lid opens
+        upwards and, past vertical, rests open against its limit; its handle, on the front edge
+        (local +x), takes a top grasp."""
+        box = self.open_box(name, center, inner_half, height, wall, yaw=yaw, rgb=rgb)
+        ix, iy = inner_half
+        depth = 2 * (ix + wall)
+        lname = f"{name}_lid"
+        lmat = self.material(f"{lname}_mat", lid_rgb, 0.9, shapes=30)
+        lid = ET.SubElement(box, "body", name=lname, pos=_fmt((-(ix + wall), 0, height)))
+        ET.SubElement(lid, "joint", name=f"{name}_hinge", type="hinge", axis="0 -1 0",
+                      range=f"0 {math.radians(open_limit_deg):.6g}", damping="0.15",
+                      armature="0.01")
+        ET.SubElement(lid, "inertial", pos=_fmt((depth / 2, 0, 0.006)), mass="0.2",
+                      diaginertia="0.002 0.002 0.003")
+        plate = (depth / 2 + 0.004, iy + wall + 0.004, 0.006)
+        self.box(f"{lname}_plate", (depth / 2, 0, 0.007), plate, material=lmat,
+                 group=GROUP_DYNAMIC, parent=lid)
+        handle = (depth - 0.02, 0.0, 0.025)
+        self.box(f"{lname}_handle", handle, (0.012, 0.03, 0.012), rgba=(0.15, 0.15, 0.17, 1),
+                 group=GROUP_DYNAMIC, parent=lid, contact=False)
+        self.jointed_object(lname, lid, handle)
+        self.exclude(name, lname)
+        return LidInfo(name, lname, f"{name}_hinge", math.radians(open_limit_deg),
+                       (0.0, 0.0, height / 2), (ix, iy, height / 2))
+
+    def rack(self, name: str, center_xy, yaw: float = 0.0, hook_height: float = 1.0,
+             arm_length: float = 0.32, rgb=(90, 90, 100)) -> tuple[float, float, float]:
+        """A floor-standing rack: a post with an arm along local +x that ends in an upturned tip.
+        Returns the hook point (world, m): where the handle bar of a hung bag rests."""
+        mat = self.material(f"{name}_mat", rgb, 0.9, shapes=20)
+        body = self._furniture_body(name, center_xy, yaw)
+        self.box(f"{name}_foot", (0, 0, 0.015), (0.22, 0.22, 0.015), material=mat, parent=body)
+        hp = (hook_height + 0.1) / 2
+        self.box(f"{name}_post", (0, 0, hp), (0.02, 0.02, hp), material=mat, parent=body)
+        arm_z = hook_height - 0.016
+        self.box(f"{name}_arm", (arm_length / 2, 0, arm_z), (arm_length / 2, 0.012, 0.01),
+                 material=mat, parent=body)
+        self.box(f"{name}_tip", (arm_length - 0.008, 0, arm_z + 0.03), (0.008, 0.012, 0.02),
+                 material=mat, parent=body)
+        hx = arm_length - 0.07
+        return (center_xy[0] + math.cos(yaw) * hx, center_xy[1] + math.sin(yaw) * hx, hook_height)
+
+    def bag(self, name: str, pos, yaw: float = 0.0, inner_half=(0.12, 0.075), height=0.13,
+            handle_height=0.10, wall=0.008, rgb=(160, 60, 120), mass: float = 0.15) -> ET.Element:
+        """A tote bag (free object, ``pos``: centre of its bottom): an open box with an arched
+        handle over its long axis (local x). The handle is visual only (objects drop past it);
+        the grasp point is the middle of its bar."""
+        mat = self.material(f"{name}_mat", rgb, 1.0, shapes=40)
+        ix, iy = inner_half
+        g = [dict(type="box", pos=(0, 0, wall / 2), size=(ix + wall, iy + wall, wall / 2),
+                  material=mat)]
+        for px, py, sx, sy in ((ix + wall / 2, 0, wall / 2, iy + wall),
+                               (-ix - wall / 2, 0, wall / 2, iy + wall),
+                               (0, iy + wall / 2, ix, wall / 2), (0, -iy - wall / 2, ix, wall / 2)):
+            g.append(dict(type="box", pos=(px, py, height / 2), size=(sx, sy, height / 2),
+                          material=mat))
+        strap = dict(type="box", rgba=(0.25, 0.12, 0.1, 1), contype=0, conaffinity=0)
+        for sx in (1, -1):
+            g.append(dict(pos=(sx * (ix + wall / 2), 0, height + handle_height / 2),
+                          size=(0.004, 0.01, handle_height / 2), **strap))
+        g.append(dict(pos=(0, 0, height + handle_height), size=(ix + wall, 0.01, 0.006), **strap))
+        return self.free_object(name, pos, g, grasp_offset=(0.0, 0.0, height + handle_height),
+                                mass=mass, euler=(0.0, 0.0, yaw))
+
+    def conveyor(self, name: str, center_xy, yaw: float = 0.0, length: float = 2.4,
+                 width: float = 0.34, height: float = 0.72, pitch: float = 0.06) -> ConveyorInfo:
+        """A belt conveyor running along local +x: a static frame (bed, rails, legs, end hoods)
+        and a belt surface of slats (mocap bodies in the dynamic group, without contacts) that
+        the task moves, together with the objects on the belt."""
+        fmat = self.material(f"{name}_frame", (80, 95, 110), 1.0, shapes=30)
+        body = self._furniture_body(name, center_xy, yaw)
+        L, Wb = length, width
+        self.box(f"{name}_bed", (0, 0, height - 0.03), (L / 2, Wb / 2, 0.02),
+                 rgba=(0.12, 0.12, 0.13, 1), parent=body)
+        leg_h = (height - 0.05) / 2
+        for k, sy in enumerate((1, -1)):
+            self.box(f"{name}_rail{k}", (0, sy * (Wb / 2 + 0.015), height - 0.02),
+                     (L / 2, 0.015, 0.035), material=fmat, parent=body)
+            for j, sx in enumerate((-1, 0, 1)):
+                self.box(f"{name}_leg{k}{j}", (sx * (L / 2 - 0.08), sy * (Wb / 2 - 0.02), leg_h),
+                         (0.025, 0.025, leg_h), material=fmat, parent=body)
+        for k, sx in enumerate((1, -1)):
+            self.box(f"{name}_hood{k}", (sx * (L / 2 + 0.06), 0, height + 0.02),
+                     (0.09, Wb / 2 + 0.03, 0.07), material=fmat, parent=body)
+        mats = [self.material(f"{name}_slat{k}", rgb, 0.7, shapes=8)
+                for k, rgb in enumerate(((40, 42, 48), (70, 74, 66)))]
+        slats = []
+        c, s = math.cos(yaw), math.sin(yaw)
+        for i in range(int(round(L / pitch))):
+            xi = -L / 2 + (i + 0.5) * pitch
+            sname = f"{name}_slat_{i}"
+            pos = (center_xy[0] + c * xi, center_xy[1] + s * xi, height - 0.004)
+            sb = ET.SubElement(self.world, "body", name=sname, mocap="true", pos=_fmt(pos),
+                               euler=f"0 0 {yaw}")
+            self.box(f"{sname}_g", (0, 0, 0), (pitch * 0.45, Wb / 2, 0.004), material=mats[i % 2],
+                     group=GROUP_DYNAMIC, parent=sb, contact=False)
+            slats.append(sname)
+        return ConveyorInfo(name, tuple(center_xy), yaw, L, Wb, height, tuple(slats), pitch)
 
     # ------------------------------------------------------------------ robot
     def robot(self, robot: RobotDescription, cameras) -> None:

@@ -16,16 +16,9 @@ TASK_NAMES = (
 
 def _registry() -> dict[str, type[Task]]:
     from mavp.sim.tasks.disassemble_and_deliver import DisassembleAndDeliver
+    from mavp.sim.tasks.drawer_packing import DrawerPacking
 
-    reg: dict[str, type[Task]] = {DisassembleAndDeliver.name: DisassembleAndDeliver}
-    try:  # the other tasks live in their own modules
-        from mavp.sim.tasks import others
-    except ImportError:
-        others = None
-    if others is not None:
-        for cls in others.TASKS:
-            reg[cls.name] = cls
-    return reg
+    return {cls.name: cls for cls in (DrawerPacking, DisassembleAndDeliver)}
 
 
 def available_tasks() -> list[str]:

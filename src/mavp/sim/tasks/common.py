@@ -1,0 +1,123 @@
+"""Pieces shared by the task modules: receptacle geometry, jointed handles that follow the
+hand, and the teleoperator's pick, place and drawer motions.
+
+Positions are world-frame metres unless a name says otherwise; ``yaw`` is the gripper yaw
+(rad) of a straight-down top grasp.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+
+import mujoco
+import numpy as np
+
+SIDES = ("left", "right")
+
+
+# ---------------------------------------------------------------------- geometry
+def base_pose_for(target_xy, yaw: float, ahead: float, left: float = 0.0) -> np.ndarray:
+    """The base pose (x, y, yaw) that has ``target_xy`` ``ahead`` m in front of its centre and
+    ``left`` m to its left."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    x, y = target_xy
+    return np.array([x - ahead * c + left * s, y - ahead * s - left * c, yaw])
+
+
+def robot_point(pose, ahead: float, left: float, z: float) -> np.ndarray:
+    """The world point ``ahead`` m in front of and ``left`` m left of a base pose, at height z."""
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    return np.array([pose[0] + ahead * c - left * s, pose[1] + ahead * s + left * c, z])
+
+
+def body_point(env, body: str, local) -> np.ndarray:
+    """A point given in a body's frame, in the world frame."""
+    return env.body_pos(body) + env.body_xmat(body) @ np.asarray(local, float)
+
+
+def in_body_box(env, p, body: str, center, half) -> bool:
+    """Whether world point ``p`` lies in the box ``center +- half`` of a body's frame."""
+    local = env.body_xmat(body).T @ (np.asarray(p, float) - env.body_pos(body)) - np.asarray(center)
+    return bool(np.all(np.abs(local) <= np.asarray(half)))
+
+
+def held_and_lifted(env, obj: str, floor_z: float, lift_m: float) -> bool:
+    """``obj`` is in a gripper and its body origin is ``lift_m`` above ``floor_z``."""
+    return obj in env.held.values() and env.body_pos(obj)[2] > floor_z + lift_m
+
+
+def parked(env, pose, tol_m: float, tol_deg: float) -> bool:
+    p = env.base_pose()
+    return (float(np.hypot(*(p[:2] - pose[:2]))) < tol_m
+            and abs(math.remainder(p[2] - pose[2], math.tau)) < math.radians(tol_deg))
+
+
+def set_joint(env, joint: str, q: float) -> None:
+    m = env.model
+    jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, joint)
+    env.data.qpos[m.jnt_qposadr[jid]] = q
+    env.data.qvel[m.jnt_dofadr[jid]] = 0.0
+
+
+# ---------------------------------------------------------------------- hinged handles
+class HingeFollower:
+    """While a gripper holds the handle of a hinged part (a lid), the hinge angle follows the
+    hand: the angle that puts the handle nearest the pinch point. This replaces the grasp weld,
+    which would also fix the part's orientation to the hand's (a top grasp keeps the hand
+    pointing down while the lid turns). ``axis_body`` is the hinge's parent body."""
+
+    def __init__(self, obj: str, joint: str, axis_body: str, hinge_local, handle_local,
+                 limit: float):
+        self.obj, self.joint, self.axis_body = obj, joint, axis_body
+        self.hinge_local = np.asarray(hinge_local, float)
+        # the handle's angle about the hinge at 0 (lid frame x forward, z up; axis -y)
+        self.phase = math.atan2(handle_local[2], handle_local[0])
+        self.limit = limit
+
+    def on_grasp(self, env, side: str, obj: str) -> None:
+        if obj == self.obj:
+            env.deactivate_weld(f"grasp_{side}_{obj}")
+
+    def before_physics(self, env) -> None:
+        for side in SIDES:
+            if env.held[side] == self.obj:
+                R = env.body_xmat(self.axis_body)
+                r = R.T @ (env.pinch_pos(side) - env.body_pos(self.axis_body)) - self.hinge_local
+                q = math.atan2(r[2], r[0]) - self.phase
+                set_joint(env, self.joint, float(np.clip(q, 0.0, self.limit)))
+
+
+# ---------------------------------------------------------------------- teleoperator motions
+def pick(op, env, side: str, obj: str, yaw: float, lift: float = 0.12, above: float = 0.09,
+         point=None) -> Iterator:
+    """Hover over the object's grasp point, descend, close and lift."""
+    g = env.grasp_point(obj) if point is None else np.asarray(point, float)
+    yield from op.move_hand(side, g + [0, 0, above], yaw, 1.1)
+    yield from op.move_hand(side, g, yaw, 0.6)
+    yield from op.gripper(side, 1.0, 0.4)
+    yield from op.move_hand(side, g + [0, 0, lift], yaw, 0.7)
+
+
+def place(op, side: str, point, yaw: float, above: float = 0.07, retreat: float = 0.10,
+          hover_s: float = 1.0) -> Iterator:
+    """Carry the held object over ``point`` (the pinch point at release), lower, open, retreat."""
+    point = np.asarray(point, float)
+    yield from op.move_hand(side, point + [0, 0, above], yaw, hover_s)
+    yield from op.move_hand(side, point, yaw, 0.5)
+    yield from op.gripper(side, 0.0, 0.35)
+    yield from op.move_hand(side, point + [0, 0, retreat], yaw, 0.6)
+
+
+def slide_drawer(op, env, side: str, drawer, to_q: float, yaw: float, cabinet: str) -> Iterator:
+    """Grasp the drawer's knob, move it along the slide to ``to_q`` (m), let go and lift."""
+    knob = env.grasp_point(drawer.name)
+    axis = env.body_xmat(cabinet)[:, 0]
+    yield from op.move_hand(side, knob + [0, 0, 0.08], yaw, 1.0)
+    yield from op.move_hand(side, knob, yaw, 0.6)
+    yield from op.gripper(side, 1.0, 0.4)
+    dq = to_q - env.joint_qpos(drawer.joint)
+    end = knob + axis * dq
+    yield from op.move_hand(side, end, yaw, 0.6 + 4.0 * abs(dq))
+    yield from op.gripper(side, 0.0, 0.35)
+    yield from op.move_hand(side, end + [0, 0, 0.09], yaw, 0.6)

@@ -1,0 +1,119 @@
+"""Each task's success checks fail when the physical condition does not hold: an object
+outside its receptacle, a drawer left open, a lid not shut, a bag not hung, an object still on
+the belt. Cases use the teleoperator primitives (with the base placed at its work pose) or
+set the state directly."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mavp.robot.interface import Command
+from mavp.sim.demonstrator import Teleoperator
+from mavp.sim.env import SimEnv
+from mavp.sim.tasks.common import body_point, pick, place, robot_point, set_joint, slide_drawer
+
+
+@pytest.fixture(scope="module")
+def envs():
+    made: dict[str, SimEnv] = {}
+
+    def get(name: str) -> SimEnv:
+        if name not in made:
+            made[name] = SimEnv(name, render=False)
+        return made[name]
+
+    yield get
+    for e in made.values():
+        e.close()
+
+
+def play(env, commands) -> None:
+    for cmd in commands:
+        env.apply(cmd)
+
+
+def idle(env, n: int = 10) -> None:
+    home = env.task.home_posture()
+    for _ in range(n):
+        env.apply(Command(np.zeros(3), home["torso"], home["arm"], np.zeros(2)))
+
+
+def start_at(env, seed: int, pose) -> Teleoperator:
+    """Reset, then put the base at ``pose`` (the demonstrator's work pose) and hold still."""
+    env.reset(seed)
+    env.set_base_pose(pose)
+    idle(env, 3)
+    return Teleoperator(env, np.random.default_rng(seed))
+
+
+def put(env, obj: str, body: str, local) -> None:
+    env.set_free_body(obj, body_point(env, body, local))
+
+
+# ---------------------------------------------------------------------- drawer packing
+def test_drawer_packing_pick_needs_the_hand_at_the_eraser(envs):
+    env = envs("drawer_packing")
+    op = start_at(env, 0, env.task.table_pose())
+    eraser = env.grasp_point("eraser")
+    play(env, pick(op, env, "right", "eraser", op.hand_yaw(), point=eraser + [0.0, 0.06, 0.0]))
+    assert env.held["right"] is None and not env.task.step_done(env, 0)
+    play(env, op.gripper("right", 0.0))
+    play(env, pick(op, env, "right", "eraser", op.hand_yaw()))
+    assert env.task.step_done(env, 0)
+
+
+def test_drawer_packing_drawer_checks(envs):
+    env = envs("drawer_packing")
+    task = env.task
+    drawer = task.drawer
+    op = start_at(env, 1, task.cabinet_pose())
+    yaw = op.hand_yaw()
+    play(env, slide_drawer(op, env, "left", drawer, 0.10, yaw, "cabinet"))
+    assert 0.08 < env.joint_qpos(drawer.joint) < 0.12
+    idle(env, 10)
+    assert not task.step_done(env, 1), "a drawer 10 cm open is not open"
+    assert 0.08 < env.joint_qpos(drawer.joint) < 0.12, "a released drawer stays where it is"
+    play(env, slide_drawer(op, env, "left", drawer, 0.20, yaw, "cabinet"))
+    assert task.step_done(env, 1)
+    # two items in the open drawer, the third released on the cabinet top: not packed
+    for k, obj in enumerate(("eraser", "toy_a")):
+        put(env, obj, drawer.name, (-0.11 + 0.06 * k, 0.0, 0.05))
+    idle(env, 10)
+    assert not task.step_done(env, 2)
+    put(env, "toy_b", drawer.name, (-0.11 + 0.12, 0.0, 0.05))
+    idle(env, 10)
+    assert task.step_done(env, 2), "three items inside the open drawer are packed"
+    assert not task.step_done(env, 3), "the drawer is still open"
+    play(env, slide_drawer(op, env, "left", drawer, 0.05, yaw, "cabinet"))
+    idle(env, 5)
+    assert not task.step_done(env, 3), "a drawer 5 cm open is not closed"
+    play(env, slide_drawer(op, env, "left", drawer, 0.0, yaw, "cabinet"))
+    idle(env, 5)
+    assert task.step_done(env, 3), "the items rode in and the drawer is shut"
+    # an item taken out again (held above the cabinet): not inside any more
+    env.set_free_body("toy_b", body_point(env, "cabinet", (0.1, 0.3, 0.75)))
+    idle(env, 10)
+    assert not task.step_done(env, 2) and not task.step_done(env, 3)
+
+
+def test_drawer_packing_item_dropped_outside_is_not_packed(envs):
+    env = envs("drawer_packing")
+    task = env.task
+    op = start_at(env, 2, task.cabinet_pose())
+    yaw = op.hand_yaw()
+    set_joint(env, task.drawer.joint, 0.20)
+    idle(env, 3)
+    play(env, pick(op, env, "right", "toy_b", yaw))
+    # released 7 cm beyond the open drawer's side wall: falls beside it, not into it
+    pose = env.base_pose()
+    floor = env.body_pos(task.drawer.name)[2]
+    play(env, place(op, "right", robot_point(pose, 0.37, -0.27, floor + 0.08), yaw))
+    idle(env, 10)
+    assert env.body_pos("toy_b")[2] < floor and not task._inside(env, "toy_b")
+    # the other toy, released over the drawer, falls in
+    play(env, op.arms_home(0.6))
+    play(env, pick(op, env, "left", "toy_a", yaw))
+    play(env, place(op, "left", robot_point(pose, 0.37, 0.05, floor + 0.08), yaw))
+    idle(env, 10)
+    assert task._inside(env, "toy_a")
