@@ -11,7 +11,15 @@ import pytest
 from mavp.robot.interface import Command
 from mavp.sim.demonstrator import Teleoperator
 from mavp.sim.env import SimEnv
-from mavp.sim.tasks.common import body_point, pick, place, robot_point, set_joint, slide_drawer
+from mavp.sim.tasks.common import (
+    body_point,
+    pick,
+    place,
+    robot_point,
+    set_joint,
+    slide_drawer,
+    turn_lid,
+)
 
 
 @pytest.fixture(scope="module")
@@ -117,3 +125,35 @@ def test_drawer_packing_item_dropped_outside_is_not_packed(envs):
     play(env, place(op, "left", robot_point(pose, 0.37, 0.05, floor + 0.08), yaw))
     idle(env, 10)
     assert task._inside(env, "toy_a")
+
+
+# ---------------------------------------------------------------------- lidded box packing
+def test_lidded_box_lid_checks(envs):
+    env = envs("lidded_box_packing")
+    task = env.task
+    lid = task.lid
+    op = start_at(env, 0, task.bench_pose())
+    yaw = op.hand_yaw()
+    # swung to 50 deg and let go: short of vertical, the lid falls shut again
+    play(env, turn_lid(op, env, "left", lid, np.radians(50), yaw))
+    assert not task.step_done(env, 1)
+    idle(env, 15)
+    assert env.joint_qpos(lid.joint) < np.radians(3)
+    # swung past vertical it rests open against its stop
+    play(env, turn_lid(op, env, "left", lid, lid.open_limit + 0.05, yaw))
+    idle(env, 15)
+    assert env.joint_qpos(lid.joint) > np.radians(85) and task.step_done(env, 1)
+    # the can released on the bench beside the box is not inside
+    put(env, "can", "box", (0.0, 0.25, 0.04))
+    idle(env, 10)
+    assert not task.step_done(env, 2)
+    put(env, "can", "box", (0.0, 0.0, 0.04))
+    idle(env, 10)
+    assert task.step_done(env, 2)
+    assert not task.step_done(env, 3), "the lid is still open"
+    play(env, turn_lid(op, env, "left", lid, -0.05, yaw))
+    idle(env, 10)
+    assert task.step_done(env, 3)
+    put(env, "can", "box", (0.0, 0.25, 0.04))  # the can back on the bench: the shut box is empty
+    idle(env, 10)
+    assert not task.step_done(env, 3)

@@ -121,3 +121,42 @@ def slide_drawer(op, env, side: str, drawer, to_q: float, yaw: float, cabinet: s
     yield from op.move_hand(side, end, yaw, 0.6 + 4.0 * abs(dq))
     yield from op.gripper(side, 0.0, 0.35)
     yield from op.move_hand(side, end + [0, 0, 0.09], yaw, 0.6)
+
+
+def move_hand_along(op, side: str, path, yaw: float, nominal_s: float) -> Iterator:
+    """Move a hand's pinch point along ``path(s)`` (world point for s in [0, 1], min-jerk in
+    s), e.g. a handle's arc about a hinge; IK each step like ``Teleoperator.move_hands``."""
+    from mavp.sim.demonstrator import min_jerk
+    from mavp.sim.ik import down_rotation
+
+    n = op.duration(nominal_s)
+    sl = slice(0, 7) if side == "left" else slice(7, 14)
+    for k in range(1, n + 1):
+        q, err = op.ik.solve(side, path(min_jerk(k / n)), down_rotation(yaw), op.arm[sl],
+                             q_rest=op.rest[sl])
+        op.arm[sl] = q
+        if k == n:
+            op.max_ik_error = max(op.max_ik_error, err)
+        yield op.command()
+
+
+def turn_lid(op, env, side: str, lid, to_angle: float, yaw: float,
+             nominal_s: float = 1.6) -> Iterator:
+    """Grasp a hinged lid's handle, swing it about the hinge to ``to_angle`` (rad), let go."""
+    handle = env.grasp_point(lid.name)
+    yield from op.move_hand(side, handle + [0, 0, 0.07], yaw, 1.0)
+    yield from op.move_hand(side, handle, yaw, 0.6)
+    yield from op.gripper(side, 1.0, 0.4)
+    hinge = env.body_pos(lid.name)  # the lid's frame sits on the hinge axis
+    a = env.body_xmat(lid.box) @ np.array([0.0, -1.0, 0.0])
+    r0 = handle - hinge
+    dq = to_angle - env.joint_qpos(lid.joint)
+
+    def arc(s: float) -> np.ndarray:  # Rodrigues: r0 turned by s * dq about the hinge axis
+        t = s * dq
+        r = r0 * math.cos(t) + np.cross(a, r0) * math.sin(t) + a * (a @ r0) * (1 - math.cos(t))
+        return hinge + r
+
+    yield from move_hand_along(op, side, arc, yaw, nominal_s)
+    yield from op.gripper(side, 0.0, 0.35)
+    yield from op.move_hand(side, arc(1.0) + [0, 0, 0.07], yaw, 0.6)
