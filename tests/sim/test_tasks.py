@@ -14,6 +14,7 @@ from mavp.sim.env import SimEnv
 from mavp.sim.tasks.common import (
     body_point,
     pick,
+    pick_pair,
     place,
     robot_point,
     set_joint,
@@ -157,3 +158,44 @@ def test_lidded_box_lid_checks(envs):
     put(env, "can", "box", (0.0, 0.25, 0.04))  # the can back on the bench: the shut box is empty
     idle(env, 10)
     assert not task.step_done(env, 3)
+
+
+# ---------------------------------------------------------------------- dual-drawer return
+def test_dual_drawer_return_needs_the_right_drawer_closed(envs):
+    env = envs("dual_drawer_return")
+    task = env.task
+    env.reset(0)
+    assert not task.returned(env, "red") and not task.returned(env, "blue")
+    for colour in ("red", "blue"):
+        set_joint(env, task.drawers[colour].joint, 0.0)
+    # each object in the other colour's (closed) drawer: neither is returned
+    put(env, "red_block", task.drawers["blue"].name, (0.0, 0.0, 0.04))
+    put(env, "blue_can", task.drawers["red"].name, (0.0, 0.0, 0.04))
+    idle(env, 10)
+    assert not task.step_done(env, 1) and not task.step_done(env, 2)
+    put(env, "red_block", task.drawers["red"].name, (0.0, 0.0, 0.04))
+    put(env, "blue_can", task.drawers["blue"].name, (0.0, 0.0, 0.04))
+    idle(env, 10)
+    assert task.step_done(env, 1) and task.step_done(env, 2)
+    # the blue drawer pulled 5 cm open again: not closed
+    set_joint(env, task.drawers["blue"].joint, 0.05)
+    idle(env, 5)
+    assert task.step_done(env, 1) and not task.step_done(env, 2)
+
+
+def test_dual_drawer_return_wrong_object_in_a_drawer(envs):
+    env = envs("dual_drawer_return")
+    task = env.task
+    op = start_at(env, 3, task.table_pose())
+    play(env, pick_pair(op, env, {"left": "red_block", "right": "blue_can"}, op.hand_yaw()))
+    assert task.step_done(env, 0)
+    play(env, op.drive_to(task.cabinet_pose("red")))
+    yaw, pose = op.hand_yaw(), env.base_pose()
+    floor = env.body_pos(task.drawers["red"].name)[2] + 0.01
+    # the blue object dropped into the red drawer, which is then pushed shut
+    play(env, place(op, "right", robot_point(pose, 0.37, 0.0, floor + 0.06), yaw))
+    play(env, slide_drawer(op, env, "right", task.drawers["red"], 0.0, yaw, "cab_red"))
+    idle(env, 5)
+    assert env.joint_qpos(task.drawers["red"].joint) <= 0.01
+    assert task.inside(env, "blue_can", "red")
+    assert not task.returned(env, "red") and not task.returned(env, "blue")

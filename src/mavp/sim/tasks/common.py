@@ -25,6 +25,16 @@ def base_pose_for(target_xy, yaw: float, ahead: float, left: float = 0.0) -> np.
     return np.array([x - ahead * c + left * s, y - ahead * s - left * c, yaw])
 
 
+def drawer_front_pose(cabinet_xy, cabinet_yaw: float, depth: float, left: float,
+                      ahead: float = 0.50) -> np.ndarray:
+    """The base pose facing a ``drawer_cabinet`` (``depth`` m deep, front along its yaw) with
+    the closed drawer's knob ``ahead`` m in front and ``left`` m to the left: the knob hand's
+    side, so that the other hand keeps clear."""
+    c, s = math.cos(cabinet_yaw), math.sin(cabinet_yaw)
+    knob = (cabinet_xy[0] + (depth / 2 + 0.04) * c, cabinet_xy[1] + (depth / 2 + 0.04) * s)
+    return base_pose_for(knob, cabinet_yaw + math.pi, ahead, left)
+
+
 def robot_point(pose, ahead: float, left: float, z: float) -> np.ndarray:
     """The world point ``ahead`` m in front of and ``left`` m left of a base pose, at height z."""
     c, s = math.cos(pose[2]), math.sin(pose[2])
@@ -97,6 +107,16 @@ def pick(op, env, side: str, obj: str, yaw: float, lift: float = 0.12, above: fl
     yield from op.move_hand(side, g, yaw, 0.6)
     yield from op.gripper(side, 1.0, 0.4)
     yield from op.move_hand(side, g + [0, 0, lift], yaw, 0.7)
+
+
+def pick_pair(op, env, objects: dict[str, str], yaw: float, lift: float = 0.12,
+              above: float = 0.09) -> Iterator:
+    """Both hands at once (``objects``: side -> object): hover, descend, close and lift."""
+    g = {side: env.grasp_point(obj) for side, obj in objects.items()}
+    yield from op.move_hands({s: (p + [0, 0, above], yaw) for s, p in g.items()}, 1.2)
+    yield from op.move_hands({s: (p, yaw) for s, p in g.items()}, 0.6)
+    yield from op.grippers(1.0, 0.4)
+    yield from op.move_hands({s: (p + [0, 0, lift], yaw) for s, p in g.items()}, 0.7)
 
 
 def place(op, side: str, point, yaw: float, above: float = 0.07, retreat: float = 0.10,

@@ -19,6 +19,7 @@ import numpy as np
 from mavp.sim.tasks.base import Step, Task
 from mavp.sim.tasks.common import (
     base_pose_for,
+    drawer_front_pose,
     held_and_lifted,
     in_body_box,
     pick,
@@ -123,9 +124,7 @@ class DrawerPacking(Task):
         return base_pose_for(self.eraser_nominal, 0.0, 0.50, left=-0.14)
 
     def cabinet_pose(self) -> np.ndarray:
-        # facing the cabinet (+y); the knob 0.50 m ahead and 5 cm to the left
-        knob_x, knob_y = CABINET[0], CABINET[1] - CABINET_SIZE[0] / 2 - 0.04
-        return base_pose_for((knob_x, knob_y), math.pi / 2, 0.50, left=0.05)
+        return drawer_front_pose(CABINET, CABINET_YAW, CABINET_SIZE[0], left=0.05)
 
     def demonstration(self, env, op):
         jitter = lambda: np.r_[op.rng.normal(0, 0.004, 2), 0.0]  # noqa: E731
