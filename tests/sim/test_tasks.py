@@ -199,3 +199,58 @@ def test_dual_drawer_return_wrong_object_in_a_drawer(envs):
     assert env.joint_qpos(task.drawers["red"].joint) <= 0.01
     assert task.inside(env, "blue_can", "red")
     assert not task.returned(env, "red") and not task.returned(env, "blue")
+
+
+# ---------------------------------------------------------------------- conveyor picking
+def test_conveyor_moves_the_parcel_and_the_slats(envs):
+    env = envs("conveyor_picking")
+    task = env.task
+    env.reset(0)
+    p0, s0 = env.body_pos("parcel"), env.body_pos(task.belt.slats[0])
+    idle(env, 20)
+    moved = env.body_pos("parcel") - p0
+    assert abs(moved[0] - 2.0 * env.params["conveyor"]["speed_m_s"]) < 0.005
+    assert abs(moved[1]) < 1e-3 and abs(moved[2]) < 1e-3
+    assert np.linalg.norm(env.body_pos(task.belt.slats[0]) - s0) > 0.05
+    # at the far end the parcel stops at the bumper, still on the belt: nothing done
+    end = task.belt.center[0] + task.belt.length / 2
+    p = env.body_pos("parcel")
+    env.set_free_body("parcel", (end - 0.08, p[1], p[2]))
+    idle(env, 20)
+    assert end - 0.07 < env.body_pos("parcel")[0] < end - 0.05
+    assert not env.steps_done.any()
+
+
+def test_conveyor_grasp_needs_tracking_and_a_lift(envs):
+    env = envs("conveyor_picking")
+    task = env.task
+    op = start_at(env, 1, task.belt_pose())
+    yaw = op.hand_yaw()
+    while env.grasp_point("parcel")[0] < env.base_pose()[0] - 0.02:
+        idle(env, 1)
+    # a hand that goes to where the parcel was, without following it, closes on nothing
+    target = env.grasp_point("parcel")
+    play(env, op.move_hand("right", target + [0, 0, 0.08], yaw, 0.8))
+    play(env, op.move_hand("right", target, yaw, 0.6))
+    play(env, op.gripper("right", 1.0, 0.4))
+    assert np.linalg.norm(env.grasp_point("parcel") - target) > 0.05
+    assert env.held["right"] is None
+    play(env, op.gripper("right", 0.0, 0.3))
+    # following it (as the demonstrator does) grasps it; held at belt level it is not lifted
+    play(env, task._follow(op, env, 0.15, lambda s: 0.0, blend_from=env.pinch_pos("right")))
+    play(env, op.gripper("right", 1.0, 0.4))
+    assert env.held["right"] == "parcel" and not task.step_done(env, 0)
+    play(env, op.move_hand("right", env.pinch_pos("right") + [0, 0, 0.12], yaw, 0.8))
+    assert task.step_done(env, 0)
+
+
+def test_conveyor_parcel_outside_the_bin_is_not_delivered(envs):
+    env = envs("conveyor_picking")
+    task = env.task
+    env.reset(2)
+    put(env, "parcel", "bin", (0.0, 0.22, 0.03))  # on the table beside the bin
+    idle(env, 10)
+    assert not task.step_done(env, 1)
+    put(env, "parcel", "bin", (0.0, 0.0, 0.03))
+    idle(env, 10)
+    assert task.step_done(env, 1)

@@ -351,7 +351,7 @@ class SceneBuilder:
             self.box(f"{name}_hood{k}", (sx * (L / 2 + 0.06), 0, height + 0.02),
                      (0.09, Wb / 2 + 0.03, 0.07), material=fmat, parent=body)
         mats = [self.material(f"{name}_slat{k}", rgb, 0.7, shapes=8)
-                for k, rgb in enumerate(((40, 42, 48), (70, 74, 66)))]
+                for k, rgb in enumerate(((35, 37, 42), (105, 110, 98)))]
         slats = []
         c, s = math.cos(yaw), math.sin(yaw)
         for i in range(int(round(L / pitch))):
@@ -364,6 +364,16 @@ class SceneBuilder:
                      group=GROUP_DYNAMIC, parent=sb, contact=False)
             slats.append(sname)
         return ConveyorInfo(name, tuple(center_xy), yaw, L, Wb, height, tuple(slats), pitch)
+
+    def mocap_box(self, name: str, pos, size, rgb=(150, 150, 150), yaw: float = 0.0) -> str:
+        """A textured box on a mocap body (moved by the task, e.g. items riding a belt): dynamic
+        group, no contacts. Returns the body name."""
+        mat = self.material(f"{name}_mat", rgb, 0.6, shapes=8)
+        body = ET.SubElement(self.world, "body", name=name, mocap="true", pos=_fmt(pos),
+                             euler=f"0 0 {yaw}")
+        self.box(f"{name}_g", (0, 0, 0), size, material=mat, group=GROUP_DYNAMIC, parent=body,
+                 contact=False)
+        return name
 
     # ------------------------------------------------------------------ robot
     def robot(self, robot: RobotDescription, cameras) -> None:

@@ -15,12 +15,14 @@ TASK_NAMES = (
 
 
 def _registry() -> dict[str, type[Task]]:
+    from mavp.sim.tasks.conveyor_picking import ConveyorPicking
     from mavp.sim.tasks.disassemble_and_deliver import DisassembleAndDeliver
     from mavp.sim.tasks.drawer_packing import DrawerPacking
     from mavp.sim.tasks.dual_drawer_return import DualDrawerReturn
     from mavp.sim.tasks.lidded_box_packing import LiddedBoxPacking
 
-    tasks = (DrawerPacking, DisassembleAndDeliver, LiddedBoxPacking, DualDrawerReturn)
+    tasks = (DrawerPacking, DisassembleAndDeliver, LiddedBoxPacking, ConveyorPicking,
+             DualDrawerReturn)
     return {cls.name: cls for cls in tasks}
 
 
