@@ -69,17 +69,32 @@ def _dataset(out: Path, name: str, episodes: int, params: dict) -> Path:
     return gt
 
 
-def _train(data: Path, run: Path, variant: str, profile: Profile) -> tuple[Path, float]:
+def _train(job) -> float:
+    data, run, variant, profile, threads = job
     from mavp.policy.train import train_policy
 
     t0 = time.time()
-    _log(f"training ACT ({variant}, {profile.steps} steps) into {run}")
-    train_policy(data, run, policy="act", variant=variant, preset="cpu", steps=profile.steps,
-                 overrides=dict(profile.overrides) or None)
     stamp = run / "train_time.json"
     if not stamp.exists():
-        stamp.write_text(json.dumps({"wall_s": time.time() - t0}))
-    return run, float(json.loads(stamp.read_text())["wall_s"])
+        _log(f"training ACT ({variant}, {profile.steps} steps, {threads} thread(s)) into {run}")
+        overrides = dict(profile.overrides) | {"num_threads": threads, "progress": False}
+        train_policy(data, run, policy="act", variant=variant, preset="cpu", steps=profile.steps, overrides=overrides)
+        stamp.write_text(json.dumps({"wall_s": time.time() - t0, "threads": threads}))
+        _log(f"trained {run.name} in {(time.time() - t0) / 60:.1f} min")
+    return float(json.loads(stamp.read_text())["wall_s"])
+
+
+def _train_all(data: Path, out: Path, name: str, profile: Profile) -> dict[str, float]:
+    """Train every variant; two at a time with one torch thread each (2-core machines:
+    two single-threaded trainings beat one two-threaded one, and never oversubscribe)."""
+    import multiprocessing as mp
+
+    jobs = [(data, out / f"run_{name}_{v}", v, profile, 1) for v in profile.variants]
+    if len(jobs) == 1:
+        return {profile.variants[0]: _train(jobs[0])}
+    with mp.get_context("spawn").Pool(min(2, len(jobs))) as pool:
+        walls = pool.map(_train, jobs)
+    return dict(zip(profile.variants, walls, strict=True))
 
 
 def _eval(run: Path, rollouts: int, out: Path) -> dict:
@@ -97,11 +112,11 @@ def _eval(run: Path, rollouts: int, out: Path) -> dict:
 def compare(out: Path, name: str, params: dict, profile: Profile) -> dict:
     """Record, relabel, train each variant, evaluate; returns the comparison."""
     data = _dataset(out, name, profile.episodes, params)
+    walls = _train_all(data, out, name, profile)
     rows = {}
     for variant in profile.variants:
-        run, wall = _train(data, out / f"run_{name}_{variant}", variant, profile)
-        res = _eval(run, profile.rollouts, out / f"eval_{name}_{variant}")
-        res["train_wall_s"] = wall
+        res = _eval(out / f"run_{name}_{variant}", profile.rollouts, out / f"eval_{name}_{variant}")
+        res["train_wall_s"] = walls[variant]
         rows[variant] = res
     a, b = profile.variants[1], profile.variants[0]
     ra, rb = rows[a], rows[b]
