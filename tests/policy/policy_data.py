@@ -22,7 +22,7 @@ TINY = {
     "n_decoder_layers": 1, "n_vae_layers": 1, "latent_dim": 8, "dropout": 0.0,
     "batch_size": 16, "lr": 2e-3, "warmup_steps": 10, "image_shift_px": 0,
     "progress": False, "log_every": 10, "eval_every": 1000, "checkpoint_every": 1000,
-    "kl_weight": 1.0,
+    "kl_weight": 1.0, "autocast": "none",
 }
 
 

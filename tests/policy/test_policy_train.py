@@ -162,7 +162,7 @@ def test_clear_errors_before_training(tmp_path):
             raise RuntimeError("CUDA present: nothing to check")
         train_policy(eps, tmp_path / "c", steps=1, preset="paper")
     train_policy(eps, tmp_path / "d", steps=1, overrides=SHORT)
-    with pytest.raises(ValueError, match="different configuration"):
+    with pytest.raises(ValueError, match="different arguments"):
         train_policy(eps, tmp_path / "d", variant="velocity", steps=2, overrides=SHORT)
     for ep in eps:
         del ep.frames[F.BASE_POSE_MAP]
@@ -170,3 +170,31 @@ def test_clear_errors_before_training(tmp_path):
         train_policy(eps, tmp_path / "e", steps=1, overrides=SHORT)
     with pytest.raises(ValueError, match="no usable episodes"):
         train_policy(make_episodes(1, failed=(0,)), tmp_path / "f", steps=1, overrides=SHORT)
+
+
+def test_bf16_autocast_trains_and_loads(tmp_path):
+    eps = make_episodes(2, length=10, seed=6)
+    run = train_policy(eps, tmp_path / "bf16", steps=4, overrides={**SHORT, "autocast": "bf16"})
+    rows = [json.loads(ln) for ln in (run / "metrics.jsonl").read_text().splitlines()]
+    assert all(np.isfinite(r["loss"]) for r in rows)
+    for w in _weights(run).values():
+        assert w.dtype == torch.float32                       # autocast keeps fp32 weights
+    out = load_policy(run).predict({"images": {c: eps[0].images[c][0] for c in
+                                               ("head_left", "wrist_left", "wrist_right")},
+                                    "state": eps[0].frames[F.STATE][0],
+                                    "base_pose": eps[0].frames[F.BASE_POSE_MAP][0]})
+    assert np.isfinite(out["arm"]).all()
+
+
+def test_resume_keeps_the_recorded_hyperparameters(tmp_path, monkeypatch):
+    eps = make_episodes(3, length=10, seed=8)
+    run = train_policy(eps, tmp_path / "run", steps=2, overrides=SHORT)
+    from mavp.policy import presets
+
+    changed = {**presets.PRESETS["cpu"], "train": {**presets.PRESETS["cpu"]["train"],
+                                                   "weight_decay": 0.5}}
+    monkeypatch.setitem(presets.PRESETS, "cpu", changed)      # the preset changes later on
+    train_policy(eps, run, steps=4, overrides={**SHORT, "progress": True})
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["hyper"]["train"]["weight_decay"] == 1e-4 and cfg["hyper"]["train"]["steps"] == 4
+    assert latest_checkpoint(run).name == "step_0000004"

@@ -6,8 +6,17 @@ field as ``"section.field"`` or, where unambiguous, just ``"field"``; ``variant.
 / ``variant.pose_noise`` change the variant. The resolved dict is what ``config.json`` stores.
 
 ``paper``: the paper's training setup (Sec. IV): ACT with batch 32, lr 3e-5, chunk 30, 30k
-steps, mixed precision; d = 512 as in ACT. ``cpu``: sized by measurement on a 2-core CPU
-(benchmarks/bench_policy.py) to train on ~20 demos x ~300 frames in about ten minutes.
+steps, mixed precision; d = 512 and 4 encoder / 7 decoder layers as in ACT.
+
+``cpu``: sized by measurement (benchmarks/bench_policy.py, 2-core Xeon, torch 2.13) to train
+on ~20 demos x ~300 frames in about ten minutes: d = 128, 2 + 2 layers (+ 2 CVAE encoder
+layers), 3 cameras at 64 x 48, 1.65 M parameters, chunk 30 as in the paper. A batch-32 step
+took 0.21 s in fp32 and 0.17 s with bf16 autocast at 2 threads (about 0.3 s at 1 thread on
+a loaded machine), so 3000 steps (~16 epochs of 6000 frames) take ~8.5 min. bf16 gave the
+same validation L1 as fp32 (0.6101 vs 0.6103 after 300 steps on synthetic data), hence the
+default. On simulated drawer demos (18 train episodes) lr 1e-4 brought validation L1 from
+0.25 at step 250 to a plateau of ~0.155 by step 1250 of a 1500-step cosine run; lr 3e-4 fit
+the training set faster but validated no better.
 """
 
 from __future__ import annotations
@@ -71,7 +80,7 @@ PRESETS: dict[str, dict[str, dict]] = {
                 "n_encoder_layers": 2, "n_decoder_layers": 2, "n_vae_layers": 2,
                 "latent_dim": 32, "dropout": 0.1, "kl_weight": 10.0},
         "train": {"steps": 3000, "batch_size": 32, "lr": 1e-4, "warmup_steps": 100,
-                  "schedule": "cosine", "autocast": "none", "device": "cpu",
+                  "schedule": "cosine", "autocast": "bf16", "device": "cpu",
                   "checkpoint_every": 500, "eval_every": 250},
     },
     "paper": {

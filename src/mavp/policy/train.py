@@ -47,10 +47,25 @@ def train_policy(dataset_path_or_arrays, out_dir, policy: str = "act",
     "pose_input": "none", ...}`` (see ``presets.resolve``).
     """
     out = Path(out_dir)
-    hyper = resolve(policy, preset, steps, overrides)
+    ds, dataset_ref = _open_dataset(dataset_path_or_arrays)
+    call = _plain({"policy": policy, "variant": variant, "preset": preset, "seed": seed,
+                   "dataset": dataset_ref, "overrides": overrides or {}})
+    old = (json.loads((out / "config.json").read_text())
+           if (out / "config.json").is_file() else None)
+    if old is not None:
+        # A run continues as recorded, even if a preset's defaults have changed since.
+        _check_same_call(old.get("call") or _legacy_call(old), call, out)
+        hyper = json.loads(json.dumps(old["hyper"]))
+        resumable = {k: v for k, v in (overrides or {}).items()
+                     if k.removeprefix("train.") in _RESUMABLE}
+        hyper["train"].update({k.removeprefix("train."): v for k, v in resumable.items()})
+        if steps is not None:
+            hyper["train"]["steps"] = int(steps)
+        hyper["train"] = dataclasses.asdict(build("train", hyper["train"]))
+    else:
+        hyper = resolve(policy, preset, steps, overrides)
     spec = get_variant(variant, **hyper["variant"])
     tcfg, enc = build("train", hyper["train"]), build("encoder", hyper["encoder"])
-    ds, dataset_ref = _open_dataset(dataset_path_or_arrays)
     if tcfg.device.startswith("cuda") and not torch.cuda.is_available():
         raise RuntimeError(f"train.device={tcfg.device!r} but CUDA is not available; pass "
                            "overrides={'device': 'cpu'} or use preset='cpu'")
@@ -59,27 +74,35 @@ def train_policy(dataset_path_or_arrays, out_dir, policy: str = "act",
         raise ValueError(f"dataset has cameras {ds.cameras}, policy needs {missing_cams}; "
                          "set overrides={'cameras': [...]}")
 
-    train_eps, val_eps, skipped = _split_episodes(ds, tcfg, seed)
-    config = {
-        "schema": CONFIG_SCHEMA, "mavp_version": mavp.__version__,
-        "policy": policy, "variant": variant, "variant_spec": dataclasses.asdict(spec),
-        "preset": preset, "seed": seed, "hyper": hyper,
-        "dataset": dataset_ref, "fps": float(ds.fps), "map": ds.mavp_meta("map"),
-        "episodes": {"train": train_eps, "val": val_eps, "skipped_failed": skipped},
-        "action_layout": {k: [s.start, s.stop] for k, s in ACTION_PARTS.items()},
-        "pose_noise": None,
-    }
+    if old is not None:
+        train_eps, val_eps = old["episodes"]["train"], old["episodes"]["val"]
+        skipped = old["episodes"]["skipped_failed"]
+    else:
+        train_eps, val_eps, skipped = _split_episodes(ds, tcfg, seed)
     noise = None
     if spec.pose_noise:
         sigma = tcfg.pose_noise_sigma
-        noise = (PoseNoise(*sigma) if sigma is not None
-                 else PoseNoise.from_meta(ds.mavp_meta("localisation_noise")))
-        config["pose_noise"] = dataclasses.asdict(noise)
+        if old is not None:
+            noise = PoseNoise(**old["pose_noise"])
+        elif sigma is not None:
+            noise = PoseNoise(*sigma)
+        else:
+            noise = PoseNoise.from_meta(ds.mavp_meta("localisation_noise"))
+    config = {
+        "schema": CONFIG_SCHEMA, "mavp_version": mavp.__version__,
+        "policy": policy, "variant": variant, "variant_spec": dataclasses.asdict(spec),
+        "preset": preset, "seed": seed, "hyper": _plain(hyper),
+        "dataset": dataset_ref, "fps": float(ds.fps), "map": ds.mavp_meta("map"),
+        "episodes": {"train": train_eps, "val": val_eps, "skipped_failed": skipped},
+        "action_layout": {k: [s.start, s.stop] for k, s in ACTION_PARTS.items()},
+        "pose_noise": dataclasses.asdict(noise) if noise is not None else None,
+        "call": call,
+    }
+    if old is not None:
+        config["map"] = old.get("map")
 
     out.mkdir(parents=True, exist_ok=True)
     last = ckpt_io.latest_checkpoint(out)
-    if (out / "config.json").is_file():
-        _check_same_run(json.loads((out / "config.json").read_text()), config, out)
     state = ckpt_io.read_state(last) if last is not None else None
     if state is not None and state["step"] >= tcfg.steps:
         return out
@@ -258,19 +281,31 @@ def _split_episodes(ds, tcfg, seed: int) -> tuple[list[int], list[int], list[int
     return [i for i in usable if i not in val], val, skipped
 
 
-def _check_same_run(old: dict, new: dict, out: Path) -> None:
-    def strip(c):
-        c = json.loads(json.dumps(c))
-        for k in _RESUMABLE:
-            c["hyper"]["train"].pop(k, None)
-        c.pop("mavp_version", None)
-        return c
+def _check_same_call(old: dict, new: dict, out: Path) -> None:
+    """Raise unless ``new`` repeats ``old``'s arguments; how a run is watched may change."""
+    def essential(call: dict) -> dict:
+        # compare only what ``old`` recorded: runs from before overrides were kept lack them
+        call = {k: call.get(k) for k in old}
+        if "overrides" in call:
+            call["overrides"] = {k: v for k, v in (call["overrides"] or {}).items()
+                                 if k.removeprefix("train.") not in _RESUMABLE}
+        return call
 
-    a, b = strip(old), strip(new)
+    a, b = essential(old), essential(new)
     if a != b:
-        diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
-        raise ValueError(f"{out} holds a run with a different configuration ({diff}); "
-                         "resume with the same arguments or choose a new out_dir")
+        diff = sorted(k for k in a if a[k] != b[k])
+        raise ValueError(f"{out} holds a run started with different arguments "
+                         f"({ {k: a[k] for k in diff} }); resume with the same arguments or "
+                         "choose a new out_dir")
+
+
+def _legacy_call(config: dict) -> dict:
+    return {k: config.get(k) for k in ("policy", "variant", "preset", "seed", "dataset")}
+
+
+def _plain(value):
+    """JSON-normalised copy (tuples become lists), so that recorded and new values compare."""
+    return json.loads(json.dumps(value))
 
 
 def _truncate_metrics(path: Path, step: int) -> None:
