@@ -254,3 +254,53 @@ def test_conveyor_parcel_outside_the_bin_is_not_delivered(envs):
     put(env, "parcel", "bin", (0.0, 0.0, 0.03))
     idle(env, 10)
     assert task.step_done(env, 1)
+
+
+# ---------------------------------------------------------------------- bag packing
+def _take_bag(env, op):
+    yaw = op.hand_yaw(np.pi / 2)
+    handle = env.grasp_point("bag")
+    play(env, op.move_hand("right", handle + [0, 0, 0.06], yaw, 1.0))
+    play(env, op.move_hand("right", handle, yaw, 0.6))
+    play(env, op.gripper("right", 1.0, 0.4))
+    assert env.held["right"] == "bag" and not env.weld_active("bag_hung")
+    assert not env.task.step_done(env, 0), "grasped but still on the hook"
+    play(env, op.move_hand("right", handle + [0, 0, 0.05], yaw, 0.6))
+    assert env.task.step_done(env, 0)
+    return yaw
+
+
+@pytest.mark.parametrize("offset, hangs", [((0.0, 0.06, 0.0), False), ((0.015, 0.0, 0.01), True)])
+def test_bag_hangs_only_when_let_go_at_the_hook(envs, offset, hangs):
+    env = envs("bag_packing")
+    task = env.task
+    op = start_at(env, 0, task.rack_pose())
+    assert task.hung(env) and not task.step_done(env, 2), "the bag starts on the hook, empty"
+    yaw = _take_bag(env, op)
+    # back onto the hook, let go with the handle off the hook point by ``offset``
+    play(env, op.move_hand("right", task.hook + np.array(offset), yaw, 0.8))
+    play(env, op.gripper("right", 0.0, 0.4))
+    play(env, op.move_hand("right", env.pinch_pos("right") + [0, 0, 0.06], yaw, 0.5))
+    idle(env, 15)
+    assert task.hung(env) == hangs
+    if not hangs:
+        assert env.body_pos("bag")[2] < 0.2, "a bag let go beside the hook falls"
+
+
+def test_bag_packing_objects_must_be_inside_the_bag(envs):
+    env = envs("bag_packing")
+    task = env.task
+    env.reset(1)
+    env.deactivate_weld("bag_hung")
+    bag = np.array([2.14, 0.40, 0.72])
+    env.set_free_body("bag", bag)
+    idle(env, 5)
+    put(env, "sponge", "bag", (0.06, -0.03, 0.04))
+    env.set_free_body("tape", bag + [0.0, -0.2, 0.03])  # on the table beside the bag
+    idle(env, 10)
+    assert task.in_bag(env, "sponge") and not task.in_bag(env, "tape")
+    assert not task.step_done(env, 1)
+    put(env, "tape", "bag", (-0.06, -0.03, 0.04))
+    idle(env, 10)
+    assert task.step_done(env, 1)
+    assert not task.step_done(env, 2), "packed, but the bag is on the table, not on the hook"

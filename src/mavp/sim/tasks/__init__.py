@@ -15,6 +15,7 @@ TASK_NAMES = (
 
 
 def _registry() -> dict[str, type[Task]]:
+    from mavp.sim.tasks.bag_packing import BagPacking
     from mavp.sim.tasks.conveyor_picking import ConveyorPicking
     from mavp.sim.tasks.disassemble_and_deliver import DisassembleAndDeliver
     from mavp.sim.tasks.drawer_packing import DrawerPacking
@@ -22,7 +23,7 @@ def _registry() -> dict[str, type[Task]]:
     from mavp.sim.tasks.lidded_box_packing import LiddedBoxPacking
 
     tasks = (DrawerPacking, DisassembleAndDeliver, LiddedBoxPacking, ConveyorPicking,
-             DualDrawerReturn)
+             DualDrawerReturn, BagPacking)
     return {cls.name: cls for cls in tasks}
 
 
