@@ -1,0 +1,325 @@
+"""Stage 3: dynamic-region masks D (Sec. III-A).
+
+The paper runs VGGT4D on each head camera's image sequence. That needs a GPU and hub weights,
+so the CPU default here is a geometric test in the spirit of DynaSLAM: a pixel is dynamic when
+its observed motion to a nearby frame disagrees with the motion that the static scene would
+show under the camera's own motion.
+
+For a reference image I_t of one head camera and a neighbour frame I_n (t +- gap):
+  1. depth of I_t from the stereo pair at t (OpenCV SGBM);
+  2. dense optical flow I_t -> I_n and back (OpenCV DIS); pixels whose forward-backward
+     check fails (occlusions, untextured areas) give no evidence;
+  3. the camera's motion cam_n_from_cam_t by PnP + RANSAC on KLT tracks of corners with
+     stereo depth (moving objects are RANSAC outliers); when the camera turns too fast to
+     track, the nearest frame (t +- 1) is used instead;
+  4. the flow residual: observed flow minus the flow that depth and motion predict; where
+     there is no depth, the distance of the flow's end point from its epipolar line.
+Pixels whose residual exceeds ``residual_px`` for either neighbour are dynamic; small blobs
+are dropped and the mask is dilated. VGGT4D is available behind the same interface
+(``Vggt4dMasker``) and is probed at run time; nothing is ever downloaded.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+import cv2
+import numpy as np
+
+from mavp.data import features as F
+from mavp.geometry import invert
+from mavp.mapping.kinematics import RobotModel
+from mavp.mapping.layout import MapLayout, read_mask, write_mask
+from mavp.mapping.progress import progress
+
+
+class DynamicMaskUnavailable(RuntimeError):
+    """The chosen dynamic-mask method cannot run here (package, weights or GPU missing)."""
+
+
+@dataclass(frozen=True)
+class FrameView:
+    """One head-camera frame: image (H, W, 3) uint8 RGB and robot (H, W) bool, the projected
+    robot model (A) at that frame."""
+
+    image: np.ndarray
+    robot: np.ndarray
+
+
+@dataclass(frozen=True)
+class StereoContext:
+    """The reference frame's stereo partner: image (H, W, 3) uint8 and partner_from_cam (4, 4)."""
+
+    image: np.ndarray
+    partner_from_cam: np.ndarray
+
+
+class DynamicMasker(Protocol):
+    name: str
+
+    def mask(self, ref: FrameView, stereo: StereoContext, neighbours: list[list[FrameView]],
+             K: np.ndarray) -> np.ndarray:
+        """(H, W) bool, True where the scene at the reference frame is dynamic. neighbours:
+        per side (before, after), candidate frames in order of preference. K: (3, 3)
+        intrinsics in OpenCV's pixel convention."""
+        ...
+
+
+@dataclass(frozen=True)
+class StereoFlowSettings:
+    residual_px: float = 1.5
+    dilate_px: int = 5
+    min_blob_px: int = 40
+    fb_check_px: float = 0.5
+    num_disparities: int = 64
+    pnp_reprojection_px: float = 1.0
+    min_tracks: int = 30
+
+
+def _gray(rgb: np.ndarray) -> np.ndarray:
+    return cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+
+
+class StereoFlowMasker:
+    """The CPU method described in the module docstring."""
+
+    name = "stereo-flow"
+
+    def __init__(self, settings: StereoFlowSettings = StereoFlowSettings()):
+        self.s = settings
+        self._flow = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
+        block = 5
+        self._sgbm = cv2.StereoSGBM_create(
+            minDisparity=0, numDisparities=settings.num_disparities, blockSize=block,
+            P1=8 * block * block, P2=32 * block * block, disp12MaxDiff=1, uniquenessRatio=10,
+            speckleWindowSize=100, speckleRange=2, mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)
+
+    def depth(self, gray: np.ndarray, partner: np.ndarray, partner_from_cam: np.ndarray,
+              K: np.ndarray) -> np.ndarray:
+        """(H, W) float32 depth in metres (0 where unknown) of a rectified horizontal pair."""
+        tx = float(partner_from_cam[0, 3])  # partner sits at x = -tx in this camera
+        baseline = abs(tx)
+        if tx < 0:  # partner to the right: this camera is the left one
+            disp = self._sgbm.compute(gray, partner).astype(np.float32) / 16.0
+        else:  # partner to the left: flip both so that this camera plays the left role
+            disp = self._sgbm.compute(gray[:, ::-1].copy(), partner[:, ::-1].copy())
+            disp = disp[:, ::-1].astype(np.float32) / 16.0
+        depth = np.zeros_like(disp)
+        ok = disp > 0.5
+        depth[ok] = K[0, 0] * baseline / disp[ok]
+        return depth
+
+    def mask(self, ref: FrameView, stereo: StereoContext, neighbours: list[list[FrameView]],
+             K: np.ndarray) -> np.ndarray:
+        g0 = _gray(ref.image)
+        h, w = g0.shape
+        depth = self.depth(g0, _gray(stereo.image), stereo.partner_from_cam, K)
+        uu, vv = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+        has_depth = depth > 0
+        Kinv = np.linalg.inv(K)
+        rays = np.stack([uu, vv, np.ones_like(uu)], -1) @ Kinv.T  # (H, W, 3)
+        X = rays * depth[..., None]
+        dynamic = np.zeros((h, w), bool)
+        for side in neighbours:
+            # The first candidate (farthest) whose ego-motion can be measured; nearer frames
+            # are the fallback when the camera turns too fast for tracking.
+            for nb in side:
+                g1 = _gray(nb.image)
+                n_from_t = self._ego_motion(g0, g1, X, has_depth & ~ref.robot, K)
+                if n_from_t is not None:
+                    break
+            if n_from_t is None:
+                continue
+            dynamic |= self._residual_test(g0, g1, X, has_depth, uu, vv, Kinv, K, n_from_t,
+                                           ref.robot, nb.robot)
+        return self._clean(dynamic)
+
+    def _residual_test(self, g0, g1, X, has_depth, uu, vv, Kinv, K, n_from_t, robot0, robot1):
+        h, w = g0.shape
+        fwd = self._flow.calc(g0, g1, None)
+        bwd = self._flow.calc(g1, g0, None)
+        u1, v1 = uu + fwd[..., 0], vv + fwd[..., 1]
+        back = cv2.remap(bwd, u1, v1, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                         borderValue=(1e3, 1e3))
+        fb_err = np.hypot(fwd[..., 0] + back[..., 0], fwd[..., 1] + back[..., 1])
+        inside = (u1 >= 0) & (u1 <= w - 1) & (v1 >= 0) & (v1 <= h - 1)
+        lands_on_robot = cv2.remap(robot1.astype(np.uint8), u1, v1, cv2.INTER_NEAREST,
+                                   borderMode=cv2.BORDER_CONSTANT, borderValue=1) > 0
+        reliable = inside & (fb_err < self.s.fb_check_px) & ~robot0 & ~lands_on_robot
+        R, t = n_from_t[:3, :3], n_from_t[:3, 3]
+        # Where depth is known: observed end point vs the static scene's predicted one.
+        Xn = X @ R.T + t
+        zn = np.where(Xn[..., 2] > 1e-3, Xn[..., 2], np.nan)
+        with np.errstate(invalid="ignore"):
+            pu = K[0, 0] * Xn[..., 0] / zn + K[0, 2]
+            pv = K[1, 1] * Xn[..., 1] / zn + K[1, 2]
+        res_depth = np.hypot(u1 - pu, v1 - pv)
+        # Elsewhere: distance of the end point from its epipolar line (pixels).
+        Fm = Kinv.T @ _skew(t) @ R @ Kinv
+        lines = np.stack([uu, vv, np.ones_like(uu)], -1) @ Fm.T
+        p1 = np.stack([u1, v1, np.ones_like(u1)], -1)
+        res_epi = np.abs(np.sum(lines * p1, -1)) / np.maximum(
+            np.hypot(lines[..., 0], lines[..., 1]), 1e-9)
+        res = np.where(has_depth & np.isfinite(res_depth), res_depth, res_epi)
+        return reliable & (res > self.s.residual_px)
+
+    def _ego_motion(self, g0, g1, X, usable, K) -> np.ndarray | None:
+        """cam_n_from_cam_t (4, 4) by PnP + RANSAC on KLT tracks of corners with stereo depth,
+        or None when too few tracks agree (the camera moved too fast)."""
+        pts = cv2.goodFeaturesToTrack(g0, 1000, 0.005, 4, mask=usable.astype(np.uint8))
+        if pts is None or len(pts) < self.s.min_tracks:
+            return None
+        lk = dict(winSize=(21, 21), maxLevel=4)
+        p1, ok1, _ = cv2.calcOpticalFlowPyrLK(g0, g1, pts, None, **lk)
+        p0b, ok2, _ = cv2.calcOpticalFlowPyrLK(g1, g0, p1, None, **lk)
+        good = (ok1[:, 0] == 1) & (ok2[:, 0] == 1) & (np.linalg.norm(p0b - pts, axis=2)[:, 0]
+                                                      < 0.5)
+        if good.sum() < self.s.min_tracks:
+            return None
+        p0, p1 = pts[good, 0], p1[good, 0]
+        obj = X[np.round(p0[:, 1]).astype(int), np.round(p0[:, 0]).astype(int)].astype(float)
+        img = p1.astype(float)
+        ok, rvec, tvec, inliers = cv2.solvePnPRansac(
+            obj, img, K, None, iterationsCount=300, reprojectionError=self.s.pnp_reprojection_px,
+            confidence=0.999, flags=cv2.SOLVEPNP_ITERATIVE)
+        if not ok or inliers is None or len(inliers) < self.s.min_tracks:
+            return None
+        idx = inliers[:, 0]
+        rvec, tvec = cv2.solvePnPRefineLM(obj[idx], img[idx], K, None, rvec, tvec)
+        T = np.eye(4)
+        T[:3, :3] = cv2.Rodrigues(rvec)[0]
+        T[:3, 3] = tvec[:, 0]
+        return T
+
+    def _clean(self, dynamic: np.ndarray) -> np.ndarray:
+        m = dynamic.astype(np.uint8)
+        m = cv2.morphologyEx(m, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+        small = np.where(stats[:, cv2.CC_STAT_AREA] < self.s.min_blob_px)[0]
+        m[np.isin(labels, small) & (labels > 0)] = 0
+        if self.s.dilate_px > 0:
+            k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * self.s.dilate_px + 1,) * 2)
+            m = cv2.dilate(m, k)
+        return m.astype(bool)
+
+
+def _skew(v) -> np.ndarray:
+    x, y, z = v
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+class NoDynamicMasker:
+    """D = 0 everywhere (``dynamic_masks="none"``)."""
+
+    name = "none"
+
+    def mask(self, ref, stereo, neighbours, K):
+        return np.zeros(ref.image.shape[:2], bool)
+
+
+class Vggt4dMasker:
+    """Adapter for VGGT4D (the paper's method). VGGT4D has no package on PyPI and needs a GPU
+    and model weights, so the adapter runs a user-supplied entry point
+    ``"package.module:function"`` that maps an image sequence (N, H, W, 3) uint8 of one head
+    camera to dynamic masks (N, H, W) bool. It is probed when the stage starts."""
+
+    name = "vggt4d"
+
+    def __init__(self, entry: str | None):
+        if not entry:
+            raise DynamicMaskUnavailable(
+                "dynamic_masks='vggt4d' needs a VGGT4D installation (GPU, model weights) and an "
+                "entry point 'package.module:function' mapping (N, H, W, 3) uint8 images of one "
+                "head camera to (N, H, W) bool masks; set MapConfig.vggt4d_entry, or use "
+                "dynamic_masks='stereo-flow' (CPU). Nothing is downloaded.")
+        module, _, func = entry.partition(":")
+        try:
+            self._fn = getattr(importlib.import_module(module), func)
+        except (ImportError, AttributeError) as e:
+            raise DynamicMaskUnavailable(f"VGGT4D entry point {entry!r} is not importable ({e});"
+                                         " install VGGT4D and its weights, or use "
+                                         "dynamic_masks='stereo-flow'") from None
+
+    def sequence_masks(self, images: np.ndarray) -> np.ndarray:
+        masks = np.asarray(self._fn(images), bool)
+        if masks.shape != images.shape[:3]:
+            raise ValueError(f"VGGT4D entry point returned masks of shape {masks.shape}, "
+                             f"expected {images.shape[:3]}")
+        return masks
+
+
+def make_masker(method: str, residual_px: float = 1.5, dilate_px: int = 5,
+                vggt4d_entry: str | None = None):
+    if method == "stereo-flow":
+        return StereoFlowMasker(StereoFlowSettings(residual_px=residual_px, dilate_px=dilate_px))
+    if method == "none":
+        return NoDynamicMasker()
+    if method == "vggt4d":
+        return Vggt4dMasker(vggt4d_entry)
+    raise ValueError(f"unknown dynamic-mask method {method!r}")
+
+
+def build_dynamic_masks(dataset, layout: MapLayout, model: RobotModel, masker, gap_frames: int,
+                        show_progress: bool = True) -> Path:
+    """Write masks/dynamic/<image name>.png (255 = dynamic) for every reference image, one
+    head-camera sequence at a time. Needs the arm masks (stage 2) for the reference frames."""
+    from mavp.mapping.arm_masks import ArmMaskProjector
+
+    refs = layout.read_references()
+    by_seq: dict[tuple[int, str], list[dict]] = {}
+    for r in refs["images"]:
+        by_seq.setdefault((r["episode"], r["role"]), []).append(r)
+    right_from_left = np.asarray(refs["right_from_left"])
+    partner_from_cam = {"left": right_from_left, "right": invert(right_from_left)}
+    names = {role: c["name"] for role, c in refs["cameras"].items()}
+    projector = ArmMaskProjector(model)
+    for (_ep, role), seq in progress(sorted(by_seq.items()), desc="dynamic masks", unit="seq",
+                                    enabled=show_progress):
+        todo = [r for r in seq if not layout.dynamic_mask_path(r["name"]).exists()]
+        if not todo:
+            continue
+        if isinstance(masker, Vggt4dMasker):
+            images = np.stack([_read_rgb(layout, r["name"]) for r in seq])
+            for r, m in zip(seq, masker.sequence_masks(images), strict=True):
+                write_mask(layout.dynamic_mask_path(r["name"]), m)
+            continue
+        _mask_sequence(dataset, layout, projector, masker, todo, model.camera(names[role]),
+                       gap_frames, partner_from_cam[role])
+    return layout.dynamic_mask_dir
+
+
+def _mask_sequence(dataset, layout: MapLayout, projector, masker, todo: list[dict], cam,
+                   gap_frames: int, partner_from_cam: np.ndarray) -> None:
+    ep, role = todo[0]["episode"], todo[0]["role"]
+    partner_role = "right" if role == "left" else "left"
+    K = cam.K(opencv=True)
+    episode = dataset.episode(ep)
+    T = episode.length
+    state = episode.frames[F.STATE]
+    gaps = sorted({gap_frames, 1}, reverse=True)  # the nearest frame is the fallback
+    wanted = sorted({int(np.clip(r["frame"] + sign * g, 0, T - 1)) for r in todo
+                     for g in gaps for sign in (-1, 1)} | {r["frame"] for r in todo})
+    decoded = dict(zip(wanted, dataset.images(ep, cam.name, frames=np.array(wanted)),
+                       strict=True))
+    for r in todo:
+        t = r["frame"]
+        ref = FrameView(decoded[t], read_mask(layout.arm_mask_path(r["name"])))
+        sides = []
+        for sign in (-1, 1):
+            cands = [int(np.clip(t + sign * g, 0, T - 1)) for g in gaps]
+            cands = [c for i, c in enumerate(cands) if c != t and c not in cands[:i]]
+            if cands:
+                sides.append([FrameView(decoded[c], projector.project(state[c], cam, 2))
+                              for c in cands])
+        partner = _read_rgb(layout, r["name"].replace(f"{role}/", f"{partner_role}/", 1))
+        stereo = StereoContext(partner, partner_from_cam)
+        write_mask(layout.dynamic_mask_path(r["name"]), masker.mask(ref, stereo, sides, K))
+
+
+def _read_rgb(layout: MapLayout, name: str) -> np.ndarray:
+    from mavp.mapping.layout import read_image
+
+    return read_image(layout.image_path(name))

@@ -1,0 +1,169 @@
+"""The robot model as the mapping stage sees it: URDF forward kinematics from the recorded
+joint states, camera extrinsics from the calibration, and the visual primitives to project.
+
+Everything here comes from the dataset (``meta/mavp/robot.urdf`` and ``calibration.json``), as
+it would on a real robot; nothing reads the simulator.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mavp.data import features as F
+from mavp.geometry import invert
+
+
+class RobotModelError(ValueError):
+    """The dataset's robot model or calibration cannot be used for mapping."""
+
+
+@dataclass(frozen=True)
+class Primitive:
+    """One visual shape of a link. ``kind``: "box" (size = full extents x, y, z), "cylinder"
+    (radius, length along z) or "sphere" (radius,); metres. ``link_from_geom``: (4, 4)."""
+
+    link: str
+    kind: str
+    size: tuple[float, ...]
+    link_from_geom: np.ndarray
+
+
+@dataclass(frozen=True)
+class PinholeCamera:
+    """PINHOLE intrinsics in pixels, COLMAP convention (the centre of the top-left pixel is at
+    (0.5, 0.5)), as the calibration stores them."""
+
+    name: str
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    parent_link: str
+    link_from_cam: np.ndarray  # (4, 4), OpenCV camera axes
+
+    def K(self, opencv: bool = False) -> np.ndarray:
+        """3x3 intrinsics; ``opencv=True`` moves the principal point by -0.5 px for OpenCV's
+        pixel-centre convention (the centre of the top-left pixel at (0, 0))."""
+        off = 0.5 if opencv else 0.0
+        return np.array([[self.fx, 0.0, self.cx - off], [0.0, self.fy, self.cy - off],
+                         [0.0, 0.0, 1.0]])
+
+    @property
+    def params(self) -> list[float]:
+        return [self.fx, self.fy, self.cx, self.cy]
+
+
+def camera_from_calibration(calibration: dict[str, Any], name: str) -> PinholeCamera:
+    cams = calibration.get("cameras", {})
+    if name not in cams:
+        raise RobotModelError(f"calibration has no camera {name!r} (has {sorted(cams)})")
+    c = cams[name]
+    if c.get("model", "PINHOLE") != "PINHOLE":
+        raise RobotModelError(f"camera {name!r}: model {c.get('model')!r}; mapping needs PINHOLE "
+                              "(undistort the images first)")
+    return PinholeCamera(name, int(c["width"]), int(c["height"]), float(c["fx"]), float(c["fy"]),
+                         float(c["cx"]), float(c["cy"]), str(c["parent_link"]),
+                         np.asarray(c["link_from_cam"], float))
+
+
+class RobotModel:
+    """URDF kinematics (yourdfpy) driven by ``observation.state`` vectors.
+
+    ``state``: (18,) float, the layout of ``mavp.data.features.STATE_NAMES`` (arm joints rad,
+    grippers 0 open .. 1 closed, torso lift m and yaw rad)."""
+
+    def __init__(self, urdf_path: str | Path, calibration: dict[str, Any]):
+        import yourdfpy
+
+        self.calibration = calibration
+        robot = calibration.get("robot") or {}
+        self.base_link = robot.get("base_link", "base_link")
+        joints = robot.get("state_joints")
+        if not joints:
+            raise RobotModelError("calibration.json has no robot.state_joints: mapping cannot "
+                                  "tell which URDF joints the state vector holds")
+        self._state_joints = joints
+        self._gripper_travel = float(robot.get("gripper_travel_m", 0.04))
+        try:
+            self.urdf = yourdfpy.URDF.load(str(urdf_path), build_scene_graph=True,
+                                           load_meshes=False)
+        except Exception as e:  # yourdfpy raises assorted XML / value errors
+            raise RobotModelError(f"{urdf_path}: not a readable URDF ({e})") from None
+        names = set(self.urdf.actuated_joint_names)
+        listed = (joints["left_arm"] + joints["right_arm"] + joints["torso"]
+                  + [j for side in joints["grippers"].values() for j in side])
+        missing = [j for j in listed if j not in names]
+        if missing:
+            raise RobotModelError(f"{urdf_path}: joints {missing} named in calibration.json "
+                                  "robot.state_joints are not in the URDF")
+        self.primitives = self._read_primitives()
+
+    @classmethod
+    def from_dataset(cls, dataset) -> RobotModel:
+        calibration = dataset.calibration
+        if calibration is None:
+            raise RobotModelError(f"{dataset.root}: no meta/mavp/calibration.json")
+        urdf_name = (calibration.get("robot") or {}).get("urdf", "robot.urdf")
+        path = dataset.mavp_file_path(urdf_name)
+        if path is None:
+            raise RobotModelError(f"{dataset.root}: no meta/mavp/{urdf_name} (robot model)")
+        return cls(path, calibration)
+
+    def camera(self, name: str) -> PinholeCamera:
+        return camera_from_calibration(self.calibration, name)
+
+    def joint_config(self, state) -> dict[str, float]:
+        s = np.asarray(state, float)
+        if s.shape != (F.STATE_DIM,):
+            raise ValueError(f"state must have shape ({F.STATE_DIM},), got {s.shape}")
+        j = self._state_joints
+        cfg = dict(zip(j["left_arm"], s[F.STATE_SLICES["left_arm"]], strict=True))
+        cfg.update(zip(j["right_arm"], s[F.STATE_SLICES["right_arm"]], strict=True))
+        cfg.update(zip(j["torso"], s[F.STATE_SLICES["torso"]], strict=True))
+        grip = s[F.STATE_SLICES["gripper"]]
+        for k, side in enumerate(("left", "right")):
+            for name in j["grippers"][side]:
+                cfg[name] = float(np.clip(grip[k], 0.0, 1.0)) * self._gripper_travel
+        return {k: float(v) for k, v in cfg.items()}
+
+    def link_poses(self, state) -> dict[str, np.ndarray]:
+        """link -> base_from_link (4, 4) for every link with visual geometry or a camera."""
+        self.urdf.update_cfg(self.joint_config(state))
+        links = {p.link for p in self.primitives}
+        links |= {c["parent_link"] for c in self.calibration["cameras"].values()}
+        return {name: np.asarray(self.urdf.get_transform(name, self.base_link), float)
+                for name in links}
+
+    def base_from_cam(self, state, camera: str, poses: dict[str, np.ndarray] | None = None):
+        """(4, 4) pose of ``camera`` (OpenCV axes) in ``base_link``."""
+        cam = self.camera(camera)
+        poses = poses if poses is not None else self.link_poses(state)
+        return poses[cam.parent_link] @ cam.link_from_cam
+
+    def cam_from_base(self, state, camera: str) -> np.ndarray:
+        return invert(self.base_from_cam(state, camera))
+
+    def _read_primitives(self) -> list[Primitive]:
+        out = []
+        for link in self.urdf.robot.links:
+            for vis in link.visuals:
+                g = vis.geometry
+                origin = np.eye(4) if vis.origin is None else np.asarray(vis.origin, float)
+                if g.box is not None:
+                    out.append(Primitive(link.name, "box", tuple(map(float, g.box.size)), origin))
+                elif g.cylinder is not None:
+                    out.append(Primitive(link.name, "cylinder",
+                                         (float(g.cylinder.radius), float(g.cylinder.length)),
+                                         origin))
+                elif g.sphere is not None:
+                    out.append(Primitive(link.name, "sphere", (float(g.sphere.radius),), origin))
+                else:
+                    raise RobotModelError(f"link {link.name!r}: mesh visuals are not supported "
+                                          "by the arm-mask projection (use box/cylinder/sphere)")
+        return out

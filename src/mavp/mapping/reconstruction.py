@@ -1,0 +1,209 @@
+"""Stage 7: matching into a COLMAP database, two-view verification, incremental mapping.
+
+The database holds the two head cameras (PINHOLE, calibrated), the stereo rig (right camera
+fixed at its calibrated pose relative to the left one; each time step is one rig frame), the
+masked keypoints and the raw matches of the selected pairs. COLMAP verifies every pair
+(RANSAC on E/F/H), then the incremental mapper registers frames and triangulates points with
+bundle adjustment that keeps intrinsics and the rig fixed, so the map has the metric scale
+of the calibrated baseline.
+"""
+
+from __future__ import annotations
+
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mavp.mapping.features import Features
+from mavp.mapping.layout import MapLayout
+from mavp.mapping.progress import progress
+
+VERIFY_MAX_ERROR_PX = 2.0
+
+
+def _pycolmap():
+    import cv2  # noqa: F401  (before pycolmap: see mavp/mapping/__init__.py)
+    import pycolmap
+
+    return pycolmap
+
+
+def build_database(layout: MapLayout, features: dict[str, Features],
+                   pairs: dict[tuple[str, str], list[str]], matcher,
+                   show_progress: bool = True, min_num_inliers: int = 15) -> dict[str, Any]:
+    """Write database.db (cameras, rig, images, keypoints, raw matches) and verify the pairs.
+    Returns match statistics."""
+    pc = _pycolmap()
+    refs = layout.read_references()
+    path = layout.database_path
+    if path.exists():
+        path.unlink()
+    db = pc.Database.open(str(path))
+    try:
+        cam_ids = {}
+        for role, c in refs["cameras"].items():
+            cam = pc.Camera(model="PINHOLE", width=c["width"], height=c["height"],
+                            params=np.asarray(c["params"], float))
+            cam_ids[role] = db.write_camera(cam)
+        image_ids = {}
+        for r in refs["images"]:
+            img = pc.Image(name=r["name"], camera_id=cam_ids[r["role"]])
+            image_ids[r["name"]] = db.write_image(img)
+            kp = features[r["name"]].keypoints.astype(np.float32).reshape(-1, 2)
+            db.write_keypoints(image_ids[r["name"]], kp)
+        right_from_left = np.asarray(refs["right_from_left"], float)
+        rig = pc.RigConfig(cameras=[
+            pc.RigConfigCamera(ref_sensor=True, image_prefix="left/", cam_from_rig=pc.Rigid3d()),
+            pc.RigConfigCamera(image_prefix="right/",
+                               cam_from_rig=pc.Rigid3d(right_from_left[:3, :4])),
+        ])
+        pc.apply_rig_config([rig], db)
+        sizes = {role: (c["width"], c["height"]) for role, c in refs["cameras"].items()}
+        role = {r["name"]: r["role"] for r in refs["images"]}
+        raw = []
+        for a, b in progress(list(pairs), desc=f"matching ({matcher.name})", unit="pair",
+                             enabled=show_progress):
+            m = matcher.match(features[a], features[b], sizes[role[a]], sizes[role[b]])
+            db.write_matches(image_ids[a], image_ids[b], np.ascontiguousarray(m, np.uint32))
+            raw.append(len(m))
+    finally:
+        db.close()
+    opts = pc.TwoViewGeometryOptions()
+    opts.min_num_inliers = min_num_inliers
+    opts.detect_watermark = False  # rendered / camera images carry no watermark
+    opts.ransac.max_error = VERIFY_MAX_ERROR_PX
+    pc.verify_matches(str(path), str(layout.pairs_path), options=opts)
+    db = pc.Database.open(str(path))
+    try:
+        _, geometries = db.read_two_view_geometries()
+        inliers = [len(g.inlier_matches) for g in geometries]
+    finally:
+        db.close()
+    verified = [n for n in inliers if n >= min_num_inliers]
+    return {"pairs": len(raw), "raw_matches_mean": float(np.mean(raw)) if raw else 0.0,
+            "verified_pairs": len(verified),
+            "inliers_mean": float(np.mean(verified)) if verified else 0.0}
+
+
+@dataclass(frozen=True)
+class ReconstructionSettings:
+    min_num_matches: int = 15
+    num_threads: int = -1
+    seed: int = 0
+
+
+def reconstruct(layout: MapLayout, settings: ReconstructionSettings,
+                show_progress: bool = True) -> dict[str, Any]:
+    """Incremental mapping with fixed intrinsics and rig; writes the largest model to sparse/.
+    Returns {"components": [registered images per model, largest first]}."""
+    pc = _pycolmap()
+    work = layout.root / "work" / "models"
+    if work.exists():
+        shutil.rmtree(work)
+    work.mkdir(parents=True)
+    opts = pc.IncrementalPipelineOptions()
+    opts.min_num_matches = settings.min_num_matches
+    opts.num_threads = settings.num_threads
+    opts.random_seed = settings.seed
+    # Fixed calibration: intrinsics and the stereo rig stay as calibrated, so the map's
+    # scale is the baseline's (FINDINGS.md: scale error <= 0.13 %).
+    opts.ba_refine_focal_length = False
+    opts.ba_refine_principal_point = False
+    opts.ba_refine_extra_params = False
+    opts.ba_refine_sensor_from_rig = False
+    opts.mapper.abs_pose_refine_focal_length = False
+    opts.mapper.abs_pose_refine_extra_params = False
+    opts.mapper.num_threads = settings.num_threads
+    opts.mapper.random_seed = settings.seed
+    opts.extract_colors = True
+    bar = None
+    if show_progress:
+        from tqdm import tqdm
+
+        n = len(layout.read_references()["images"])
+        bar = tqdm(total=n, desc="reconstruction", unit="img", leave=False)
+
+    def next_image():
+        if bar is not None:
+            bar.update(1)
+
+    models = pc.incremental_mapping(str(layout.database_path), str(layout.image_dir), str(work),
+                                    options=opts, next_image_callback=next_image)
+    if bar is not None:
+        bar.close()
+    ranked = sorted(models.values(), key=lambda r: r.num_reg_images(), reverse=True)
+    if layout.sparse_dir.exists():
+        shutil.rmtree(layout.sparse_dir)
+    layout.sparse_dir.mkdir(parents=True)
+    if ranked:
+        ranked[0].write_binary(str(layout.sparse_dir))
+    shutil.rmtree(work)
+    return {"components": [int(r.num_reg_images()) for r in ranked]}
+
+
+def read_reconstruction(sparse_dir: Path):
+    """The COLMAP model in sparse/ (pycolmap.Reconstruction), or None when it is empty."""
+    pc = _pycolmap()
+    if not (sparse_dir / "images.bin").exists():
+        return None
+    return pc.Reconstruction(str(sparse_dir))
+
+
+def colmap_from_cams(rec) -> dict[str, np.ndarray]:
+    """Registered image name -> colmap_from_cam (4, 4)."""
+    out = {}
+    for image in rec.images.values():
+        if not image.has_pose:
+            continue
+        cam_from_world = np.eye(4)
+        cam_from_world[:3, :4] = image.cam_from_world().matrix()
+        out[image.name] = np.linalg.inv(cam_from_world)
+    return out
+
+
+def quality_report(rec, selected: int, components: list[int], thresholds: dict[str, float],
+                   right_from_left: np.ndarray) -> dict[str, Any]:
+    """The map's quality block (CONTRACT.md): complete = one connected model that registers
+    every selected image and passes every check."""
+    registered = int(rec.num_reg_images()) if rec is not None else 0
+    points = int(rec.num_points3D()) if rec is not None else 0
+    reproj = float(rec.compute_mean_reprojection_error()) if points else float("nan")
+    track = float(rec.compute_mean_track_length()) if points else 0.0
+    baseline_err = _baseline_error_mm(rec, right_from_left) if rec is not None else None
+    checks = {
+        "single_component": {"value": len(components), "threshold": 1,
+                             "passed": len(components) == 1},
+        "all_registered": {"value": registered, "threshold": selected,
+                           "passed": registered == selected},
+        "reprojection": {"value": reproj, "threshold": thresholds["reprojection"],
+                         "passed": bool(np.isfinite(reproj)
+                                        and reproj <= thresholds["reprojection"])},
+        "track_length": {"value": track, "threshold": thresholds["track_length"],
+                         "passed": track >= thresholds["track_length"]},
+        "points": {"value": points, "threshold": thresholds["points"],
+                   "passed": points >= thresholds["points"]},
+    }
+    if baseline_err is not None:
+        # The rig is held fixed, so this only fails if COLMAP did not honour it.
+        checks["stereo_baseline_mm"] = {"value": baseline_err, "threshold": 1.0,
+                                        "passed": baseline_err <= 1.0}
+    return {"complete": all(c["passed"] for c in checks.values()),
+            "components": len(components), "component_sizes": components,
+            "selected_images": selected, "registered_images": registered, "points": points,
+            "mean_reprojection_error_px": reproj, "mean_track_length": track,
+            "checks": checks}
+
+
+def _baseline_error_mm(rec, right_from_left: np.ndarray) -> float | None:
+    poses = colmap_from_cams(rec)
+    expected = float(np.linalg.norm(right_from_left[:3, 3]))
+    errs = []
+    for name, T in poses.items():
+        if name.startswith("left/"):
+            other = poses.get("right/" + name[len("left/"):])
+            if other is not None:
+                errs.append(abs(np.linalg.norm(T[:3, 3] - other[:3, 3]) - expected))
+    return float(np.max(errs) * 1000) if errs else None
