@@ -44,11 +44,40 @@ def test_sigma_from_dataset_meta_or_a_clear_error():
         PoseNoise(-1.0, 0.0, 0.0)
 
 
+def test_augmentation_keeps_the_absolute_targets_with_relative_labels():
+    """With relative targets the labels are offsets from the perturbed input, so decoding them
+    with that input gives exactly the demonstrated absolute targets (Eq. 7)."""
+    from mavp.policy.variants import BASE_SLICE, targets_from_relative
+
+    eps = make_episodes(2, length=12)
+    ds = ArrayDataset(eps)
+    spec = get_variant("map-pose-aug")
+    assert spec.relative_targets
+    table = FrameTable(ds, [0, 1], spec, CAMS, (32, 24), progress=False)
+    norm = table.compute_stats(horizon=4)
+    clean = BatchMaker(table, norm, horizon=4)
+    noisy = BatchMaker(table, norm, horizon=4, pose_noise=PoseNoise(0.05, 0.05, 0.2))
+    frames = np.arange(len(table))
+    a, b = clean(frames, np.random.default_rng(0)), noisy(frames, np.random.default_rng(0))
+    for key in ("images", "state", "action_pad"):
+        assert torch.equal(a[key], b[key]), key
+    absolute = []
+    for batch in (a, b):
+        phys = norm.decode("action", batch["action"].double()).numpy()
+        pose = norm.decode("pose", batch["pose"].double()).numpy()
+        phys[..., BASE_SLICE] = targets_from_relative(phys[..., BASE_SLICE], pose)
+        absolute.append(phys)
+    np.testing.assert_allclose(absolute[0], absolute[1], atol=1e-4)
+    rows, _ = table.chunk_rows(frames, 4)
+    np.testing.assert_allclose(absolute[0][..., :2], table.actions[rows][..., :2], atol=1e-4)
+
+
 def test_augmentation_changes_only_the_pose_input():
     eps = make_episodes(2, length=12)
     eps[0].frames[F.BASE_POSE_MAP][:, 2] = np.pi - 1e-3      # at the wrap-around
     ds = ArrayDataset(eps)
-    table = FrameTable(ds, [0, 1], get_variant("map-pose-aug"), CAMS, (32, 24), progress=False)
+    table = FrameTable(ds, [0, 1], get_variant("map-pose-aug", relative_targets=False), CAMS, (32, 24),
+                       progress=False)
     norm = table.compute_stats()
     clean = BatchMaker(table, norm, horizon=4)
     noisy = BatchMaker(table, norm, horizon=4, pose_noise=PoseNoise(0.05, 0.05, 0.2))

@@ -24,7 +24,7 @@ from mavp.policy.encoder import images_to_float
 from mavp.policy.ensemble import TemporalEnsembler
 from mavp.policy.families import build_policy, chunk_size
 from mavp.policy.normalize import Normalizer, wrap_angle
-from mavp.policy.variants import ACTION_PARTS, VariantSpec
+from mavp.policy.variants import ACTION_PARTS, BASE_SLICE, VariantSpec, targets_from_relative
 
 
 class LoadedPolicy:
@@ -68,7 +68,11 @@ class LoadedPolicy:
         batch = self.prepare(obs)
         with torch.no_grad():
             pred = self.model.predict(batch)[0].float()
-        return self.normalizer.decode("action", pred).numpy().astype(np.float64)
+        actions = self.normalizer.decode("action", pred).numpy().astype(np.float64)
+        if self.spec.relative_targets:  # offsets from the pose input -> absolute targets
+            pose = _vector(obs.get("base_pose"), 3, "base_pose")
+            actions[:, BASE_SLICE] = targets_from_relative(actions[:, BASE_SLICE], pose)
+        return actions
 
     def _split(self, actions: np.ndarray) -> dict[str, np.ndarray]:
         out = {name: actions[..., s].copy() for name, s in ACTION_PARTS.items()}

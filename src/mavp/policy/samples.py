@@ -20,7 +20,13 @@ from tqdm.auto import tqdm
 from mavp.data import features as F
 from mavp.policy.augment import PoseNoise
 from mavp.policy.normalize import FeatureStats, Normalizer
-from mavp.policy.variants import VariantSpec, check_frames, per_frame_actions
+from mavp.policy.variants import (
+    BASE_SLICE,
+    VariantSpec,
+    check_frames,
+    per_frame_actions,
+    targets_relative_to,
+)
 
 
 @dataclass
@@ -118,9 +124,22 @@ class FrameTable:
     def __len__(self) -> int:
         return len(self.state)
 
-    def compute_stats(self, min_std: float = 1e-2) -> Normalizer:
+    def label_chunks(self, frames: np.ndarray, horizon: int, pose: np.ndarray | None = None) -> np.ndarray:
+        """(B, H, ACTION_DIM) physical labels of the chunks starting at ``frames``; with
+        ``relative_targets`` the base part is relative to ``pose`` (default: the clean pose)."""
+        rows, _ = self.chunk_rows(frames, horizon)
+        labels = self.actions[rows].astype(np.float64)
+        if self.spec.relative_targets:
+            pose = self.pose[frames] if pose is None else pose
+            labels[..., BASE_SLICE] = targets_relative_to(labels[..., BASE_SLICE], pose)
+        return labels.astype(np.float32)
+
+    def compute_stats(self, min_std: float = 1e-2, horizon: int = 1) -> Normalizer:
+        actions = self.actions
+        if self.spec.relative_targets:  # statistics of what the network predicts
+            actions = self.label_chunks(np.arange(len(self)), horizon).reshape(-1, self.actions.shape[1])
         stats = {"state": FeatureStats.compute(self.state, min_std=min_std),
-                 "action": FeatureStats.compute(self.actions, self.spec.action_angle_dims,
+                 "action": FeatureStats.compute(actions, self.spec.action_angle_dims,
                                                 min_std=min_std)}
         if self.pose is not None:
             stats["pose"] = FeatureStats.compute(self.pose, angle_dims=(2,), min_std=min_std)
@@ -148,17 +167,23 @@ class BatchMaker:
         self.table, self.norm, self.horizon, self.pose_noise = (table, normalizer, horizon,
                                                                 pose_noise)
         self.state = normalizer.encode("state", table.state)
-        self.actions = normalizer.encode("action", table.actions)
+        self.relative = table.spec.relative_targets
+        self.actions = None if self.relative else normalizer.encode("action", table.actions)
 
     def __call__(self, frames: np.ndarray, rng: np.random.Generator | None = None) -> dict:
         rows, pad = self.table.chunk_rows(frames, self.horizon)
         batch = {"images": torch.from_numpy(self.table.images[frames]),
                  "state": torch.from_numpy(self.state[frames]),
-                 "action": torch.from_numpy(self.actions[rows]),
                  "action_pad": torch.from_numpy(pad)}
+        pose = None
         if self.table.pose is not None:
             pose = self.table.pose[frames]
             if self.pose_noise is not None and rng is not None:
                 pose = self.pose_noise(pose, rng)
             batch["pose"] = torch.from_numpy(self.norm.encode("pose", pose))
+        if self.relative:  # labels relative to the (perturbed) input: absolute targets unchanged
+            labels = self.table.label_chunks(frames, self.horizon, pose)
+            batch["action"] = torch.from_numpy(self.norm.encode("action", labels))
+        else:
+            batch["action"] = torch.from_numpy(self.actions[rows])
         return batch

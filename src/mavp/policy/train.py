@@ -111,10 +111,10 @@ def train_policy(dataset_path_or_arrays, out_dir, policy: str = "act",
     table = FrameTable(ds, train_eps, spec, enc.cameras, enc.image_size, tcfg.progress)
     val_table = (FrameTable(ds, val_eps, spec, enc.cameras, enc.image_size, tcfg.progress)
                  if val_eps else None)
-    norm = (Normalizer.from_json(state["normalizer"]) if state is not None
-            else table.compute_stats(tcfg.min_std))
-    norm.save(out / "stats.json")
     horizon = chunk_size(policy, hyper)
+    norm = (Normalizer.from_json(state["normalizer"]) if state is not None
+            else table.compute_stats(tcfg.min_std, horizon))
+    norm.save(out / "stats.json")
     make_batch = BatchMaker(table, norm, horizon, noise)
     val_batch = BatchMaker(val_table, norm, horizon) if val_table is not None else None
 

@@ -43,12 +43,20 @@ class VariantSpec:
     pose_input: "none" | "odom" | "map"  — the base pose the policy sees, (x, y, yaw).
     base_action: "velocity" | "odom-pose" | "map-pose" — the base part of each action.
     pose_noise: add Gaussian noise to the pose input during training (Eq. 6-7).
+    relative_targets: the network learns each pose target as an SE(2) offset from the pose
+      input it was given (``target_from_pose``); outputs are decoded back into absolute
+      targets in the same frame, so the controller always tracks map-frame (or odom-frame)
+      targets. Same targets, easier regression: a base that should stay put is an offset of
+      zero rather than an absolute coordinate reproduced to the centimetre. With pose noise,
+      labels are taken relative to the perturbed input, so the absolute targets stay as
+      demonstrated (Eq. 7).
     """
 
     name: str
     pose_input: str
     base_action: str
     pose_noise: bool = False
+    relative_targets: bool = False
 
     def __post_init__(self):
         if self.pose_input not in POSE_INPUTS:
@@ -60,6 +68,10 @@ class VariantSpec:
         if self.pose_noise and self.pose_input == "none":
             raise ValueError(f"variant {self.name!r}: pose_noise needs a pose input; set "
                              "pose_input to 'odom' or 'map', or pose_noise to False")
+        if self.relative_targets and not (self.base_is_pose and self.has_pose_input
+                                          and self.base_action.removesuffix("-pose") == self.pose_input):
+            raise ValueError(f"variant {self.name!r}: relative_targets needs pose targets in the frame "
+                             "of the pose input; set relative_targets to False")
 
     @property
     def has_pose_input(self) -> bool:
@@ -98,11 +110,12 @@ VARIANTS: dict[str, VariantSpec] = {
     v.name: v
     for v in (
         VariantSpec("velocity", pose_input="none", base_action="velocity"),
-        VariantSpec("odometry-pose", pose_input="odom", base_action="odom-pose"),
+        VariantSpec("odometry-pose", pose_input="odom", base_action="odom-pose", relative_targets=True),
         VariantSpec("map-pose-no-input", pose_input="none", base_action="map-pose"),
         VariantSpec("velocity-with-pose", pose_input="map", base_action="velocity"),
-        VariantSpec("map-pose", pose_input="map", base_action="map-pose"),
-        VariantSpec("map-pose-aug", pose_input="map", base_action="map-pose", pose_noise=True),
+        VariantSpec("map-pose", pose_input="map", base_action="map-pose", relative_targets=True),
+        VariantSpec("map-pose-aug", pose_input="map", base_action="map-pose", pose_noise=True,
+                    relative_targets=True),
     )
 }
 
@@ -111,6 +124,8 @@ def get_variant(name: str, **changes) -> VariantSpec:
     """The named variant, optionally with fields changed (e.g. ``pose_input="none"``)."""
     if name not in VARIANTS:
         raise ValueError(f"unknown variant {name!r}; choose one of {sorted(VARIANTS)}")
+    if changes.get("pose_input") == "none" and "relative_targets" not in changes:
+        changes["relative_targets"] = False  # without a pose input there is nothing to be relative to
     return dataclasses.replace(VARIANTS[name], **changes) if changes else VARIANTS[name]
 
 
@@ -140,6 +155,20 @@ def per_frame_actions(frames: dict[str, np.ndarray], spec: VariantSpec) -> np.nd
     if out.shape[1] != ACTION_DIM:
         raise ValueError(f"action layout has {out.shape[1]} dims, expected {ACTION_DIM}")
     return out
+
+
+def targets_relative_to(targets: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """(..., H, 3) absolute pose targets -> offsets in the frame of ``pose`` (..., 3)."""
+    from mavp.geometry import se2_relative
+
+    return se2_relative(np.asarray(pose)[..., None, :], targets)
+
+
+def targets_from_relative(offsets: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """Inverse of ``targets_relative_to``: offsets (..., H, 3) -> absolute targets."""
+    from mavp.geometry import se2_compose
+
+    return se2_compose(np.broadcast_to(np.asarray(pose)[..., None, :], offsets.shape), offsets)
 
 
 def chunk_indices(t: np.ndarray, horizon: int, length: int) -> np.ndarray:
