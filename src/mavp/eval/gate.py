@@ -30,7 +30,7 @@ class Profile:
 
 
 GATE_PROFILES = {
-    "quick": Profile(episodes=20, steps=2500, rollouts=30, control_experiment=True),
+    "quick": Profile(episodes=20, steps=2000, rollouts=30, control_experiment=True),
     "tiny": Profile(episodes=2, steps=20, rollouts=2, control_experiment=False),
 }
 DEMO_PROFILES = {
