@@ -128,27 +128,37 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--steps", type=int, default=30, help="training steps per throughput run")
     ap.add_argument("--calls", type=int, default=50, help="inference calls per measurement")
+    ap.add_argument("--repeats", type=int, default=2, help="alternating repeats; best kept")
     ap.add_argument("--accuracy-steps", type=int, default=0)
     ap.add_argument("--out", type=Path, default=Path("out/bench_policy.json"))
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    result = {"schema": "mavp.bench_policy/1", "policy": "act", "preset": "cpu",
-              "variant": "map-pose-aug", "cameras": list(CAMERAS), "image_size": [64, 48],
-              "batch_size": 32, "threads": args.threads, "torch": torch.__version__,
+    result = {"schema": "mavp.bench_policy/1", "repeats": args.repeats, "policy": "act",
+              "preset": "cpu", "variant": "map-pose-aug", "cameras": list(CAMERAS),
+              "image_size": [64, 48], "batch_size": 32, "threads": args.threads,
+              "torch": torch.__version__,
               "machine": platform.processor() or platform.machine(), "modes": {}}
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         ds = synthetic_dataset(4, 120)
-        for autocast in ("none", "bf16"):
-            thr = train_throughput(ds, work, autocast, args.steps)
-            run = thr.pop("run")
-            name = "fp32" if autocast == "none" else "bf16"
-            result["modes"][name] = {"train": thr,
-                                     "inference_batch1": inference_latency(run, ds, autocast,
-                                                                           args.calls)}
-            if "params" not in result:
-                result["params"] = sum(p.numel() for p in load_policy(run).model.parameters())
-            print(name, json.dumps(result["modes"][name]), flush=True)
+        # fp32 and bf16 alternate, best of --repeats: other processes on a shared machine
+        # only ever slow a measurement down.
+        for rep in range(args.repeats):
+            for autocast in ("none", "bf16"):
+                name = "fp32" if autocast == "none" else "bf16"
+                thr = train_throughput(ds, work / f"r{rep}", autocast, args.steps)
+                run = thr.pop("run")
+                lat = inference_latency(run, ds, autocast, args.calls)
+                best = result["modes"].setdefault(name, {"train": thr, "inference_batch1": lat})
+                if thr["samples_per_s"] > best["train"]["samples_per_s"]:
+                    best["train"] = thr
+                for k, v in lat.items():
+                    if v["p50_ms"] < best["inference_batch1"][k]["p50_ms"]:
+                        best["inference_batch1"][k] = v
+                result.setdefault("params", sum(p.numel() for p in
+                                                load_policy(run).model.parameters()))
+                print(name, f"repeat {rep}", json.dumps({"train": thr, "inference": lat}),
+                      flush=True)
         if args.accuracy_steps > 0:
             big = synthetic_dataset(20, 300, seed=1)
             for autocast in ("none", "bf16"):

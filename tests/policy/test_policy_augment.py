@@ -76,8 +76,8 @@ def test_augmentation_changes_only_the_pose_input():
     eps = make_episodes(2, length=12)
     eps[0].frames[F.BASE_POSE_MAP][:, 2] = np.pi - 1e-3      # at the wrap-around
     ds = ArrayDataset(eps)
-    table = FrameTable(ds, [0, 1], get_variant("map-pose-aug", relative_targets=False), CAMS, (32, 24),
-                       progress=False)
+    spec = get_variant("map-pose-aug", relative_targets=False)
+    table = FrameTable(ds, [0, 1], spec, CAMS, (32, 24), progress=False)
     norm = table.compute_stats()
     clean = BatchMaker(table, norm, horizon=4)
     noisy = BatchMaker(table, norm, horizon=4, pose_noise=PoseNoise(0.05, 0.05, 0.2))

@@ -74,9 +74,10 @@ def random_shift(images: torch.Tensor, pad: int, generator: torch.Generator) -> 
         return images
     n, _, h, w = images.shape
     padded = nnf.pad(images, (pad, pad, pad, pad), mode="replicate")
-    off = torch.randint(0, 2 * pad + 1, (n, 2), generator=generator)
-    rows = off[:, 0, None] + torch.arange(h)[None, :]         # (N, H)
-    cols = off[:, 1, None] + torch.arange(w)[None, :]         # (N, W)
-    idx_n = torch.arange(n)[:, None, None]
+    dev = images.device
+    off = torch.randint(0, 2 * pad + 1, (n, 2), generator=generator).to(dev)
+    rows = off[:, 0, None] + torch.arange(h, device=dev)[None, :]         # (N, H)
+    cols = off[:, 1, None] + torch.arange(w, device=dev)[None, :]         # (N, W)
+    idx_n = torch.arange(n, device=dev)[:, None, None]
     out = padded.permute(0, 2, 3, 1)[idx_n, rows[:, :, None], cols[:, None, :]]
     return out.permute(0, 3, 1, 2).contiguous()

@@ -124,7 +124,8 @@ class FrameTable:
     def __len__(self) -> int:
         return len(self.state)
 
-    def label_chunks(self, frames: np.ndarray, horizon: int, pose: np.ndarray | None = None) -> np.ndarray:
+    def label_chunks(self, frames: np.ndarray, horizon: int,
+                     pose: np.ndarray | None = None) -> np.ndarray:
         """(B, H, ACTION_DIM) physical labels of the chunks starting at ``frames``; with
         ``relative_targets`` the base part is relative to ``pose`` (default: the clean pose)."""
         rows, _ = self.chunk_rows(frames, horizon)
@@ -137,7 +138,8 @@ class FrameTable:
     def compute_stats(self, min_std: float = 1e-2, horizon: int = 1) -> Normalizer:
         actions = self.actions
         if self.spec.relative_targets:  # statistics of what the network predicts
-            actions = self.label_chunks(np.arange(len(self)), horizon).reshape(-1, self.actions.shape[1])
+            actions = self.label_chunks(np.arange(len(self)), horizon)
+            actions = actions.reshape(-1, self.actions.shape[1])
         stats = {"state": FeatureStats.compute(self.state, min_std=min_std),
                  "action": FeatureStats.compute(actions, self.spec.action_angle_dims,
                                                 min_std=min_std)}

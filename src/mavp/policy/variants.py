@@ -68,10 +68,10 @@ class VariantSpec:
         if self.pose_noise and self.pose_input == "none":
             raise ValueError(f"variant {self.name!r}: pose_noise needs a pose input; set "
                              "pose_input to 'odom' or 'map', or pose_noise to False")
-        if self.relative_targets and not (self.base_is_pose and self.has_pose_input
-                                          and self.base_action.removesuffix("-pose") == self.pose_input):
-            raise ValueError(f"variant {self.name!r}: relative_targets needs pose targets in the frame "
-                             "of the pose input; set relative_targets to False")
+        same_frame = self.base_action.removesuffix("-pose") == self.pose_input
+        if self.relative_targets and not (self.base_is_pose and same_frame):
+            raise ValueError(f"variant {self.name!r}: relative_targets needs pose targets in "
+                             "the frame of the pose input; set relative_targets to False")
 
     @property
     def has_pose_input(self) -> bool:
@@ -110,7 +110,8 @@ VARIANTS: dict[str, VariantSpec] = {
     v.name: v
     for v in (
         VariantSpec("velocity", pose_input="none", base_action="velocity"),
-        VariantSpec("odometry-pose", pose_input="odom", base_action="odom-pose", relative_targets=True),
+        VariantSpec("odometry-pose", pose_input="odom", base_action="odom-pose",
+                    relative_targets=True),
         VariantSpec("map-pose-no-input", pose_input="none", base_action="map-pose"),
         VariantSpec("velocity-with-pose", pose_input="map", base_action="velocity"),
         VariantSpec("map-pose", pose_input="map", base_action="map-pose", relative_targets=True),
@@ -125,7 +126,7 @@ def get_variant(name: str, **changes) -> VariantSpec:
     if name not in VARIANTS:
         raise ValueError(f"unknown variant {name!r}; choose one of {sorted(VARIANTS)}")
     if changes.get("pose_input") == "none" and "relative_targets" not in changes:
-        changes["relative_targets"] = False  # without a pose input there is nothing to be relative to
+        changes["relative_targets"] = False  # no pose input: nothing to be relative to
     return dataclasses.replace(VARIANTS[name], **changes) if changes else VARIANTS[name]
 
 
