@@ -48,7 +48,9 @@ class DrawerInfo:
 class LidInfo:
     """A lidded box built by ``SceneBuilder.lidded_box``. ``name``: the lid body, also the
     graspable object (grasp point: its handle); ``joint``: its hinge along the box's back edge,
-    0 (shut) to ``open_limit`` (rad). ``inner_center``, ``inner_half``: the interior (box frame)."""
+    0 (shut) to ``open_limit`` (rad). ``inner_center``, ``inner_half``: the interior (box frame);
+    ``hinge``: a point on the hinge axis (box frame), the lid frame's origin; ``handle``: the
+    handle's grasp point (lid frame)."""
 
     box: str
     name: str
@@ -56,6 +58,8 @@ class LidInfo:
     open_limit: float
     inner_center: tuple[float, float, float]
     inner_half: tuple[float, float, float]
+    hinge: tuple[float, float, float]
+    handle: tuple[float, float, float]
 
 
 @dataclass(frozen=True)
@@ -274,7 +278,8 @@ class SceneBuilder:
         depth = 2 * (ix + wall)
         lname = f"{name}_lid"
         lmat = self.material(f"{lname}_mat", lid_rgb, 0.9, shapes=30)
-        lid = ET.SubElement(box, "body", name=lname, pos=_fmt((-(ix + wall), 0, height)))
+        hinge = (-(ix + wall), 0.0, height)
+        lid = ET.SubElement(box, "body", name=lname, pos=_fmt(hinge))
         ET.SubElement(lid, "joint", name=f"{name}_hinge", type="hinge", axis="0 -1 0",
                       range=f"0 {math.radians(open_limit_deg):.6g}", damping="0.15",
                       armature="0.01")
@@ -289,7 +294,7 @@ class SceneBuilder:
         self.jointed_object(lname, lid, handle)
         self.exclude(name, lname)
         return LidInfo(name, lname, f"{name}_hinge", math.radians(open_limit_deg),
-                       (0.0, 0.0, height / 2), (ix, iy, height / 2))
+                       (0.0, 0.0, height / 2), (ix, iy, height / 2), hinge, handle)
 
     def rack(self, name: str, center_xy, yaw: float = 0.0, hook_height: float = 1.0,
              arm_length: float = 0.32, rgb=(90, 90, 100)) -> tuple[float, float, float]:

@@ -31,7 +31,8 @@ def drawer_front_pose(cabinet_xy, cabinet_yaw: float, depth: float, left: float,
     the closed drawer's knob ``ahead`` m in front and ``left`` m to the left: the knob hand's
     side, so that the other hand keeps clear."""
     c, s = math.cos(cabinet_yaw), math.sin(cabinet_yaw)
-    knob = (cabinet_xy[0] + (depth / 2 + 0.04) * c, cabinet_xy[1] + (depth / 2 + 0.04) * s)
+    out = depth / 2 + 0.04  # the knob stands about 4 cm proud of the cabinet front
+    knob = (cabinet_xy[0] + out * c, cabinet_xy[1] + out * s)
     return base_pose_for(knob, cabinet_yaw + math.pi, ahead, left)
 
 
@@ -57,13 +58,8 @@ def held_and_lifted(env, obj: str, floor_z: float, lift_m: float) -> bool:
     return obj in env.held.values() and env.body_pos(obj)[2] > floor_z + lift_m
 
 
-def parked(env, pose, tol_m: float, tol_deg: float) -> bool:
-    p = env.base_pose()
-    return (float(np.hypot(*(p[:2] - pose[:2]))) < tol_m
-            and abs(math.remainder(p[2] - pose[2], math.tau)) < math.radians(tol_deg))
-
-
 def set_joint(env, joint: str, q: float) -> None:
+    """Set a 1-dof joint's position (m or rad) and zero its velocity."""
     m = env.model
     jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, joint)
     env.data.qpos[m.jnt_qposadr[jid]] = q
@@ -72,18 +68,17 @@ def set_joint(env, joint: str, q: float) -> None:
 
 # ---------------------------------------------------------------------- hinged handles
 class HingeFollower:
-    """While a gripper holds the handle of a hinged part (a lid), the hinge angle follows the
-    hand: the angle that puts the handle nearest the pinch point. This replaces the grasp weld,
-    which would also fix the part's orientation to the hand's (a top grasp keeps the hand
-    pointing down while the lid turns). ``axis_body`` is the hinge's parent body."""
+    """While a gripper holds a lid's handle (``LidInfo``), the hinge angle follows the hand: the
+    angle that puts the handle nearest the pinch point. This replaces the grasp weld, which
+    would also fix the lid's orientation to the hand's (a top grasp keeps the hand pointing
+    down while the lid turns about its hinge, local -y of the box)."""
 
-    def __init__(self, obj: str, joint: str, axis_body: str, hinge_local, handle_local,
-                 limit: float):
-        self.obj, self.joint, self.axis_body = obj, joint, axis_body
-        self.hinge_local = np.asarray(hinge_local, float)
-        # the handle's angle about the hinge at 0 (lid frame x forward, z up; axis -y)
-        self.phase = math.atan2(handle_local[2], handle_local[0])
-        self.limit = limit
+    def __init__(self, lid):
+        self.obj, self.joint, self.axis_body = lid.name, lid.joint, lid.box
+        self.limit = lid.open_limit
+        self.hinge_local = np.asarray(lid.hinge, float)
+        # the handle's angle about the hinge when shut (box frame: x to the front, z up)
+        self.phase = math.atan2(lid.handle[2], lid.handle[0])
 
     def on_grasp(self, env, side: str, obj: str) -> None:
         if obj == self.obj:
@@ -133,12 +128,12 @@ def slide_drawer(op, env, side: str, drawer, to_q: float, yaw: float, cabinet: s
     """Grasp the drawer's knob, move it along the slide to ``to_q`` (m), let go and lift."""
     knob = env.grasp_point(drawer.name)
     axis = env.body_xmat(cabinet)[:, 0]
-    yield from op.move_hand(side, knob + [0, 0, 0.08], yaw, 1.0)
+    yield from op.move_hand(side, knob + [0, 0, 0.08], yaw, 0.9)
     yield from op.move_hand(side, knob, yaw, 0.6)
     yield from op.gripper(side, 1.0, 0.4)
     dq = to_q - env.joint_qpos(drawer.joint)
     end = knob + axis * dq
-    yield from op.move_hand(side, end, yaw, 0.6 + 4.0 * abs(dq))
+    yield from op.move_hand(side, end, yaw, 0.5 + 3.5 * abs(dq))
     yield from op.gripper(side, 0.0, 0.35)
     yield from op.move_hand(side, end + [0, 0, 0.09], yaw, 0.6)
 

@@ -9,7 +9,7 @@ as it comes, descends onto it while following, grasps and lifts it; the robot th
 bin on a table about 1.3 m away and drops the parcel in.
 Conveyor mechanics are kinematic: slats, items and the parcel (while on the belt and not held)
 are posed from the belt speed every physics step; the parcel stops at a bumper at the far end.
-Placement tolerance: grasp radius 2.5 cm on the moving parcel; the bin leaves about +-7 cm.
+Placement tolerance: grasp radius 2.5 cm on the moving parcel; the bin leaves +-3 cm around it.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ BELT_LEN, BELT_W, BELT_H = 2.4, 0.34, 0.72
 BIN_TABLE = (2.35, 0.45)
 TABLE_H = 0.72
 BIN_CENTER = (BIN_TABLE[0] - 0.12, BIN_TABLE[1], TABLE_H + 0.01)
-BIN_INNER = (0.11, 0.13)
+BIN_INNER = (0.06, 0.06)  # 3 cm clearance around the parcel
 BIN_H = 0.08
 PARCEL_HALF = (0.03, 0.03, 0.025)
 PARCEL_START_X = -0.70  # belt frame, the nominal start of the parcel (phase varies +-0.1 m)
@@ -39,7 +39,7 @@ class ConveyorPicking(Task):
     description = "Track and grasp an object on a moving conveyor, then drop it in the bin."
     steps = (
         Step("grasp_object", "parcel held and lifted >= 5 cm off the moving belt", 0.025, 3.0),
-        Step("deliver", "parcel released inside the bin", 0.05, 4.0),
+        Step("deliver", "parcel let go into the bin, resting on its floor", 0.03, 3.0),
     )
     nominal_start = (0.30, -0.60, 0.0)
     max_duration_s = 50.0
@@ -134,8 +134,9 @@ class ConveyorPicking(Task):
             lifted = env.body_pos("parcel")[2] > BELT_H + PARCEL_HALF[2] + 0.05
             return lifted and "parcel" in env.held.values()
         if k == 1:
-            inside = in_body_box(env, env.body_pos("parcel"), "bin", (0, 0, BIN_H / 2),
-                                 (*BIN_INNER, BIN_H / 2))
+            # resting on the bin's floor (not caught on its rim)
+            on_floor = (0.0, 0.0, PARCEL_HALF[2]), (*BIN_INNER, 0.01)
+            inside = in_body_box(env, env.body_pos("parcel"), "bin", *on_floor)
             return inside and "parcel" not in env.held.values()
         raise IndexError(k)
 
@@ -183,6 +184,8 @@ class ConveyorPicking(Task):
         yield from op.random_pause(0.0, 0.4)
         yield from op.drive_to(self.bin_pose() + jitter(), via_offset_sigma=0.08)
         yield from op.random_pause(0.1, 0.4)
-        drop = np.array([BIN_CENTER[0], BIN_CENTER[1], BIN_CENTER[2] + 2 * PARCEL_HALF[2] + 0.04])
+        # let go with the parcel just above the rim
+        grasp_h = 2 * PARCEL_HALF[2] - 0.008
+        drop = np.array([BIN_CENTER[0], BIN_CENTER[1], BIN_CENTER[2] + BIN_H + 0.01 + grasp_h])
         yield from place(op, "right", drop, op.hand_yaw(), above=0.06)
         yield from op.arms_home(1.0)

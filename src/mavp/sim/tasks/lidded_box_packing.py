@@ -63,10 +63,7 @@ class LiddedBoxPacking(Task):
         b.table("bench", BENCH, BENCH_SIZE, BENCH_H)
         self.lid = b.lidded_box("box", BOX_CENTER, BOX_INNER, BOX_H, BOX_WALL, yaw=BOX_YAW,
                                 open_limit_deg=OPEN_LIMIT_DEG)
-        ix = BOX_INNER[0] + BOX_WALL
-        handle_local = (2 * ix - 0.02, 0.0, 0.025)  # as in SceneBuilder.lidded_box
-        self.hinge = HingeFollower(self.lid.name, self.lid.joint, "box", (-ix, 0.0, BOX_H),
-                                   handle_local, self.lid.open_limit)
+        self.hinge = HingeFollower(self.lid)
         can_mat = b.material("can_mat", (200, 40, 40), 0.6, shapes=10)
         cx, cy = self.can_nominal
         b.free_object("can", (cx, cy, TABLE_H + CAN_HALF),
