@@ -84,23 +84,34 @@ class ArmMaskProjector:
         poses = self.model.link_poses(state)
         cam_from_base = np.linalg.inv(poses[cam.parent_link] @ cam.link_from_cam)
         mask = np.zeros((cam.height, cam.width), np.uint8)
-        K = cam.K(opencv=True)
-        scale = float(1 << _SUBPIXEL_BITS)
         for prim, verts, edges in self._geoms:
             cam_from_geom = cam_from_base @ poses[prim.link] @ prim.link_from_geom
-            pts = verts @ cam_from_geom[:3, :3].T + cam_from_geom[:3, 3]
-            if np.all(pts[:, 2] < NEAR_PLANE_M):
-                continue
-            pts = _clip_near(pts, edges, NEAR_PLANE_M)
-            uv = pts[:, :2] / pts[:, 2:3] * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
-            # Far outside the image the hull is still correct; clamp to keep fixed point sane.
-            uv = np.clip(uv, -4 * cam.width, 5 * cam.width)
-            hull = cv2.convexHull(np.round(uv * scale).astype(np.int32))
-            cv2.fillConvexPoly(mask, hull, 1, lineType=cv2.LINE_8, shift=_SUBPIXEL_BITS)
-        if dilate_px > 0:
-            k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * dilate_px + 1,) * 2)
-            mask = cv2.dilate(mask, k)
-        return mask.astype(bool)
+            rasterise_convex(mask, cam, cam_from_geom, verts, edges)
+        return dilate(mask, dilate_px).astype(bool)
+
+
+def rasterise_convex(mask: np.ndarray, cam: PinholeCamera, cam_from_geom: np.ndarray,
+                     verts: np.ndarray, edges: np.ndarray) -> None:
+    """Fill (in place, value 1) the image of a convex solid: vertices (N, 3) and edges (E, 2)
+    in the solid's frame, posed by cam_from_geom (4, 4) in the camera (OpenCV axes)."""
+    pts = verts @ cam_from_geom[:3, :3].T + cam_from_geom[:3, 3]
+    if np.all(pts[:, 2] < NEAR_PLANE_M):
+        return
+    pts = _clip_near(pts, edges, NEAR_PLANE_M)
+    K = cam.K(opencv=True)
+    uv = pts[:, :2] / pts[:, 2:3] * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
+    # Far outside the image the hull is still correct; clamp to keep fixed point sane.
+    uv = np.clip(uv, -4 * cam.width, 5 * cam.width)
+    scale = float(1 << _SUBPIXEL_BITS)
+    hull = cv2.convexHull(np.round(uv * scale).astype(np.int32))
+    cv2.fillConvexPoly(mask, hull, 1, lineType=cv2.LINE_8, shift=_SUBPIXEL_BITS)
+
+
+def dilate(mask: np.ndarray, px: int) -> np.ndarray:
+    if px <= 0:
+        return mask
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * px + 1,) * 2)
+    return cv2.dilate(mask.astype(np.uint8), k)
 
 
 def build_arm_masks(layout: MapLayout, model: RobotModel, dilate_px: int,
@@ -124,4 +135,5 @@ def arm_mask_coverage(layout: MapLayout) -> float:
     return float(np.mean([read_mask(layout.arm_mask_path(r["name"])).mean() for r in refs]))
 
 
-__all__ = ["ArmMaskProjector", "arm_mask_coverage", "build_arm_masks", "primitive_vertices"]
+__all__ = ["ArmMaskProjector", "arm_mask_coverage", "build_arm_masks", "dilate",
+           "primitive_vertices", "rasterise_convex"]

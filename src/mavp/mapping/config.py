@@ -39,7 +39,8 @@ class MapConfig:
     Pairs: each image is matched with its ``temporal_window`` next references in the same
     demonstration (same camera), its ``retrieval_top_k`` most similar images of other
     demonstrations (bag of ``vocabulary_words`` visual words), and its stereo partner.
-    Reconstruction: pairs with fewer than ``min_num_matches`` verified inliers are dropped;
+    Reconstruction: pairs with fewer than ``min_num_matches`` verified inliers are dropped
+    (two-view RANSAC runs at most ``verify_max_trials`` iterations, COLMAP's default 10000);
     the map is complete when one model registers every image and passes the quality
     thresholds (``max_mean_reprojection_error_px``, ``min_mean_track_length``,
     ``min_points``). ``num_threads``: COLMAP's threads (-1: all cores); ``seed`` fixes the
@@ -65,6 +66,7 @@ class MapConfig:
     retrieval_top_k: int = 6
     vocabulary_words: int = 256
     min_num_matches: int = 15
+    verify_max_trials: int = 10_000
     max_mean_reprojection_error_px: float = 1.0
     min_mean_track_length: float = 2.5
     min_points: int = 200
@@ -110,6 +112,8 @@ class MapConfig:
               f"vocabulary_words must be an int >= 8, got {self.vocabulary_words!r}")
         check(isinstance(self.min_num_matches, int) and self.min_num_matches >= 8,
               f"min_num_matches must be an int >= 8, got {self.min_num_matches!r}")
+        check(isinstance(self.verify_max_trials, int) and self.verify_max_trials >= 100,
+              f"verify_max_trials must be an int >= 100, got {self.verify_max_trials!r}")
         check(self.max_mean_reprojection_error_px > 0, "max_mean_reprojection_error_px > 0")
         check(self.min_mean_track_length >= 2.0, "min_mean_track_length must be >= 2")
         check(isinstance(self.min_points, int) and self.min_points >= 0, "min_points >= 0")

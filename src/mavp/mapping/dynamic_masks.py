@@ -77,6 +77,8 @@ class StereoFlowSettings:
     num_disparities: int = 64
     pnp_reprojection_px: float = 1.0
     min_tracks: int = 30
+    grow_px: int = 10
+    depth_edge_rel: float = 0.03
 
 
 def _gray(rgb: np.ndarray) -> np.ndarray:
@@ -91,6 +93,7 @@ class StereoFlowMasker:
     def __init__(self, settings: StereoFlowSettings = StereoFlowSettings()):
         self.s = settings
         self._flow = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
+        self._flow.setFinestScale(0)  # full resolution: fewer flow errors at 320 x 240
         block = 5
         self._sgbm = cv2.StereoSGBM_create(
             minDisparity=0, numDisparities=settings.num_disparities, blockSize=block,
@@ -195,6 +198,7 @@ class StereoFlowMasker:
         return T
 
     def _clean(self, dynamic: np.ndarray) -> np.ndarray:
+        """Drop specks (opening, blobs under ``min_blob_px``), then dilate."""
         m = dynamic.astype(np.uint8)
         m = cv2.morphologyEx(m, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
         n, labels, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)

@@ -135,12 +135,14 @@ def build_map(data, out: str | Path, variant: str = "full", config: MapConfig | 
 
     def make_matches():
         match_stats.update(reconstruction.build_database(
-            layout, feats, pairs.read_pairs(layout), matcher, progress, c.min_num_matches))
+            layout, feats, pairs.read_pairs(layout), matcher, progress, c.min_num_matches,
+            c.verify_max_trials))
         (layout.root / "work").mkdir(exist_ok=True)
         _write_small_json(layout.root / "work" / "matching.json", match_stats)
 
     k_match = stage("matching", {"up": k_pairs, "matcher": matcher_name,
-                                 "ratio": c.ratio_threshold, "min_inliers": c.min_num_matches},
+                                 "ratio": c.ratio_threshold, "min_inliers": c.min_num_matches,
+                                 "max_trials": c.verify_max_trials},
                     [layout.database_path], make_matches)
     if not match_stats:
         match_stats = _read_small_json(layout.root / "work" / "matching.json")

@@ -33,7 +33,8 @@ def _pycolmap():
 
 def build_database(layout: MapLayout, features: dict[str, Features],
                    pairs: dict[tuple[str, str], list[str]], matcher,
-                   show_progress: bool = True, min_num_inliers: int = 15) -> dict[str, Any]:
+                   show_progress: bool = True, min_num_inliers: int = 15,
+                   max_trials: int = 10_000) -> dict[str, Any]:
     """Write database.db (cameras, rig, images, keypoints, raw matches) and verify the pairs.
     Returns match statistics."""
     pc = _pycolmap()
@@ -75,6 +76,7 @@ def build_database(layout: MapLayout, features: dict[str, Features],
     opts.min_num_inliers = min_num_inliers
     opts.detect_watermark = False  # rendered / camera images carry no watermark
     opts.ransac.max_error = VERIFY_MAX_ERROR_PX
+    opts.ransac.max_num_trials = max_trials
     pc.verify_matches(str(path), str(layout.pairs_path), options=opts)
     db = pc.Database.open(str(path))
     try:

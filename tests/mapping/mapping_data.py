@@ -1,0 +1,21 @@
+"""Settings shared by the mapping tests (imported by name, like tests/policy/policy_data.py)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from mavp.mapping import MapConfig
+
+GATE = Path(os.environ.get("MAVP_MAPPING_TEST_DATA", "/work/gate/dd20"))
+TASK = "disassemble_and_deliver"
+EPISODES = (0, 1)
+PAIRS = 6
+
+
+def small_config(**kw) -> MapConfig:
+    """2 demonstrations x 6 stereo pairs, one COLMAP thread, short RANSAC."""
+    base = dict(episodes=EPISODES, pairs_per_episode=PAIRS, num_threads=1,
+                retrieval_top_k=4, verify_max_trials=1000)
+    base.update(kw)
+    return MapConfig(**base)

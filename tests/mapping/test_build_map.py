@@ -1,0 +1,153 @@
+"""End to end: a small real map (2 demonstrations x 6 stereo pairs) built with pycolmap, its
+folder, reruns, damage detection, pictures and the Table IV variants."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+
+import numpy as np
+import pytest
+from mapping_data import small_config
+
+from mavp.mapping import MapError, build_map, evaluate_reference_poses, load_map, show_map
+from mavp.mapping.features import load_features
+from mavp.mapping.layout import read_mask
+
+STAGES = ["sampling", "arm_masks", "dynamic_masks", "combined_masks", "features", "pairs",
+          "matching", "reconstruction"]
+
+
+def test_full_map_is_complete_and_metric(full_map, dataset):
+    m = load_map(full_map)
+    q = m.quality
+    assert q["complete"], q
+    assert q["components"] == 1
+    assert q["registered_images"] == q["selected_images"] == len(m.references["images"])
+    assert q["mean_reprojection_error_px"] < 1.0
+    ev = evaluate_reference_poses(m, dataset)  # SIMULATION ONLY ground truth
+    assert ev["registered"] == q["selected_images"]
+    assert ev["scale_error_pct"] < 2.0, ev
+    assert ev["median_position_error_cm"] < 2.0, ev
+    assert ev["gravity_error_deg"] < 1.0, ev
+    # the map frame: the first reference base pose is the origin, the floor z = 0
+    first = m.references["images"][0]
+    map_from_base = m.map_from_cam(first["name"]) @ np.linalg.inv(first["base_from_cam"])
+    np.testing.assert_allclose(map_from_base[:3, 3], 0.0, atol=0.01)
+    assert map_from_base[2, 2] > 0.999
+
+
+def test_meta_json_follows_the_contract(full_map):
+    meta = json.loads((full_map / "meta.json").read_text())
+    assert meta["format"] == "mavp-map" and meta["format_version"] == 1
+    assert set(meta["source_dataset"]) >= {"path", "sha256", "episodes"}
+    assert meta["source_dataset"]["sha256"].startswith("sha256:")
+    assert meta["variant"] == "full"
+    assert meta["features"] == "rootsift" and meta["matcher"] == "mutual-nn+ratio"
+    assert np.asarray(meta["map_from_colmap"]).shape == (4, 4)
+    assert set(meta["quality"]) >= {"complete", "components", "selected_images",
+                                    "registered_images", "points", "mean_reprojection_error_px",
+                                    "mean_track_length", "checks"}
+    assert set(meta["timings_s"]) >= {"sampling", "arm_masks", "dynamic_masks", "features",
+                                      "pairs", "matching", "reconstruction", "total"}
+    assert {"references.json", "features.npz", "global_descriptors.npz",
+            "sparse/images.bin", "sparse/points3D.bin"} <= set(meta["checksums"])
+    assert meta["build_config"]["pairs_per_episode"] == 6
+
+
+def test_no_feature_lies_in_a_masked_pixel(full_map):
+    m = load_map(full_map)
+    feats = load_features(m.layout.features_path)
+    arm_pixels = 0
+    for r in m.references["images"]:
+        f = feats[r["name"]]
+        keep = read_mask(m.layout.keep_mask_path(r["name"]))
+        arm = read_mask(m.layout.arm_mask_path(r["name"]))
+        cam = m.references["cameras"][r["role"]]
+        assert keep.shape == (cam["height"], cam["width"])  # never a silently ignored mask
+        px = np.floor(f.keypoints).astype(int)
+        assert keep[px[:, 1], px[:, 0]].all()
+        arm_pixels += int(arm[px[:, 1], px[:, 0]].sum())
+        assert not (keep & arm).any()
+    assert arm_pixels == 0
+
+
+def test_rerun_skips_finished_stages(full_map, dataset):
+    before = json.loads((full_map / "meta.json").read_text())
+    t0 = time.perf_counter()
+    build_map(dataset, full_map, "full", small_config(), progress=False)
+    assert time.perf_counter() - t0 < 20
+    after = json.loads((full_map / "meta.json").read_text())
+    assert after["skipped_stages"] == STAGES
+    assert after["checksums"] == before["checksums"]
+
+
+def test_damaged_map_fails_naming_the_file(full_map, tmp_path):
+    broken = tmp_path / "broken"
+    shutil.copytree(full_map, broken)
+    with open(broken / "features.npz", "r+b") as f:
+        f.seek(100)
+        f.write(b"\x00damage\x00")
+    with pytest.raises(MapError, match=r"features\.npz: checksum mismatch"):
+        load_map(broken)
+    (broken / "sparse" / "points3D.bin").unlink()
+    meta = json.loads((broken / "meta.json").read_text())
+    del meta["checksums"]["features.npz"]
+    (broken / "meta.json").write_text(json.dumps(meta))
+    with pytest.raises(MapError, match=r"points3D\.bin: missing"):
+        load_map(broken)
+    meta["format_version"] = 99
+    (broken / "meta.json").write_text(json.dumps(meta))
+    with pytest.raises(MapError, match="format version 99"):
+        load_map(broken)
+    (broken / "meta.json").unlink()
+    with pytest.raises(MapError, match=r"meta\.json: missing"):
+        load_map(broken)
+    with pytest.raises(MapError, match="no such map folder"):
+        load_map(tmp_path / "nothing")
+
+
+def test_show_map_writes_pictures(full_map, tmp_path):
+    files = show_map(full_map, tmp_path / "show")
+    names = {f.name for f in files}
+    assert {"topdown.png", "masks.png"} <= names
+    assert all(f.stat().st_size > 10_000 for f in files if f.suffix == ".png")
+
+
+def _variant(full_map, tmp_path, name):
+    out = tmp_path / name
+    shutil.copytree(full_map, out)  # finished stages with unchanged settings are reused
+    build_map(load_map(full_map).meta["source_dataset"]["path"], out, name, small_config(),
+              progress=False)
+    return load_map(out)
+
+
+def test_variant_temporal_only_cannot_join_demonstrations(full_map, tmp_path):
+    m = _variant(full_map, tmp_path, "temporal-only")
+    assert set(m.meta["pairs"]["by_source"]) == {"temporal", "stereo"}
+    assert m.meta["skipped_stages"] == STAGES[:5]
+    q = m.quality
+    assert not q["complete"]
+    assert q["registered_images"] < q["selected_images"] or q["components"] > 1
+
+
+def test_variant_no_temporal_and_nn_matching(full_map, tmp_path):
+    full = load_map(full_map)
+    m = _variant(full_map, tmp_path, "no-temporal")
+    assert set(m.meta["pairs"]["by_source"]) == {"retrieval", "stereo"}
+    n = _variant(full_map, tmp_path, "nn-matching")
+    assert n.meta["matcher"] == "mutual-nn"
+    assert n.meta["skipped_stages"] == STAGES[:6]
+    assert n.meta["matching"]["raw_matches_mean"] > full.meta["matching"]["raw_matches_mean"]
+
+
+def test_variant_no_arm_mask_keeps_arm_features(full_map, tmp_path):
+    m = _variant(full_map, tmp_path, "no-arm-mask")
+    assert m.meta["skipped_stages"] == STAGES[:3]
+    feats = load_features(m.layout.features_path)
+    on_arm = 0
+    for r in m.references["images"]:
+        px = np.floor(feats[r["name"]].keypoints).astype(int)
+        on_arm += int(read_mask(m.layout.arm_mask_path(r["name"]))[px[:, 1], px[:, 0]].sum())
+    assert on_arm > 100
