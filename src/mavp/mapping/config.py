@@ -41,15 +41,20 @@ class MapConfig:
     demonstrations (bag of ``vocabulary_words`` visual words), and its stereo partner.
     Reconstruction: pairs with fewer than ``min_num_matches`` verified inliers are dropped
     (two-view RANSAC runs at most ``verify_max_trials`` iterations, COLMAP's default 10000);
-    the map is complete when one model registers every image and passes the quality
-    thresholds (``max_mean_reprojection_error_px``, ``min_mean_track_length``,
-    ``min_points``). ``num_threads``: COLMAP's threads (-1: all cores); ``seed`` fixes the
+    a registered rig frame sharing fewer than ``min_frame_links`` points with other frames is
+    dropped (held only by its own stereo points, it can drift anywhere). The map is complete
+    when one model registers every image and passes the quality thresholds
+    (``max_mean_reprojection_error_px``, ``min_mean_track_length``, ``min_points``, and the
+    floor checks: every reference base pose must lie on one plane within
+    ``max_floor_residual_cm`` rms, its z axis along the plane's normal within
+    ``max_base_tilt_deg`` rms — a distorted map fails them without any ground truth).
+    ``num_threads``: COLMAP's threads (-1: all cores); ``seed`` fixes the
     vocabulary's k-means and COLMAP's RANSAC.
     """
 
     pairs_per_episode: int = 8
     episodes: tuple[int, ...] | None = None
-    max_turn_deg: float | None = 15.0
+    max_turn_deg: float | None = 10.0
     arm_mask_dilate_px: int = 3
     dynamic_masks: str = "stereo-flow"
     dynamic_gap_frames: int = 2
@@ -70,6 +75,9 @@ class MapConfig:
     max_mean_reprojection_error_px: float = 1.0
     min_mean_track_length: float = 2.5
     min_points: int = 200
+    min_frame_links: int = 50
+    max_floor_residual_cm: float = 1.0
+    max_base_tilt_deg: float = 1.0
     seed: int = 0
     num_threads: int = -1
 
@@ -117,6 +125,10 @@ class MapConfig:
         check(self.max_mean_reprojection_error_px > 0, "max_mean_reprojection_error_px > 0")
         check(self.min_mean_track_length >= 2.0, "min_mean_track_length must be >= 2")
         check(isinstance(self.min_points, int) and self.min_points >= 0, "min_points >= 0")
+        check(isinstance(self.min_frame_links, int) and self.min_frame_links >= 0,
+              "min_frame_links must be an int >= 0")
+        check(self.max_floor_residual_cm > 0 and self.max_base_tilt_deg > 0,
+              "max_floor_residual_cm and max_base_tilt_deg must be > 0")
         check(isinstance(self.num_threads, int) and (self.num_threads >= 1
                                                       or self.num_threads == -1),
               f"num_threads must be -1 (all cores) or >= 1, got {self.num_threads!r}")

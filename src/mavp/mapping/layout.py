@@ -198,7 +198,8 @@ def run_stage(layout: MapLayout, stage: str, settings: dict[str, Any], outputs: 
     The marker is written before ``fn`` runs (finished: false) and again after: a rerun with
     the same settings resumes an interrupted stage (stages skip files they already wrote); a
     rerun with other settings first removes the stage's ``outputs``. Returns the stage's time
-    in seconds (the recorded time when it was skipped)."""
+    in seconds (the recorded time when it was skipped); the marker also records the process
+    CPU time (all threads), which stays comparable when other work shares the cores."""
     key = settings_key(settings)
     marker = layout.read_marker(stage)
     if marker and marker.get("key") == key and marker.get("finished"):
@@ -214,9 +215,10 @@ def run_stage(layout: MapLayout, stage: str, settings: dict[str, Any], outputs: 
                 p.unlink()
     write_json(layout.marker_path(stage), {"stage": stage, "key": key, "settings": settings,
                                            "finished": False})
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     fn()
-    seconds = time.perf_counter() - t0
+    seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
     write_json(layout.marker_path(stage), {"stage": stage, "key": key, "settings": settings,
-                                           "finished": True, "seconds": round(seconds, 3)})
+                                           "finished": True, "seconds": round(seconds, 3),
+                                           "cpu_seconds": round(cpu, 3)})
     return seconds

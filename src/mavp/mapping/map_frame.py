@@ -55,6 +55,8 @@ def fit_map_frame(colmap_from_base: np.ndarray) -> tuple[np.ndarray, dict[str, f
         up = mean_up
         diag["up_source"] = "mean base z axis (base origins nearly collinear)"
     diag["up_vs_base_z_deg"] = float(np.degrees(np.arccos(np.clip(up @ mean_up, -1, 1))))
+    tilt = np.degrees(np.arccos(np.clip(z_axes @ up, -1.0, 1.0)))
+    diag["base_tilt_rms_deg"] = float(np.sqrt(np.mean(tilt**2)))
     height = origins @ up
     floor = float(np.median(height))
     diag["floor_residual_rms_m"] = float(np.sqrt(np.mean((height - floor) ** 2)))

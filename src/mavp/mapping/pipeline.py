@@ -66,12 +66,14 @@ def build_map(data, out: str | Path, variant: str = "full", config: MapConfig | 
                                                                                "robot.urdf"))
     c = config
     timings: dict[str, float] = {}
+    cpu: dict[str, float | None] = {}
     skipped: list[str] = []
 
     def stage(name: str, settings: dict[str, Any], outputs: list[Path], fn) -> str:
         before = layout.read_marker(name)
         timings[name] = round(run_stage(layout, name, settings, outputs, fn, log.info), 3)
         after = layout.read_marker(name)
+        cpu[name] = after.get("cpu_seconds")
         if before and before.get("key") == after.get("key") and before.get("finished"):
             skipped.append(name)
         return settings_key(settings)
@@ -152,11 +154,13 @@ def build_map(data, out: str | Path, variant: str = "full", config: MapConfig | 
     def make_model():
         recon_info.update(reconstruction.reconstruct(
             layout, reconstruction.ReconstructionSettings(c.min_num_matches, c.num_threads,
-                                                          c.seed), progress))
+                                                          c.seed, c.min_frame_links),
+            progress))
         _write_small_json(layout.root / "work" / "reconstruction.json", recon_info)
 
     stage("reconstruction", {"up": k_match, "min_num_matches": c.min_num_matches,
-                             "seed": c.seed}, [layout.sparse_dir], make_model)
+                             "seed": c.seed, "min_frame_links": c.min_frame_links},
+          [layout.sparse_dir], make_model)
     if not recon_info:
         recon_info = _read_small_json(layout.root / "work" / "reconstruction.json")
 
@@ -167,15 +171,17 @@ def build_map(data, out: str | Path, variant: str = "full", config: MapConfig | 
     import numpy as np
 
     right_from_left = np.asarray(refs["right_from_left"])
-    quality = reconstruction.quality_report(
-        rec, len(refs["images"]), recon_info.get("components", []),
-        {"reprojection": c.max_mean_reprojection_error_px,
-         "track_length": c.min_mean_track_length, "points": c.min_points}, right_from_left)
     map_from_colmap, frame_diag = np.eye(4), {"up_source": "none (no reconstruction)"}
     if rec is not None and rec.num_reg_images() > 0:
         bases = map_frame.reference_base_poses(refs, reconstruction.colmap_from_cams(rec))
         map_from_colmap, frame_diag = map_frame.fit_map_frame(np.stack([T for _, T in bases]))
         frame_diag["origin_image"] = bases[0][0]["name"]
+    quality = reconstruction.quality_report(
+        rec, len(refs["images"]), recon_info.get("components", []),
+        {"reprojection": c.max_mean_reprojection_error_px,
+         "track_length": c.min_mean_track_length, "points": c.min_points,
+         "floor_residual_cm": c.max_floor_residual_cm, "base_tilt_deg": c.max_base_tilt_deg},
+        right_from_left, frame_diag, recon_info.get("weak_images"))
     timings["map_frame"] = round(time.perf_counter() - t0, 3)
     timings["total"] = round(time.perf_counter() - t_start, 3)
     info = pairs.read_pairs(layout)
@@ -197,6 +203,7 @@ def build_map(data, out: str | Path, variant: str = "full", config: MapConfig | 
         "pairs": {"pairs": len(info), "by_source": by_source},
         "matching": match_stats,
         "timings_s": timings,
+        "cpu_s": cpu,
         "skipped_stages": skipped,
     }
     write_meta(layout, meta)

@@ -95,6 +95,30 @@ class ReconstructionSettings:
     min_num_matches: int = 15
     num_threads: int = -1
     seed: int = 0
+    min_frame_links: int = 50
+
+
+def frame_links(rec) -> dict[int, int]:
+    """Registered rig frame -> number of its 3-D points that another frame also observes.
+    A frame held only by the points its own stereo pair triangulated can drift anywhere."""
+    frame_of = {i: im.frame_id for i, im in rec.images.items()}
+    links = dict.fromkeys(rec.reg_frame_ids(), 0)
+    for point in rec.points3D.values():
+        frames = {frame_of[el.image_id] for el in point.track.elements}
+        if len(frames) > 1:
+            for f in frames:
+                links[f] = links.get(f, 0) + 1
+    return links
+
+
+def prune_weak_frames(rec, min_links: int) -> list[str]:
+    """Deregister frames with fewer than ``min_links`` shared points; their image names."""
+    links = frame_links(rec)
+    weak = [f for f, n in links.items() if n < min_links]
+    names = sorted(im.name for im in rec.images.values() if im.frame_id in weak)
+    for f in weak:
+        rec.deregister_frame(f)
+    return names
 
 
 def reconstruct(layout: MapLayout, settings: ReconstructionSettings,
@@ -140,10 +164,12 @@ def reconstruct(layout: MapLayout, settings: ReconstructionSettings,
     if layout.sparse_dir.exists():
         shutil.rmtree(layout.sparse_dir)
     layout.sparse_dir.mkdir(parents=True)
+    weak: list[str] = []
     if ranked:
+        weak = prune_weak_frames(ranked[0], settings.min_frame_links)
         ranked[0].write_binary(str(layout.sparse_dir))
     shutil.rmtree(work)
-    return {"components": [int(r.num_reg_images()) for r in ranked]}
+    return {"components": [int(r.num_reg_images()) for r in ranked], "weak_images": weak}
 
 
 def read_reconstruction(sparse_dir: Path):
@@ -167,9 +193,12 @@ def colmap_from_cams(rec) -> dict[str, np.ndarray]:
 
 
 def quality_report(rec, selected: int, components: list[int], thresholds: dict[str, float],
-                   right_from_left: np.ndarray) -> dict[str, Any]:
+                   right_from_left: np.ndarray, floor: dict[str, float] | None = None,
+                   weak_images: list[str] | None = None) -> dict[str, Any]:
     """The map's quality block (CONTRACT.md): complete = one connected model that registers
-    every selected image and passes every check."""
+    every selected image and passes every check. ``floor``: the map-frame fit's residuals
+    (``map_frame.fit_map_frame``); every base pose lies on the floor, so a distorted map shows
+    there without any ground truth. ``weak_images``: images dropped as weakly linked."""
     registered = int(rec.num_reg_images()) if rec is not None else 0
     points = int(rec.num_points3D()) if rec is not None else 0
     reproj = float(rec.compute_mean_reprojection_error()) if points else float("nan")
@@ -188,6 +217,14 @@ def quality_report(rec, selected: int, components: list[int], thresholds: dict[s
         "points": {"value": points, "threshold": thresholds["points"],
                    "passed": points >= thresholds["points"]},
     }
+    if floor is not None and "floor_residual_rms_m" in floor:
+        checks["floor_residual_cm"] = {
+            "value": floor["floor_residual_rms_m"] * 100,
+            "threshold": thresholds["floor_residual_cm"],
+            "passed": floor["floor_residual_rms_m"] * 100 <= thresholds["floor_residual_cm"]}
+        checks["base_tilt_deg"] = {
+            "value": floor["base_tilt_rms_deg"], "threshold": thresholds["base_tilt_deg"],
+            "passed": floor["base_tilt_rms_deg"] <= thresholds["base_tilt_deg"]}
     if baseline_err is not None:
         # The rig is held fixed, so this only fails if COLMAP did not honour it.
         checks["stereo_baseline_mm"] = {"value": baseline_err, "threshold": 1.0,
@@ -196,7 +233,7 @@ def quality_report(rec, selected: int, components: list[int], thresholds: dict[s
             "components": len(components), "component_sizes": components,
             "selected_images": selected, "registered_images": registered, "points": points,
             "mean_reprojection_error_px": reproj, "mean_track_length": track,
-            "checks": checks}
+            "weakly_linked_images_removed": list(weak_images or []), "checks": checks}
 
 
 def _baseline_error_mm(rec, right_from_left: np.ndarray) -> float | None:
