@@ -43,9 +43,10 @@ def evaluate_reference_poses(map_, dataset) -> dict[str, Any]:
     """SIMULATION ONLY. Reference-camera pose errors of a loaded map against ground truth.
 
     The registered reference cameras' centres are aligned to the true ones by Sim(3) (scale
-    error = |s - 1|, s the metres of truth per map metre) and by SE(3) (position and rotation
-    errors, the map's own metric scale kept). ``map_``: a ``Map`` (``load_map``) or its path.
-    Returns JSON-ready figures (cm, deg, percent)."""
+    error = |s - 1|, s the metres of truth per map metre) and by SE(3) (position errors, the
+    map's own metric scale kept); rotation errors after the best rotation of the camera
+    orientations (and, for comparison, after the position fit's rotation). ``map_``: a
+    ``Map`` (``load_map``) or its path. Returns JSON-ready figures (cm, deg, percent)."""
     from mavp.mapping.mapfile import Map, load_map
 
     m = map_ if isinstance(map_, Map) else load_map(map_)
@@ -65,15 +66,23 @@ def evaluate_reference_poses(map_, dataset) -> dict[str, Any]:
     R_s, t_s, s = umeyama(est[:, :3, 3], true[:, :3, 3], with_scale=True)
     R, t, _ = umeyama(est[:, :3, 3], true[:, :3, 3], with_scale=False)
     pos_err = np.linalg.norm(est[:, :3, 3] @ R.T + t - true[:, :3, 3], axis=1)
-    rot_err = _angle_deg(np.swapaxes(true[:, :3, :3], -1, -2) @ R @ est[:, :3, :3])
     pos_err_sim = np.linalg.norm(s * est[:, :3, 3] @ R_s.T + t_s - true[:, :3, 3], axis=1)
+    # Rotation errors after the rotation that best aligns the camera orientations (chordal
+    # mean of R_true R_map^T): the camera centres lie nearly in one horizontal plane, so the
+    # position fit leaves the tilt uncertain by a few tenths of a degree.
+    M = np.einsum("nij,nkj->ik", true[:, :3, :3], est[:, :3, :3])
+    U, _, Vt = np.linalg.svd(M)
+    R_rot = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+    rot_err = _angle_deg(np.swapaxes(true[:, :3, :3], -1, -2) @ R_rot @ est[:, :3, :3])
+    rot_err_pos = _angle_deg(np.swapaxes(true[:, :3, :3], -1, -2) @ R @ est[:, :3, :3])
     # Gravity: the map's z axis against the world's (both floor normals, z up).
-    gravity_deg = float(np.degrees(np.arccos(np.clip(R[2, 2], -1.0, 1.0))))
+    gravity_deg = float(np.degrees(np.arccos(np.clip(R_rot[2, 2], -1.0, 1.0))))
     out.update({
         "median_position_error_cm": float(np.median(pos_err) * 100),
         "max_position_error_cm": float(pos_err.max() * 100),
         "median_rotation_error_deg": float(np.median(rot_err)),
         "max_rotation_error_deg": float(rot_err.max()),
+        "median_rotation_error_position_fit_deg": float(np.median(rot_err_pos)),
         "median_position_error_sim3_cm": float(np.median(pos_err_sim) * 100),
         "scale": float(s),
         "scale_error_pct": float(abs(s - 1.0) * 100),
@@ -144,30 +153,48 @@ class SimSegmenter:
         cls = np.asarray(self.env.geom_class)
         self._dyn_geoms = np.where(cls == 2)[0]
         self._dyn_bodies = np.unique(m.geom_bodyid[self._dyn_geoms])
-        self._qpos: dict[int, np.ndarray] = {}
+        self._episode: int | None = None
+        self._qpos = np.zeros((0, 0))
+        self._times = np.zeros(0)
 
-    def _poses(self, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _load(self, episode: int) -> None:
+        if episode == self._episode:
+            return
+        gt = self.dataset.ground_truth(episode)
+        if gt is None:
+            raise ValueError(f"episode {episode} has no simulator ground truth")
+        seed = self.dataset.episode(episode).extra.get("seed")
+        # Task state that qpos does not hold (mocap content such as a conveyor belt) is
+        # derived from the episode's seed: replay the reset, then the task's clock per frame.
+        self.env.reset(seed=seed)
+        self._qpos = gt[F.GT_SIM_QPOS]
+        self._times = self.dataset.episode(episode).frames["timestamp"]
+        self._episode = episode
+
+    def _set_frame(self, frame: int) -> None:
+        env = self.env
+        env.data.qpos[:] = self._qpos[frame]
+        env.time = float(self._times[frame])
+        env.task.before_physics(env, 0.0)  # moves kinematic (mocap) content to env.time
+        env.data.qpos[:] = self._qpos[frame]
+        self._mj.mj_forward(env.model, env.data)
+
+    def _poses(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
+        self._set_frame(frame)
         d = self.env.data
-        d.qpos[:] = qpos
-        self._mj.mj_forward(self.env.model, d)
         b = self._dyn_bodies
         return d.xpos[b].copy(), d.xmat[b].reshape(-1, 3, 3).copy()
 
     def labels(self, episode: int, frame: int, camera: str, window_frames: int) -> np.ndarray:
         """(H, W) uint8 classes (see the class docstring) of ``camera`` at ``frame``."""
-        if episode not in self._qpos:
-            gt = self.dataset.ground_truth(episode)
-            if gt is None:
-                raise ValueError(f"episode {episode} has no simulator ground truth")
-            self._qpos[episode] = gt[F.GT_SIM_QPOS]
-        qpos = self._qpos[episode]
-        T = len(qpos)
+        self._load(episode)
+        T = len(self._qpos)
         moving = np.zeros(len(self._dyn_bodies), bool)
-        p0, R0 = self._poses(qpos[frame])
+        p0, R0 = self._poses(frame)
         for n in range(max(0, frame - window_frames), min(T, frame + window_frames + 1)):
             if n == frame:
                 continue
-            p, R = self._poses(qpos[n])
+            p, R = self._poses(n)
             moving |= (np.linalg.norm(p - p0, axis=1) > self.moving_m) | (
                 _angle_deg(np.swapaxes(R0, -1, -2) @ R) > self.moving_deg)
         cls = np.asarray(self.env.geom_class).astype(np.int32).copy()
@@ -175,8 +202,7 @@ class SimSegmenter:
         for g in self._dyn_geoms:
             cls[g] = SEG_MOVING if body_moving[int(self.env.model.geom_bodyid[g])] \
                 else SEG_DYNAMIC_STILL
-        self.env.data.qpos[:] = qpos[frame]
-        self._mj.mj_forward(self.env.model, self.env.data)
+        self._set_frame(frame)
         return self.env.rig.segmentation(self.env.data, camera, cls)
 
     def close(self) -> None:
