@@ -51,8 +51,7 @@ def test_augmentation_keeps_the_absolute_targets_with_relative_labels():
 
     eps = make_episodes(2, length=12)
     ds = ArrayDataset(eps)
-    spec = get_variant("map-pose-aug")
-    assert spec.relative_targets
+    spec = get_variant("map-pose-aug", relative_targets=True)
     table = FrameTable(ds, [0, 1], spec, CAMS, (32, 24), progress=False)
     norm = table.compute_stats(horizon=4)
     clean = BatchMaker(table, norm, horizon=4)

@@ -39,8 +39,18 @@ class RuntimeConfig:
     temporal_ensemble: bool = False
     pose_noise: str = "none"
     controller: BaseControllerConfig = field(default_factory=BaseControllerConfig)
+    # Target hysteresis: a new base target replaces the active one only when it differs by
+    # more than this, so a parked base does not creep on the policy's regression noise.
+    target_deadband_m: float = 0.01
+    target_deadband_rad: float = float(np.radians(1.0))
+    # The same for velocity variants: predicted velocities below this are sent as zero.
+    velocity_deadband_m_s: float = 0.01
+    velocity_deadband_rad_s: float = float(np.radians(1.0))
 
     def __post_init__(self):
+        for name in ("target_deadband_m", "target_deadband_rad", "velocity_deadband_m_s", "velocity_deadband_rad_s"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.replan_every < 1:
             raise ValueError(f"replan_every must be >= 1, got {self.replan_every}")
         if self.pose_noise not in POSE_NOISE_LEVELS:
@@ -100,6 +110,7 @@ class PolicyRunner:
         self.controller = BaseController(config.controller)
         self.chunk: dict[str, np.ndarray] | None = None
         self.k = 0
+        self.active_target: np.ndarray | None = None
         self.latencies_ms: list[float] = []
 
     def reset(self, obs: Observation) -> None:
@@ -108,6 +119,27 @@ class PolicyRunner:
         self.controller.reset()
         self.chunk = None
         self.k = 0
+        self.active_target = None
+
+    def _select_target(self, candidate: np.ndarray, following: np.ndarray | None):
+        """(active target, next target for feedforward or None to hold)."""
+        cfg = self.config
+        if self.active_target is not None:
+            d = float(np.hypot(*(candidate[:2] - self.active_target[:2])))
+            dyaw = abs(float(wrap_angle(candidate[2] - self.active_target[2])))
+            if d <= cfg.target_deadband_m and dyaw <= cfg.target_deadband_rad:
+                return self.active_target, None
+        self.active_target = np.asarray(candidate, float).copy()
+        return self.active_target, following
+
+    def _velocity(self, v: np.ndarray) -> np.ndarray:
+        cfg = self.config
+        v = np.asarray(v, float).copy()
+        if np.hypot(v[0], v[1]) < cfg.velocity_deadband_m_s:
+            v[:2] = 0.0
+        if abs(v[2]) < cfg.velocity_deadband_rad_s:
+            v[2] = 0.0
+        return v
 
     def _policy_pose(self, pose: np.ndarray | None) -> np.ndarray | None:
         if not self.spec.has_pose_input:
@@ -138,11 +170,11 @@ class PolicyRunner:
         c = self.chunk
         target = None
         if self.spec.base_is_pose:
-            target = c["base"][k]
             nxt = c["base"][k + 1] if k + 1 < len(c["base"]) else None
+            target, nxt = self._select_target(c["base"][k], nxt)
             base_v = self.controller.command(target, nxt, pose)
         else:
-            base_v = c["base"][k]
+            base_v = self._velocity(c["base"][k])
         cmd = Command(base_v, c["torso"][k], c["arm"][k], np.clip(c["gripper"][k], 0.0, 1.0))
         self.k += 1
         return cmd, StepLog(obs.time, None if pose is None else pose.copy(),

@@ -106,7 +106,7 @@ def _eval(run: Path, rollouts: int, out: Path) -> dict:
         if res.get("rollouts") == rollouts:
             return res
     _log(f"evaluating {run.name}: {rollouts} rollouts from seeds 1000+")
-    return evaluate(EvalConfig(run=str(run), task=TASK, rollouts=rollouts), out_dir=out)
+    return evaluate(EvalConfig(run=str(run), task=TASK, rollouts=rollouts, temporal_ensemble=True), out_dir=out)
 
 
 def compare(out: Path, name: str, params: dict, profile: Profile) -> dict:

@@ -32,6 +32,11 @@ class ACTConfig:
     latent_dim: int = 32
     dropout: float = 0.1
     kl_weight: float = 10.0
+    # Weight of the base dims (the first ``base_dims`` encoded action dims) in the L1 loss.
+    # Pose targets must be centimetre-precise where velocities need not be; a small CPU model
+    # trained briefly spends its capacity where the loss is.
+    base_loss_weight: float = 1.0
+    base_dims: int = 4
 
     def __post_init__(self):
         if self.d_model % self.n_heads:
@@ -101,6 +106,10 @@ class ACT(nn.Module):
         z = mu + torch.exp(0.5 * logvar) * eps
         pred = self.decode_chunk(batch, z)
         err = (pred.float() - action).abs()
+        if self.cfg.base_loss_weight != 1.0:
+            w = torch.ones(err.shape[-1], dtype=err.dtype, device=err.device)
+            w[: self.cfg.base_dims] = self.cfg.base_loss_weight
+            err = err * (w * err.shape[-1] / w.sum())
         pad = batch.get("action_pad")
         if pad is not None:
             keep = (~pad).unsqueeze(-1).to(err.dtype)

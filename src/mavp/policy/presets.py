@@ -78,7 +78,7 @@ PRESETS: dict[str, dict[str, dict]] = {
                     "image_size": [64, 48], "channels": [32, 64, 128, 128]},
         "act": {"chunk_size": 30, "d_model": 128, "n_heads": 4, "ff_dim": 512,
                 "n_encoder_layers": 2, "n_decoder_layers": 2, "n_vae_layers": 2,
-                "latent_dim": 32, "dropout": 0.1, "kl_weight": 10.0},
+                "latent_dim": 32, "dropout": 0.1, "kl_weight": 10.0, "base_loss_weight": 3.0},
         "train": {"steps": 3000, "batch_size": 32, "lr": 1e-4, "warmup_steps": 100,
                   "schedule": "cosine", "autocast": "bf16", "device": "cpu",
                   "checkpoint_every": 500, "eval_every": 250},

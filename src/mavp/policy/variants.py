@@ -110,13 +110,11 @@ VARIANTS: dict[str, VariantSpec] = {
     v.name: v
     for v in (
         VariantSpec("velocity", pose_input="none", base_action="velocity"),
-        VariantSpec("odometry-pose", pose_input="odom", base_action="odom-pose",
-                    relative_targets=True),
+        VariantSpec("odometry-pose", pose_input="odom", base_action="odom-pose"),
         VariantSpec("map-pose-no-input", pose_input="none", base_action="map-pose"),
         VariantSpec("velocity-with-pose", pose_input="map", base_action="velocity"),
-        VariantSpec("map-pose", pose_input="map", base_action="map-pose", relative_targets=True),
-        VariantSpec("map-pose-aug", pose_input="map", base_action="map-pose", pose_noise=True,
-                    relative_targets=True),
+        VariantSpec("map-pose", pose_input="map", base_action="map-pose"),
+        VariantSpec("map-pose-aug", pose_input="map", base_action="map-pose", pose_noise=True),
     )
 }
 
