@@ -16,6 +16,8 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_
 sim_app = typer.Typer(no_args_is_help=True, help="The MuJoCo simulation: record demonstrations, render tasks.")
 dataset_app = typer.Typer(no_args_is_help=True, help="Inspect episode datasets.")
 bench_app = typer.Typer(no_args_is_help=True, help="The paper's experiments.")
+map_app = typer.Typer(no_args_is_help=True, help="Build and inspect shared static maps (Sec. III-A).")
+app.add_typer(map_app, name="map")
 app.add_typer(sim_app, name="sim")
 app.add_typer(dataset_app, name="dataset")
 app.add_typer(bench_app, name="bench")
@@ -99,6 +101,40 @@ def dataset_info_cmd(data: Path = typer.Argument(..., help="dataset folder"),
 
     info = dataset_info(data)
     _emit(info, as_json, format_dataset_info(info))
+
+
+# ------------------------------------------------------------------------------ map
+@map_app.command("build")
+def map_build(data: Path = typer.Argument(..., help="recorded dataset"),
+              out: Path = typer.Option(None, help="map folder to write"),
+              variant: str = typer.Option(None, help="full | no-arm-mask | temporal-only | no-temporal | nn-matching"),
+              config: Path = ConfigOpt, print_config: bool = PrintOpt):
+    """Build the shared static map of a task's scene from its demonstrations. Map settings go
+    under `map:` in --config (the fields of mavp.mapping.MapConfig)."""
+    cfg = resolve("map build", {"data": None, "out": None, "variant": "full", "map": {}},
+                  dict(data=str(data), out=out, variant=variant), config, print_config)
+    if cfg["out"] is None:
+        raise ConfigError("--out MAP is required")
+    import mavp.mapping as mapping
+
+    map_cfg = mapping.MapConfig(**(cfg["map"] or {}))
+    path = mapping.build_map(cfg["data"], cfg["out"], variant=cfg["variant"], config=map_cfg)
+    save_config(Path(path) / "build_command.json", "map build", cfg)
+    q = mapping.load_map(path).meta["quality"]
+    typer.echo(f"map written to {path}: complete={q['complete']}, {q['registered_images']}/{q['selected_images']} "
+               f"images registered, {q['points']} points, reprojection {q['mean_reprojection_error_px']:.2f} px")
+
+
+@map_app.command("show")
+def map_show(map_dir: Path = typer.Argument(..., help="map folder"), out: Path = typer.Option(None, help="output folder"),
+             config: Path = ConfigOpt, print_config: bool = PrintOpt):
+    """Top-down plot of points and reference cameras, a mask overlay strip, a rerun recording."""
+    cfg = resolve("map show", {"map_dir": None, "out": None}, dict(map_dir=str(map_dir), out=out), config, print_config)
+    import mavp.mapping as mapping
+
+    files = mapping.show_map(cfg["map_dir"], cfg["out"] or Path(cfg["map_dir"]) / "show")
+    for f in files:
+        typer.echo(str(f))
 
 
 # ------------------------------------------------------------------------------ relabel
@@ -211,10 +247,11 @@ def demo(out: Path = typer.Option(None, help="output folder"), profile: str = ty
 def main() -> None:
     os.environ.setdefault("MUJOCO_GL", "egl")
     from mavp.data import DatasetError
+    from mavp.mapping import MapError
 
     try:
         app()
-    except (ConfigError, DatasetError, FileNotFoundError, ValueError) as exc:
+    except (ConfigError, DatasetError, MapError, FileNotFoundError, ValueError) as exc:
         typer.echo(f"mavp: error: {exc}", err=True)
         sys.exit(2)
     except KeyboardInterrupt:
