@@ -30,6 +30,7 @@ def main() -> None:
 
     from mavp.data import Dataset
     from mavp.robot.interface import Command
+    from mavp.sim.checks import open_loop_replay_gap, start_spread
     from mavp.sim.demonstrator import run_demonstration
     from mavp.sim.env import SimEnv
     from mavp.sim.record import record_dataset
@@ -57,18 +58,9 @@ def main() -> None:
     res["demo_wall_s_mean_no_render"] = float(np.mean(wall))
 
     # open-loop replay of the demos' velocity commands from the same start, new base errors
-    gaps = []
-    for seed in range(min(args.seeds, 12)):
-        cmds, start = [], []
-        run_demonstration(env, seed, record=lambda o, c: (cmds.append(c), start.append(o.privileged["base_pose_world"])))
-        end = env.base_pose()
-        env.reset(10_000 + seed, start_pose=start[0])
-        for c in cmds:
-            env.apply(c)
-        gaps.append(float(np.hypot(*(env.base_pose()[:2] - end[:2]))))
+    gaps = [open_loop_replay_gap(env, seed, 10_000 + seed) for seed in range(min(args.seeds, 12))]
     res["open_loop_replay_end_gap_cm"] = {"median": 100 * float(np.median(gaps)), "max": 100 * float(np.max(gaps))}
-    starts = np.array([env.reset(s).privileged["base_pose_world"] for s in range(40)])
-    spread = starts.max(0) - starts.min(0)
+    spread = start_spread(env, range(40))
     res["start_spread"] = {"x_cm": 100 * spread[0], "y_cm": 100 * spread[1], "yaw_deg": math.degrees(spread[2])}
     env.close()
 

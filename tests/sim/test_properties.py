@@ -10,6 +10,7 @@ import math
 import numpy as np
 import pytest
 
+from mavp.sim.checks import open_loop_replay_gap, start_spread
 from mavp.sim.demonstrator import run_demonstration
 from mavp.sim.env import SimEnv
 from mavp.sim.params import load_sim_params
@@ -28,22 +29,12 @@ def env():
 def test_open_loop_velocity_replay_drifts(env):
     """Replaying a demo's velocity commands from the same start on a base with new errors
     ends, in the median, >= 2 tau from where the demo ended."""
-    gaps = []
-    for seed in range(12):
-        cmds = []
-        start = []
-        run_demonstration(env, seed, record=lambda o, c: (cmds.append(c), start.append(o.privileged["base_pose_world"])))
-        end = env.base_pose()
-        env.reset(10_000 + seed, start_pose=start[0])
-        for c in cmds:
-            env.apply(c)
-        gaps.append(float(np.hypot(*(env.base_pose()[:2] - end[:2]))))
+    gaps = [open_loop_replay_gap(env, seed, 10_000 + seed) for seed in range(12)]
     assert np.median(gaps) >= 2 * TAU_M, f"median open-loop gap {np.median(gaps):.3f} m"
 
 
 def test_start_poses_spread(env):
-    starts = np.array([env.reset(seed).privileged["base_pose_world"] for seed in range(40)])
-    spread = starts.max(axis=0) - starts.min(axis=0)
+    spread = start_spread(env, range(40))
     assert spread[0] >= 4 * TAU_M and spread[1] >= 4 * TAU_M, spread
     assert math.degrees(spread[2]) >= 4 * 3.0
 
@@ -98,15 +89,7 @@ def test_base_error_model_can_be_switched_off():
     p = without_base_error(load_sim_params())
     e = SimEnv(TASK, params=p, render=False)
     try:
-        gaps = []
-        for seed in range(3):
-            cmds, start = [], []
-            run_demonstration(e, seed, record=lambda o, c: (cmds.append(c), start.append(o.privileged["base_pose_world"])))
-            end = e.base_pose()
-            e.reset(10_000 + seed, start_pose=start[0])
-            for c in cmds:
-                e.apply(c)
-            gaps.append(float(np.hypot(*(e.base_pose()[:2] - end[:2]))))
+        gaps = [open_loop_replay_gap(e, seed, 10_000 + seed) for seed in range(3)]
         assert max(gaps) < 0.005, gaps
     finally:
         e.close()

@@ -87,7 +87,8 @@ def sim_tasks():
         t = get_task(name)
         typer.echo(f"{name}: {t.description}")
         for s in t.steps:
-            typer.echo(f"    {s.name:14s} {s.description}  (tau {100 * s.tolerance_m:.1f} cm, {s.tolerance_deg:.0f} deg)")
+            tau = f"tau {100 * s.tolerance_m:.1f} cm, {s.tolerance_deg:.0f} deg"
+            typer.echo(f"    {s.name:14s} {s.description}  ({tau})")
 
 
 # ------------------------------------------------------------------------------ dataset

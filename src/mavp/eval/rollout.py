@@ -76,7 +76,8 @@ def _worker(args) -> list[dict]:
     params = cfg.sim_params or _dataset_sim_params(policy.config) or load_sim_params()
     env = SimEnv(cfg.task, params=params, render=True, cameras=policy.cameras)
     spec = policy.spec
-    source = OdometryPose() if "odom" in (spec.pose_input, spec.base_action.removesuffix("-pose")) else GroundTruthPose()
+    odom_frame = "odom" in (spec.pose_input, spec.base_action.removesuffix("-pose"))
+    source = OdometryPose() if odom_frame else GroundTruthPose()
     rcfg = RuntimeConfig(replan_every=1 if cfg.temporal_ensemble else cfg.replan_every,
                          temporal_ensemble=cfg.temporal_ensemble, pose_noise=cfg.pose_noise,
                          controller=BaseControllerConfig(mode=cfg.controller, dt=env.dt))

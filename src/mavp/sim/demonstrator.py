@@ -13,7 +13,7 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from mavp.geometry import se2_difference, wrap_angle, world_to_body_velocity
+from mavp.geometry import se2_difference, world_to_body_velocity, wrap_angle
 from mavp.robot.interface import Command
 from mavp.sim.ik import ArmIK, down_rotation
 
