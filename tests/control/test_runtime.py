@@ -1,0 +1,103 @@
+"""The runtime loop's chunk execution, target hysteresis, deadband and pose-noise injection,
+against hand computations. The policy here is a fixed table of chunks (what the loop sees of
+any policy), so every number can be checked by hand."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mavp.control.runtime import POSE_NOISE_LEVELS, PolicyRunner, PoseSource, RuntimeConfig
+from mavp.policy.variants import get_variant
+from mavp.robot.interface import Observation
+
+
+class ChunkTable:
+    """Returns the chunk given at construction; records the pose inputs it was given."""
+
+    def __init__(self, variant: str, base: np.ndarray):
+        self.spec = get_variant(variant)
+        self.base = np.asarray(base, float)
+        self.inputs: list = []
+
+    def reset(self):
+        self.inputs.clear()
+
+    def predict(self, obs):
+        self.inputs.append(None if obs["base_pose"] is None else np.array(obs["base_pose"]))
+        h = len(self.base)
+        return {"base": self.base.copy(), "torso": np.zeros((h, 2)), "arm": np.zeros((h, 14)),
+                "gripper": np.full((h, 2), 1.2)}
+
+
+class FixedPose(PoseSource):
+    def __init__(self, pose):
+        self.p = np.asarray(pose, float)
+
+    def pose(self, obs):
+        return self.p.copy()
+
+
+def _obs(t=0.0):
+    return Observation(time=t, images={}, state=np.zeros(18), odom_pose=np.zeros(3))
+
+
+def test_chunk_is_executed_then_replanned():
+    base = np.array([[0.1, 0.0, 0.0]] * 6)
+    pol = ChunkTable("velocity", base)
+    runner = PolicyRunner(pol, FixedPose([0, 0, 0]), RuntimeConfig(replan_every=3), np.random.default_rng(0))
+    runner.reset(_obs())
+    for _ in range(7):
+        cmd, _ = runner.act(_obs())
+    assert len(runner.latencies_ms) == 3  # queried at steps 0, 3, 6
+    np.testing.assert_allclose(cmd.base_velocity, [0.1, 0.0, 0.0])
+    np.testing.assert_allclose(cmd.gripper, [1.0, 1.0])  # clipped to [0, 1]
+
+
+def test_velocity_deadband_zeroes_tiny_commands():
+    pol = ChunkTable("velocity", np.array([[0.004, -0.003, 0.01]] * 4))
+    runner = PolicyRunner(pol, FixedPose([0, 0, 0]), RuntimeConfig(), np.random.default_rng(0))
+    runner.reset(_obs())
+    cmd, _ = runner.act(_obs())
+    np.testing.assert_allclose(cmd.base_velocity, 0.0)
+
+
+def test_target_hysteresis_holds_a_parked_base():
+    # targets creep by 2 mm per step from the current pose: within the 1 cm deadband
+    base = np.array([[0.002 * (k + 1), 0.0, 0.0] for k in range(4)])
+    pol = ChunkTable("map-pose", base)
+    runner = PolicyRunner(pol, FixedPose([0, 0, 0]), RuntimeConfig(replan_every=4), np.random.default_rng(0))
+    runner.reset(_obs())
+    first, log = runner.act(_obs())
+    np.testing.assert_allclose(log.target, base[0])  # the first target is taken as it is
+    for _ in range(3):
+        _, log = runner.act(_obs())
+        np.testing.assert_allclose(log.target, base[0])  # later small changes are ignored
+
+
+def test_target_hysteresis_follows_real_motion():
+    base = np.array([[0.03 * (k + 1), 0.0, 0.0] for k in range(4)])
+    pol = ChunkTable("map-pose", base)
+    runner = PolicyRunner(pol, FixedPose([0, 0, 0]), RuntimeConfig(replan_every=4), np.random.default_rng(0))
+    runner.reset(_obs())
+    for k in range(4):
+        _, log = runner.act(_obs())
+        np.testing.assert_allclose(log.target, base[k])
+
+
+@pytest.mark.parametrize("level", ["low", "high"])
+def test_pose_noise_reaches_only_the_policy_input(level):
+    pose = np.array([1.0, 2.0, np.pi - 0.001])
+    pol = ChunkTable("map-pose", np.array([[1.0, 2.0, np.pi - 0.001]] * 2))
+    runner = PolicyRunner(pol, FixedPose(pose), RuntimeConfig(replan_every=1, pose_noise=level),
+                          np.random.default_rng(0))
+    runner.reset(_obs())
+    logs = [runner.act(_obs())[1] for _ in range(200)]
+    seen = np.array(pol.inputs)
+    s_xy, s_yaw = POSE_NOISE_LEVELS[level]
+    assert abs(np.std(seen[:, 0] - pose[0]) - s_xy) < 0.25 * s_xy
+    dyaw = np.angle(np.exp(1j * (seen[:, 2] - pose[2])))
+    assert abs(np.std(dyaw) - s_yaw) < 0.25 * s_yaw
+    assert (seen[:, 2] <= np.pi).all() and (seen[:, 2] > -np.pi).all()
+    for log in logs:  # the controller kept the clean estimate
+        np.testing.assert_allclose(log.pose, pose)
