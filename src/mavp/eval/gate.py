@@ -34,7 +34,7 @@ GATE_PROFILES = {
     "tiny": Profile(episodes=2, steps=20, rollouts=2, control_experiment=False),
 }
 DEMO_PROFILES = {
-    "demo": Profile(episodes=20, steps=2000, rollouts=20, control_experiment=False,
+    "demo": Profile(episodes=20, steps=2000, rollouts=16, control_experiment=False,
                     variants=("velocity", "map-pose-aug"),
                     overrides=(("pose_noise_sigma", (0.01, 0.01, 0.0087)),)),
     "tiny": Profile(episodes=2, steps=20, rollouts=2, control_experiment=False, variants=("velocity", "map-pose-aug"),
