@@ -57,7 +57,7 @@ class MapConfig:
     max_turn_deg: float | None = 10.0
     arm_mask_dilate_px: int = 3
     dynamic_masks: str = "stereo-flow"
-    dynamic_gap_frames: int = 2
+    dynamic_gap_frames: int = 3
     dynamic_residual_px: float = 1.5
     dynamic_dilate_px: int = 5
     vggt4d_entry: str | None = None

@@ -10,8 +10,11 @@ For a reference image I_t of one head camera and a neighbour frame I_n (t +- gap
   2. dense optical flow I_t -> I_n and back (OpenCV DIS); pixels whose forward-backward
      check fails (occlusions, untextured areas) give no evidence;
   3. the camera's motion cam_n_from_cam_t by PnP + RANSAC on KLT tracks of corners with
-     stereo depth (moving objects are RANSAC outliers); when the camera turns too fast to
-     track, the nearest frame (t +- 1) is used instead;
+     stereo depth (moving objects are RANSAC outliers). A large moving surface (a conveyor
+     belt) can outvote the static scene, so a second rigid motion is sought among the
+     outliers and, when both are well supported, odometry + FK pick the one closer to the
+     robot's own motion; when the camera turns too fast to track, the nearest frame
+     (t +- 1) is used instead;
   4. the flow residual: observed flow minus the flow that depth and motion predict; where
      there is no depth, the distance of the flow's end point from its epipolar line.
 Pixels whose residual exceeds ``residual_px`` for either neighbour are dynamic; small blobs
@@ -30,7 +33,7 @@ import cv2
 import numpy as np
 
 from mavp.data import features as F
-from mavp.geometry import invert
+from mavp.geometry import invert, transform_from_pose2d
 from mavp.mapping.kinematics import RobotModel
 from mavp.mapping.layout import MapLayout, read_mask, write_mask
 from mavp.mapping.progress import progress
@@ -42,11 +45,13 @@ class DynamicMaskUnavailable(RuntimeError):
 
 @dataclass(frozen=True)
 class FrameView:
-    """One head-camera frame: image (H, W, 3) uint8 RGB and robot (H, W) bool, the projected
-    robot model (A) at that frame."""
+    """One head-camera frame: image (H, W, 3) uint8 RGB, robot (H, W) bool (the projected
+    robot model, A) and, when known, odom_from_cam (4, 4): odometry and FK, which only decide
+    between rigid motions that the images support equally well (see ``_ego_motion``)."""
 
     image: np.ndarray
     robot: np.ndarray
+    odom_from_cam: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -131,7 +136,10 @@ class StereoFlowMasker:
             # are the fallback when the camera turns too fast for tracking.
             for nb in side:
                 g1 = _gray(nb.image)
-                n_from_t = self._ego_motion(g0, g1, X, has_depth & ~ref.robot, K)
+                prior = None
+                if ref.odom_from_cam is not None and nb.odom_from_cam is not None:
+                    prior = invert(nb.odom_from_cam) @ ref.odom_from_cam
+                n_from_t = self._ego_motion(g0, g1, X, has_depth & ~ref.robot, K, prior)
                 if n_from_t is not None:
                     break
             if n_from_t is None:
@@ -169,9 +177,14 @@ class StereoFlowMasker:
         res = np.where(has_depth & np.isfinite(res_depth), res_depth, res_epi)
         return reliable & (res > self.s.residual_px)
 
-    def _ego_motion(self, g0, g1, X, usable, K) -> np.ndarray | None:
+    def _ego_motion(self, g0, g1, X, usable, K, prior: np.ndarray | None = None
+                    ) -> np.ndarray | None:
         """cam_n_from_cam_t (4, 4) by PnP + RANSAC on KLT tracks of corners with stereo depth,
-        or None when too few tracks agree (the camera moved too fast)."""
+        or None when too few tracks agree (the camera moved too fast). With a ``prior``
+        (odometry + FK), two more candidates compete: the motion of the first one's outliers,
+        and the prior refined on the tracks it explains; one that has at least 30 % of the
+        first one's support and fits its tracks twice as well as the first motion does is
+        accepted, and the accepted motion nearest the prior wins."""
         pts = cv2.goodFeaturesToTrack(g0, 1000, 0.005, 4, mask=usable.astype(np.uint8))
         if pts is None or len(pts) < self.s.min_tracks:
             return None
@@ -180,11 +193,54 @@ class StereoFlowMasker:
         p0b, ok2, _ = cv2.calcOpticalFlowPyrLK(g1, g0, p1, None, **lk)
         good = (ok1[:, 0] == 1) & (ok2[:, 0] == 1) & (np.linalg.norm(p0b - pts, axis=2)[:, 0]
                                                       < 0.5)
-        if good.sum() < self.s.min_tracks:
-            return None
         p0, p1 = pts[good, 0], p1[good, 0]
         obj = X[np.round(p0[:, 1]).astype(int), np.round(p0[:, 0]).astype(int)].astype(float)
         img = p1.astype(float)
+        first = self._pnp(obj, img, K)
+        if first is None:
+            return None
+        T1, inliers = first
+        if prior is None:
+            return T1
+        candidates = [first]
+        rest = np.setdiff1d(np.arange(len(obj)), inliers)
+        second = self._pnp(obj[rest], img[rest], K)
+        if second is not None:
+            candidates.append((second[0], rest[second[1]]))
+        # The motion odometry reports, refined on the tracks it explains (within 2 px).
+        near = np.where(_reprojection_px(prior, obj, img, K) < 2.0)[0]
+        refined = self._refine(obj, img, K, prior, near)
+        if refined is not None:
+            candidates.append(refined)
+        # An alternative counts only if it is well supported and fits its own tracks much
+        # better than the first motion does (the first was a compromise between two rigid
+        # motions, e.g. static background and a belt moving almost like the camera).
+        accepted = [first]
+        for T, idx in candidates[1:]:
+            if len(idx) < 0.3 * len(inliers):
+                continue
+            own = np.median(_reprojection_px(T, obj[idx], img[idx], K))
+            theirs = np.median(_reprojection_px(T1, obj[idx], img[idx], K))
+            if own < 0.5 * theirs:
+                accepted.append((T, idx))
+        return min(accepted, key=lambda c: _motion_distance(c[0], prior))[0]
+
+    def _refine(self, obj, img, K, T0, idx) -> tuple[np.ndarray, np.ndarray] | None:
+        """LM refinement of T0 on tracks idx; the result and its inliers."""
+        if len(idx) < self.s.min_tracks:
+            return None
+        rvec, _ = cv2.Rodrigues(T0[:3, :3])
+        tvec = T0[:3, 3].reshape(3, 1).astype(float)
+        rvec, tvec = cv2.solvePnPRefineLM(obj[idx], img[idx], K, None, rvec, tvec)
+        T = np.eye(4)
+        T[:3, :3] = cv2.Rodrigues(rvec)[0]
+        T[:3, 3] = tvec[:, 0]
+        inl = np.where(_reprojection_px(T, obj, img, K) < self.s.pnp_reprojection_px)[0]
+        return (T, inl) if len(inl) >= self.s.min_tracks else None
+
+    def _pnp(self, obj: np.ndarray, img: np.ndarray, K) -> tuple[np.ndarray, np.ndarray] | None:
+        if len(obj) < self.s.min_tracks:
+            return None
         ok, rvec, tvec, inliers = cv2.solvePnPRansac(
             obj, img, K, None, iterationsCount=300, reprojectionError=self.s.pnp_reprojection_px,
             confidence=0.999, flags=cv2.SOLVEPNP_ITERATIVE)
@@ -195,7 +251,7 @@ class StereoFlowMasker:
         T = np.eye(4)
         T[:3, :3] = cv2.Rodrigues(rvec)[0]
         T[:3, 3] = tvec[:, 0]
-        return T
+        return T, idx
 
     def _clean(self, dynamic: np.ndarray) -> np.ndarray:
         """Drop specks (opening, blobs under ``min_blob_px``), then dilate."""
@@ -208,6 +264,23 @@ class StereoFlowMasker:
             k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * self.s.dilate_px + 1,) * 2)
             m = cv2.dilate(m, k)
         return m.astype(bool)
+
+
+def _reprojection_px(n_from_t: np.ndarray, obj: np.ndarray, img: np.ndarray, K) -> np.ndarray:
+    """Pixel distance of points obj (N, 3) in frame t, moved by n_from_t and projected, from
+    their tracked positions img (N, 2) in frame n."""
+    Xn = obj @ n_from_t[:3, :3].T + n_from_t[:3, 3]
+    z = np.maximum(Xn[:, 2], 1e-6)
+    uv = np.stack([K[0, 0] * Xn[:, 0] / z + K[0, 2], K[1, 1] * Xn[:, 1] / z + K[1, 2]], 1)
+    return np.where(Xn[:, 2] > 1e-3, np.linalg.norm(uv - img, axis=1), np.inf)
+
+
+def _motion_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """Distance of two rigid motions: metres of translation plus 0.2 m per radian of turn
+    (about the scene's depth)."""
+    R = a[:3, :3].T @ b[:3, :3]
+    angle = np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))
+    return float(np.linalg.norm(a[:3, 3] - b[:3, 3]) + 0.2 * angle)
 
 
 def _skew(v) -> np.ndarray:
@@ -303,6 +376,12 @@ def _mask_sequence(dataset, layout: MapLayout, projector, masker, todo: list[dic
     episode = dataset.episode(ep)
     T = episode.length
     state = episode.frames[F.STATE]
+    odom = episode.frames[F.ODOM_POSE]
+
+    def odom_from_cam(frame: int) -> np.ndarray:
+        return (transform_from_pose2d(odom[frame].astype(float))
+                @ projector.model.base_from_cam(state[frame], cam.name))
+
     gaps = sorted({gap_frames, 1}, reverse=True)  # the nearest frame is the fallback
     wanted = sorted({int(np.clip(r["frame"] + sign * g, 0, T - 1)) for r in todo
                      for g in gaps for sign in (-1, 1)} | {r["frame"] for r in todo})
@@ -310,14 +389,14 @@ def _mask_sequence(dataset, layout: MapLayout, projector, masker, todo: list[dic
                        strict=True))
     for r in todo:
         t = r["frame"]
-        ref = FrameView(decoded[t], read_mask(layout.arm_mask_path(r["name"])))
+        ref = FrameView(decoded[t], read_mask(layout.arm_mask_path(r["name"])), odom_from_cam(t))
         sides = []
         for sign in (-1, 1):
             cands = [int(np.clip(t + sign * g, 0, T - 1)) for g in gaps]
             cands = [c for i, c in enumerate(cands) if c != t and c not in cands[:i]]
             if cands:
-                sides.append([FrameView(decoded[c], projector.project(state[c], cam, 2))
-                              for c in cands])
+                sides.append([FrameView(decoded[c], projector.project(state[c], cam, 2),
+                                        odom_from_cam(c)) for c in cands])
         partner = _read_rgb(layout, r["name"].replace(f"{role}/", f"{partner_role}/", 1))
         stereo = StereoContext(partner, partner_from_cam)
         write_mask(layout.dynamic_mask_path(r["name"]), masker.mask(ref, stereo, sides, K))
