@@ -29,12 +29,22 @@ def _dataset(data):
 
 
 def build_map(data, out: str | Path, variant: str = "full", config: MapConfig | None = None,
-              progress: bool = True) -> Path:
+              progress: bool = True, colmap_log: bool = False) -> Path:
     """Build the map of dataset ``data`` (a path or ``mavp.data.Dataset``) into folder ``out``.
 
-    ``variant``: one of ``mavp.mapping.VARIANTS`` (the paper's Table IV rows). Returns the
-    map folder; ``load_map(out)`` opens it. The map is written even when it is incomplete
-    (``meta.json`` quality.complete tells); errors in the inputs raise ValueError."""
+    ``variant``: one of ``mavp.mapping.VARIANTS`` (the paper's Table IV rows). ``progress``:
+    tqdm bars on stderr; ``colmap_log``: let COLMAP log its INFO lines (off: errors only).
+    Returns the map folder; ``load_map(out)`` opens it. The map is written even when it is
+    incomplete (``meta.json`` quality.complete tells); errors in the inputs raise ValueError.
+    """
+    from mavp.mapping.reconstruction import colmap_log_level
+
+    with colmap_log_level(quiet=not colmap_log):
+        return _build_map(data, out, variant, config, progress)
+
+
+def _build_map(data, out: str | Path, variant: str, config: MapConfig | None,
+               progress: bool) -> Path:
     from mavp.mapping import (
         arm_masks,
         dynamic_masks,

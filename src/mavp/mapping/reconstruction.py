@@ -11,6 +11,7 @@ of the calibrated baseline.
 from __future__ import annotations
 
 import shutil
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -22,6 +23,19 @@ from mavp.mapping.layout import MapLayout
 from mavp.mapping.progress import progress
 
 VERIFY_MAX_ERROR_PX = 2.0
+
+
+@contextmanager
+def colmap_log_level(quiet: bool):
+    """While active, COLMAP logs errors only (quiet) or as configured; restored after."""
+    pc = _pycolmap()
+    before = pc.logging.minloglevel
+    if quiet:
+        pc.logging.minloglevel = max(before, 2)
+    try:
+        yield
+    finally:
+        pc.logging.minloglevel = before
 
 
 def _pycolmap():
