@@ -127,7 +127,8 @@ def test_config_validation_says_what_to_fix():
     with pytest.raises(ValueError, match="works on features"):
         MapConfig(matcher="lighterglue")
     with pytest.raises(ValueError, match="episodes"):
-        MapConfig(episodes=[0, 1])
+        MapConfig(episodes=(0, 0))
+    assert MapConfig(episodes=[0, 1]).episodes == (0, 1)  # lists from JSON / YAML
     cfg = MapConfig(episodes=(2, 5))
     assert MapConfig.from_dict(cfg.to_dict()) == cfg
     with pytest.raises(ValueError, match="unknown keys"):

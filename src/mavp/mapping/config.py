@@ -86,6 +86,8 @@ class MapConfig:
             if not ok:
                 raise ValueError(f"MapConfig: {msg}")
 
+        if isinstance(self.episodes, list):  # from JSON / YAML; same values, hashable type
+            object.__setattr__(self, "episodes", tuple(self.episodes))
         check(isinstance(self.pairs_per_episode, int) and self.pairs_per_episode >= 2,
               f"pairs_per_episode must be an int >= 2, got {self.pairs_per_episode!r}")
         if self.episodes is not None:

@@ -163,8 +163,8 @@ def reconstruct(layout: MapLayout, settings: ReconstructionSettings,
     if show_progress:
         from tqdm import tqdm
 
-        n = len(layout.read_references()["images"])
-        bar = tqdm(total=n, desc="reconstruction", unit="img", leave=False)
+        n = len(layout.read_references()["frames"])  # COLMAP registers rig frames
+        bar = tqdm(total=n, desc="reconstruction", unit="frame", leave=False)
 
     def next_image():
         if bar is not None:
