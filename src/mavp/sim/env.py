@@ -143,13 +143,19 @@ class SimEnv:
         self._update_grasps(command.gripper)
         h = m.opt.timestep
         for _ in range(self.substeps):
+            # The base is kinematic: integrate the executed velocity here, hand MuJoCo the
+            # matching joint velocity (for the arms' dynamics), and undo its own integration
+            # of the base joints so the base moves exactly once.
             yaw = d.qpos[self.base_qadr[2]]
             vw = body_to_world_velocity(executed[:2], yaw)
-            d.qpos[self.base_qadr] += np.array([vw[0], vw[1], executed[2]]) * h
-            d.qvel[self.base_dadr] = [vw[0], vw[1], executed[2]]
+            v_joint = np.array([vw[0], vw[1], executed[2]])
+            base_q = d.qpos[self.base_qadr] + v_joint * h
+            base_q[2] = wrap_angle(base_q[2])
+            d.qvel[self.base_dadr] = v_joint
             self.task.before_physics(self, h)
             mujoco.mj_step(m, d)
-            d.qpos[self.base_qadr[2]] = wrap_angle(d.qpos[self.base_qadr[2]])
+            d.qpos[self.base_qadr] = base_q
+            d.qvel[self.base_dadr] = v_joint
         self.odometry.step(executed)
         self.time += self.dt
         self.task.after_control_step(self)
