@@ -81,3 +81,20 @@ def test_print_config_and_bad_config(tiny, tmp_path):
     result = runner.invoke(app, ["eval", str(tiny["run"]), "--config", str(bad)])
     assert result.exit_code != 0
     assert "unknown option" in str(result.exception)
+
+
+def test_demo_runs_end_to_end_on_the_tiny_profile(tmp_path):
+    """`mavp demo` (the README's main job) on its tiny profile: every stage runs and the
+    report, results and plot are written."""
+    out = tmp_path / "demo"
+    text = _ok(["demo", "--profile", "tiny", "--out", str(out)])
+    assert "velocity" in text and "map-pose-aug" in text
+    res = json.loads((out / "results.json").read_text())
+    assert res["schema"] == "mavp.demo/1"
+    rows = res["comparisons"][0]["rows"]
+    assert set(rows) == {"velocity", "map-pose-aug"}
+    assert all(r["rollouts"] == 2 for r in rows.values())
+    lo, hi = res["comparisons"][0]["difference"]["ci95"]
+    assert -1.0 <= lo <= hi <= 1.0
+    assert (out / "report.md").read_text().count("|") > 10
+    assert (out / "base_trajectories.png").stat().st_size > 1000
