@@ -1,7 +1,7 @@
 """Shared fixtures: a small recorded dataset and one small map built from it.
 
-The dataset is the gate dataset (/work/gate/dd20, or $MAVP_MAPPING_TEST_DATA) when present,
-read only; otherwise two demonstrations are recorded with the simulator (about a minute).
+The dataset is $MAVP_MAPPING_TEST_DATA when that is set (read only); otherwise two
+demonstrations are recorded with the simulator (about a minute).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from mavp.mapping import build_map  # noqa: E402
 
 @pytest.fixture(scope="session")
 def dataset(tmp_path_factory) -> Dataset:
-    if (GATE / "meta" / "info.json").exists():
+    if GATE is not None and (GATE / "meta" / "info.json").exists():
         ds = Dataset(GATE)
         if all(e in ds.episode_indices for e in EPISODES) and ds.has_ground_truth(0):
             return ds

@@ -7,7 +7,8 @@ from pathlib import Path
 
 from mavp.mapping import MapConfig
 
-GATE = Path(os.environ.get("MAVP_MAPPING_TEST_DATA", "/work/gate/dd20"))
+# A recorded dataset to reuse (read only), or None: the tests then record their own.
+GATE = Path(os.environ["MAVP_MAPPING_TEST_DATA"]) if os.environ.get("MAVP_MAPPING_TEST_DATA") else None
 TASK = "disassemble_and_deliver"
 EPISODES = (0, 1)
 PAIRS = 6
