@@ -131,7 +131,7 @@ def _plot(out: Path, comparisons: list[dict]) -> Path:
 
     groups = {}
     for c in comparisons:
-        for variant, res in c["rows"].items():
+        for variant in c["rows"]:
             rec = json.loads((Path(out) / f"eval_{c['setting']}_{variant}" / "rollouts.json").read_text())["rollouts"]
             groups[f"{variant} ({c['setting']})"] = rec
     path = out / "base_trajectories.png"
@@ -162,42 +162,43 @@ def _report(out: Path, title: str, comparisons: list[dict], plot: Path, note: st
     return path
 
 
-def run_gate(out: str | Path, profile: str = "quick") -> dict:
-    from mavp.sim.params import load_sim_params, without_base_error
-
-    prof = GATE_PROFILES[profile]
-    out = Path(out)
+def _run(out: Path, schema: str, profile: str, settings: list[tuple[str, dict]], prof: Profile, title: str,
+         note: str) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
-    params = load_sim_params()
-    comparisons = [compare(out, "base_error", params, prof)]
-    if prof.control_experiment:
-        comparisons.append(compare(out, "no_base_error", without_base_error(params), prof))
+    comparisons = [compare(out, name, params, prof) for name, params in settings]
     plot = _plot(out, comparisons)
-    note = ("Early gate (issue 3). Map-frame pose = the simulator's TRUE base pose (no map localisation yet). "
-            f"{prof.episodes} demos, ACT cpu preset, {prof.steps} steps, {prof.rollouts} rollouts per variant "
-            "from held-out seeds 1000+.")
-    report = _report(out, "mavp early gate: velocity vs map-pose on ground-truth poses", comparisons, plot, note)
-    result = {"schema": "mavp.bench/gate/1", "profile": profile, "comparisons": comparisons,
-              "report": str(report), "wall_s": time.time() - t0}
-    (out / "results.json").write_text(json.dumps(result, indent=2))
-    return result
-
-
-def run_demo(out: str | Path, profile: str = "demo") -> dict:
-    from mavp.sim.params import load_sim_params
-
-    prof = DEMO_PROFILES[profile]
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    t0 = time.time()
-    comparisons = [compare(out, "demo", load_sim_params(), prof)]
-    plot = _plot(out, comparisons)
-    note = (f"`mavp demo` on {TASK}: {prof.episodes} scripted demonstrations, ACT (cpu preset, {prof.steps} steps), "
-            f"{prof.rollouts} rollouts per variant. The map-frame pose is the simulator's true base pose until map "
-            "localisation lands; map-pose-aug adds Gaussian pose-input noise (1 cm, 0.5 deg) in training.")
-    report = _report(out, "mavp demo: unanchored velocity vs map-frame pose targets", comparisons, plot, note)
-    result = {"schema": "mavp.demo/1", "profile": profile, "comparisons": comparisons, "report": str(report),
+    report = _report(out, title, comparisons, plot, note)
+    result = {"schema": schema, "profile": profile, "comparisons": comparisons, "report": str(report),
               "wall_s": time.time() - t0}
     (out / "results.json").write_text(json.dumps(result, indent=2))
     return result
+
+
+def run_gate(out: str | Path, profile: str = "quick") -> dict:
+    """velocity vs map-pose on ground-truth poses; with the quick profile also with the base
+    error model switched off (the control experiment)."""
+    from mavp.sim.params import load_sim_params, without_base_error
+
+    prof = GATE_PROFILES[profile]
+    params = load_sim_params()
+    settings = [("base_error", params)]
+    if prof.control_experiment:
+        settings.append(("no_base_error", without_base_error(params)))
+    note = ("Early gate (issue 3). Map-frame pose = the simulator's TRUE base pose (no map localisation yet). "
+            f"{prof.episodes} demos, ACT cpu preset, {prof.steps} steps, {prof.rollouts} rollouts per variant "
+            "from held-out seeds 1000+.")
+    return _run(Path(out), "mavp.bench/gate/1", profile, settings, prof,
+                "mavp early gate: velocity vs map-pose on ground-truth poses", note)
+
+
+def run_demo(out: str | Path, profile: str = "demo") -> dict:
+    """The README's main job: velocity vs map-pose-aug on one task."""
+    from mavp.sim.params import load_sim_params
+
+    prof = DEMO_PROFILES[profile]
+    note = (f"`mavp demo` on {TASK}: {prof.episodes} scripted demonstrations, ACT (cpu preset, {prof.steps} steps), "
+            f"{prof.rollouts} rollouts per variant. The map-frame pose is the simulator's true base pose until map "
+            "localisation lands; map-pose-aug adds Gaussian pose-input noise (1 cm, 0.5 deg) in training.")
+    return _run(Path(out), "mavp.demo/1", profile, [("demo", load_sim_params())], prof,
+                "mavp demo: unanchored velocity vs map-frame pose targets", note)
