@@ -106,7 +106,7 @@ def _worker(args) -> list[dict]:
             "targets": [None if e.target is None else np.round(e.target, 4).tolist() for e in log],
             "pos_sq": float(np.sum(np.square(pos_err))) if pos_err else None,
             "yaw_sq": float(np.sum(np.square(yaw_err))) if yaw_err else None,
-            "n_tracked": len(pos_err),
+            "n_tracked": len(pos_err), "control_hz": env.control_hz,
             "latency_ms": runner.latencies_ms,
         })
     env.close()
@@ -178,7 +178,7 @@ def summarise(cfg: EvalConfig, records: list[dict], steps: list[str], policy) ->
         "per_step_success": {name: float(np.mean([r["steps_done"][k] for r in records])) for k, name in enumerate(steps)},
         "position_rmse_cm": pos_rmse, "yaw_rmse_deg": yaw_rmse,
         "localisation": {"accepted": 0, "rejected": 0, "source": cfg.pose_source},
-        "timing": {"control_hz": 10.0,
+        "timing": {"control_hz": float(records[0]["control_hz"]) if records else None,
                    "policy_ms_p50": float(np.percentile(lat, 50)) if lat.size else None,
                    "policy_ms_p95": float(np.percentile(lat, 95)) if lat.size else None},
         "mean_duration_s": float(np.mean([r["duration_s"] for r in records])) if records else None,
