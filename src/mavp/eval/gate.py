@@ -30,11 +30,11 @@ class Profile:
 
 
 GATE_PROFILES = {
-    "quick": Profile(episodes=20, steps=2000, rollouts=30, control_experiment=True),
+    "quick": Profile(episodes=20, steps=2400, rollouts=30, control_experiment=True),
     "tiny": Profile(episodes=2, steps=20, rollouts=2, control_experiment=False),
 }
 DEMO_PROFILES = {
-    "demo": Profile(episodes=20, steps=2000, rollouts=16, control_experiment=False,
+    "demo": Profile(episodes=20, steps=2400, rollouts=16, control_experiment=False,
                     variants=("velocity", "map-pose-aug"),
                     overrides=(("pose_noise_sigma", (0.01, 0.01, 0.0087)),)),
     "tiny": Profile(episodes=2, steps=20, rollouts=2, control_experiment=False, variants=("velocity", "map-pose-aug"),
