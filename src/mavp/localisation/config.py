@@ -1,0 +1,111 @@
+"""Settings of map localisation (``LocaliserConfig``) and of the map-odometry alignment
+(``AlignmentConfig``). Frozen, checked on construction; a bad value raises ValueError that
+says what to change. Units in the names (px, m, deg, s)."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+LOCALISATION_MODES = ("ongoing", "initial")
+
+
+def _check(ok: bool, cls: str, msg: str) -> None:
+    if not ok:
+        raise ValueError(f"{cls}: {msg}")
+
+
+@dataclass(frozen=True)
+class LocaliserConfig:
+    """Query localisation against a map (Sec. III-B).
+
+    Retrieval: the ``retrieval_top_k`` reference images whose bag-of-words vectors are most
+    similar to the query's. Matching: the map's matcher family (mutual nearest neighbours
+    with Lowe's ratio ``ratio_threshold``). PnP: RANSAC with ``ransac_threshold_px`` and
+    ``ransac_iterations`` iterations, seeded by ``seed``. Gating, per image: at least
+    ``min_inliers`` inliers, an inlier fraction of at least ``min_inlier_ratio`` and a mean
+    refined reprojection error at most ``max_reprojection_error_px``; per stereo pair: left
+    and right, localised independently, agree within ``consistency_cm`` and
+    ``consistency_deg`` (the right pose carried to the left camera by the calibrated rig).
+    ``require_stereo``: a pair is accepted only when both views pass (False: one view may do,
+    the result then says so). ``max_keypoints`` / ``arm_mask_dilate_px``: None takes the
+    map's build settings (the same extraction and the same robot mask as mapping)."""
+
+    retrieval_top_k: int = 5
+    ratio_threshold: float = 0.8
+    max_keypoints: int | None = None
+    arm_mask_dilate_px: int | None = None
+    ransac_threshold_px: float = 3.0
+    ransac_iterations: int = 1000
+    min_inliers: int = 30
+    min_inlier_ratio: float = 0.2
+    max_reprojection_error_px: float = 1.5
+    consistency_cm: float = 3.0
+    consistency_deg: float = 2.0
+    require_stereo: bool = True
+    seed: int = 0
+
+    def __post_init__(self):
+        c = "LocaliserConfig"
+        _check(isinstance(self.retrieval_top_k, int) and self.retrieval_top_k >= 1, c,
+               f"retrieval_top_k must be an int >= 1, got {self.retrieval_top_k!r}")
+        _check(0.0 < self.ratio_threshold <= 1.0, c, f"ratio_threshold must lie in (0, 1], got {self.ratio_threshold}")
+        _check(self.max_keypoints is None or self.max_keypoints >= 50, c,
+               f"max_keypoints must be None (the map's) or >= 50, got {self.max_keypoints}")
+        _check(self.arm_mask_dilate_px is None or self.arm_mask_dilate_px >= 0, c,
+               f"arm_mask_dilate_px must be None (the map's) or >= 0, got {self.arm_mask_dilate_px}")
+        _check(self.ransac_threshold_px > 0, c, f"ransac_threshold_px must be > 0, got {self.ransac_threshold_px}")
+        _check(self.ransac_iterations >= 10, c, f"ransac_iterations must be >= 10, got {self.ransac_iterations}")
+        _check(isinstance(self.min_inliers, int) and self.min_inliers >= 6, c,
+               f"min_inliers must be an int >= 6 (a pose has 6 degrees of freedom), got {self.min_inliers!r}")
+        _check(0.0 <= self.min_inlier_ratio < 1.0, c,
+               f"min_inlier_ratio must lie in [0, 1), got {self.min_inlier_ratio}")
+        _check(self.max_reprojection_error_px > 0, c,
+               f"max_reprojection_error_px must be > 0, got {self.max_reprojection_error_px}")
+        _check(self.consistency_cm > 0 and self.consistency_deg > 0, c,
+               "consistency_cm and consistency_deg must be > 0")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class AlignmentConfig:
+    """Map-odometry alignment (Eq. 2) and its smoothing.
+
+    ``mode``: "ongoing" (every accepted localisation updates the alignment) or "initial" (the
+    first accepted localisation fixes it for the session; the paper's Q8). Each new alignment
+    moves the held one by the fraction ``smoothing_alpha`` (1: jump to it), the step capped
+    at ``max_step_m`` (measured where the camera is) and ``max_step_deg`` (None: no cap).
+    Gating: a localisation whose camera pose differs from the one predicted by the held
+    alignment and odometry by more than ``gate_m`` or ``gate_deg`` is rejected as an
+    outlier; after ``reinit_after`` consecutive rejections the alignment restarts from the
+    next localisation (the held one was wrong, or odometry jumped). Pairing: a localisation
+    stamped more than ``max_pair_gap_s`` away from the nearest odometry sample, or outside
+    the odometry buffer, is rejected. ``buffer_s``: how much odometry history is kept."""
+
+    mode: str = "ongoing"
+    smoothing_alpha: float = 0.3
+    max_step_m: float | None = 0.05
+    max_step_deg: float | None = 2.0
+    gate_m: float = 0.15
+    gate_deg: float = 8.0
+    reinit_after: int = 5
+    max_pair_gap_s: float = 0.25
+    buffer_s: float = 10.0
+
+    def __post_init__(self):
+        c = "AlignmentConfig"
+        _check(self.mode in LOCALISATION_MODES, c, f"mode must be one of {LOCALISATION_MODES}, got {self.mode!r}")
+        _check(0.0 < self.smoothing_alpha <= 1.0, c, f"smoothing_alpha must lie in (0, 1], got {self.smoothing_alpha}")
+        for name in ("max_step_m", "max_step_deg"):
+            v = getattr(self, name)
+            _check(v is None or v > 0, c, f"{name} must be None (no cap) or > 0, got {v}")
+        _check(self.gate_m > 0 and self.gate_deg > 0, c, "gate_m and gate_deg must be > 0")
+        _check(isinstance(self.reinit_after, int) and self.reinit_after >= 1, c,
+               f"reinit_after must be an int >= 1, got {self.reinit_after!r}")
+        _check(self.max_pair_gap_s > 0 and self.buffer_s > 0, c, "max_pair_gap_s and buffer_s must be > 0")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)

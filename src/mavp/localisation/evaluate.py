@@ -1,0 +1,205 @@
+"""``mavp map evaluate``: localise held-out stereo queries in a map (Table IV's columns).
+
+Queries are stereo pairs sampled (seeded) from episodes that did not build the map. Every
+query is localised as the runtime would (robot masked from the joint state, both views
+independently, gated). Counted: views localised, consistent pairs (both views accepted and
+agreeing within the thresholds), deployable pairs (consistent and the map complete), latency.
+On simulated data (ground truth present) the errors against the true camera poses are
+measured after an SE(3) fit of the map to the simulator's world on the map's reference images
+only, never on the queries. ``wrong_scene``: a dataset of another scene whose queries must be
+rejected (their acceptance rate is reported).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mavp.data import Dataset
+from mavp.data import features as F
+from mavp.geometry import invert, pose2d_from_transform, transform_from_pose2d, umeyama, wrap_angle
+from mavp.localisation.config import LocaliserConfig
+from mavp.localisation.localiser import Localiser
+from mavp.mapping.mapfile import Map, load_map
+
+SCHEMA = "mavp.map_eval/1"
+
+
+def _same_dataset(a: str | Path, b: str | Path) -> bool:
+    try:
+        return Path(a).resolve() == Path(b).resolve()
+    except OSError:
+        return False
+
+
+def held_out_episodes(map_: Map, dataset: Dataset) -> list[int]:
+    """The dataset's readable episodes that did not build the map (all of them when the map
+    comes from another dataset)."""
+    src = map_.meta.get("source_dataset", {})
+    used = set(src.get("episodes", [])) if _same_dataset(src.get("path", ""), dataset.root) else set()
+    return [e for e in dataset.episode_indices if e not in used]
+
+
+def sample_queries(dataset: Dataset, episodes: list[int], count: int, seed: int) -> list[tuple[int, int]]:
+    """``count`` distinct (episode, frame) pairs drawn uniformly over the episodes' frames."""
+    if not episodes:
+        raise ValueError(f"{dataset.root}: no held-out episodes to query (every episode built the map); "
+                         "record more demonstrations or pass another QUERY_DATA")
+    lengths = [dataset.length(e) for e in episodes]
+    offsets = np.cumsum([0] + lengths)
+    rng = np.random.default_rng(seed)
+    picks = rng.choice(offsets[-1], size=min(count, int(offsets[-1])), replace=False)
+    out = []
+    for p in np.sort(picks):
+        k = int(np.searchsorted(offsets, p, side="right") - 1)
+        out.append((episodes[k], int(p - offsets[k])))
+    return out
+
+
+def _query_frames(dataset: Dataset, picks: list[tuple[int, int]]):
+    """Yield (episode, frame, left, right, state, gt_base_pose or None) in the order of picks."""
+    left_cam, right_cam = _stereo(dataset)
+    by_ep: dict[int, list[int]] = {}
+    for e, f in picks:
+        by_ep.setdefault(e, []).append(f)
+    for e, frames in by_ep.items():
+        idx = np.asarray(frames)
+        L = dataset.images(e, left_cam, frames=idx)
+        R = dataset.images(e, right_cam, frames=idx)
+        ep = dataset.episode(e)
+        gt = dataset.ground_truth(e)
+        for k, f in enumerate(frames):
+            g = None if gt is None or F.GT_BASE_POSE not in gt else np.asarray(gt[F.GT_BASE_POSE][f], float)
+            yield e, f, L[k], R[k], ep.frames[F.STATE][f].astype(float), g
+
+
+def _stereo(dataset: Dataset) -> tuple[str, str]:
+    stereo = (dataset.calibration or {}).get("stereo") or {}
+    return stereo.get("left", F.HEAD_LEFT), stereo.get("right", F.HEAD_RIGHT)
+
+
+def fit_world_from_map(map_: Map) -> tuple[np.ndarray, np.ndarray] | None:
+    """SIMULATION ONLY. (world_from_map for positions, rotation (3, 3) for orientations),
+    fitted on the map's registered reference cameras against the source dataset's ground
+    truth, or None when that dataset or its ground truth is not available."""
+    from mavp.mapping.evaluate import ground_truth_world_from_cam
+
+    src = map_.meta.get("source_dataset", {}).get("path")
+    if not src or not Path(src).is_dir():
+        return None
+    ds = Dataset(src)
+    cache: dict = {}
+    est, true = [], []
+    for ref in map_.references["images"]:
+        T = map_.map_from_cam(ref["name"])
+        if T is None or not ds.has_ground_truth(ref["episode"]):
+            continue
+        est.append(T)
+        true.append(ground_truth_world_from_cam(ds, ref, cache))
+    if len(est) < 3:
+        return None
+    est, true = np.stack(est), np.stack(true)
+    R, t, _ = umeyama(est[:, :3, 3], true[:, :3, 3], with_scale=False)
+    world_from_map = np.eye(4)
+    world_from_map[:3, :3], world_from_map[:3, 3] = R, t
+    M = np.einsum("nij,nkj->ik", true[:, :3, :3], est[:, :3, :3])
+    U, _, Vt = np.linalg.svd(M)
+    R_rot = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+    return world_from_map, R_rot
+
+
+def _pct(values, q) -> float | None:
+    return float(np.percentile(values, q)) if len(values) else None
+
+
+def evaluate_localisation(map_, query_data, queries: int = 100, seed: int = 0,
+                          config: LocaliserConfig | None = None, wrong_scene=None,
+                          wrong_scene_queries: int | None = None, progress: bool = False) -> dict[str, Any]:
+    """Localise ``queries`` held-out stereo pairs of ``query_data`` in ``map_``; returns the
+    ``mavp.map_eval/1`` JSON object (CONTRACT.md). Errors (cm, deg) only on simulated data."""
+    from mavp.mapping.kinematics import RobotModel
+
+    m = map_ if isinstance(map_, Map) else load_map(map_)
+    ds = query_data if isinstance(query_data, Dataset) else Dataset(query_data)
+    cfg = config or LocaliserConfig()
+    robot = RobotModel.from_dataset(ds)
+    loc = Localiser(m, cfg, robot=robot)
+    picks = sample_queries(ds, held_out_episodes(m, ds), queries, seed)
+    fit = fit_world_from_map(m) if all(ds.has_ground_truth(e) for e, _ in picks) else None
+    left_cam = _stereo(ds)[0]
+    rows = []
+    it = _query_frames(ds, picks)
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, total=len(picks), desc="queries", unit="pair")
+    for e, f, L, R, state, gt in it:
+        res = loc.localise(L, R, state)
+        row: dict[str, Any] = {"episode": e, "frame": f, "accepted": res.accepted, "left": res.left.accepted,
+                               "right": bool(res.right and res.right.accepted), "reason": res.reason,
+                               "left_inliers": res.left.inliers, "right_inliers": res.right.inliers if res.right else 0,
+                               "consistency_cm": None if res.consistency_m is None else res.consistency_m * 100,
+                               "latency_ms": res.timings_ms["total"]}
+        if fit is not None and gt is not None and res.accepted:
+            world_from_map, R_rot = fit
+            base_from_cam = robot.base_from_cam(state, left_cam)
+            true_cam = transform_from_pose2d(gt) @ base_from_cam
+            est_pos = world_from_map[:3, :3] @ res.map_from_cam[:3, 3] + world_from_map[:3, 3]
+            est_rot = np.eye(4)
+            est_rot[:3, :3] = R_rot @ res.map_from_cam[:3, :3]
+            est_rot[:3, 3] = est_pos
+            est_base = pose2d_from_transform(est_rot @ invert(base_from_cam))
+            row["position_error_cm"] = float(np.linalg.norm(est_pos - true_cam[:3, 3]) * 100)
+            row["base_position_error_cm"] = float(np.hypot(*(est_base[:2] - gt[:2])) * 100)
+            row["yaw_error_deg"] = float(abs(np.degrees(wrap_angle(est_base[2] - gt[2]))))
+        rows.append(row)
+    n = len(rows)
+    consistent = sum(r["accepted"] for r in rows)
+    pos = [r["position_error_cm"] for r in rows if "position_error_cm" in r]
+    base_pos = [r["base_position_error_cm"] for r in rows if "base_position_error_cm" in r]
+    yaw = [r["yaw_error_deg"] for r in rows if "yaw_error_deg" in r]
+    lat = [r["latency_ms"] for r in rows]
+    out: dict[str, Any] = {
+        "schema": SCHEMA, "map": str(m.path), "query_data": str(ds.root), "queries": n, "seed": seed,
+        "query_episodes": sorted({e for e, _ in picks}),
+        "localised_left": sum(r["left"] for r in rows), "localised_right": sum(r["right"] for r in rows),
+        "consistent_pairs": consistent, "consistent_fraction": consistent / n if n else 0.0,
+        "map_complete": m.complete,
+        "deployable_pairs": consistent if m.complete else 0,
+        "deployable_fraction": (consistent / n if n else 0.0) if m.complete else 0.0,
+        "median_position_error_cm": _pct(pos, 50), "median_yaw_error_deg": _pct(yaw, 50),
+        "p95_position_error_cm": _pct(pos, 95), "p95_yaw_error_deg": _pct(yaw, 95),
+        "max_position_error_cm": max(pos) if pos else None,
+        "median_base_position_error_cm": _pct(base_pos, 50), "p95_base_position_error_cm": _pct(base_pos, 95),
+        "ground_truth": "simulator (SE(3) fit on the map's reference images)" if pos else None,
+        "latency_ms_per_stereo_query": {"p50": _pct(lat, 50), "p95": _pct(lat, 95), "mean": float(np.mean(lat))
+                                        if lat else None},
+        "thresholds": {"consistency_cm": cfg.consistency_cm, "consistency_deg": cfg.consistency_deg,
+                       "min_inliers": cfg.min_inliers, "min_inlier_ratio": cfg.min_inlier_ratio,
+                       "max_reprojection_error_px": cfg.max_reprojection_error_px,
+                       "ransac_threshold_px": cfg.ransac_threshold_px},
+        "rejections": _reasons(rows),
+        "per_query": rows,
+    }
+    if wrong_scene is not None:
+        ws = wrong_scene if isinstance(wrong_scene, Dataset) else Dataset(wrong_scene)
+        wpicks = sample_queries(ws, ws.episode_indices, wrong_scene_queries or queries, seed + 1)
+        wloc = Localiser(m, cfg, robot=RobotModel.from_dataset(ws))
+        acc = 0
+        for _, _, L, R, state, _ in _query_frames(ws, wpicks):
+            acc += bool(wloc.localise(L, R, state).accepted)
+        out["wrong_scene"] = {"data": str(ws.root), "queries": len(wpicks), "accepted": acc,
+                              "accepted_fraction": acc / len(wpicks) if wpicks else 0.0}
+    return out
+
+
+def _reasons(rows) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for r in rows:
+        if r["reason"]:
+            key = r["reason"].split(":")[0] if not r["reason"].startswith("stereo") else "stereo inconsistent"
+            key = r["reason"].split("(")[0].strip() if key in ("left", "right") else key
+            out[key] = out.get(key, 0) + 1
+    return out

@@ -1,0 +1,325 @@
+"""Query localisation in a shared map (Sec. III-B): where is the head camera in the map frame?
+
+For each image of the live stereo pair, independently: mask the robot out (the same
+projection of the robot model as mapping, from the joint state), extract features with the
+map's extractor, retrieve the most similar reference images (the map's bag of words), match
+against their features that carry a map landmark, and solve PnP + RANSAC on the 2D-3D
+correspondences. A view is accepted when inlier count, inlier fraction and reprojection error
+pass the gates; the pair is accepted when both views are and they agree (the right camera's
+pose carried to the left camera through the calibrated rig). A wrong scene, a blurred image
+or the arm in front of the cameras fails one of these gates, and the result says which.
+
+    loc = Localiser("MAP", LocaliserConfig(), robot=RobotModel.from_dataset(ds))
+    res = loc.localise(left_rgb, right_rgb, state)   # LocalisationResult
+    if res.accepted: res.map_from_cam                # (4, 4) head (left) camera in the map
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import mavp.mapping  # noqa: F401  (imports cv2 before pycolmap)
+from mavp.geometry import interpolate_transform, invert, pose_error
+from mavp.localisation.config import LocaliserConfig
+from mavp.localisation.pnp import PnPResult, solve_pnp
+from mavp.mapping.features import Features, make_extractor
+from mavp.mapping.mapfile import Map, MapError, load_map
+from mavp.mapping.matching import make_matcher
+
+ROLES = ("left", "right")
+
+
+@dataclass(frozen=True)
+class ViewResult:
+    """One image's localisation. map_from_cam: (4, 4) pose of this view's camera in the map
+    frame (None when PnP failed); position_covariance_m2: (3, 3) of the camera centre, map
+    frame, from the PnP residuals (None when not formed)."""
+
+    role: str
+    accepted: bool
+    reason: str | None
+    map_from_cam: np.ndarray | None
+    keypoints: int
+    correspondences: int
+    inliers: int
+    inlier_ratio: float
+    reprojection_error_px: float | None
+    candidates: list[str]
+    position_covariance_m2: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class LocalisationResult:
+    """A stereo query's outcome. map_from_cam: (4, 4) pose of the head (left) camera in the map
+    frame when ``accepted`` (else the best single-view pose or None); consistency_m /
+    consistency_deg: how far the left pose and the right pose carried to the left camera
+    disagree (None unless both views gave a pose); position_sigma_m: rms of the camera
+    centre's standard deviations (None when unknown); timings_ms: per stage."""
+
+    accepted: bool
+    reason: str | None
+    map_from_cam: np.ndarray | None
+    left: ViewResult
+    right: ViewResult | None
+    consistency_m: float | None
+    consistency_deg: float | None
+    position_sigma_m: float | None
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def consistent(self) -> bool:
+        return self.left.accepted and self.right is not None and self.right.accepted and self.reason is None
+
+
+@dataclass(frozen=True)
+class _Reference:
+    """A registered reference image's features that see a landmark. descriptors (N, D),
+    xyz (N, 3) metres in the map frame."""
+
+    name: str
+    features: Features
+    xyz: np.ndarray
+
+
+def _camera_centre_covariance(cam_from_map: np.ndarray, cov6: np.ndarray | None) -> np.ndarray | None:
+    """Propagate the (rvec, tvec) covariance of cam_from_map to the camera centre
+    c = -R^T t (numerical Jacobian, 6 evaluations)."""
+    if cov6 is None or not np.isfinite(cov6).all():
+        return None
+    import cv2
+
+    r0 = cv2.Rodrigues(cam_from_map[:3, :3])[0].ravel()
+    t0 = cam_from_map[:3, 3]
+
+    def centre(x):
+        R = cv2.Rodrigues(x[:3])[0]
+        return -R.T @ x[3:]
+
+    x0 = np.r_[r0, t0]
+    c0 = centre(x0)
+    J = np.zeros((3, 6))
+    for k in range(6):
+        dx = np.zeros(6)
+        dx[k] = 1e-6
+        J[:, k] = (centre(x0 + dx) - c0) / 1e-6
+    return J @ cov6 @ J.T
+
+
+class Localiser:
+    """Localises head stereo pairs in one map folder.
+
+    ``map_``: a map folder or a loaded ``Map``; ``robot``: the robot model
+    (``mavp.mapping.kinematics.RobotModel``) that masks the robot out of the query images, or
+    None (then ``localise`` takes no joint state and masks nothing)."""
+
+    def __init__(self, map_: str | Path | Map, config: LocaliserConfig | None = None, robot=None):
+        self.map = map_ if isinstance(map_, Map) else load_map(map_)
+        self.config = config or LocaliserConfig()
+        c, build = self.config, self.map.meta.get("build_config", {})
+        if not self.map.complete:
+            # Still usable (the evaluation reports deployability), but say so.
+            self.map_complete = False
+        else:
+            self.map_complete = True
+        refs = self.map.references
+        self.cameras = refs["cameras"]
+        self.right_from_left = np.asarray(refs["right_from_left"], float)
+        self.K = {role: np.array([[cam["params"][0], 0, cam["params"][2]], [0, cam["params"][1], cam["params"][3]],
+                                  [0, 0, 1.0]]) for role, cam in self.cameras.items()}
+        max_kp = c.max_keypoints or int(build.get("max_keypoints", 2048))
+        self.extractor = make_extractor(self.map.meta["features"], max_kp, build.get("superpoint_weights"))
+        self.matcher = make_matcher(self.map.meta["matcher"], c.ratio_threshold, build.get("lightglue_weights"))
+        self.dilate_px = c.arm_mask_dilate_px if c.arm_mask_dilate_px is not None \
+            else int(build.get("arm_mask_dilate_px", 3))
+        self.robot = robot
+        self._projector = None
+        if robot is not None:
+            from mavp.mapping.arm_masks import ArmMaskProjector
+
+            self._projector = ArmMaskProjector(robot)
+        self._references, self._vectors, self._vocabulary = self._load_references()
+
+    # --- map loading ---------------------------------------------------------------------
+
+    def _load_references(self):
+        rec = self.map.reconstruction
+        feats = self.map.features()
+        gd = self.map.global_descriptors()
+        T = self.map.map_from_colmap
+        xyz_of = {pid: p.xyz for pid, p in rec.points3D.items()}
+        by_name: dict[str, _Reference] = {}
+        for image in rec.images.values():
+            if not image.has_pose or image.name not in feats:
+                continue
+            f = feats[image.name]
+            pts = image.points2D
+            if len(pts) != len(f):
+                raise MapError(f"{self.map.layout.features_path}: {image.name} has {len(f)} features but the "
+                               f"COLMAP model {len(pts)} keypoints; the map is inconsistent, rebuild it")
+            idx, xyz = [], []
+            for k, p in enumerate(pts):
+                if p.has_point3D():
+                    idx.append(k)
+                    xyz.append(xyz_of[p.point3D_id])
+            if len(idx) < 6:
+                continue
+            idx = np.asarray(idx)
+            xyz = np.asarray(xyz) @ T[:3, :3].T + T[:3, 3]
+            by_name[image.name] = _Reference(image.name, Features(f.keypoints[idx], f.descriptors[idx],
+                                                                  f.scores[idx]), xyz)
+        names = [n for n in gd.names if n in by_name]
+        if not names:
+            raise MapError(f"{self.map.path}: no registered reference image with landmarks; the map is empty")
+        rows = [gd.names.index(n) for n in names]
+        return [by_name[n] for n in names], gd.vectors[rows], gd.vocabulary
+
+    @property
+    def num_references(self) -> int:
+        return len(self._references)
+
+    # --- one view ------------------------------------------------------------------------
+
+    def _check_image(self, image, role: str) -> np.ndarray:
+        cam = self.cameras[role]
+        img = np.asarray(image)
+        if img.shape != (cam["height"], cam["width"], 3) or img.dtype != np.uint8:
+            raise ValueError(f"{role} image must be ({cam['height']}, {cam['width']}, 3) uint8 RGB like the map's "
+                             f"{cam['name']!r} camera, got {img.shape} {img.dtype}")
+        return img
+
+    def robot_mask(self, state, role: str) -> np.ndarray | None:
+        """(H, W) bool, True where the projected robot covers the pixel (None without a robot)."""
+        if self._projector is None:
+            return None
+        return self._projector.project(state, self.cameras[role]["name"], self.dilate_px)
+
+    def localise_view(self, image, role: str, state=None, timings: dict[str, float] | None = None) -> ViewResult:
+        """Localise one image (role "left" or "right"); see ``localise``."""
+        if role not in ROLES:
+            raise ValueError(f"role must be one of {ROLES}, got {role!r}")
+        c = self.config
+        img = self._check_image(image, role)
+        timings = timings if timings is not None else {}
+        t0 = time.perf_counter()
+        keep = None
+        if state is not None:
+            arm = self.robot_mask(state, role)
+            keep = None if arm is None else ~arm
+        f = self.extractor.extract(img, keep)
+        t1 = time.perf_counter()
+        timings["features"] = timings.get("features", 0.0) + (t1 - t0) * 1e3
+        if len(f) < c.min_inliers:
+            timings["matching"] = timings.get("matching", 0.0)
+            return ViewResult(role, False, f"{role}: only {len(f)} keypoints", None, len(f), 0, 0, 0.0, None, [])
+        sim = self._vectors @ self._vocabulary.histogram(f.descriptors)
+        top = np.argsort(-sim)[: c.retrieval_top_k]
+        size = (self.cameras[role]["width"], self.cameras[role]["height"])
+        q_idx, xyz, names = [], [], []
+        for r in top:
+            ref = self._references[int(r)]
+            names.append(ref.name)
+            m = self.matcher.match(f, ref.features, size, size)
+            if len(m):
+                q_idx.append(m[:, 0])
+                xyz.append(ref.xyz[m[:, 1]])
+        t2 = time.perf_counter()
+        timings["matching"] = timings.get("matching", 0.0) + (t2 - t1) * 1e3
+        if not q_idx:
+            return ViewResult(role, False, f"{role}: no matches with the retrieved references", None, len(f), 0, 0,
+                              0.0, None, names)
+        q_idx = np.concatenate(q_idx)
+        xyz = np.concatenate(xyz)
+        # A query keypoint matched to the same landmark through several references counts once.
+        key = np.c_[q_idx, np.round(xyz * 1e5)]
+        _, uniq = np.unique(key, axis=0, return_index=True)
+        q_idx, xyz = q_idx[uniq], xyz[uniq]
+        res: PnPResult | None = solve_pnp(f.keypoints[q_idx], xyz, self.K[role], c.ransac_threshold_px,
+                                          min(c.min_inliers, 6), c.ransac_iterations, seed=c.seed)
+        timings["pnp"] = timings.get("pnp", 0.0) + (time.perf_counter() - t2) * 1e3
+        n = len(q_idx)
+        if res is None:
+            return ViewResult(role, False, f"{role}: PnP found no pose ({n} correspondences)", None, len(f), n, 0,
+                              0.0, None, names)
+        ratio = res.num_inliers / n
+        reason = None
+        if res.num_inliers < c.min_inliers:
+            reason = f"{role}: {res.num_inliers} inliers < {c.min_inliers}"
+        elif ratio < c.min_inlier_ratio:
+            reason = f"{role}: inlier fraction {ratio:.2f} < {c.min_inlier_ratio}"
+        elif res.reprojection_error_px > c.max_reprojection_error_px:
+            reason = f"{role}: reprojection error {res.reprojection_error_px:.2f} px > {c.max_reprojection_error_px}"
+        cov = _camera_centre_covariance(res.cam_from_world, res.covariance)
+        return ViewResult(role, reason is None, reason, invert(res.cam_from_world), len(f), n, res.num_inliers,
+                          float(ratio), res.reprojection_error_px, names, cov)
+
+    # --- the stereo pair -----------------------------------------------------------------
+
+    def localise(self, left, right=None, state=None) -> LocalisationResult:
+        """Localise a head stereo pair.
+
+        left, right: (H, W, 3) uint8 RGB of the head cameras (right None: monocular, accepted
+        only when ``require_stereo`` is False); state: the robot's (18,) joint state
+        (``observation.state``) at the images' time, used to mask the robot out (needs the
+        ``robot`` model), or None. Returns a ``LocalisationResult`` whose ``map_from_cam`` is
+        the head (left) camera's pose in the map frame."""
+        c = self.config
+        if state is not None:
+            s = np.asarray(state, float)
+            if not np.isfinite(s).all():
+                raise ValueError("state has NaN or inf entries")
+            if self._projector is None:
+                raise ValueError("a joint state was given but the Localiser has no robot model to mask the robot; "
+                                 "pass robot=RobotModel.from_dataset(...) or state=None")
+        timings: dict[str, float] = {}
+        t0 = time.perf_counter()
+        lv = self.localise_view(left, "left", state, timings)
+        rv = None if right is None else self.localise_view(right, "right", state, timings)
+        timings["total"] = (time.perf_counter() - t0) * 1e3
+        d_m = d_deg = None
+        left_pose = lv.map_from_cam
+        right_as_left = None if rv is None or rv.map_from_cam is None else rv.map_from_cam @ self.right_from_left
+        if left_pose is not None and right_as_left is not None:
+            d_m, d_rad = pose_error(left_pose, right_as_left)
+            d_deg = float(np.degrees(d_rad))
+        reason = None
+        pose = None
+        sigma = None
+        if lv.accepted and rv is not None and rv.accepted:
+            if d_m * 100 > c.consistency_cm or d_deg > c.consistency_deg:
+                reason = (f"stereo inconsistent: left and right disagree by {d_m * 100:.1f} cm / {d_deg:.2f} deg "
+                          f"(> {c.consistency_cm} cm / {c.consistency_deg} deg)")
+            w = rv.inliers / (lv.inliers + rv.inliers)
+            pose = interpolate_transform(left_pose, right_as_left, w)
+            covs = [v.position_covariance_m2 for v in (lv, rv) if v.position_covariance_m2 is not None]
+            if covs:
+                sigma = float(np.sqrt(np.trace(np.mean(covs, axis=0)) / 3.0))
+        else:
+            views = [v for v in (lv, rv) if v is not None]
+            ok = [v for v in views if v.accepted]
+            if ok and not c.require_stereo:
+                best = max(ok, key=lambda v: v.inliers)
+                pose = best.map_from_cam if best.role == "left" else right_as_left
+                if best.position_covariance_m2 is not None:
+                    sigma = float(np.sqrt(np.trace(best.position_covariance_m2) / 3.0))
+            else:
+                failed = [v.reason for v in views if not v.accepted]
+                if rv is None:
+                    failed.append("no right image and require_stereo is set")
+                reason = "; ".join(failed)
+                cands = [v for v in views if v.map_from_cam is not None]
+                if cands:
+                    best = max(cands, key=lambda v: v.inliers)
+                    pose = best.map_from_cam if best.role == "left" else right_as_left
+        return LocalisationResult(reason is None and pose is not None, reason, pose, lv, rv, d_m, d_deg, sigma,
+                                  {k: round(v, 3) for k, v in timings.items()})
+
+    def describe(self) -> dict[str, Any]:
+        return {"map": str(self.map.path), "references": self.num_references,
+                "landmark_observations": int(sum(len(r.xyz) for r in self._references)),
+                "features": self.map.meta["features"], "matcher": self.map.meta["matcher"],
+                "config": self.config.to_dict()}
