@@ -114,9 +114,12 @@ def test_yaw_target_across_pi_takes_the_short_way():
     base = KinematicBase([0.0, 0.0, 3.0])
     targets = np.tile([0.0, 0.0, -3.0], (60, 1))  # 0.283 rad away going up through pi
     poses, commands, yaw = run(BaseController(), targets, base)
-    assert np.all(commands[:, 2] >= -1e-12)
-    assert np.all(np.diff(yaw) >= -1e-12)
-    assert yaw.max() < 3.0 + (2 * np.pi - 6.0) + np.deg2rad(1.0)
+    goal = 3.0 + (2 * np.pi - 6.0)  # -3.0 reached through +pi
+    reach = int(np.argmax(goal - yaw < np.deg2rad(1.0)))
+    assert reach > 0
+    assert np.all(commands[:reach, 2] >= -1e-12)  # turns up through pi, never the long way
+    assert np.all(np.diff(yaw[:reach]) >= -1e-12)
+    assert yaw.max() < goal + np.deg2rad(0.3)  # the integral overshoots by a fraction of a degree at most
     _, yaw_err = errors(targets, poses)
     assert yaw_err[-1] < np.deg2rad(0.5)
 

@@ -5,8 +5,13 @@ The policy predicts map-frame base-pose targets (x m, y m, yaw rad), one per con
 command (vx m/s, vy m/s, wz rad/s) for an omnidirectional base:
 
     feedforward = R(-yaw) (next_target - target) / dt        (yaw difference wrapped)
-    feedback    = R(-yaw) kp_xy (target - pose)_xy,  kp_yaw wrap(target - pose)_yaw
+    feedback    = R(-yaw) [kp_xy e_xy + ki_xy sum(e_xy dt)],  kp_yaw e_yaw + ki_yaw sum(e_yaw dt)
     command     = limits(feedforward [+ feedback])
+
+with e = target - pose (yaw wrapped). The integral part removes the steady-state offset that a
+constant velocity bias of the base leaves under proportional feedback alone (b / kp: 0.6 cm for
+a 1.2 cm/s bias at kp 2); it accumulates only while the error is inside ``integral_zone_*`` (near
+a target, not during large moves) and its contribution is capped at ``max_integral_*``.
 
 where yaw is the current estimated heading. "ff" follows changes of the targets only, so it
 keeps any offset between target and base; "ff+fb" also corrects that offset. The limits cap
@@ -52,6 +57,9 @@ class BaseControllerConfig:
     max_accel_xy (m/s^2), max_yaw_accel (rad/s^2): caps on the change between commands.
     lookahead_steps: how many steps ahead of the current one the active target of a chunk is.
     deadband_xy_m, deadband_yaw_rad: feedback ignores this much error (shrinks it, no jump).
+    ki_xy (1/s^2), ki_yaw (1/s^2): integral gains of the feedback ("ff+fb" only; 0 disables).
+    integral_zone_m, integral_zone_rad: the integral accumulates only while |error| is below.
+    max_integral_xy (m/s), max_integral_yaw (rad/s): caps on the integral's contribution.
     """
 
     mode: str = "ff+fb"
@@ -65,6 +73,12 @@ class BaseControllerConfig:
     lookahead_steps: int = 0
     deadband_xy_m: float = 0.0
     deadband_yaw_rad: float = 0.0
+    ki_xy: float = 0.5
+    ki_yaw: float = 0.5
+    integral_zone_m: float = 0.05
+    integral_zone_rad: float = float(np.radians(5.0))
+    max_integral_xy: float = 0.05
+    max_integral_yaw: float = 0.05
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -98,6 +112,12 @@ class BaseControllerConfig:
             )
         _non_negative("deadband_xy_m", self.deadband_xy_m, "m; 0 disables it")
         _non_negative("deadband_yaw_rad", self.deadband_yaw_rad, "rad; 0 disables it")
+        _non_negative("ki_xy", self.ki_xy, "1/s^2; 0 disables the integral")
+        _non_negative("ki_yaw", self.ki_yaw, "1/s^2; 0 disables the integral")
+        _non_negative("integral_zone_m", self.integral_zone_m, "m")
+        _non_negative("integral_zone_rad", self.integral_zone_rad, "rad")
+        _non_negative("max_integral_xy", self.max_integral_xy, "m/s")
+        _non_negative("max_integral_yaw", self.max_integral_yaw, "rad/s")
 
 
 def _pose(value, name: str) -> np.ndarray:
@@ -205,6 +225,7 @@ class BaseController:
     def __init__(self, config: BaseControllerConfig | None = None) -> None:
         self.config = config if config is not None else BaseControllerConfig()
         self._previous = np.zeros(3)
+        self._integral = np.zeros(3)  # world-frame sum of error * dt (m s, m s, rad s)
         self.last_terms: CommandTerms | None = None
 
     def reset(self, initial_velocity=None) -> None:
@@ -219,6 +240,7 @@ class BaseController:
                     f"got {initial_velocity!r}"
                 )
             self._previous = v.copy()
+        self._integral = np.zeros(3)
         self.last_terms = None
 
     @property
@@ -241,7 +263,7 @@ class BaseController:
         if cfg.mode == "ff+fb":
             fb = feedback_velocity(
                 target, pose, cfg.kp_xy, cfg.kp_yaw, cfg.deadband_xy_m, cfg.deadband_yaw_rad
-            )
+            ) + self._integral_term(target, pose)
         else:
             fb = np.zeros(3)
         desired = ff + fb
@@ -249,6 +271,25 @@ class BaseController:
         self._previous = cmd
         self.last_terms = CommandTerms(ff, fb, desired, cmd.copy())
         return cmd.copy()
+
+    def _integral_term(self, target: np.ndarray, pose: np.ndarray) -> np.ndarray:
+        """Body-frame integral feedback (3,); updates the accumulated error."""
+        cfg = self.config
+        if cfg.ki_xy == 0.0 and cfg.ki_yaw == 0.0:
+            return np.zeros(3)
+        err = se2_difference(target, pose)
+        if float(np.hypot(err[0], err[1])) < cfg.integral_zone_m:
+            self._integral[:2] += err[:2] * cfg.dt
+        if abs(float(err[2])) < cfg.integral_zone_rad:
+            self._integral[2] += err[2] * cfg.dt
+        # anti-windup: keep the accumulated error where its contribution stays within the caps
+        if cfg.ki_xy > 0:
+            self._integral[:2] = _cap_norm(self._integral[:2], cfg.max_integral_xy / cfg.ki_xy)
+        if cfg.ki_yaw > 0:
+            lim = cfg.max_integral_yaw / cfg.ki_yaw
+            self._integral[2] = float(np.clip(self._integral[2], -lim, lim))
+        world = np.array([cfg.ki_xy * self._integral[0], cfg.ki_xy * self._integral[1], cfg.ki_yaw * self._integral[2]])
+        return world_to_body_velocity(world, pose[2])
 
     def command_from_chunk(self, chunk, step: int, pose) -> np.ndarray:
         """command() with target and next target picked from a chunk (H, 3) by select_targets."""
