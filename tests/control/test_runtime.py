@@ -101,3 +101,51 @@ def test_pose_noise_reaches_only_the_policy_input(level):
     assert (seen[:, 2] <= np.pi).all() and (seen[:, 2] > -np.pi).all()
     for log in logs:  # the controller kept the clean estimate
         np.testing.assert_allclose(log.pose, pose)
+
+
+def test_stale_odometry_stops_the_base_and_holds_the_arms():
+    base = np.array([[0.1, 0.0, 0.0]] * 10)
+    pol = ChunkTable("velocity", base)
+    runner = PolicyRunner(pol, FixedPose([0, 0, 0]), RuntimeConfig(replan_every=10, odom_timeout_s=0.5),
+                          np.random.default_rng(0))
+    runner.reset(_obs())
+    cmd, log = runner.act(Observation(time=0.0, images={}, state=np.zeros(18), odom_pose=np.zeros(3), odom_time=0.0))
+    assert log.watchdog is None and cmd.base_velocity[0] == pytest.approx(0.1)
+    stale = Observation(time=0.9, images={}, state=np.ones(18), odom_pose=np.zeros(3), odom_time=0.2)
+    cmd, log = runner.act(stale)
+    assert "odometry" in log.watchdog
+    np.testing.assert_array_equal(cmd.base_velocity, 0.0)
+    np.testing.assert_allclose(cmd.gripper, [1.0, 1.0])  # the last command, not the measured state
+    fresh = Observation(time=1.0, images={}, state=np.zeros(18), odom_pose=np.zeros(3), odom_time=1.0)
+    cmd, log = runner.act(fresh)  # recovers by itself and replans
+    assert log.watchdog is None and cmd.base_velocity[0] == pytest.approx(0.1)
+    assert runner.watchdog_stops == 1 and len(runner.latencies_ms) == 2
+
+
+class NoPose(PoseSource):
+    def __init__(self, value):
+        self.value = value
+
+    def pose(self, obs):
+        return self.value
+
+
+@pytest.mark.parametrize("value", [None, np.array([0.0, np.nan, 0.0])])
+def test_missing_or_nan_pose_stops_a_pose_variant(value):
+    pol = ChunkTable("map-pose", np.array([[0.5, 0.0, 0.0]] * 4))
+    runner = PolicyRunner(pol, NoPose(value), RuntimeConfig(), np.random.default_rng(0))
+    runner.reset(_obs())
+    state = np.arange(18, dtype=float) / 100
+    cmd, log = runner.act(Observation(time=0.0, images={}, state=state, odom_pose=np.zeros(3)))
+    assert log.watchdog and "pose" in log.watchdog
+    np.testing.assert_array_equal(cmd.base_velocity, 0.0)
+    np.testing.assert_allclose(cmd.arm, state[:14])  # nothing commanded yet: hold the measured state
+    assert pol.inputs == []  # the policy was never fed a bad pose
+
+
+def test_velocity_variant_needs_no_pose():
+    pol = ChunkTable("velocity", np.array([[0.1, 0.0, 0.0]] * 4))
+    runner = PolicyRunner(pol, NoPose(None), RuntimeConfig(), np.random.default_rng(0))
+    runner.reset(_obs())
+    cmd, log = runner.act(_obs())
+    assert log.watchdog is None and cmd.base_velocity[0] == pytest.approx(0.1)

@@ -7,6 +7,12 @@ baseline, map localisation fused with odometry later), queries the policy when t
 chunk is used up, and turns the active action into a ``Command``: velocity variants send the
 predicted base velocity directly, pose variants go through the feedforward + feedback
 controller (Sec. III). Pose-input noise (Q4) perturbs only what the policy sees.
+
+Watchdogs: odometry older than ``odom_timeout_s`` (``Observation.odom_time``), or a pose source
+with no usable estimate (None, NaN), stops the base for that step — the arms, torso and grippers
+hold their last command — and the reason is logged in ``StepLog.watchdog``; the loop resumes by
+itself once fresh data arrives. Whether a rejected localisation keeps the last alignment is the
+pose source's business (see ``mavp.localisation``); this loop only sees its estimate.
 """
 
 from __future__ import annotations
@@ -46,8 +52,12 @@ class RuntimeConfig:
     # The same for velocity variants: predicted velocities below this are sent as zero.
     velocity_deadband_m_s: float = 0.01
     velocity_deadband_rad_s: float = float(np.radians(1.0))
+    # Watchdog: odometry older than this (s) stops the base.
+    odom_timeout_s: float = 0.5
 
     def __post_init__(self):
+        if not self.odom_timeout_s > 0:
+            raise ValueError(f"odom_timeout_s must be > 0, got {self.odom_timeout_s}")
         for name in ("target_deadband_m", "target_deadband_rad", "velocity_deadband_m_s", "velocity_deadband_rad_s"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
@@ -96,6 +106,7 @@ class StepLog:
     pose: np.ndarray | None
     target: np.ndarray | None
     command: np.ndarray
+    watchdog: str | None = None  # why the base was stopped this step, if it was
 
 
 class PolicyRunner:
@@ -112,6 +123,8 @@ class PolicyRunner:
         self.k = 0
         self.active_target: np.ndarray | None = None
         self.latencies_ms: list[float] = []
+        self.last_command: Command | None = None
+        self.watchdog_stops = 0
 
     def reset(self, obs: Observation) -> None:
         self.policy.reset()
@@ -120,6 +133,33 @@ class PolicyRunner:
         self.chunk = None
         self.k = 0
         self.active_target = None
+        self.last_command = None
+
+    def _watchdog(self, obs: Observation, pose: np.ndarray | None) -> str | None:
+        if obs.odom_time is not None and obs.time - obs.odom_time > self.config.odom_timeout_s:
+            return f"odometry is {obs.time - obs.odom_time:.2f} s old (timeout {self.config.odom_timeout_s} s)"
+        needs_pose = self.spec.has_pose_input or self.spec.base_is_pose
+        if needs_pose and (pose is None or not np.all(np.isfinite(pose))):
+            return "no usable base-pose estimate" if pose is None else f"base-pose estimate is not finite: {pose}"
+        return None
+
+    def _stop(self, obs: Observation, pose, reason: str) -> tuple[Command, StepLog]:
+        """Base at rest; everything else holds its last command (or the measured state)."""
+        from mavp.data.features import STATE_SLICES
+
+        self.watchdog_stops += 1
+        self.controller.reset()
+        self.chunk = None  # replan from fresh data once the watchdog clears
+        last = self.last_command
+        if last is None:
+            st = np.asarray(obs.state, float)
+            arm = np.concatenate([st[STATE_SLICES["left_arm"]], st[STATE_SLICES["right_arm"]]])
+            torso, grip = st[STATE_SLICES["torso"]], st[STATE_SLICES["gripper"]]
+        else:
+            torso, arm, grip = last.torso, last.arm, last.gripper
+        cmd = Command(np.zeros(3), torso, arm, grip)
+        p = None if pose is None else np.asarray(pose, float).copy()
+        return cmd, StepLog(obs.time, p, None, cmd.base_velocity, watchdog=reason)
 
     def _select_target(self, candidate: np.ndarray, following: np.ndarray | None):
         """(active target, next target for feedforward or None to hold)."""
@@ -155,6 +195,9 @@ class PolicyRunner:
 
     def act(self, obs: Observation) -> tuple[Command, StepLog]:
         pose = self.source.pose(obs)
+        reason = self._watchdog(obs, pose)
+        if reason is not None:
+            return self._stop(obs, pose, reason)
         need = self.chunk is None or self.k >= min(self.config.replan_every, len(self.chunk["arm"]))
         if self.config.temporal_ensemble or need:
             t0 = time.perf_counter()
@@ -177,6 +220,7 @@ class PolicyRunner:
             base_v = self._velocity(c["base"][k])
         cmd = Command(base_v, c["torso"][k], c["arm"][k], np.clip(c["gripper"][k], 0.0, 1.0))
         self.k += 1
+        self.last_command = cmd
         return cmd, StepLog(obs.time, None if pose is None else pose.copy(),
                             None if target is None else np.asarray(target).copy(), cmd.base_velocity)
 

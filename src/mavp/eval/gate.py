@@ -147,8 +147,10 @@ def _report(out: Path, title: str, comparisons: list[dict], plot: Path, note: st
         for variant, r in c["rows"].items():
             lo, hi = r["success_ci95"]
             steps = ", ".join(f"{k} {100 * v:.0f}%" for k, v in r["per_step_success"].items())
-            rmse = "-" if r["position_rmse_cm"] is None else f"{r['position_rmse_cm']:.1f} cm / {r['yaw_rmse_deg']:.1f} deg"
-            lines.append(f"| {c['setting']} | {variant} | {r['successes']}/{r['rollouts']} ({100 * r['success_rate']:.0f}%) | "
+            rmse = ("-" if r["position_rmse_cm"] is None
+                    else f"{r['position_rmse_cm']:.1f} cm / {r['yaw_rmse_deg']:.1f} deg")
+            rate = f"{r['successes']}/{r['rollouts']} ({100 * r['success_rate']:.0f}%)"
+            lines.append(f"| {c['setting']} | {variant} | {rate} | "
                          f"{100 * lo:.0f}-{100 * hi:.0f}% | {steps} | {r['train_wall_s'] / 60:.1f} min | {rmse} |")
     lines.append("")
     for c in comparisons:

@@ -108,6 +108,7 @@ def _worker(args) -> list[dict]:
             "yaw_sq": float(np.sum(np.square(yaw_err))) if yaw_err else None,
             "n_tracked": len(pos_err), "control_hz": env.control_hz,
             "latency_ms": runner.latencies_ms,
+            "watchdog_stops": sum(e.watchdog is not None for e in log),
         })
     env.close()
     return out
@@ -147,8 +148,8 @@ def evaluate(cfg: EvalConfig, out_dir: str | Path | None = None, progress: bool 
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         (out / "eval.json").write_text(json.dumps(result, indent=2))
-        (out / "rollouts.json").write_text(json.dumps({"schema": "mavp.rollouts/1", "config": asdict(cfg) | {"sim_params": None},
-                                                       "rollouts": records}))
+        doc = {"schema": "mavp.rollouts/1", "config": asdict(cfg) | {"sim_params": None}, "rollouts": records}
+        (out / "rollouts.json").write_text(json.dumps(doc))
         plot_trajectories({result["variant"]: records}, out / "trajectories.png", cfg.task)
     return result
 
@@ -175,13 +176,15 @@ def summarise(cfg: EvalConfig, records: list[dict], steps: list[str], policy) ->
         "pose_source": cfg.pose_source,
         "rollouts": n, "successes": succ, "success_rate": succ / n if n else 0.0,
         "success_ci95": list(wilson_interval(succ, n)), "ci_method": "wilson",
-        "per_step_success": {name: float(np.mean([r["steps_done"][k] for r in records])) for k, name in enumerate(steps)},
+        "per_step_success": {name: float(np.mean([r["steps_done"][k] for r in records]))
+                             for k, name in enumerate(steps)},
         "position_rmse_cm": pos_rmse, "yaw_rmse_deg": yaw_rmse,
         "localisation": {"accepted": 0, "rejected": 0, "source": cfg.pose_source},
         "timing": {"control_hz": float(records[0]["control_hz"]) if records else None,
                    "policy_ms_p50": float(np.percentile(lat, 50)) if lat.size else None,
                    "policy_ms_p95": float(np.percentile(lat, 95)) if lat.size else None},
         "mean_duration_s": float(np.mean([r["duration_s"] for r in records])) if records else None,
+        "watchdog_stops": int(sum(r.get("watchdog_stops", 0) for r in records)),
         "seeds": [r["seed"] for r in records],
     }
 

@@ -44,13 +44,16 @@ class Command:
 class Observation:
     """What the robot reports at one control step. ``images``: camera -> (H, W, 3) uint8;
     ``state``: (18,) in ``features.STATE_NAMES`` order; ``odom_pose``: (x, y, yaw) of the base in
-    the episode-local odometry frame; ``privileged``: simulator ground truth, empty on a robot."""
+    the episode-local odometry frame; ``odom_time``: when that odometry pose was measured (s, on
+    the same clock as ``time``; None: with this observation), so the runtime can tell stale
+    odometry; ``privileged``: simulator ground truth, empty on a robot."""
 
     time: float
     images: dict[str, np.ndarray]
     state: np.ndarray
     odom_pose: np.ndarray
     privileged: dict[str, np.ndarray] = field(default_factory=dict)
+    odom_time: float | None = None
 
 
 class Robot(Protocol):

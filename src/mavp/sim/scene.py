@@ -174,7 +174,8 @@ class SceneBuilder:
                              pos=_fmt(center), euler=f"0 0 {yaw}")
         ix, iy = inner_half
         self.box(f"{name}_floor", (0, 0, -wall / 2), (ix + wall, iy + wall, wall / 2), material=mat, parent=body)
-        for k, (px, py, sx, sy) in enumerate(((ix + wall / 2, 0, wall / 2, iy + wall), (-ix - wall / 2, 0, wall / 2, iy + wall),
+        for k, (px, py, sx, sy) in enumerate(((ix + wall / 2, 0, wall / 2, iy + wall),
+                                              (-ix - wall / 2, 0, wall / 2, iy + wall),
                                               (0, iy + wall / 2, ix, wall / 2), (0, -iy - wall / 2, ix, wall / 2))):
             self.box(f"{name}_wall{k}", (px, py, height / 2), (sx, sy, height / 2), material=mat, parent=body)
         return body
@@ -198,13 +199,15 @@ class SceneBuilder:
                      "condim": "4", "solref": "0.01 1", "mass": "0"}
             attrs.update({key: (_fmt(v) if isinstance(v, tuple | list) else str(v)) for key, v in g.items()})
             ET.SubElement(body, "geom", attrs)
-        ET.SubElement(body, "site", name=f"{name}_grasp", pos=_fmt(grasp_offset), size="0.005", rgba="0 1 0 0", group="4")
+        ET.SubElement(body, "site", name=f"{name}_grasp", pos=_fmt(grasp_offset), size="0.005",
+                      rgba="0 1 0 0", group="4")
         self.objects[name] = ObjectInfo(name, tuple(grasp_offset), free=True)
         return body
 
     def jointed_object(self, name: str, body: ET.Element, grasp_offset) -> None:
         """Register a body with its own (slide or hinge) joint as graspable (drawer, lid)."""
-        ET.SubElement(body, "site", name=f"{name}_grasp", pos=_fmt(grasp_offset), size="0.005", rgba="0 1 0 0", group="4")
+        ET.SubElement(body, "site", name=f"{name}_grasp", pos=_fmt(grasp_offset), size="0.005",
+                      rgba="0 1 0 0", group="4")
         self.objects[name] = ObjectInfo(name, tuple(grasp_offset), free=False)
 
     def weld(self, name: str, body1: str, body2: str, active: bool = False) -> None:

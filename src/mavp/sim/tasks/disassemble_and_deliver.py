@@ -143,8 +143,10 @@ class DisassembleAndDeliver(Task):
         # facing +y, the robot's left is world -x
         drop_left = np.array([bx - 0.065, by, bz + 0.05 + 0.06])
         drop_right = np.array([bx + 0.065, by, bz + 0.05 + 0.10])
-        yield from op.move_hands({"left": (drop_left + [0, 0, 0.06], yaw), "right": (drop_right + [0, 0, 0.06], yaw)}, 1.3)
+        above = np.array([0.0, 0.0, 0.06])
+        yield from op.move_hands({"left": (drop_left + above, yaw), "right": (drop_right + above, yaw)}, 1.3)
         yield from op.move_hands({"left": (drop_left, yaw), "right": (drop_right, yaw)}, 0.7)
         yield from op.grippers(0.0, 0.5)
-        yield from op.move_hands({"left": (drop_left + [0, 0, 0.10], yaw), "right": (drop_right + [0, 0, 0.10], yaw)}, 0.7)
+        lift = np.array([0.0, 0.0, 0.10])
+        yield from op.move_hands({"left": (drop_left + lift, yaw), "right": (drop_right + lift, yaw)}, 0.7)
         yield from op.arms_home(1.0)
