@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import sys
 from pathlib import Path
@@ -138,28 +139,103 @@ def map_show(map_dir: Path = typer.Argument(..., help="map folder"), out: Path =
         typer.echo(str(f))
 
 
+@map_app.command("evaluate")
+def map_evaluate(map_dir: Path = typer.Argument(..., help="map folder"),
+                 query_data: Path = typer.Argument(..., help="dataset with held-out episodes (not used by the map)"),
+                 queries: int = typer.Option(None, help="stereo pairs to sample (default 100)"),
+                 seed: int = typer.Option(None, help="sampling seed (default 0)"),
+                 out: Path = typer.Option(None, help="folder for map_eval.json"),
+                 wrong_scene: Path = typer.Option(None, help="dataset of another scene: its queries must be rejected"),
+                 threads: int = typer.Option(None, help="OpenCV threads (default 1: the runtime's one core)"),
+                 as_json: bool = typer.Option(False, "--json", help="print mavp.map_eval/1 JSON"),
+                 config: Path = ConfigOpt, print_config: bool = PrintOpt):
+    """Localise held-out stereo queries in a map (Table IV: consistent and deployable pairs; on
+    simulated data, errors against ground truth). Localiser settings go under `localiser:` in
+    --config (the fields of mavp.localisation.LocaliserConfig)."""
+    cfg = resolve("map evaluate", {"map_dir": None, "query_data": None, "queries": 100, "seed": 0, "out": None,
+                                   "wrong_scene": None, "threads": 1, "json": False, "localiser": {}},
+                  dict(map_dir=str(map_dir), query_data=str(query_data), queries=queries, seed=seed, out=out,
+                       wrong_scene=wrong_scene, threads=threads, json=as_json), config, print_config)
+    import cv2
+
+    cv2.setNumThreads(int(cfg["threads"]))
+    from mavp.localisation import LocaliserConfig, evaluate_localisation
+
+    result = evaluate_localisation(cfg["map_dir"], cfg["query_data"], int(cfg["queries"]), int(cfg["seed"]),
+                                   LocaliserConfig(**(cfg["localiser"] or {})), wrong_scene=cfg["wrong_scene"],
+                                   progress=not cfg["json"])
+    if cfg["out"] is not None:
+        out_dir = Path(cfg["out"])
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / "map_eval.json").write_text(json.dumps(result, indent=2))
+        save_config(out_dir / "map_evaluate_config.json", "map evaluate", cfg)
+    summary = {k: v for k, v in result.items() if k != "per_query"}
+
+    def f(v, fmt):
+        return "n/a" if v is None else format(v, fmt)
+
+    human = (f"{result['queries']} queries: left {result['localised_left']}, right {result['localised_right']}, "
+             f"consistent {result['consistent_pairs']} ({100 * result['consistent_fraction']:.1f}%), deployable "
+             f"{result['deployable_pairs']} (map complete: {result['map_complete']})\n"
+             f"error median {f(result['median_position_error_cm'], '.2f')} cm / "
+             f"{f(result['median_yaw_error_deg'], '.3f')} deg, p95 {f(result['p95_position_error_cm'], '.2f')} cm / "
+             f"{f(result['p95_yaw_error_deg'], '.3f')} deg; latency p50 "
+             f"{f(result['latency_ms_per_stereo_query']['p50'], '.0f')} ms per stereo query")
+    if "wrong_scene" in result:
+        w = result["wrong_scene"]
+        human += f"\nwrong scene: {w['accepted']}/{w['queries']} accepted ({100 * w['accepted_fraction']:.1f}%)"
+    _emit(summary if as_json else result, as_json, human)
+
+
 # ------------------------------------------------------------------------------ relabel
 @app.command("relabel")
 def relabel(data: Path = typer.Argument(..., help="recorded dataset"),
             out: Path = typer.Option(None, help="relabelled dataset folder"),
             map: Path = typer.Option(None, "--map", help="map folder (map localisation)"),
             ground_truth: bool = typer.Option(None, help="SIMULATION ONLY: use the true base pose as map pose"),
+            every: int = typer.Option(None, help="localise one frame in EVERY (default 1)"),
+            threads: int = typer.Option(None, help="OpenCV threads (default 1)"),
             config: Path = ConfigOpt, print_config: bool = PrintOpt):
-    """Give every demonstration frame its map-frame base pose."""
-    cfg = resolve("relabel", {"data": None, "out": None, "map": None, "ground_truth": False},
-                  dict(data=str(data), out=out, map=map, ground_truth=ground_truth), config, print_config)
+    """Give every demonstration frame its map-frame base pose: localise in MAP, align odometry
+    (Eq. 2, smoothed), base pose by Eq. 3; estimate the localisation noise Sigma. Settings go
+    under `localiser:` and `alignment:` in --config."""
+    cfg = resolve("relabel", {"data": None, "out": None, "map": None, "ground_truth": False, "every": 1,
+                              "threads": 1, "localiser": {}, "alignment": {}},
+                  dict(data=str(data), out=out, map=map, ground_truth=ground_truth, every=every, threads=threads),
+                  config, print_config)
     if cfg["out"] is None:
         raise ConfigError("--out DATA_MAP is required")
-    if cfg["map"] is not None:
-        raise ConfigError("relabelling with a map needs map localisation, which is not built yet; "
-                          "use --ground-truth on simulated data")
-    if not cfg["ground_truth"]:
+    if cfg["map"] is not None and cfg["ground_truth"]:
+        raise ConfigError("pass either --map MAP or --ground-truth, not both")
+    if cfg["map"] is None and not cfg["ground_truth"]:
         raise ConfigError("pass --map MAP or, on simulated data, --ground-truth")
-    from mavp.localisation.relabel import relabel_ground_truth
+    if cfg["ground_truth"]:
+        from mavp.localisation.relabel import relabel_ground_truth
 
-    path = relabel_ground_truth(cfg["data"], cfg["out"])
+        path = relabel_ground_truth(cfg["data"], cfg["out"])
+        save_config(Path(path) / "meta" / "mavp" / "relabel_config.json", "relabel", cfg)
+        typer.echo(f"relabelled dataset written to {path} (map pose = simulator ground truth)")
+        return
+    import cv2
+
+    cv2.setNumThreads(int(cfg["threads"]))
+    from mavp.localisation.relabel import RelabelConfig, relabel_with_map
+
+    rc = RelabelConfig(every_n_frames=int(cfg["every"]), localiser=cfg["localiser"] or {},
+                       alignment=cfg["alignment"] or {})
+    path = relabel_with_map(cfg["data"], cfg["map"], cfg["out"], rc, progress=True)
     save_config(Path(path) / "meta" / "mavp" / "relabel_config.json", "relabel", cfg)
-    typer.echo(f"relabelled dataset written to {path} (map pose = simulator ground truth)")
+    from mavp.data import Dataset
+
+    ds = Dataset(path)
+    noise = ds.mavp_meta("localisation_noise")
+    report = ds.mavp_meta("relabel_report") or {}
+    acc = sum(e["localisations_accepted"] for e in report.get("episodes", []))
+    tried = sum(e["localisations_tried"] for e in report.get("episodes", []))
+    sig = ("no estimate" if not noise else f"sigma x {100 * noise['sigma_x_m']:.2f} cm, y "
+           f"{100 * noise['sigma_y_m']:.2f} cm, yaw {math.degrees(noise['sigma_yaw_rad']):.3f} deg "
+           f"({noise['samples']} samples)")
+    typer.echo(f"relabelled dataset written to {path}: {acc}/{tried} localisations accepted; localisation noise {sig}")
 
 
 # ------------------------------------------------------------------------------ train
@@ -231,6 +307,11 @@ def bench_gate(out: Path = typer.Option(None), profile: str = typer.Option(None,
 
     result = run_gate(cfg["out"], profile=cfg["profile"])
     typer.echo(Path(result["report"]).read_text())
+
+
+from mavp.cli.bench import register as _register_bench  # noqa: E402  (q1 .. q8, all)
+
+_register_bench(bench_app)
 
 
 @app.command("demo")

@@ -30,7 +30,14 @@ class LocaliserConfig:
     ``consistency_deg`` (the right pose carried to the left camera by the calibrated rig).
     ``require_stereo``: a pair is accepted only when both views pass (False: one view may do,
     the result then says so). ``max_keypoints`` / ``arm_mask_dilate_px``: None takes the
-    map's build settings (the same extraction and the same robot mask as mapping)."""
+    map's build settings (the same extraction and the same robot mask as mapping).
+
+    Defaults were set on simulated data (disassemble_and_deliver map, held-out queries and
+    queries from another task in the same room): true queries kept inlier fractions >= 0.83,
+    while a scene whose furniture differs (the room's walls shared, furniture textures reused
+    elsewhere) gave fractions <= 0.76 with poses 16 cm off; the inlier-fraction gate is what
+    rejects those. Real images may need a lower ``min_inlier_ratio``: measure with
+    ``mavp map evaluate --wrong-scene``."""
 
     retrieval_top_k: int = 5
     ratio_threshold: float = 0.8
@@ -39,7 +46,7 @@ class LocaliserConfig:
     ransac_threshold_px: float = 3.0
     ransac_iterations: int = 1000
     min_inliers: int = 30
-    min_inlier_ratio: float = 0.2
+    min_inlier_ratio: float = 0.8
     max_reprojection_error_px: float = 1.5
     consistency_cm: float = 3.0
     consistency_deg: float = 2.0

@@ -114,20 +114,8 @@ def _pct(values, q) -> float | None:
     return float(np.percentile(values, q)) if len(values) else None
 
 
-def evaluate_localisation(map_, query_data, queries: int = 100, seed: int = 0,
-                          config: LocaliserConfig | None = None, wrong_scene=None,
-                          wrong_scene_queries: int | None = None, progress: bool = False) -> dict[str, Any]:
-    """Localise ``queries`` held-out stereo pairs of ``query_data`` in ``map_``; returns the
-    ``mavp.map_eval/1`` JSON object (CONTRACT.md). Errors (cm, deg) only on simulated data."""
-    from mavp.mapping.kinematics import RobotModel
-
-    m = map_ if isinstance(map_, Map) else load_map(map_)
-    ds = query_data if isinstance(query_data, Dataset) else Dataset(query_data)
-    cfg = config or LocaliserConfig()
-    robot = RobotModel.from_dataset(ds)
-    loc = Localiser(m, cfg, robot=robot)
-    picks = sample_queries(ds, held_out_episodes(m, ds), queries, seed)
-    fit = fit_world_from_map(m) if all(ds.has_ground_truth(e) for e, _ in picks) else None
+def _localise_rows(loc: Localiser, ds: Dataset, picks, fit, robot, progress: bool) -> list[dict[str, Any]]:
+    """Localise each picked stereo pair; per-query rows, with errors when ``fit`` is given."""
     left_cam = _stereo(ds)[0]
     rows = []
     it = _query_frames(ds, picks)
@@ -146,20 +134,47 @@ def evaluate_localisation(map_, query_data, queries: int = 100, seed: int = 0,
             world_from_map, R_rot = fit
             base_from_cam = robot.base_from_cam(state, left_cam)
             true_cam = transform_from_pose2d(gt) @ base_from_cam
-            est_pos = world_from_map[:3, :3] @ res.map_from_cam[:3, 3] + world_from_map[:3, 3]
-            est_rot = np.eye(4)
-            est_rot[:3, :3] = R_rot @ res.map_from_cam[:3, :3]
-            est_rot[:3, 3] = est_pos
-            est_base = pose2d_from_transform(est_rot @ invert(base_from_cam))
-            row["position_error_cm"] = float(np.linalg.norm(est_pos - true_cam[:3, 3]) * 100)
+            est = np.eye(4)
+            est[:3, :3] = R_rot @ res.map_from_cam[:3, :3]
+            est[:3, 3] = world_from_map[:3, :3] @ res.map_from_cam[:3, 3] + world_from_map[:3, 3]
+            est_base = pose2d_from_transform(est @ invert(base_from_cam))
+            row["position_error_cm"] = float(np.linalg.norm(est[:3, 3] - true_cam[:3, 3]) * 100)
             row["base_position_error_cm"] = float(np.hypot(*(est_base[:2] - gt[:2])) * 100)
             row["yaw_error_deg"] = float(abs(np.degrees(wrap_angle(est_base[2] - gt[2]))))
         rows.append(row)
-    n = len(rows)
-    consistent = sum(r["accepted"] for r in rows)
+    return rows
+
+
+def _errors(rows) -> dict[str, float | None]:
     pos = [r["position_error_cm"] for r in rows if "position_error_cm" in r]
     base_pos = [r["base_position_error_cm"] for r in rows if "base_position_error_cm" in r]
     yaw = [r["yaw_error_deg"] for r in rows if "yaw_error_deg" in r]
+    return {"median_position_error_cm": _pct(pos, 50), "median_yaw_error_deg": _pct(yaw, 50),
+            "p95_position_error_cm": _pct(pos, 95), "p95_yaw_error_deg": _pct(yaw, 95),
+            "max_position_error_cm": max(pos) if pos else None,
+            "median_base_position_error_cm": _pct(base_pos, 50), "p95_base_position_error_cm": _pct(base_pos, 95)}
+
+
+def evaluate_localisation(map_, query_data, queries: int = 100, seed: int = 0,
+                          config: LocaliserConfig | None = None, wrong_scene=None,
+                          wrong_scene_queries: int | None = None, progress: bool = False) -> dict[str, Any]:
+    """Localise ``queries`` held-out stereo pairs of ``query_data`` in ``map_``; returns the
+    ``mavp.map_eval/1`` JSON object (CONTRACT.md). Errors (cm, deg) only on simulated data.
+    ``wrong_scene``: a dataset recorded in another scene; its acceptance rate is reported (and,
+    when it shares the simulator's world, the errors of what was accepted)."""
+    from mavp.mapping.kinematics import RobotModel
+
+    m = map_ if isinstance(map_, Map) else load_map(map_)
+    ds = query_data if isinstance(query_data, Dataset) else Dataset(query_data)
+    cfg = config or LocaliserConfig()
+    robot = RobotModel.from_dataset(ds)
+    loc = Localiser(m, cfg, robot=robot)
+    picks = sample_queries(ds, held_out_episodes(m, ds), queries, seed)
+    fit = fit_world_from_map(m) if all(ds.has_ground_truth(e) for e, _ in picks) else None
+    rows = _localise_rows(loc, ds, picks, fit, robot, progress)
+    n = len(rows)
+    consistent = sum(r["accepted"] for r in rows)
+    errors = _errors(rows)
     lat = [r["latency_ms"] for r in rows]
     out: dict[str, Any] = {
         "schema": SCHEMA, "map": str(m.path), "query_data": str(ds.root), "queries": n, "seed": seed,
@@ -169,13 +184,11 @@ def evaluate_localisation(map_, query_data, queries: int = 100, seed: int = 0,
         "map_complete": m.complete,
         "deployable_pairs": consistent if m.complete else 0,
         "deployable_fraction": (consistent / n if n else 0.0) if m.complete else 0.0,
-        "median_position_error_cm": _pct(pos, 50), "median_yaw_error_deg": _pct(yaw, 50),
-        "p95_position_error_cm": _pct(pos, 95), "p95_yaw_error_deg": _pct(yaw, 95),
-        "max_position_error_cm": max(pos) if pos else None,
-        "median_base_position_error_cm": _pct(base_pos, 50), "p95_base_position_error_cm": _pct(base_pos, 95),
-        "ground_truth": "simulator (SE(3) fit on the map's reference images)" if pos else None,
-        "latency_ms_per_stereo_query": {"p50": _pct(lat, 50), "p95": _pct(lat, 95), "mean": float(np.mean(lat))
-                                        if lat else None},
+        **errors,
+        "ground_truth": "simulator (SE(3) fit on the map's reference images)"
+        if errors["median_position_error_cm"] is not None else None,
+        "latency_ms_per_stereo_query": {"p50": _pct(lat, 50), "p95": _pct(lat, 95),
+                                        "mean": float(np.mean(lat)) if lat else None},
         "thresholds": {"consistency_cm": cfg.consistency_cm, "consistency_deg": cfg.consistency_deg,
                        "min_inliers": cfg.min_inliers, "min_inlier_ratio": cfg.min_inlier_ratio,
                        "max_reprojection_error_px": cfg.max_reprojection_error_px,
@@ -186,20 +199,28 @@ def evaluate_localisation(map_, query_data, queries: int = 100, seed: int = 0,
     if wrong_scene is not None:
         ws = wrong_scene if isinstance(wrong_scene, Dataset) else Dataset(wrong_scene)
         wpicks = sample_queries(ws, ws.episode_indices, wrong_scene_queries or queries, seed + 1)
-        wloc = Localiser(m, cfg, robot=RobotModel.from_dataset(ws))
-        acc = 0
-        for _, _, L, R, state, _ in _query_frames(ws, wpicks):
-            acc += bool(wloc.localise(L, R, state).accepted)
-        out["wrong_scene"] = {"data": str(ws.root), "queries": len(wpicks), "accepted": acc,
-                              "accepted_fraction": acc / len(wpicks) if wpicks else 0.0}
+        wrobot = RobotModel.from_dataset(ws)
+        wfit = fit if all(ws.has_ground_truth(e) for e, _ in wpicks) else None
+        wrows = _localise_rows(Localiser(m, cfg, robot=wrobot), ws, wpicks, wfit, wrobot, progress)
+        acc = sum(r["accepted"] for r in wrows)
+        werr = _errors(wrows)
+        out["wrong_scene"] = {"data": str(ws.root), "queries": len(wrows), "accepted": acc,
+                              "accepted_fraction": acc / len(wrows) if wrows else 0.0,
+                              "rejections": _reasons(wrows),
+                              "accepted_median_position_error_cm": werr["median_position_error_cm"],
+                              "accepted_max_position_error_cm": werr["max_position_error_cm"]}
     return out
 
 
+_REASONS = ("keypoints", "no matches", "PnP found no pose", "inlier fraction", "inliers <", "reprojection error",
+            "stereo inconsistent", "no right image")
+
+
 def _reasons(rows) -> dict[str, int]:
+    """Rejected queries counted by the first gate named in their reason."""
     out: dict[str, int] = {}
     for r in rows:
         if r["reason"]:
-            key = r["reason"].split(":")[0] if not r["reason"].startswith("stereo") else "stereo inconsistent"
-            key = r["reason"].split("(")[0].strip() if key in ("left", "right") else key
+            key = next((k for k in _REASONS if k in r["reason"]), "other")
             out[key] = out.get(key, 0) + 1
     return out
