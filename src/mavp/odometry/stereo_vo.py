@@ -1,0 +1,183 @@
+"""A CPU stereo visual odometry: KLT tracks, stereo triangulation, PnP against keyframes.
+
+Keyframe: corners (Shi-Tomasi) in the left image, tracked into the right image with KLT,
+triangulated with the calibrated rig (any rig: ``cv2.triangulatePoints`` on both projection
+matrices) and kept when their depth, right-image reprojection and vertical disparity are
+sane. Each new frame: the keyframe's points are tracked from the previous left image (KLT,
+forward-backward checked), and PnP + RANSAC on the keyframe's 3-D points gives
+cam_from_keyframe; odom_from_cam = odom_from_keyframe @ inv(cam_from_keyframe). A new
+keyframe is made when too few points survive or the camera moved far from the keyframe.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from mavp.geometry import invert, pose_error
+from mavp.localisation.pnp import solve_pnp
+from mavp.odometry.base import OdometryResult
+
+
+@dataclass(frozen=True)
+class StereoVOConfig:
+    """Corners: at most ``max_corners`` with ``min_corner_distance_px`` between them; KLT window
+    ``klt_window_px`` over ``klt_levels`` pyramid levels, forward-backward error at most
+    ``max_fb_error_px``; stereo points with depth in [``min_depth_m``, ``max_depth_m``] and
+    right reprojection at most ``max_stereo_error_px``. PnP: ``ransac_threshold_px``, at least
+    ``min_inliers``. New keyframe below ``keyframe_min_tracks`` tracked points or beyond
+    ``keyframe_max_m`` / ``keyframe_max_deg`` from the keyframe. ``seed``: RANSAC sampling."""
+
+    max_corners: int = 400
+    min_corner_distance_px: float = 7.0
+    corner_quality: float = 0.005
+    klt_window_px: int = 21
+    klt_levels: int = 3
+    max_fb_error_px: float = 1.0
+    min_depth_m: float = 0.2
+    max_depth_m: float = 12.0
+    max_stereo_error_px: float = 1.0
+    ransac_threshold_px: float = 1.5
+    min_inliers: int = 25
+    keyframe_min_tracks: int = 120
+    keyframe_max_m: float = 0.5
+    keyframe_max_deg: float = 20.0
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.max_corners < 20 or self.min_inliers < 6 or self.keyframe_min_tracks < self.min_inliers:
+            raise ValueError("StereoVOConfig: need max_corners >= 20, min_inliers >= 6 and "
+                             "keyframe_min_tracks >= min_inliers")
+        if not 0 < self.min_depth_m < self.max_depth_m:
+            raise ValueError("StereoVOConfig: need 0 < min_depth_m < max_depth_m")
+
+
+class StereoVO:
+    """Stereo VO of the head pair. K: (3, 3) left intrinsics, COLMAP pixel convention (as the
+    calibration stores them), K_right likewise (None: the left's); right_from_left: (4, 4)."""
+
+    name = "stereo-klt"
+
+    def __init__(self, K, right_from_left, config: StereoVOConfig | None = None, K_right=None):
+        self.config = config or StereoVOConfig()
+        self.K = np.asarray(K, float)
+        self.K_right = self.K if K_right is None else np.asarray(K_right, float)
+        if self.K.shape != (3, 3) or self.K_right.shape != (3, 3):
+            raise ValueError("K and K_right must be (3, 3) intrinsics matrices")
+        self.right_from_left = np.asarray(right_from_left, float)
+        if self.right_from_left.shape != (4, 4) or not np.isfinite(self.right_from_left).all():
+            raise ValueError("right_from_left must be a finite (4, 4) transform")
+        off = np.array([[1, 0, -0.5], [0, 1, -0.5], [0, 0, 1.0]])  # COLMAP -> OpenCV pixel centres
+        self._K_cv = off @ self.K
+        self._Kr_cv = off @ self.K_right
+        self._P_left = self._K_cv @ np.eye(4)[:3]
+        self._P_right = self._Kr_cv @ self.right_from_left[:3]
+        self._klt = dict(winSize=(self.config.klt_window_px,) * 2, maxLevel=self.config.klt_levels,
+                         criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
+        self.reset()
+
+    def reset(self, odom_from_cam=None) -> None:
+        self.odom_from_cam = np.eye(4) if odom_from_cam is None else np.asarray(odom_from_cam, float).copy()
+        self._kf_pose: np.ndarray | None = None
+        self._kf_xyz = np.zeros((0, 3))
+        self._pts = np.zeros((0, 2), np.float32)
+        self._prev: np.ndarray | None = None
+        self._lost = False
+        self._t: float | None = None
+        self.frames = 0
+        self.lost_frames = 0
+
+    # --- stereo keyframe -----------------------------------------------------------------
+
+    def _track(self, a: np.ndarray, b: np.ndarray, pts: np.ndarray, guess: np.ndarray | None = None):
+        """KLT pts from image a to b with a forward-backward check; (points in b, ok mask)."""
+        if len(pts) == 0:
+            return pts, np.zeros(0, bool)
+        flags = 0
+        nxt = None
+        if guess is not None:
+            nxt, flags = guess.astype(np.float32).copy(), cv2.OPTFLOW_USE_INITIAL_FLOW
+        p1, st, _ = cv2.calcOpticalFlowPyrLK(a, b, pts, nxt, flags=flags, **self._klt)
+        p0, st2, _ = cv2.calcOpticalFlowPyrLK(b, a, p1, pts.copy(), flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **self._klt)
+        fb = np.linalg.norm(p0 - pts, axis=1)
+        h, w = a.shape
+        inside = (p1[:, 0] >= 0) & (p1[:, 0] < w - 1) & (p1[:, 1] >= 0) & (p1[:, 1] < h - 1)
+        ok = (st.ravel() == 1) & (st2.ravel() == 1) & (fb < self.config.max_fb_error_px) & inside
+        return p1, ok
+
+    def _keyframe(self, gl: np.ndarray, gr: np.ndarray, keep: np.ndarray | None) -> bool:
+        c = self.config
+        mask = None if keep is None else keep.astype(np.uint8) * 255
+        corners = cv2.goodFeaturesToTrack(gl, c.max_corners, c.corner_quality, c.min_corner_distance_px, mask=mask)
+        if corners is None or len(corners) < c.min_inliers:
+            return False
+        pl = corners.reshape(-1, 2).astype(np.float32)
+        # The right image sees a point shifted along the baseline; start KLT at the disparity of
+        # a point 2 m away so that large disparities converge.
+        guess = pl.copy()
+        guess[:, 0] += self._Kr_cv[0, 0] * self.right_from_left[0, 3] / 2.0
+        pr, ok = self._track(gl, gr, pl, guess)
+        pl, pr = pl[ok], pr[ok]
+        if len(pl) < c.min_inliers:
+            return False
+        X = cv2.triangulatePoints(self._P_left, self._P_right, pl.T.astype(float), pr.T.astype(float))
+        X = (X[:3] / X[3]).T
+        xr = X @ self.right_from_left[:3, :3].T + self.right_from_left[:3, 3]
+        proj = xr @ self._Kr_cv.T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            err = np.linalg.norm(proj[:, :2] / proj[:, 2:3] - pr, axis=1)
+        good = ((X[:, 2] >= c.min_depth_m) & (X[:, 2] <= c.max_depth_m) & (xr[:, 2] > 0)
+                & (err <= c.max_stereo_error_px))
+        if good.sum() < c.min_inliers:
+            return False
+        self._kf_xyz = X[good]
+        self._pts = pl[good]
+        self._kf_pose = self.odom_from_cam.copy()
+        return True
+
+    # --- the interface -------------------------------------------------------------------
+
+    def track(self, t: float, left, right, keep=None) -> OdometryResult:
+        """See ``mavp.odometry.base.StereoOdometry.track``."""
+        c = self.config
+        left, right = np.asarray(left), np.asarray(right)
+        if left.ndim != 3 or left.shape != right.shape or left.dtype != np.uint8:
+            raise ValueError(f"left and right must be (H, W, 3) uint8 images of one size, got {left.shape} "
+                             f"{left.dtype} and {right.shape}")
+        if self._t is not None and not t > self._t:
+            raise ValueError(f"time {t} s does not follow the previous frame's {self._t} s")
+        self._t = float(t)
+        self.frames += 1
+        gl = cv2.cvtColor(left, cv2.COLOR_RGB2GRAY)
+        gr = cv2.cvtColor(right, cv2.COLOR_RGB2GRAY)
+        if self._prev is None or self._kf_pose is None:  # first frame, or after a loss
+            was_lost = self._lost
+            ok = self._keyframe(gl, gr, keep)
+            self._prev = gl
+            self._lost = not ok
+            if not ok:
+                self.lost_frames += 1
+            return OdometryResult(t, self.odom_from_cam.copy(), not ok, ok and was_lost, ok, len(self._pts),
+                                  len(self._pts) if ok else 0)
+        pts, ok = self._track(self._prev, gl, self._pts)
+        xyz, pts = self._kf_xyz[ok], pts[ok]
+        res = solve_pnp(pts + 0.5, xyz, self.K, c.ransac_threshold_px, c.min_inliers, 200, seed=c.seed)
+        self._prev = gl
+        if res is None:
+            self.lost_frames += 1
+            self._lost = True
+            self._kf_pose = None  # next frame: a fresh keyframe at the held pose
+            return OdometryResult(t, self.odom_from_cam.copy(), True, False, False, len(pts), 0)
+        self.odom_from_cam = self._kf_pose @ invert(res.cam_from_world)
+        inl = res.inliers
+        self._pts, self._kf_xyz = pts[inl], xyz[inl]
+        d_m, d_rad = pose_error(self._kf_pose, self.odom_from_cam)
+        new_kf = (len(self._pts) < c.keyframe_min_tracks or d_m > c.keyframe_max_m
+                  or np.degrees(d_rad) > c.keyframe_max_deg)
+        made = self._keyframe(gl, gr, keep) if new_kf else False
+        if new_kf and not made:
+            # Keep tracking the old keyframe's survivors; try again next frame.
+            pass
+        return OdometryResult(t, self.odom_from_cam.copy(), False, False, made, len(pts), res.num_inliers)

@@ -1,0 +1,47 @@
+"""Shared fixtures: two recorded demonstrations and a small map built from the first.
+
+The dataset is $MAVP_LOCALISATION_TEST_DATA when that is set (read only); otherwise two
+demonstrations are recorded with the simulator.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("GLOG_minloglevel", "2")
+import cv2  # noqa: E402  (before pycolmap: see mavp/mapping/__init__.py)
+import pytest  # noqa: E402
+from loc_data import EPISODES, GATE, TASK, small_config  # noqa: E402
+
+from mavp.data import Dataset  # noqa: E402
+from mavp.mapping import build_map  # noqa: E402
+
+cv2.setNumThreads(1)
+
+
+@pytest.fixture(scope="session")
+def loc_dataset(tmp_path_factory) -> Dataset:
+    if GATE is not None and (GATE / "meta" / "info.json").exists():
+        ds = Dataset(GATE)
+        if len(ds.episode_indices) >= EPISODES and ds.has_ground_truth(0):
+            return ds
+    from mavp.sim.record import record_dataset
+
+    out = tmp_path_factory.mktemp("loc_data") / "demo"
+    record_dataset(TASK, EPISODES, out, seed=0, workers=1, progress=False)
+    return Dataset(out)
+
+
+@pytest.fixture(scope="session")
+def loc_map(loc_dataset, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("loc_maps") / "map"
+    return build_map(loc_dataset, out, "full", small_config(), progress=False)
+
+
+@pytest.fixture(scope="session")
+def robot(loc_dataset):
+    from mavp.mapping.kinematics import RobotModel
+
+    return RobotModel.from_dataset(loc_dataset)
