@@ -1,0 +1,54 @@
+"""``mavp bench q1 .. q8 | all``: the paper's experiments (``mavp.eval.experiments``).
+
+Registered on ``mavp.cli.main.bench_app`` beside ``mavp bench gate``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from mavp.cli.config import resolve
+
+
+def _make(name: str, doc: str):
+    def command(out: Path = typer.Option(None, help="output folder (tables, figures, manifest)"),
+                profile: str = typer.Option(None, help="quick | paper | tiny"),
+                executor: str = typer.Option(None, help="local | ray"),
+                address: str = typer.Option(None, help="Ray cluster address (default: a local Ray instance)"),
+                cache: Path = typer.Option(None, help="unit cache shared between benches (default OUT/cache)"),
+                config: Path = typer.Option(None, "--config", help="YAML/JSON file with option values"),
+                print_config: bool = typer.Option(False, "--print-config",
+                                                  help="print the resolved configuration and exit")):
+        cfg = resolve(f"bench {name}", {"out": f"out/bench/{name}", "profile": "quick", "executor": "local",
+                                         "address": None, "cache": None},
+                      dict(out=out, profile=profile, executor=executor, address=address, cache=cache), config,
+                      print_config)
+        from mavp.eval.experiments import run_bench
+
+        results = run_bench(name, cfg["out"], profile=cfg["profile"], executor=cfg["executor"],
+                            address=cfg["address"], cache_dir=cfg["cache"])
+        for q in results:
+            typer.echo((Path(cfg["out"]) / q / "table.md").read_text())
+
+    command.__doc__ = doc
+    return command
+
+
+EXPERIMENT_HELP = {
+    "q1": "Q1-Q3 (Table II): the six control variants on two tasks, base trajectories (Fig. 6).",
+    "q2": "Alias of q1 (Q2 is a comparison inside Table II).",
+    "q3": "Alias of q1 (Q3 is a comparison inside Table II).",
+    "q4": "Q4 (Table III): map-pose vs map-pose-aug under four pose-noise levels.",
+    "q5": "Q5 (Fig. 9): feedforward only vs feedforward + feedback on conveyor_picking.",
+    "q6": "Q6 (Table IV): the map-construction variants on all six tasks.",
+    "q7": "Q7 (Table V): ACT, DP and FM, velocity vs map-pose-aug.",
+    "q8": "Q8 (Table VI): initial alignment only vs ongoing map localisation.",
+    "all": "Every experiment (those this build cannot run are listed in the manifest as skipped).",
+}
+
+
+def register(bench_app: typer.Typer) -> None:
+    for name, doc in EXPERIMENT_HELP.items():
+        bench_app.command(name)(_make(name, doc))

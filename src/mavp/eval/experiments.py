@@ -1,0 +1,408 @@
+"""The paper's experiments Q1-Q8 as unit graphs, and their tables (``mavp bench q1 ... all``).
+
+Each experiment lists the evaluation (or map-evaluation) units it needs — the cache in
+``mavp.eval.units`` shares demos, maps and trained policies between experiments — and, once
+they are complete, writes ``DIR/<q>/results.json`` (schema ``mavp.bench/<q>/1``: every cell
+has ``n``, ``successes``, ``success_rate``, ``success_ci95`` and ``paper_value``),
+``DIR/<q>/table.md`` and its figures, in the paper's layout, our numbers beside the paper's.
+``DIR/manifest.json`` records commit, date, machine, profile, the simulator parameters' hash
+and the wall time of every unit.
+
+Map frame: until the runtime localises against the map during rollouts, the map-frame pose of
+the experiments is the simulator's TRUE base pose (``map_frame="ground-truth"``), and every
+table says so. q6 (mapping) needs no policy and uses the real map pipeline.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from mavp.eval.units import Cache, RunLog, Unit, run_local, run_ray
+
+EXPERIMENTS = ("q1", "q4", "q5", "q6", "q7", "q8")  # q1 covers Q1-Q3 (one table)
+ALIASES = {"q2": "q1", "q3": "q1"}
+TWO_TASKS = ("disassemble_and_deliver", "lidded_box_packing")
+ALL_TASKS = ("drawer_packing", "disassemble_and_deliver", "conveyor_picking", "lidded_box_packing", "bag_packing",
+             "dual_drawer_return")
+VARIANT_ROWS = (  # Table II's rows, in its order
+    ("velocity", "Unanchored velocity"), ("odometry-pose", "Odometry pose"),
+    ("map-pose-no-input", "Map-frame pose (w/o pose)"), ("velocity-with-pose", "Velocity (w/ pose)"),
+    ("map-pose", "Map-frame pose (w/ pose)"), ("map-pose-aug", "Map-frame pose (w/ pose + aug.)"),
+)
+NOISE_LEVELS = ("none", "low", "medium", "high")
+
+# The paper's reported numbers (success %, Tables II-VI), for the "paper" column only.
+PAPER = {
+    "q1": {"disassemble_and_deliver": {"velocity": 38, "odometry-pose": 16, "map-pose-no-input": 74,
+                                       "velocity-with-pose": 60, "map-pose": 84, "map-pose-aug": 90},
+           "lidded_box_packing": {"velocity": 44, "odometry-pose": 16, "map-pose-no-input": 58,
+                                  "velocity-with-pose": 64, "map-pose": 76, "map-pose-aug": 88}},
+    "q4": {"disassemble_and_deliver": {"map-pose": [84, 76, 68, 64], "map-pose-aug": [90, 88, 78, 68]},
+           "lidded_box_packing": {"map-pose": [76, 72, 68, 62], "map-pose-aug": [88, 90, 86, 76]}},
+    "q6": {"full": ("6/6", "911/912", "911/912", 1.00), "no-arm-mask": ("3/6", "908/912", "600/912", 1.58),
+           "temporal-only": ("0/6", "892/912", "0/912", 0.31), "no-temporal": ("5/6", "891/912", "780/912", 0.94),
+           "nn-matching": ("4/6", "878/912", "708/912", 0.55)},
+    "q7": {"disassemble_and_deliver": {"act": (38, 90), "dp": (42, 86), "fm": (32, 88)},
+           "drawer_packing": {"act": (20, 64), "dp": (44, 62), "fm": (38, 66)},
+           "conveyor_picking": {"act": (42, 66), "dp": (38, 74), "fm": (36, 76)},
+           "lidded_box_packing": {"act": (44, 88), "dp": (52, 56), "fm": (50, 60)},
+           "bag_packing": {"act": (18, 66), "dp": (28, 68), "fm": (32, 70)},
+           "dual_drawer_return": {"act": (22, 68), "dp": (30, 70), "fm": (36, 74)}},
+    "q8": {"disassemble_and_deliver": (64, 90), "lidded_box_packing": (52, 88)},
+}
+
+
+@dataclass(frozen=True)
+class BenchProfile:
+    """Sizes of every experiment. ``quick`` fits this 2-core machine (each experiment within
+    about 90 minutes, by fewer rollouts and training steps than the paper); ``paper`` is the
+    paper's (50 demos, 50 rollouts per cell, paper presets) for bigger machines; ``tiny`` checks
+    the plumbing in tests."""
+
+    name: str
+    episodes: int
+    steps: int | None
+    rollouts: int
+    preset: str = "cpu"
+    tasks: tuple[str, ...] = TWO_TASKS
+    q6_tasks: tuple[str, ...] = ALL_TASKS
+    q7_tasks: tuple[str, ...] = TWO_TASKS
+    q6_episodes: int = 8
+    queries: int = 100
+    max_duration_s: float | None = None
+    eval_workers: int = 0
+    temporal_ensemble: bool = True
+    map_frame: str = "ground-truth"
+    pose_noise_sigma: tuple[float, float, float] = (0.01, 0.01, 0.0087)  # map-pose-aug: 1 cm, 0.5 deg
+    families: tuple[str, ...] = ("act", "dp", "fm")
+    progress: bool = True
+    extra: dict = field(default_factory=dict)
+
+
+PROFILES = {
+    "quick": BenchProfile("quick", episodes=20, steps=1500, rollouts=10),
+    "paper": BenchProfile("paper", episodes=50, steps=None, rollouts=50, preset="paper", q7_tasks=ALL_TASKS,
+                          q6_episodes=20, queries=152),
+    "tiny": BenchProfile("tiny", episodes=2, steps=4, rollouts=1, tasks=("disassemble_and_deliver",),
+                         q6_tasks=("disassemble_and_deliver",), q7_tasks=("disassemble_and_deliver",),
+                         q6_episodes=2, queries=4, max_duration_s=1.0, eval_workers=1, families=("act",),
+                         progress=False),
+}
+
+
+# ------------------------------------------------------------------------------ unit builders
+def _sim_params(no_base_error: bool = False) -> dict:
+    from mavp.sim.params import load_sim_params, without_base_error
+
+    p = load_sim_params()
+    return without_base_error(p) if no_base_error else p
+
+
+def record_unit(p: BenchProfile, task: str, episodes: int | None = None, seed: int = 0) -> Unit:
+    n = episodes or p.episodes
+    return Unit("record", {"task": task, "episodes": n, "seed": seed, "sim_params": _sim_params(),
+                           "progress": p.progress}, label=f"{task} x{n} demos (seed {seed})")
+
+
+def relabel_unit(p: BenchProfile, task: str) -> Unit:
+    rec = record_unit(p, task)
+    if p.map_frame == "ground-truth":
+        return Unit("relabel", {"source": "ground-truth"}, (rec,), label=f"{task} relabelled (true pose)")
+    m = map_unit(p, task, "full", rec)
+    return Unit("relabel", {"source": "map"}, (rec, m), label=f"{task} relabelled (map)")
+
+
+def map_unit(p: BenchProfile, task: str, variant: str, rec: Unit | None = None) -> Unit:
+    rec = rec or record_unit(p, task, p.q6_episodes)
+    return Unit("map", {"variant": variant, "progress": p.progress}, (rec,), label=f"{task} map ({variant})")
+
+
+def train_unit(p: BenchProfile, task: str, variant: str, policy: str = "act") -> Unit:
+    overrides = {"pose_noise_sigma": list(p.pose_noise_sigma)} if variant == "map-pose-aug" else {}
+    return Unit("train", {"policy": policy, "variant": variant, "preset": p.preset, "steps": p.steps, "seed": 0,
+                          "overrides": overrides}, (relabel_unit(p, task),), label=f"{policy} {variant} on {task}")
+
+
+def eval_unit(p: BenchProfile, task: str, variant: str, policy: str = "act", **settings) -> Unit:
+    cfg = {"task": task, "rollouts": p.rollouts, "seed": 1000, "controller": "ff+fb", "pose_noise": "none",
+           "localisation": "ongoing", "temporal_ensemble": p.temporal_ensemble and policy == "act",
+           "max_duration_s": p.max_duration_s, "workers": p.eval_workers, "progress": p.progress} | settings
+    tag = ", ".join(f"{k}={v}" for k, v in settings.items())
+    return Unit("eval", cfg, (train_unit(p, task, variant, policy),),
+                label=f"eval {policy} {variant} on {task}" + (f" ({tag})" if tag else ""))
+
+
+def map_eval_unit(p: BenchProfile, task: str, variant: str) -> Unit:
+    queries = record_unit(p, task, episodes=2, seed=500)  # held-out episodes, never in the map
+    return Unit("map_eval", {"queries": p.queries, "seed": 0}, (map_unit(p, task, variant), queries),
+                label=f"localise {task} queries in the {variant} map")
+
+
+def units_for(q: str, p: BenchProfile) -> list[Unit]:
+    q = ALIASES.get(q, q)
+    if q == "q1":
+        return [eval_unit(p, t, v) for t in p.tasks for v, _ in VARIANT_ROWS]
+    if q == "q4":
+        return [eval_unit(p, t, v, pose_noise=n) for t in p.tasks for v in ("map-pose", "map-pose-aug")
+                for n in NOISE_LEVELS]
+    if q == "q5":
+        return [eval_unit(p, "conveyor_picking", "map-pose-aug", controller=c) for c in ("ff", "ff+fb")]
+    if q == "q6":
+        from mavp.mapping import VARIANTS
+
+        return [map_eval_unit(p, t, v) for t in p.q6_tasks for v in VARIANTS]
+    if q == "q7":
+        from mavp.policy.families import FAMILIES
+
+        missing = [f for f in p.families if f not in FAMILIES]
+        if missing:
+            raise NotImplementedError(f"q7 needs the policy families {missing}, which this build does not have "
+                                      f"(available: {list(FAMILIES)})")
+        return [eval_unit(p, t, v, f) for t in p.q7_tasks for f in p.families for v in ("velocity", "map-pose-aug")]
+    if q == "q8":
+        raise NotImplementedError("q8 (initial alignment only vs ongoing map localisation) needs rollouts that "
+                                  "localise against the map at run time; the runtime pose source for that is not "
+                                  "in this build yet (issue 7), so q8 cannot be measured")
+    raise ValueError(f"unknown experiment {q!r}; one of {list(EXPERIMENTS) + list(ALIASES) + ['all']}")
+
+
+# ------------------------------------------------------------------------------ tables
+def _cell(res: dict, paper_value) -> dict:
+    return {"n": res["rollouts"], "successes": res["successes"], "success_rate": res["success_rate"],
+            "success_ci95": res["success_ci95"], "paper_value": paper_value,
+            "position_rmse_cm": res.get("position_rmse_cm"), "yaw_rmse_deg": res.get("yaw_rmse_deg")}
+
+
+def _fmt(c: dict) -> str:
+    lo, hi = c["success_ci95"]
+    return f"{100 * c['success_rate']:.0f}% [{100 * lo:.0f}-{100 * hi:.0f}] ({c['successes']}/{c['n']})"
+
+
+def _paper(v) -> str:
+    return "-" if v is None else f"{v}%"
+
+
+def _eval_result(cache: Cache, u: Unit) -> dict:
+    return json.loads((cache.path(u) / "eval.json").read_text())
+
+
+_MAP_FRAME = {"ground-truth": "the simulator TRUE base pose", "map": "map localisation"}
+
+
+def _header(q: str, p: BenchProfile, what: str) -> list[str]:
+    return [f"# {q}: {what}", "",
+            f"Profile `{p.name}`: {p.episodes} demos per task, ACT/DP/FM `{p.preset}` preset"
+            f"{'' if p.steps is None else f', {p.steps} training steps'}, {p.rollouts} rollouts per cell from "
+            f"held-out seeds 1000+. Cells: success rate [95% Wilson interval] (successes/rollouts). "
+            f"Map-frame pose: {_MAP_FRAME[p.map_frame]}.",
+            ""]
+
+
+def table_q1(cache: Cache, p: BenchProfile, out: Path) -> dict:
+    cells: dict = {}
+    lines = _header("q1-q3", p, "control variants (paper Table II)")
+    lines += ["| variant | " + " | ".join(f"{t} (ours) | {t} (paper)" for t in p.tasks) + " |",
+              "|---|" + "---|---|" * len(p.tasks)]
+    for v, title in VARIANT_ROWS:
+        row = [title]
+        for t in p.tasks:
+            c = _cell(_eval_result(cache, eval_unit(p, t, v)), PAPER["q1"].get(t, {}).get(v))
+            cells.setdefault(t, {})[v] = c
+            row += [_fmt(c), _paper(c["paper_value"])]
+        lines.append("| " + " | ".join(row) + " |")
+    groups = {f"{v} ({t})": json.loads((cache.path(eval_unit(p, t, v)) / "rollouts.json").read_text())["rollouts"]
+              for t in p.tasks[:1] for v in ("velocity", "map-pose-aug")}
+    from mavp.eval.rollout import plot_trajectories
+
+    plot_trajectories(groups, out / "base_trajectories.png", p.tasks[0])
+    lines += ["", "![base trajectories (Fig. 6)](base_trajectories.png)", ""]
+    return {"cells": cells, "lines": lines}
+
+
+def table_q4(cache: Cache, p: BenchProfile, out: Path) -> dict:
+    cells: dict = {}
+    lines = _header("q4", p, "success under pose-input noise (paper Table III)")
+    lines += ["Noise levels (policy input only; the controller keeps the clean pose): none 0 cm/0 deg, "
+              "low 1 cm/0.5 deg, medium 2 cm/1 deg, high 4 cm/2 deg.", "",
+              "| task | variant | " + " | ".join(f"{n} (ours) | {n} (paper)" for n in NOISE_LEVELS) + " |",
+              "|---|---|" + "---|---|" * len(NOISE_LEVELS)]
+    for t in p.tasks:
+        for v in ("map-pose", "map-pose-aug"):
+            row = [t, v]
+            for k, n in enumerate(NOISE_LEVELS):
+                pv = PAPER["q4"].get(t, {}).get(v)
+                c = _cell(_eval_result(cache, eval_unit(p, t, v, pose_noise=n)), None if pv is None else pv[k])
+                cells.setdefault(t, {}).setdefault(v, {})[n] = c
+                row += [_fmt(c), _paper(c["paper_value"])]
+            lines.append("| " + " | ".join(row) + " |")
+    return {"cells": cells, "lines": lines}
+
+
+def table_q5(cache: Cache, p: BenchProfile, out: Path) -> dict:
+    cells = {}
+    lines = _header("q5", p, "feedforward only vs feedforward + feedback on conveyor_picking (paper Fig. 9)")
+    lines += ["| controller | success | position RMSE (cm) | yaw RMSE (deg) |", "|---|---|---|---|"]
+    for c in ("ff", "ff+fb"):
+        cell = _cell(_eval_result(cache, eval_unit(p, "conveyor_picking", "map-pose-aug", controller=c)), None)
+        cells[c] = cell
+        pr, yr = cell["position_rmse_cm"], cell["yaw_rmse_deg"]
+        pr = "-" if pr is None else f"{pr:.2f}"
+        yr = "-" if yr is None else f"{yr:.2f}"
+        lines.append(f"| {c} | {_fmt(cell)} | {pr} | {yr} |")
+    _bar_q5(cells, out / "feedback_ablation.png")
+    lines += ["", "The paper reports this as a figure (success and tracking RMSE, 50 rollouts per variant) without "
+              "numbers in the text, so there is no paper column.", "",
+              "![feedback ablation](feedback_ablation.png)", ""]
+    return {"cells": cells, "lines": lines}
+
+
+def _bar_q5(cells: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(9, 3))
+    names = list(cells)
+    rates = [100 * cells[n]["success_rate"] for n in names]
+    err = [[100 * (cells[n]["success_rate"] - cells[n]["success_ci95"][0]) for n in names],
+           [100 * (cells[n]["success_ci95"][1] - cells[n]["success_rate"]) for n in names]]
+    axes[0].bar(names, rates, yerr=err, color=["tab:gray", "tab:blue"], capsize=4)
+    axes[0].set_ylabel("success (%)")
+    panels = ((axes[1], "position_rmse_cm", "position RMSE (cm)"), (axes[2], "yaw_rmse_deg", "yaw RMSE (deg)"))
+    for ax, key, unit in panels:
+        ax.bar(names, [cells[n][key] or 0.0 for n in names], color=["tab:gray", "tab:blue"])
+        ax.set_ylabel(unit)
+    fig.suptitle("Q5: feedback ablation, conveyor_picking")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def table_q6(cache: Cache, p: BenchProfile, out: Path) -> dict:
+    from mavp.mapping import VARIANTS
+
+    cells: dict = {}
+    lines = _header("q6", p, "map-construction ablation (paper Table IV)")
+    lines[2] = (f"Profile `{p.name}`: maps from {p.q6_episodes} demos per task, {p.queries} held-out stereo "
+                "queries per task and variant (2 demos never used in the map); consistent = both views localise "
+                "and agree within "
+                "3 cm and 2 deg; deployable = consistent and the map complete; cost = median over tasks of "
+                "(matching + reconstruction time) relative to the full pipeline.")
+    lines += ["| variant | complete maps | consistent pairs | deployable pairs | cost (rel.) | paper |",
+              "|---|---|---|---|---|---|"]
+    full_cost: dict[str, float] = {}
+    for v in VARIANTS:
+        complete = consistent = deployable = total = 0
+        costs = []
+        for t in p.q6_tasks:
+            res = json.loads((cache.path(map_eval_unit(p, t, v)) / "map_eval.json").read_text())
+            meta = json.loads((cache.path(map_unit(p, t, v)) / "map" / "meta.json").read_text())
+            cost = sum(float(meta.get("timings_s", {}).get(k, 0.0)) for k in ("matching", "reconstruction"))
+            if v == "full":
+                full_cost[t] = cost
+            costs.append(cost / full_cost[t] if full_cost.get(t) else float("nan"))
+            complete += bool(res.get("map_complete"))
+            consistent += int(res.get("consistent_pairs", 0))
+            deployable += int(res.get("deployable_pairs", 0))
+            total += int(res.get("queries", 0))
+        n = len(p.q6_tasks)
+        cost = float(np.nanmedian(costs)) if costs else float("nan")
+        cells[v] = {"complete_maps": complete, "tasks": n, "consistent_pairs": consistent,
+                    "deployable_pairs": deployable, "queries": total, "relative_cost": cost,
+                    "paper_value": list(PAPER["q6"][v])}
+        pv = PAPER["q6"][v]
+        lines.append(f"| {v} | {complete}/{n} | {consistent}/{total} | {deployable}/{total} | {cost:.2f} | "
+                     f"{pv[0]}, {pv[1]}, {pv[2]}, {pv[3]:.2f} |")
+    return {"cells": cells, "lines": lines}
+
+
+def table_q7(cache: Cache, p: BenchProfile, out: Path) -> dict:
+    cells: dict = {}
+    lines = _header("q7", p, "policy families (paper Table V): V = velocity, P = map-pose-aug")
+    lines += ["| task | " + " | ".join(f"{f.upper()} V | {f.upper()} P | paper V/P" for f in p.families) + " |",
+              "|---|" + "---|---|---|" * len(p.families)]
+    for t in p.q7_tasks:
+        row = [t]
+        for f in p.families:
+            pv = PAPER["q7"].get(t, {}).get(f, (None, None))
+            for k, v in enumerate(("velocity", "map-pose-aug")):
+                c = _cell(_eval_result(cache, eval_unit(p, t, v, f)), pv[k])
+                cells.setdefault(t, {}).setdefault(f, {})[v] = c
+                row.append(_fmt(c))
+            row.append(f"{_paper(pv[0])} / {_paper(pv[1])}")
+        lines.append("| " + " | ".join(row) + " |")
+    return {"cells": cells, "lines": lines}
+
+
+TABLES = {"q1": table_q1, "q4": table_q4, "q5": table_q5, "q6": table_q6, "q7": table_q7}
+
+
+# ------------------------------------------------------------------------------ the runner
+def _git_commit() -> str | None:
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10,
+                              cwd=Path(__file__).resolve().parent, check=True).stdout.strip()
+    except Exception:
+        return None
+
+
+def run_bench(experiment: str, out: str | Path, profile: str | BenchProfile = "quick", executor: str = "local",
+              address: str | None = None, cache_dir: str | Path | None = None) -> dict:
+    """Run ``experiment`` (q1..q8, or ``all``) into ``out``; returns {q: results}."""
+    from mavp.sim.params import params_hash
+
+    p = PROFILES[profile] if isinstance(profile, str) else profile
+    out = Path(out)
+    qs = list(EXPERIMENTS) if experiment == "all" else [ALIASES.get(experiment, experiment)]
+    units: dict[str, list[Unit]] = {}
+    skipped: dict[str, str] = {}
+    for q in qs:
+        try:
+            units[q] = units_for(q, p)
+        except NotImplementedError as exc:
+            if experiment != "all":
+                raise
+            skipped[q] = str(exc)
+    cache = Cache(cache_dir or out / "cache")
+    t0 = time.time()
+    wanted = [u for us in units.values() for u in us]
+    if executor == "local":
+        log = run_local(wanted, cache)
+    elif executor == "ray":
+        log = run_ray(wanted, cache, address=address, num_cpus=None if address else 2)
+    else:
+        raise ValueError(f"executor must be 'local' or 'ray', got {executor!r}")
+    results = {}
+    for q in units:
+        qdir = out / q
+        qdir.mkdir(parents=True, exist_ok=True)
+        table = TABLES[q](cache, p, qdir)
+        res = {"schema": f"mavp.bench/{q}/1", "profile": p.name, "map_frame": p.map_frame, "cells": table["cells"]}
+        (qdir / "results.json").write_text(json.dumps(res, indent=2))
+        (qdir / "table.md").write_text("\n".join(table["lines"]) + "\n")
+        results[q] = res
+    manifest = {"schema": "mavp.bench/manifest/1", "experiment": experiment, "commit": _git_commit(),
+                "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                "machine": {"node": platform.node(), "platform": platform.platform(),
+                            "python": platform.python_version(), "cpus": os.cpu_count()},
+                "profile": p.name, "executor": executor, "sim_params_sha256": params_hash(_sim_params()),
+                "wall_s": time.time() - t0, "units": log.entries, "skipped": skipped}
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "manifest.json").write_text(json.dumps(manifest, indent=2))
+    return results
+
+
+def with_overrides(p: BenchProfile, **changes) -> BenchProfile:
+    return replace(p, **changes)
+
+
+__all__ = ["EXPERIMENTS", "PROFILES", "BenchProfile", "RunLog", "run_bench", "units_for", "with_overrides"]

@@ -1,0 +1,282 @@
+"""Units of experiment work and the cache that stores them (``mavp bench``).
+
+An experiment is a graph of units: record demonstrations -> (build a map) -> relabel -> train
+-> evaluate. A unit is identified by its stage, the version of the code that makes that stage,
+its configuration and the keys of the units it depends on; the sha256 of those is its key, and
+its output lives in ``CACHE/<stage>/<key>/``. Work several experiments share (the same demos,
+map or policy) is therefore computed once. A unit is complete when its ``unit.json`` exists;
+that file is written last, so an interrupted unit is resumed (recording and training continue
+where they stopped) or redone (the other stages) on the next run.
+
+Executors: ``local`` runs the units in dependency order on this machine (trainings two at a
+time with one torch thread each, the 2-core rule of FINDINGS.md); ``ray`` submits each unit as
+a Ray task (a local Ray instance, or a cluster by address) with the dependencies as task
+arguments, so independent units run in parallel. Both produce the same files.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+# Bump a stage's version whenever its code changes what it produces (cached units of the old
+# version are then recomputed rather than reused).
+STAGE_VERSIONS = {
+    "record": 2,   # 2: disassemble_and_deliver hovers lower and settles before each grasp closes
+    "relabel": 1,
+    "map": 1,
+    "train": 1,
+    "eval": 2,     # 2: integral base feedback, watchdogs
+    "map_eval": 1,
+}
+
+
+# Settings that change how a unit runs but not what it produces.
+NOT_KEYED = ("progress", "workers")
+
+
+class UnitError(RuntimeError):
+    """A unit failed; the message names it and where its partial output is."""
+
+
+@dataclass(frozen=True)
+class Unit:
+    """One piece of work. ``config`` must be JSON-serialisable; ``deps`` are its inputs."""
+
+    stage: str
+    config: dict
+    deps: tuple[Unit, ...] = ()
+    label: str = ""  # human-readable, not part of the key
+
+    def __post_init__(self):
+        if self.stage not in STAGES:
+            raise ValueError(f"unknown stage {self.stage!r}; one of {sorted(STAGES)}")
+        json.dumps(self.config, sort_keys=True)  # fail early on a config that cannot be keyed
+
+    @property
+    def key(self) -> str:
+        config = {k: v for k, v in self.config.items() if k not in NOT_KEYED}
+        doc = {"stage": self.stage, "version": STAGE_VERSIONS[self.stage], "config": config,
+               "deps": [d.key for d in self.deps]}
+        return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
+
+    def __hash__(self) -> int:
+        return hash(self.key)
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, Unit) and other.key == self.key
+
+
+@dataclass
+class Cache:
+    root: Path
+
+    def __post_init__(self):
+        self.root = Path(self.root)
+
+    def path(self, unit: Unit) -> Path:
+        return self.root / unit.stage / unit.key
+
+    def done(self, unit: Unit) -> bool:
+        return (self.path(unit) / "unit.json").is_file()
+
+    def record(self, unit: Unit) -> dict:
+        return json.loads((self.path(unit) / "unit.json").read_text())
+
+
+@dataclass
+class RunLog:
+    """What ran and what came from the cache (for the manifest)."""
+
+    entries: list[dict] = field(default_factory=list)
+
+    def add(self, unit: Unit, cached: bool, wall_s: float) -> None:
+        self.entries.append({"stage": unit.stage, "key": unit.key, "label": unit.label, "cached": cached,
+                             "wall_s": round(wall_s, 2)})
+
+
+# ------------------------------------------------------------------------------ stages
+def _record(cfg: dict, deps: list[Path], out: Path, threads: int) -> None:
+    from mavp.sim.record import record_dataset
+
+    record_dataset(cfg["task"], cfg["episodes"], out, seed=cfg.get("seed", 0), params=cfg.get("sim_params"),
+                   resume=out.exists(), progress=cfg.get("progress", True))
+
+
+def _relabel(cfg: dict, deps: list[Path], out: Path, threads: int) -> None:
+    if out.exists():
+        shutil.rmtree(out)
+    if cfg["source"] == "ground-truth":
+        from mavp.localisation.relabel import relabel_ground_truth
+
+        relabel_ground_truth(deps[0], out)
+    elif cfg["source"] == "map":
+        from mavp.localisation.relabel import relabel_with_map
+
+        relabel_with_map(deps[0], deps[1] / "map", out)
+    else:
+        raise ValueError(f"unknown relabel source {cfg['source']!r}")
+
+
+def _map(cfg: dict, deps: list[Path], out: Path, threads: int) -> None:
+    from mavp.mapping import build_map
+
+    if out.exists():
+        shutil.rmtree(out)
+    build_map(deps[0], out / "map", variant=cfg.get("variant", "full"), progress=cfg.get("progress", True))
+
+
+def _train(cfg: dict, deps: list[Path], out: Path, threads: int) -> None:
+    from mavp.policy.train import train_policy
+
+    overrides = dict(cfg.get("overrides") or {}) | {"num_threads": threads, "progress": False}
+    t0 = time.time()
+    train_policy(deps[0], out / "run", policy=cfg["policy"], variant=cfg["variant"], preset=cfg.get("preset", "cpu"),
+                 steps=cfg.get("steps"), seed=cfg.get("seed", 0), overrides=overrides)
+    (out / "train_time.json").write_text(json.dumps({"wall_s": time.time() - t0, "threads": threads}))
+
+
+def _eval(cfg: dict, deps: list[Path], out: Path, threads: int) -> None:
+    from mavp.eval.rollout import EvalConfig, evaluate
+
+    fields = {k: v for k, v in cfg.items() if k not in ("progress",)}
+    evaluate(EvalConfig(run=str(deps[0] / "run"), **fields), out_dir=out, progress=cfg.get("progress", True))
+
+
+def _map_eval(cfg: dict, deps: list[Path], out: Path, threads: int) -> None:
+    from mavp.localisation.evaluate import evaluate_localisation
+
+    res = evaluate_localisation(deps[0] / "map", deps[1], queries=cfg["queries"], seed=cfg.get("seed", 0))
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "map_eval.json").write_text(json.dumps(res, indent=2))
+
+
+STAGES: dict[str, Callable[[dict, list[Path], Path, int], None]] = {
+    "record": _record, "relabel": _relabel, "map": _map, "train": _train, "eval": _eval, "map_eval": _map_eval,
+}
+
+
+def run_unit(unit: Unit, cache: Cache, threads: int = 1) -> tuple[bool, float]:
+    """Make ``unit`` (its dependencies must be complete). Returns (was cached, wall s)."""
+    if cache.done(unit):
+        return True, float(cache.record(unit).get("wall_s", 0.0))
+    for d in unit.deps:
+        if not cache.done(d):
+            raise UnitError(f"{unit.stage} {unit.label or unit.key}: dependency {d.stage} {d.key} is not complete")
+    out = cache.path(unit)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    t0 = time.time()
+    try:
+        STAGES[unit.stage](unit.config, [cache.path(d) for d in unit.deps], out, threads)
+    except Exception as exc:
+        raise UnitError(f"{unit.stage} {unit.label or unit.key} failed ({type(exc).__name__}: {exc}); "
+                        f"its partial output is kept in {out} and resumed or redone on the next run") from exc
+    wall = time.time() - t0
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / "unit.json.tmp"
+    tmp.write_text(json.dumps({"stage": unit.stage, "key": unit.key, "version": STAGE_VERSIONS[unit.stage],
+                               "config": unit.config, "deps": [d.key for d in unit.deps], "label": unit.label,
+                               "wall_s": wall, "finished": time.strftime("%Y-%m-%dT%H:%M:%S")}, indent=2))
+    tmp.replace(out / "unit.json")
+    return False, wall
+
+
+def closure(units: Iterable[Unit]) -> list[Unit]:
+    """Every unit needed for ``units``, dependencies first, each once."""
+    order: list[Unit] = []
+    seen: set[str] = set()
+
+    def visit(u: Unit) -> None:
+        if u.key in seen:
+            return
+        for d in u.deps:
+            visit(d)
+        seen.add(u.key)
+        order.append(u)
+
+    for u in units:
+        visit(u)
+    return order
+
+
+def _log(msg: str) -> None:
+    print(f"[mavp {time.strftime('%H:%M:%S')}] {msg}", flush=True)
+
+
+def _train_job(args) -> tuple[bool, float]:
+    unit, root = args
+    return run_unit(unit, Cache(root), threads=1)
+
+
+def run_local(units: Iterable[Unit], cache: Cache, log: RunLog | None = None, parallel_trainings: int = 2) -> RunLog:
+    """Make every unit in dependency order; ready trainings run ``parallel_trainings`` at a time."""
+    import multiprocessing as mp
+
+    log = log or RunLog()
+    todo = closure(units)
+    done: set[str] = {u.key for u in todo if cache.done(u)}
+    for u in todo:
+        if u.key in done:
+            log.add(u, True, float(cache.record(u).get("wall_s", 0.0)))
+    pending = [u for u in todo if u.key not in done]
+    while pending:
+        ready = [u for u in pending if all(d.key in done for d in u.deps)]
+        trainings = [u for u in ready if u.stage == "train"][:parallel_trainings]
+        if len(trainings) > 1:
+            _log(f"training {', '.join(u.label or u.key for u in trainings)} in parallel (1 thread each)")
+            with mp.get_context("spawn").Pool(len(trainings)) as pool:
+                results = pool.map(_train_job, [(u, str(cache.root)) for u in trainings])
+            batch = list(zip(trainings, results, strict=True))
+        else:
+            u = ready[0]
+            _log(f"{u.stage}: {u.label or u.key}")
+            batch = [(u, run_unit(u, cache, threads=2 if u.stage == "train" else 1))]
+        for u, (cached, wall) in batch:
+            log.add(u, cached, wall)
+            done.add(u.key)
+            pending.remove(u)
+    return log
+
+
+def run_ray(units: Iterable[Unit], cache: Cache, log: RunLog | None = None, address: str | None = None,
+            num_cpus: int | None = None) -> RunLog:
+    """Make every unit as a Ray task; a unit's task receives its dependencies' results, so Ray
+    starts it only when they are done. Trainings and rollouts take one CPU each... rollouts of one
+    evaluation unit use the evaluation's own worker processes inside its task."""
+    try:
+        import ray
+    except ImportError as exc:  # pragma: no cover - ray is a dev dependency
+        raise RuntimeError("--executor ray needs the 'ray' package: pip install 'ray[default]'") from exc
+
+    log = log or RunLog()
+    todo = closure(units)
+    started_here = not ray.is_initialized()
+    if started_here:
+        ray.init(address=address, num_cpus=None if address else num_cpus, include_dashboard=False,
+                 log_to_driver=False, ignore_reinit_error=True)
+    try:
+        cpus = {"record": 1, "relabel": 1, "map": 1, "train": 1, "eval": 1, "map_eval": 1}
+
+        @ray.remote
+        def _task(unit: Unit, root: str, *deps):
+            import os
+
+            os.environ.setdefault("MUJOCO_GL", "egl")
+            return run_unit(unit, Cache(root), threads=1)
+
+        refs: dict[str, object] = {}
+        for u in todo:
+            dep_refs = [refs[d.key] for d in u.deps]
+            refs[u.key] = _task.options(num_cpus=cpus[u.stage]).remote(u, str(cache.root), *dep_refs)
+        results = ray.get([refs[u.key] for u in todo])
+        for u, (cached, wall) in zip(todo, results, strict=True):
+            log.add(u, cached, wall)
+    finally:
+        if started_here:
+            ray.shutdown()
+    return log

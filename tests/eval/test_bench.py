@@ -1,0 +1,118 @@
+"""``mavp bench``: unit keys, the cache (reuse, resume after a failure), and a tiny bench end to
+end — locally and through a local Ray instance with two CPUs, which must give the same cells."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from mavp.eval import units as U
+from mavp.eval.experiments import PROFILES, run_bench, units_for
+
+
+def test_keys_follow_config_deps_and_stage_version(monkeypatch):
+    a = U.Unit("record", {"task": "t", "episodes": 2, "progress": True})
+    assert a.key == U.Unit("record", {"task": "t", "episodes": 2, "progress": False}).key  # progress is not keyed
+    assert a.key != U.Unit("record", {"task": "t", "episodes": 3}).key
+    b = U.Unit("relabel", {"source": "ground-truth"}, (a,))
+    b2 = U.Unit("relabel", {"source": "ground-truth"}, (U.Unit("record", {"task": "u", "episodes": 2}),))
+    assert b.key != b2.key
+    before = b.key
+    monkeypatch.setitem(U.STAGE_VERSIONS, "relabel", U.STAGE_VERSIONS["relabel"] + 1)
+    assert b.key != before
+    with pytest.raises(ValueError, match="unknown stage"):
+        U.Unit("nope", {})
+    with pytest.raises(TypeError):
+        U.Unit("record", {"bad": object()})
+
+
+def test_shared_units_are_made_once():
+    p = PROFILES["tiny"]
+    us = U.closure(units_for("q1", p))
+    stages = [u.stage for u in us]
+    assert stages.count("record") == 1 and stages.count("relabel") == 1
+    assert stages.count("train") == 6 and stages.count("eval") == 6
+    q4 = U.closure(units_for("q4", p))
+    assert {u.key for u in q4 if u.stage == "train"} <= {u.key for u in us if u.stage == "train"}
+
+
+def test_a_failed_unit_keeps_its_output_and_is_redone(tmp_path, monkeypatch):
+    calls = []
+
+    def flaky(cfg, deps, out, threads):
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "part.txt").write_text(str(len(calls)))
+        calls.append(1)
+        if len(calls) == 1:
+            raise OSError("disk went away")
+
+    monkeypatch.setitem(U.STAGES, "relabel", flaky)
+    cache = U.Cache(tmp_path)
+    u = U.Unit("relabel", {"source": "x"})
+    with pytest.raises(U.UnitError, match="partial output is kept"):
+        U.run_local([u], cache)
+    assert (cache.path(u) / "part.txt").exists() and not cache.done(u)
+    log = U.run_local([u], cache)
+    assert cache.done(u) and log.entries[0]["cached"] is False
+    log = U.run_local([u], cache)  # now from the cache, without calling the stage
+    assert log.entries[0]["cached"] is True and len(calls) == 2
+
+
+def test_unknown_and_unavailable_experiments_are_clear_errors(tmp_path):
+    with pytest.raises(ValueError, match="unknown experiment"):
+        units_for("q9", PROFILES["tiny"])
+    with pytest.raises(NotImplementedError, match="q8"):
+        run_bench("q8", tmp_path, profile="tiny")
+
+
+def _cells(res: dict) -> dict:
+    """success counts per cell (timings differ between runs; outcomes must not)."""
+    out = {}
+    for q, r in res.items():
+        def walk(node, path):
+            if isinstance(node, dict) and "successes" in node:
+                rmse = node.get("position_rmse_cm")
+                # training threads may differ between executors: equal outcomes, RMSE to 2%
+                rmse = None if rmse is None else pytest.approx(rmse, rel=0.02)
+                out["/".join(path)] = (node["n"], node["successes"], rmse)
+            elif isinstance(node, dict):
+                for k, v in node.items():
+                    walk(v, [*path, k])
+        walk(r["cells"], [q])
+    return out
+
+
+@pytest.fixture(scope="module")
+def tiny_q5_local(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench_local")
+    return out, run_bench("q5", out, profile="tiny", executor="local")
+
+
+def test_tiny_bench_writes_tables_figures_and_manifest(tiny_q5_local):
+    out, res = tiny_q5_local
+    r = json.loads((out / "q5" / "results.json").read_text())
+    assert r["schema"] == "mavp.bench/q5/1" and r["map_frame"] == "ground-truth"
+    for cell in r["cells"].values():
+        assert {"n", "successes", "success_rate", "success_ci95", "paper_value"} <= set(cell)
+        assert cell["n"] == 1 and 0.0 <= cell["success_ci95"][0] <= cell["success_ci95"][1] <= 1.0
+    assert "| ff+fb |" in (out / "q5" / "table.md").read_text()
+    assert (out / "q5" / "feedback_ablation.png").stat().st_size > 1000
+    m = json.loads((out / "manifest.json").read_text())
+    assert m["profile"] == "tiny" and m["sim_params_sha256"].startswith("sha256:")
+    assert {e["stage"] for e in m["units"]} == {"record", "relabel", "train", "eval"}
+    assert all(not e["cached"] for e in m["units"])
+    # run again: everything comes from the cache and the tables are the same
+    res2 = run_bench("q5", out, profile="tiny")
+    m2 = json.loads((out / "manifest.json").read_text())
+    assert all(e["cached"] for e in m2["units"]) and _cells(res2) == _cells(res)
+
+
+def test_ray_executor_gives_the_same_cells(tiny_q5_local, tmp_path):
+    pytest.importorskip("ray")
+    _, local = tiny_q5_local
+    res = run_bench("q5", tmp_path, profile="tiny", executor="ray")
+    assert _cells(res) == _cells(local)
+    m = json.loads((Path(tmp_path) / "manifest.json").read_text())
+    assert m["executor"] == "ray" and not any(e["cached"] for e in m["units"])
