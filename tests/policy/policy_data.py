@@ -69,3 +69,13 @@ def make_episodes(n: int = 3, length: int = 20, seed: int = 0, size=(32, 24),
                   failed: tuple[int, ...] = ()) -> list[EpisodeArrays]:
     rng = np.random.default_rng(seed)
     return [make_episode(rng, length, size, success=i not in failed) for i in range(n)]
+
+
+# The DP / FM counterpart of TINY: the same encoder and training settings, a tiny DiT.
+TINY_DIT = {
+    **{k: v for k, v in TINY.items()
+       if k not in ("n_encoder_layers", "n_decoder_layers", "n_vae_layers", "latent_dim",
+                    "kl_weight")},
+    "n_layers": 2, "n_obs_steps": 1, "n_action_steps": 4, "num_inference_steps": 5,
+    "base_loss_weight": 1.0,
+}

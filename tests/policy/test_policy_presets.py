@@ -28,7 +28,7 @@ def test_overrides_by_section_or_bare_name():
     with pytest.raises(ValueError, match="unknown preset"):
         resolve("act", "gpu")
     with pytest.raises(ValueError, match="unknown policy"):
-        resolve("dp", "cpu")
+        resolve("bc", "cpu")
 
 
 def test_odometry_pose_without_pose_input(tmp_path):

@@ -121,8 +121,9 @@ class ACT(nn.Module):
         return {"loss": l1 + self.cfg.kl_weight * kl, "l1": l1, "kl": kl}
 
     @torch.no_grad()
-    def predict(self, batch: dict) -> torch.Tensor:
-        """Normalised chunk (B, H, Da) with z = 0 (the prior mean)."""
+    def predict(self, batch: dict, generator: torch.Generator | None = None) -> torch.Tensor:
+        """Normalised chunk (B, H, Da) with z = 0 (the prior mean); deterministic, so
+        ``generator`` (the families' common signature) is unused."""
         b = batch["state"].shape[0]
         z = torch.zeros(b, self.cfg.latent_dim, device=batch["state"].device,
                         dtype=batch["state"].dtype)

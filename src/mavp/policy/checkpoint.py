@@ -3,6 +3,7 @@
 A checkpoint is a folder ``RUN/checkpoints/step_XXXXXXX/``::
 
     model.safetensors      model.state_dict()
+    ema.safetensors        the EMA of the weights (DP / FM), same keys as model.safetensors
     optimizer.safetensors  optimizer tensors, keyed "state.<param index>.<name>"
     rng.safetensors        torch RNG states (global, and any named torch.Generator)
     state.json             step, run config, normaliser stats, numpy RNG state, and the
@@ -55,8 +56,12 @@ def unflatten_optimizer(tensors: dict[str, torch.Tensor], structure: dict) -> di
 
 def save_checkpoint(run_dir: Path, step: int, model: torch.nn.Module,
                     optimizer: torch.optim.Optimizer, state: dict,
-                    rng_tensors: dict[str, torch.Tensor], keep: int = 2) -> Path:
-    """Write checkpoint ``step`` atomically; keep the newest ``keep`` (0 keeps all)."""
+                    rng_tensors: dict[str, torch.Tensor], keep: int = 2,
+                    extra_weights: dict[str, dict[str, torch.Tensor]] | None = None) -> Path:
+    """Write checkpoint ``step`` atomically; keep the newest ``keep`` (0 keeps all).
+
+    ``extra_weights``: more tensor files, name -> tensors, written as ``<name>.safetensors``
+    (``{"ema": ema.state_dict()}``)."""
     root = Path(run_dir) / CHECKPOINTS
     root.mkdir(parents=True, exist_ok=True)
     final = root / f"step_{step:07d}"
@@ -69,6 +74,11 @@ def save_checkpoint(run_dir: Path, step: int, model: torch.nn.Module,
     opt_tensors, opt_structure = flatten_optimizer(optimizer.state_dict())
     save_file(opt_tensors, tmp / "optimizer.safetensors")
     save_file({k: v.contiguous() for k, v in rng_tensors.items()}, tmp / "rng.safetensors")
+    for name, tensors in (extra_weights or {}).items():
+        if name in ("model", "optimizer", "rng"):
+            raise ValueError(f"extra weights may not be called {name!r}")
+        save_file({k: v.detach().contiguous().cpu() for k, v in tensors.items()},
+                  tmp / f"{name}.safetensors")
     body = {"schema": CHECKPOINT_SCHEMA, "step": step, **state, "optimizer": opt_structure}
     (tmp / "state.json").write_text(json.dumps(body, indent=1))
     if final.exists():
@@ -104,6 +114,12 @@ def read_state(ckpt: Path) -> dict:
 def load_model(ckpt: Path, model: torch.nn.Module) -> None:
     weights = load_file(Path(ckpt) / "model.safetensors")
     model.load_state_dict(weights, strict=True)
+
+
+def load_weights(ckpt: Path, name: str) -> dict[str, torch.Tensor] | None:
+    """Tensors of ``<name>.safetensors`` (e.g. "ema"), or None if the checkpoint has none."""
+    path = Path(ckpt) / f"{name}.safetensors"
+    return load_file(path) if path.is_file() else None
 
 
 def load_optimizer(ckpt: Path, optimizer: torch.optim.Optimizer, state: dict) -> None:

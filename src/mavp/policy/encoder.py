@@ -1,4 +1,4 @@
-"""Observation encoder shared by every policy family (ACT now; DP / FM with a DiT later).
+"""Observation encoder shared by every policy family (ACT, and DP / FM with their DiT).
 
 It turns one observation into a sequence of d-dimensional tokens::
 
@@ -114,5 +114,6 @@ def _mlp(d_in: int, d_out: int) -> nn.Sequential:
 
 
 def images_to_float(images_u8: torch.Tensor) -> torch.Tensor:
-    """(B, N, H, W, 3) uint8 -> (B, N, 3, H, W) float32 in [0, 1]."""
-    return images_u8.permute(0, 1, 4, 2, 3).float().div_(255.0)
+    """(..., H, W, 3) uint8 -> (..., 3, H, W) float32 in [0, 1], e.g. (B, N_cam, H, W, 3) or
+    (B, To, N_cam, H, W, 3)."""
+    return images_u8.movedim(-1, -3).float().div_(255.0)

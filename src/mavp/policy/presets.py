@@ -17,6 +17,20 @@ same validation L1 as fp32 (0.6101 vs 0.6103 after 300 steps on synthetic data),
 default. On simulated drawer demos (18 train episodes) lr 1e-4 brought validation L1 from
 0.25 at step 250 to a plateau of ~0.155 by step 1250 of a 1500-step cosine run; lr 3e-4 fit
 the training set faster but validated no better.
+
+DP / FM (``dp``, ``fm``: the same DiT, see ``generative.GenerativeConfig``):
+``paper``: the paper's DP / FM setup (Sec. IV): batch 64, lr 2e-5, 2 observation steps,
+prediction horizon 32 with 24 executed steps; the DiT width and depth are not in the paper
+(d = 512, 6 blocks here). ``cpu``: horizon 32 / 24 executed as in the paper, but ONE
+observation step: a second step doubles the image-encoder cost of every training sample and
+every chunk, and the eval loop queries the policy only every ``replan_every`` frames, so a
+second observation would come from the previous query, not the previous frame
+(``LoadedPolicy.observe`` keeps the history right where the caller feeds it every
+frame). d = 128, 4 blocks, 10 sampling steps; figures in benchmarks/bench_policy.py. ``paper`` keeps the published
+objectives (epsilon for DP, velocity for FM); ``cpu`` has both predict the clean chunk
+("sample"): on a tiny overfitting task epsilon-DP fell only 6x in 400 steps with garbage
+samples (DDIM's first step divides by sqrt(abar) ~ 0), sample-DP 53x; FM velocity 5.6x,
+sample 32x in 250 steps. Short CPU budgets favour the target that is easy everywhere.
 """
 
 from __future__ import annotations
@@ -26,7 +40,9 @@ import dataclasses
 from dataclasses import dataclass
 
 from mavp.policy.act import ACTConfig
+from mavp.policy.diffusion import DiffusionConfig
 from mavp.policy.encoder import EncoderConfig
+from mavp.policy.flow import FlowMatchingConfig
 
 
 @dataclass(frozen=True)
@@ -69,8 +85,17 @@ class TrainConfig:
             raise ValueError("pose_noise_sigma must be (sigma_x_m, sigma_y_m, sigma_yaw_rad)")
 
 
-SECTION_TYPES = {"encoder": EncoderConfig, "act": ACTConfig, "train": TrainConfig}
+SECTION_TYPES = {"encoder": EncoderConfig, "act": ACTConfig, "dp": DiffusionConfig,
+                 "fm": FlowMatchingConfig, "train": TrainConfig}
 VARIANT_FIELDS = ("pose_input", "pose_noise")
+
+_CPU_DIT = {"chunk_size": 32, "n_action_steps": 24, "n_obs_steps": 1, "d_model": 128,
+            "n_heads": 4, "n_layers": 4, "ff_dim": 512, "dropout": 0.0,
+            "num_inference_steps": 10, "use_ema": True, "ema_power": 0.75,
+            "base_loss_weight": 3.0}
+_PAPER_DIT = {"chunk_size": 32, "n_action_steps": 24, "n_obs_steps": 2, "d_model": 512,
+              "n_heads": 8, "n_layers": 6, "ff_dim": 2048, "dropout": 0.1,
+              "num_inference_steps": 10, "use_ema": True, "ema_power": 0.75}
 
 PRESETS: dict[str, dict[str, dict]] = {
     "cpu": {
@@ -79,6 +104,8 @@ PRESETS: dict[str, dict[str, dict]] = {
         "act": {"chunk_size": 30, "d_model": 128, "n_heads": 4, "ff_dim": 512,
                 "n_encoder_layers": 2, "n_decoder_layers": 2, "n_vae_layers": 2,
                 "latent_dim": 32, "dropout": 0.1, "kl_weight": 10.0, "base_loss_weight": 3.0},
+        "dp": {**_CPU_DIT, "num_train_timesteps": 100, "prediction_type": "sample"},
+        "fm": {**_CPU_DIT, "integrator": "euler", "prediction_type": "sample"},
         "train": {"steps": 3000, "batch_size": 32, "lr": 1e-4, "warmup_steps": 100,
                   "schedule": "cosine", "autocast": "bf16", "device": "cpu",
                   "checkpoint_every": 500, "eval_every": 250},
@@ -89,10 +116,16 @@ PRESETS: dict[str, dict[str, dict]] = {
         "act": {"chunk_size": 30, "d_model": 512, "n_heads": 8, "ff_dim": 3200,
                 "n_encoder_layers": 4, "n_decoder_layers": 7, "n_vae_layers": 4,
                 "latent_dim": 32, "dropout": 0.1, "kl_weight": 10.0},
+        "dp": {**_PAPER_DIT, "num_train_timesteps": 100, "prediction_type": "epsilon"},
+        "fm": {**_PAPER_DIT, "integrator": "euler", "prediction_type": "velocity"},
         "train": {"steps": 30000, "batch_size": 32, "lr": 3e-5, "warmup_steps": 500,
                   "schedule": "constant", "autocast": "bf16", "device": "cuda",
                   "checkpoint_every": 2000, "eval_every": 1000},
     },
+}
+# Train fields of one family that differ from its preset's ``train`` section.
+FAMILY_TRAIN: dict[str, dict[str, dict]] = {
+    "paper": {"dp": {"batch_size": 64, "lr": 2e-5}, "fm": {"batch_size": 64, "lr": 2e-5}},
 }
 
 
@@ -107,6 +140,7 @@ def resolve(policy: str, preset: str, steps: int | None = None,
                          f"{sorted(k for k in PRESETS[preset] if k not in ('encoder', 'train'))}")
     sections = {"encoder": "encoder", policy: policy, "train": "train"}
     hyper = {name: copy.deepcopy(PRESETS[preset][name]) for name in sections}
+    hyper["train"].update(FAMILY_TRAIN.get(preset, {}).get(policy, {}))
     hyper["variant"] = {}
     if steps is not None:
         hyper["train"]["steps"] = int(steps)

@@ -8,6 +8,12 @@
     out["torso"]    (H, 2)  lift m, yaw rad
     out["arm"]      (H, 14) joint targets rad, left then right
     out["gripper"]  (H, 2)  0 open .. 1 closed
+
+DP / FM sample their chunks from noise drawn from the policy's ``torch.Generator`` (seeded by
+``load_policy(..., seed=)``), so a loaded policy repeats its outputs call for call; weights
+are the EMA ones where the run kept an EMA. A policy with ``n_obs_steps`` > 1 keeps the last
+observations it was given: call ``observe(obs)`` on frames where you do not ``predict``, so
+that its history holds consecutive frames as in training.
 """
 
 from __future__ import annotations
@@ -22,7 +28,7 @@ from mavp.data.features import STATE_DIM
 from mavp.policy import checkpoint as ckpt_io
 from mavp.policy.encoder import images_to_float
 from mavp.policy.ensemble import TemporalEnsembler
-from mavp.policy.families import build_policy, chunk_size
+from mavp.policy.families import action_steps, build_policy, chunk_size, obs_steps
 from mavp.policy.normalize import Normalizer, wrap_angle
 from mavp.policy.variants import ACTION_PARTS, BASE_SLICE, VariantSpec, targets_from_relative
 
@@ -32,10 +38,13 @@ class LoadedPolicy:
 
     ``temporal_ensemble_m``: if set, ``step(obs)`` returns one temporally ensembled action
     per call (ACT's exponential weights w_i = exp(-m i)); ``predict`` always returns chunks.
+    ``action_steps``: how many steps of a chunk the family is meant to execute (DP / FM: 24
+    of 32 in the paper; ACT: the whole chunk).
     """
 
     def __init__(self, model: torch.nn.Module, normalizer: Normalizer, config: dict,
-                 spec: VariantSpec, step: int, temporal_ensemble_m: float | None = None):
+                 spec: VariantSpec, step: int, temporal_ensemble_m: float | None = None,
+                 seed: int = 0):
         self.model, self.normalizer, self.config = model.eval(), normalizer, config
         self.spec, self.variant, self.step_trained = spec, config["variant"], step
         self.policy = config["policy"]
@@ -43,19 +52,32 @@ class LoadedPolicy:
         self.cameras: tuple[str, ...] = tuple(enc["cameras"])
         self.image_size: tuple[int, int] = tuple(enc["image_size"])  # (W, H)
         self.chunk_size = chunk_size(self.policy, config["hyper"])
+        self.n_obs_steps = obs_steps(self.policy, config["hyper"])
+        self.action_steps = action_steps(self.policy, config["hyper"])
+        self.generator = torch.Generator().manual_seed(int(seed))
+        self._history: list[dict[str, torch.Tensor]] = []
         self._ensembler = (TemporalEnsembler(temporal_ensemble_m, self.chunk_size,
                                              spec.action_angle_dims)
                            if temporal_ensemble_m is not None else None)
 
-    def reset(self) -> None:
-        """Call at the start of every episode."""
+    def reset(self, seed: int | None = None) -> None:
+        """Call at the start of every episode: clears the observation history (and the
+        ensembler); ``seed`` also restarts the sampling generator."""
         if self._ensembler is not None:
             self._ensembler.reset()
+        self._history.clear()
+        if seed is not None:
+            self.generator.manual_seed(int(seed))
 
     def predict(self, obs: dict) -> dict[str, np.ndarray]:
         """obs: {"images": {camera: (H, W, 3) uint8, any size}, "state": (18,),
         "base_pose": (3,) x m, y m, yaw rad, or None} -> chunks (see the module docstring)."""
         return self._split(self._predict_physical(obs))
+
+    def observe(self, obs: dict) -> None:
+        """Record a frame without predicting (only matters when ``n_obs_steps`` > 1)."""
+        if self.n_obs_steps > 1:
+            self._with_history(self.prepare(obs))
 
     def step(self, obs: dict) -> dict[str, np.ndarray]:
         """One temporally ensembled action {"base": (3,), "torso": (2,), ...}; query every
@@ -64,10 +86,19 @@ class LoadedPolicy:
             raise RuntimeError("load_policy(..., temporal_ensemble_m=0.01) to use step()")
         return self._split(self._ensembler.update(self._predict_physical(obs)))
 
+    def _with_history(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """Append one prepared frame; -> the model's batch of the last ``n_obs_steps`` frames
+        (B = 1, To leading after B), the oldest repeated at an episode start as in training."""
+        if self.n_obs_steps == 1:
+            return batch
+        self._history = (self._history + [batch])[-self.n_obs_steps:]
+        frames = [self._history[0]] * (self.n_obs_steps - len(self._history)) + self._history
+        return {k: torch.stack([f[k] for f in frames], dim=1) for k in batch}
+
     def _predict_physical(self, obs: dict) -> np.ndarray:
-        batch = self.prepare(obs)
+        batch = self._with_history(self.prepare(obs))
         with torch.no_grad():
-            pred = self.model.predict(batch)[0].float()
+            pred = self.model.predict(batch, generator=self.generator)[0].float()
         actions = self.normalizer.decode("action", pred).numpy().astype(np.float64)
         if self.spec.relative_targets:  # offsets from the pose input -> absolute targets
             pose = _vector(obs.get("base_pose"), 3, "base_pose")
@@ -81,7 +112,8 @@ class LoadedPolicy:
         return out
 
     def prepare(self, obs: dict) -> dict[str, torch.Tensor]:
-        """Validate obs and turn it into the normalised batch of one the model reads."""
+        """Validate obs and turn it into the normalised batch of one frame (B = 1): images
+        (1, N_cam, 3, H, W), state (1, 18), pose (1, 4) for pose-input variants."""
         if not isinstance(obs, dict):
             raise TypeError(f"obs must be a dict with images/state/base_pose, got {type(obs)}")
         images = obs.get("images")
@@ -126,8 +158,12 @@ def _vector(value, dim: int, name: str) -> np.ndarray:
 
 
 def load_policy(run_dir, checkpoint: str | Path | None = None,
-                temporal_ensemble_m: float | None = None) -> LoadedPolicy:
-    """Load the newest checkpoint of ``run_dir`` (or ``checkpoint``) on the CPU."""
+                temporal_ensemble_m: float | None = None, use_ema: bool = True,
+                seed: int = 0) -> LoadedPolicy:
+    """Load the newest checkpoint of ``run_dir`` (or ``checkpoint``) on the CPU.
+
+    use_ema: take the EMA weights where the checkpoint has them (DP / FM); seed: of the
+    generator DP / FM sample their chunks with."""
     run_dir = Path(run_dir)
     config_path = run_dir / "config.json"
     if not config_path.is_file():
@@ -139,6 +175,10 @@ def load_policy(run_dir, checkpoint: str | Path | None = None,
     config = state["config"]
     spec = VariantSpec(**config["variant_spec"])
     model = build_policy(config["policy"], config["hyper"], spec)
-    ckpt_io.load_model(ckpt, model)
+    ema = ckpt_io.load_weights(ckpt, "ema") if use_ema else None
+    if ema is not None:
+        model.load_state_dict(ema, strict=True)
+    else:
+        ckpt_io.load_model(ckpt, model)
     return LoadedPolicy(model, Normalizer.from_json(state["normalizer"]), config, spec,
-                        int(state["step"]), temporal_ensemble_m)
+                        int(state["step"]), temporal_ensemble_m, seed)

@@ -3,7 +3,8 @@
 ``EpisodeArrays`` / ``ArrayDataset`` give the part of ``mavp.data.Dataset``'s API that
 training reads, over arrays already in memory (tests, notebooks, converted real data).
 ``FrameTable`` decodes every image of the chosen episodes once (uint8, at the policy's
-size) and assembles batches: a sample is one frame t of one episode with its observation and
+size) and assembles batches: a sample is one frame t of one episode with its observation (or
+the To observations t - To + 1 .. t, repeating the first frame before the episode start) and
 the chunk of H action labels that starts at t (``variants.per_frame_actions``).
 """
 
@@ -157,34 +158,48 @@ class FrameTable:
         rows = start[:, None] + np.minimum(local, (length - 1)[:, None])
         return rows, pad
 
+    def obs_rows(self, frames: np.ndarray, n_obs_steps: int) -> np.ndarray:
+        """(B,) global frame indices -> (B, To) rows of frames t - To + 1 .. t, oldest first,
+        clamped at each episode's first frame (as a runtime's history is at an episode start)."""
+        back = np.arange(n_obs_steps - 1, -1, -1)[None, :]
+        return np.maximum(frames[:, None] - back, self.episode_start[frames][:, None])
+
 
 class BatchMaker:
     """Turns frame indices into a normalised batch of torch tensors for the policy.
 
-    ``pose_noise`` (training only) perturbs the physical pose input before it is encoded.
+    ``pose_noise`` (training only) perturbs the physical pose input before it is encoded;
+    with several observation steps each step's pose gets its own draw (localisation noise
+    at deployment is drawn per query too). ``n_obs_steps`` = 1 gives images (B, N_cam, H, W,
+    3) uint8, state (B, S), pose (B, 4); To > 1 gives (B, To, ...) of each, oldest first.
     """
 
     def __init__(self, table: FrameTable, normalizer: Normalizer, horizon: int,
-                 pose_noise: PoseNoise | None = None):
+                 pose_noise: PoseNoise | None = None, n_obs_steps: int = 1):
+        if n_obs_steps < 1:
+            raise ValueError(f"n_obs_steps must be >= 1, got {n_obs_steps}")
         self.table, self.norm, self.horizon, self.pose_noise = (table, normalizer, horizon,
                                                                 pose_noise)
+        self.n_obs_steps = n_obs_steps
         self.state = normalizer.encode("state", table.state)
         self.relative = table.spec.relative_targets
         self.actions = None if self.relative else normalizer.encode("action", table.actions)
 
     def __call__(self, frames: np.ndarray, rng: np.random.Generator | None = None) -> dict:
         rows, pad = self.table.chunk_rows(frames, self.horizon)
-        batch = {"images": torch.from_numpy(self.table.images[frames]),
-                 "state": torch.from_numpy(self.state[frames]),
+        obs = frames if self.n_obs_steps == 1 else self.table.obs_rows(frames, self.n_obs_steps)
+        batch = {"images": torch.from_numpy(self.table.images[obs]),
+                 "state": torch.from_numpy(self.state[obs]),
                  "action_pad": torch.from_numpy(pad)}
         pose = None
         if self.table.pose is not None:
-            pose = self.table.pose[frames]
+            pose = self.table.pose[obs]
             if self.pose_noise is not None and rng is not None:
                 pose = self.pose_noise(pose, rng)
             batch["pose"] = torch.from_numpy(self.norm.encode("pose", pose))
         if self.relative:  # labels relative to the (perturbed) input: absolute targets unchanged
-            labels = self.table.label_chunks(frames, self.horizon, pose)
+            current = pose if pose is None or self.n_obs_steps == 1 else pose[:, -1]
+            labels = self.table.label_chunks(frames, self.horizon, current)
             batch["action"] = torch.from_numpy(self.norm.encode("action", labels))
         else:
             batch["action"] = torch.from_numpy(self.actions[rows])

@@ -5,7 +5,9 @@
 Calling it again on the same folder resumes from the newest checkpoint (a killed run loses
 at most one checkpoint interval); a finished run returns at once. ``steps`` larger than the
 recorded one extends a finished run. Everything random comes from ``seed``: on the CPU two
-runs with the same inputs give bit-identical weights, with or without an interruption.
+runs with the same inputs give bit-identical weights (and EMA weights, for DP / FM), with or
+without an interruption. Under torchrun (``distributed.py``) the same call trains with one
+process per rank; rank 0 writes the run folder.
 """
 
 from __future__ import annotations
@@ -24,9 +26,11 @@ from tqdm.auto import tqdm
 
 import mavp
 from mavp.policy import checkpoint as ckpt_io
+from mavp.policy import distributed
 from mavp.policy.augment import PoseNoise, random_shift
+from mavp.policy.ema import EMA
 from mavp.policy.encoder import images_to_float
-from mavp.policy.families import build_policy, chunk_size
+from mavp.policy.families import build_policy, chunk_size, obs_steps, uses_ema
 from mavp.policy.normalize import Normalizer
 from mavp.policy.presets import build, resolve
 from mavp.policy.samples import ArrayDataset, BatchMaker, EpisodeArrays, FrameTable
@@ -43,8 +47,8 @@ def train_policy(dataset_path_or_arrays, out_dir, policy: str = "act",
     """Train (or resume) a policy; returns the run folder.
 
     dataset_path_or_arrays: a dataset folder (``mavp.data.Dataset``), a Dataset-like object,
-    or a sequence of ``EpisodeArrays``. overrides: ``{"lr": 3e-4, "act.d_model": 64,
-    "pose_input": "none", ...}`` (see ``presets.resolve``).
+    or a sequence of ``EpisodeArrays``. policy: "act" | "dp" | "fm". overrides: ``{"lr": 3e-4,
+    "act.d_model": 64, "pose_input": "none", ...}`` (see ``presets.resolve``).
     """
     out = Path(out_dir)
     ds, dataset_ref = _open_dataset(dataset_path_or_arrays)
@@ -101,12 +105,24 @@ def train_policy(dataset_path_or_arrays, out_dir, policy: str = "act",
     if old is not None:
         config["map"] = old.get("map")
 
-    out.mkdir(parents=True, exist_ok=True)
     last = ckpt_io.latest_checkpoint(out)
     state = ckpt_io.read_state(last) if last is not None else None
     if state is not None and state["step"] >= tcfg.steps:
         return out
-    (out / "config.json").write_text(json.dumps(config, indent=1))
+    ctx = distributed.setup(tcfg.device)  # every rank has read the folder before rank 0 writes
+    try:
+        _train(out, ds, config, tcfg, enc, spec, policy, hyper, train_eps, val_eps, noise,
+               state, last, seed, ctx)
+    finally:
+        distributed.teardown(ctx)
+    return out
+
+
+def _train(out, ds, config, tcfg, enc, spec, policy, hyper, train_eps, val_eps, noise, state,
+           last, seed, ctx) -> None:
+    if ctx.is_main:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "config.json").write_text(json.dumps(config, indent=1))
 
     table = FrameTable(ds, train_eps, spec, enc.cameras, enc.image_size, tcfg.progress)
     val_table = (FrameTable(ds, val_eps, spec, enc.cameras, enc.image_size, tcfg.progress)
@@ -114,9 +130,11 @@ def train_policy(dataset_path_or_arrays, out_dir, policy: str = "act",
     horizon = chunk_size(policy, hyper)
     norm = (Normalizer.from_json(state["normalizer"]) if state is not None
             else table.compute_stats(tcfg.min_std, horizon))
-    norm.save(out / "stats.json")
-    make_batch = BatchMaker(table, norm, horizon, noise)
-    val_batch = BatchMaker(val_table, norm, horizon) if val_table is not None else None
+    if ctx.is_main:
+        norm.save(out / "stats.json")
+    n_obs = obs_steps(policy, hyper)
+    make_batch = BatchMaker(table, norm, horizon, noise, n_obs)
+    val_batch = BatchMaker(val_table, norm, horizon, None, n_obs) if val_table is not None else None
 
     threads = torch.get_num_threads()
     if tcfg.num_threads > 0:
@@ -124,39 +142,61 @@ def train_policy(dataset_path_or_arrays, out_dir, policy: str = "act",
     try:
         with torch.random.fork_rng(devices=[]):
             _loop(out, config, tcfg, spec, policy, hyper, norm, make_batch, val_batch, state,
-                  last, seed)
+                  last, seed, ctx)
     finally:
         torch.set_num_threads(threads)
-    return out
+
+
+def _latent_key(rank: int) -> str:
+    return "gen_latent" if rank == 0 else f"gen_latent.rank{rank}"
 
 
 def _loop(out, config, tcfg, spec, policy, hyper, norm, make_batch, val_batch, state, last,
-          seed):
+          seed, ctx):
     torch.manual_seed(seed)  # model init and dropout; fork_rng restores the caller's state
-    device = torch.device(tcfg.device)
+    device = ctx.device(tcfg.device)
     model = build_policy(policy, hyper, spec).to(device)
+    ema = None
+    if uses_ema(policy, hyper):
+        ema = EMA(model, hyper[policy]["ema_power"], hyper[policy]["ema_max_decay"])
     opt = torch.optim.AdamW(model.parameters(), lr=tcfg.lr, weight_decay=tcfg.weight_decay)
     np_rng = np.random.default_rng(seed)
+    # "shift" draws for the whole global batch (the same on every rank); "latent" feeds the
+    # objective's noise for this rank's slice, so it differs between ranks.
     gens = {"shift": torch.Generator().manual_seed(seed + 1),
-            "latent": torch.Generator().manual_seed(seed + 2)}
+            "latent": torch.Generator().manual_seed(seed + 2 + 1000 * ctx.rank)}
     step = 0
     if state is not None:
         ckpt_io.load_model(last, model)
         ckpt_io.load_optimizer(last, opt, state)
         rng = ckpt_io.load_rng(last)
         torch.set_rng_state(rng["torch_global"])
-        for name, g in gens.items():
-            g.set_state(rng[f"gen_{name}"])
+        gens["shift"].set_state(rng["gen_shift"])
+        if _latent_key(ctx.rank) in rng:   # absent when resumed with more processes
+            gens["latent"].set_state(rng[_latent_key(ctx.rank)])
+        if ema is not None:
+            weights = ckpt_io.load_weights(last, "ema")
+            if weights is None:
+                raise ValueError(f"{last} has no ema.safetensors but the run uses an EMA")
+            ema.load_state_dict(weights)
         np_rng.bit_generator.state = state["rng"]["numpy"]
         step = int(state["step"])
-    _truncate_metrics(out / "metrics.jsonl", step)
+    if ctx.is_main:
+        _truncate_metrics(out / "metrics.jsonl", step)
+    compute_losses = distributed.loss_fn(model, ctx, device)
+    shard = ctx.shard(tcfg.batch_size) if ctx.enabled else None
 
     def save(at: int) -> None:
-        rng = {"torch_global": torch.get_rng_state(),
-               **{f"gen_{n}": g.get_state() for n, g in gens.items()}}
+        latents = distributed.gather_states(ctx, gens["latent"].get_state())
+        if not ctx.is_main:
+            return
+        rng = {"torch_global": torch.get_rng_state(), "gen_shift": gens["shift"].get_state(),
+               **{_latent_key(r): s for r, s in enumerate(latents)}}
         body = {"config": config, "normalizer": norm.to_json(),
                 "rng": {"seed": seed, "numpy": np_rng.bit_generator.state}}
-        ckpt_io.save_checkpoint(out, at, model, opt, body, rng, keep=tcfg.keep_checkpoints)
+        extra = {"ema": ema.state_dict()} if ema is not None else None
+        ckpt_io.save_checkpoint(out, at, model, opt, body, rng, keep=tcfg.keep_checkpoints,
+                                extra_weights=extra)
 
     val_frames = None
     if val_batch is not None:
@@ -167,10 +207,10 @@ def _loop(out, config, tcfg, spec, policy, hyper, norm, make_batch, val_batch, s
                 if tcfg.autocast == "bf16" else nullcontext())
     n_frames = len(make_batch.table)
     bar = tqdm(total=tcfg.steps, initial=step, desc=f"train {policy}/{config['variant']}",
-               disable=not tcfg.progress, dynamic_ncols=True)
+               disable=not (tcfg.progress and ctx.is_main), dynamic_ncols=True)
     model.train()
     window_t, window_n, sums = time.perf_counter(), 0, {}
-    with open(out / "metrics.jsonl", "a") as metrics:
+    with open(out / "metrics.jsonl", "a") if ctx.is_main else nullcontext() as metrics:
         while step < tcfg.steps:
             lr = _lr_at(step, tcfg)
             for g in opt.param_groups:
@@ -178,12 +218,13 @@ def _loop(out, config, tcfg, spec, policy, hyper, norm, make_batch, val_batch, s
             frames = np_rng.integers(0, n_frames, tcfg.batch_size)
             batch = _to_model(make_batch(frames, np_rng), device, tcfg.mask_padded_steps)
             if tcfg.image_shift_px > 0:
-                b, n = batch["images"].shape[:2]
-                shifted = random_shift(batch["images"].flatten(0, 1), tcfg.image_shift_px,
+                shifted = random_shift(batch["images"].flatten(0, -4), tcfg.image_shift_px,
                                        gens["shift"])
-                batch["images"] = shifted.unflatten(0, (b, n))
+                batch["images"] = shifted.unflatten(0, batch["images"].shape[:-3])
+            if shard is not None:
+                batch = {k: v[shard] for k, v in batch.items()}
             with autocast:
-                losses = model.compute_loss(batch, gens["latent"])
+                losses = compute_losses(batch, gens["latent"])
             opt.zero_grad(set_to_none=True)
             losses["loss"].backward()
             if tcfg.grad_clip > 0:
@@ -191,21 +232,31 @@ def _loop(out, config, tcfg, spec, policy, hyper, norm, make_batch, val_batch, s
                 losses["grad_norm"] = gn
             opt.step()
             step += 1
+            if ema is not None:
+                ema.update(model, step)
             window_n += tcfg.batch_size
             for k, v in losses.items():
                 sums[k] = sums.get(k, 0.0) + float(v.detach())
-            if step % tcfg.log_every == 0 or step == tcfg.steps:
+            log_now = step % tcfg.log_every == 0 or step == tcfg.steps
+            if log_now and not ctx.is_main:
+                window_n, sums = 0, {}  # rank 0 logs the losses of its own slice
+            elif log_now:
                 dt = time.perf_counter() - window_t
                 n_steps = window_n // tcfg.batch_size
                 row = {"step": step, "lr": lr, "samples_per_s": window_n / max(dt, 1e-9),
                        **{k: v / n_steps for k, v in sums.items()}}
+                if ctx.enabled:
+                    row["world_size"] = ctx.world_size
                 metrics.write(json.dumps(row) + "\n")
                 metrics.flush()
                 bar.set_postfix(loss=f"{row['loss']:.4f}",
                                 samples_s=f"{row['samples_per_s']:.0f}")
                 window_t, window_n, sums = time.perf_counter(), 0, {}
-            if val_frames is not None and (step % tcfg.eval_every == 0 or step == tcfg.steps):
-                row = {"step": step, **evaluate(model, val_batch, val_frames, device, norm)}
+            if ctx.is_main and val_frames is not None and (step % tcfg.eval_every == 0
+                                                          or step == tcfg.steps):
+                sampler = torch.Generator().manual_seed(seed + 4)   # same draws every time
+                row = {"step": step, **evaluate(ema.module if ema is not None else model,
+                                                val_batch, val_frames, device, norm, sampler)}
                 model.train()
                 metrics.write(json.dumps(row) + "\n")
                 metrics.flush()
@@ -220,13 +271,14 @@ def _loop(out, config, tcfg, spec, policy, hyper, norm, make_batch, val_batch, s
 
 @torch.no_grad()
 def evaluate(model, make_batch: BatchMaker, frames: np.ndarray, device, norm: Normalizer,
-             batch_size: int = 64) -> dict:
-    """Validation with z = 0: L1 on normalised actions, and errors in physical units."""
+             generator: torch.Generator | None = None, batch_size: int = 64) -> dict:
+    """Validation of ``model.predict`` (ACT: z = 0; DP / FM: sampled from ``generator``):
+    L1 on normalised actions, and errors in physical units."""
     model.eval()
     l1, n, arm_err, grip_err = 0.0, 0, 0.0, 0.0
     for i in range(0, len(frames), batch_size):
         batch = _to_model(make_batch(frames[i:i + batch_size]), device, False)
-        pred = model.predict(batch).float()
+        pred = model.predict(batch, generator=generator).float()
         l1 += float((pred - batch["action"]).abs().mean()) * len(pred)
         n += len(pred)
         p, t = norm.decode("action", pred.cpu()), norm.decode("action", batch["action"].cpu())
