@@ -292,16 +292,25 @@ class SimEnv:
                     self.task.on_grasp(self, side, obj)
         self._grip_cmd = np.asarray(gripper_cmd, float).copy()
 
+    def grasp_distance(self, side: str, obj: str) -> float:
+        """Distance (m) from the pinch point to the object's grasp region: its grasp point, or
+        for a box-shaped grasp site the box of the site's half-sizes around it (body axes)."""
+        sid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, f"{obj}_grasp")
+        d = self.pinch_pos(side) - self.data.site_xpos[sid]
+        if self.model.site_type[sid] != mujoco.mjtGeom.mjGEOM_BOX:
+            return float(np.linalg.norm(d))
+        local = self.data.site_xmat[sid].reshape(3, 3).T @ d
+        return float(np.linalg.norm(np.maximum(np.abs(local) - self.model.site_size[sid], 0.0)))
+
     def graspable_near(self, side: str) -> str | None:
-        """The object whose grasp point is nearest the pinch point, if within the radius."""
+        """The object whose grasp region is nearest the pinch point, if within the radius."""
         radius = self.params["grasp"]["radius_m"]
-        p = self.pinch_pos(side)
         best, best_d = None, radius
         other = self.held["left" if side == "right" else "right"]
         for name in self.objects:
             if name == other:
                 continue
-            dist = float(np.linalg.norm(self.grasp_point(name) - p))
+            dist = self.grasp_distance(side, name)
             if dist <= best_d:
                 best, best_d = name, dist
         return best

@@ -23,7 +23,10 @@ GROUP_STATIC, GROUP_ROBOT, GROUP_DYNAMIC = 0, 1, 2
 
 @dataclass
 class ObjectInfo:
-    """A graspable or movable object. ``grasp_offset``: the grasp point in the body frame."""
+    """A graspable or movable object. ``grasp_offset``: the grasp point in the body frame;
+    ``grasp_extent``: half-lengths (m, body axes) of the region around it where a closing gripper
+    takes hold — zero for a point (a peg's head), a stretch along a long object's axis (a block
+    can be gripped anywhere along its free half); the grasp radius is added around that region."""
 
     name: str
     grasp_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -189,8 +192,9 @@ class SceneBuilder:
 
     # ------------------------------------------------------------------ dynamic objects
     def free_object(self, name: str, pos, geoms: list[dict], grasp_offset=(0.0, 0.0, 0.0),
-                    mass: float = 0.1, euler=(0.0, 0.0, 0.0)) -> ET.Element:
-        """A movable object with a free joint. ``geoms``: dicts of MJCF geom attributes."""
+                    mass: float = 0.1, euler=(0.0, 0.0, 0.0), grasp_extent=(0.0, 0.0, 0.0)) -> ET.Element:
+        """A movable object with a free joint. ``geoms``: dicts of MJCF geom attributes;
+        ``grasp_extent``: see ``ObjectInfo`` (stored as the size of a box-shaped grasp site)."""
         body = ET.SubElement(self.world, "body", name=name, pos=_fmt(pos), euler=_fmt(euler))
         ET.SubElement(body, "freejoint", name=f"{name}_free")
         ET.SubElement(body, "inertial", pos="0 0 0", mass=f"{mass:g}", diaginertia="0.0002 0.0002 0.0002")
@@ -199,8 +203,12 @@ class SceneBuilder:
                      "condim": "4", "solref": "0.01 1", "mass": "0"}
             attrs.update({key: (_fmt(v) if isinstance(v, tuple | list) else str(v)) for key, v in g.items()})
             ET.SubElement(body, "geom", attrs)
-        ET.SubElement(body, "site", name=f"{name}_grasp", pos=_fmt(grasp_offset), size="0.005",
-                      rgba="0 1 0 0", group="4")
+        if any(e > 0 for e in grasp_extent):
+            ET.SubElement(body, "site", name=f"{name}_grasp", type="box", pos=_fmt(grasp_offset),
+                          size=_fmt(tuple(max(float(e), 1e-4) for e in grasp_extent)), rgba="0 1 0 0", group="4")
+        else:
+            ET.SubElement(body, "site", name=f"{name}_grasp", pos=_fmt(grasp_offset), size="0.005",
+                          rgba="0 1 0 0", group="4")
         self.objects[name] = ObjectInfo(name, tuple(grasp_offset), free=True)
         return body
 

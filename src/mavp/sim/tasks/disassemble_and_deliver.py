@@ -4,8 +4,9 @@ parts inside.
 Layout: table A in front of the start area holds a block with a peg standing in it; an open box
 sits on table B, about 1.2 m to the side, reached with a 90 degree turn. The right arm pulls
 the peg, the left arm picks the block; both are carried to the box and dropped inside.
-Placement tolerance: grasp radius 2.5 cm at the peg and block; the box leaves about
-+-4 cm around each drop point.
+Placement tolerance: grasp radius 2.5 cm around the peg's head and around the block's free half
+(a +-3 cm stretch along its long axis: a gripper holds a long block wherever it closes on it);
+the box leaves about +-4 cm around each drop point.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ BLOCK_HALF = (0.04, 0.07, 0.03)
 PEG_R, PEG_HALF = 0.012, 0.055
 PEG_IN_BLOCK = (0.0, -0.035)  # peg axis in the block frame
 PEG_SEAT_DEPTH = 0.04
+BLOCK_GRIP_HALF = 0.03  # the block can be gripped anywhere within +-3 cm of its grasp point along its long axis
 BOX_CENTER = (TABLE_B[0], TABLE_B[1] - 0.15, TABLE_H + 0.01)
 BOX_INNER = (0.14, 0.10)
 BOX_H = 0.08
@@ -54,7 +56,8 @@ class DisassembleAndDeliver(Task):
         bx, by = self.block_nominal
         b.free_object("block", (bx, by, TABLE_H + BLOCK_HALF[2]),
                       [dict(type="box", size=BLOCK_HALF, material=block_mat)],
-                      grasp_offset=(0.0, 0.04, BLOCK_HALF[2] - 0.01), mass=0.3)
+                      grasp_offset=(0.0, 0.04, BLOCK_HALF[2] - 0.01), mass=0.3,
+                      grasp_extent=(0.0, BLOCK_GRIP_HALF, 0.0))
         b.free_object("peg", (bx + PEG_IN_BLOCK[0], by + PEG_IN_BLOCK[1], self._peg_seated_z()),
                       [dict(type="cylinder", size=(PEG_R, PEG_HALF), material=peg_mat),
                        dict(type="sphere", size=(0.018,), pos=(0, 0, PEG_HALF), material=peg_mat)],
