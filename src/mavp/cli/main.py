@@ -128,7 +128,8 @@ def map_build(data: Path = typer.Argument(..., help="recorded dataset"),
 
 
 @map_app.command("show")
-def map_show(map_dir: Path = typer.Argument(..., help="map folder"), out: Path = typer.Option(None, help="output folder"),
+def map_show(map_dir: Path = typer.Argument(..., help="map folder"),
+             out: Path = typer.Option(None, help="output folder"),
              config: Path = ConfigOpt, print_config: bool = PrintOpt):
     """Top-down plot of points and reference cameras, a mask overlay strip, a rerun recording."""
     cfg = resolve("map show", {"map_dir": None, "out": None}, dict(map_dir=str(map_dir), out=out), config, print_config)
@@ -241,7 +242,8 @@ def relabel(data: Path = typer.Argument(..., help="recorded dataset"),
 # ------------------------------------------------------------------------------ train
 @app.command("train")
 def train(data: Path = typer.Argument(..., help="relabelled dataset"),
-          policy: str = typer.Option(None, help="act"), variant: str = typer.Option(None, help="one of the six variants"),
+          policy: str = typer.Option(None, help="act | dp | fm"),
+          variant: str = typer.Option(None, help="one of the six variants"),
           out: Path = typer.Option(None, help="run folder"), preset: str = typer.Option(None, help="cpu | paper"),
           steps: int = typer.Option(None), seed: int = typer.Option(None),
           config: Path = ConfigOpt, print_config: bool = PrintOpt):
@@ -270,22 +272,36 @@ def eval_cmd(run: Path = typer.Argument(..., help="training run folder"),
              controller: str = typer.Option(None, help="ff | ff+fb"),
              localisation: str = typer.Option(None, help="ongoing | initial"),
              odometry: str = typer.Option(None, help="sim | vo"),
+             pose_source: str = typer.Option(None, help="map (localise in the map) | ground-truth (simulator); "
+                                                        "default: map when the run was trained on map labels"),
+             localise_every: int = typer.Option(None, help="control steps between map queries"),
              workers: int = typer.Option(None), as_json: bool = typer.Option(False, "--json"),
              config: Path = ConfigOpt, print_config: bool = PrintOpt):
     """Closed-loop rollouts of a trained policy in the simulator."""
     cfg = resolve("eval", {"run": None, "task": "disassemble_and_deliver", "rollouts": 20, "seed": 1000, "out": None,
                            "map": None, "pose_noise": "none", "controller": "ff+fb", "localisation": "ongoing",
-                           "odometry": "sim", "workers": 0, "replan_every": 10, "temporal_ensemble": False},
+                           "odometry": "sim", "pose_source": None, "localise_every": 10, "workers": 0,
+                           "replan_every": 10, "temporal_ensemble": False},
                   dict(run=str(run), task=task, rollouts=rollouts, seed=seed, out=out, map=map, pose_noise=pose_noise,
-                       controller=controller, localisation=localisation, odometry=odometry, workers=workers),
+                       controller=controller, localisation=localisation, odometry=odometry, pose_source=pose_source,
+                       localise_every=localise_every, workers=workers),
                   config, print_config)
-    if cfg["map"] is not None or cfg["odometry"] != "sim" or cfg["localisation"] != "ongoing":
-        raise ConfigError("map localisation, visual odometry and --localisation initial are not built yet; "
-                          "evaluation uses the simulator's true pose as the map pose")
+    if cfg["odometry"] != "sim":
+        raise ConfigError("--odometry vo: the stereo VO (mavp.odometry) is not wired into the rollout loop yet; "
+                          "rollouts use the simulated base odometry")
     from mavp.eval.rollout import EvalConfig, evaluate
 
+    source = cfg["pose_source"]
+    if source is None:
+        run_config = Path(cfg["run"]) / "config.json"
+        if not run_config.is_file():
+            raise ConfigError(f"{cfg['run']} is not a training run (no config.json)")
+        trained_on = (json.loads(run_config.read_text()).get("map") or {}).get("source")
+        source = "map" if cfg["map"] is not None or trained_on == "map-localisation" else "ground-truth"
     ecfg = EvalConfig(run=cfg["run"], task=cfg["task"], rollouts=int(cfg["rollouts"]), seed=int(cfg["seed"]),
                       controller=cfg["controller"], pose_noise=cfg["pose_noise"], workers=int(cfg["workers"]),
+                      localisation=cfg["localisation"], pose_source=source,
+                      map=None if cfg["map"] is None else str(cfg["map"]), localise_every=int(cfg["localise_every"]),
                       replan_every=int(cfg["replan_every"]), temporal_ensemble=bool(cfg["temporal_ensemble"]))
     out_dir = cfg["out"] or Path(cfg["run"]) / f"eval_{cfg['task']}"
     result = evaluate(ecfg, out_dir=out_dir, progress=not as_json)

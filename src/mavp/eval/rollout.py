@@ -32,7 +32,9 @@ class EvalConfig:
     pose_noise: str = "none"
     localisation: str = "ongoing"
     odometry: str = "sim"
-    pose_source: str = "ground-truth"  # map-frame pose: "ground-truth" (simulation only) for now
+    pose_source: str = "ground-truth"  # map-frame pose: "ground-truth" (simulation only) or "map"
+    map: str | None = None  # map folder for pose_source="map" (default: the run's config map.path)
+    localise_every: int = 10  # control steps between map queries (pose_source="map")
     replan_every: int = 10
     temporal_ensemble: bool = False
     workers: int = 0  # 0: min(2, cpus)
@@ -44,8 +46,32 @@ class EvalConfig:
             raise ValueError(f"rollouts must be >= 1, got {self.rollouts}")
         if self.controller not in ("ff", "ff+fb"):
             raise ValueError(f"controller must be 'ff' or 'ff+fb', got {self.controller!r}")
-        if self.pose_source != "ground-truth":
-            raise ValueError("only pose_source='ground-truth' is available until map localisation lands")
+        if self.pose_source not in ("ground-truth", "map"):
+            raise ValueError(f"pose_source must be 'ground-truth' or 'map', got {self.pose_source!r}")
+        if self.localisation not in ("ongoing", "initial"):
+            raise ValueError(f"localisation must be 'ongoing' or 'initial', got {self.localisation!r}")
+        if self.localise_every < 1:
+            raise ValueError(f"localise_every must be >= 1, got {self.localise_every}")
+
+
+def resolve_map(cfg: EvalConfig, run_config: dict) -> str:
+    """The map folder a map-localised evaluation uses: ``cfg.map``, else the run's config;
+    a missing folder or a checksum that differs from the run's record is a clear error."""
+    from mavp.mapping.layout import sha256_file
+    from mavp.mapping.mapfile import load_map
+
+    rec = run_config.get("map") or {}
+    path = cfg.map or rec.get("path")
+    if not path:
+        raise ValueError(f"{cfg.run}: the policy was not trained on map-relabelled data (config map.source "
+                         f"{rec.get('source')!r}) and no --map was given")
+    if not Path(path).is_dir():
+        raise ValueError(f"map folder {path} does not exist")
+    m = load_map(path)
+    want = rec.get("sha256")
+    if want and cfg.map is None and sha256_file(m.layout.meta_path) != want:
+        raise ValueError(f"map {path} changed since the policy was trained (sha256 differs from the run's config)")
+    return str(path)
 
 
 def _dataset_sim_params(run_config: dict) -> dict | None:
@@ -74,10 +100,16 @@ def _worker(args) -> list[dict]:
 
     policy = load_policy(cfg.run, temporal_ensemble_m=0.01 if cfg.temporal_ensemble else None)
     params = cfg.sim_params or _dataset_sim_params(policy.config) or load_sim_params()
-    env = SimEnv(cfg.task, params=params, render=True, cameras=policy.cameras)
     spec = policy.spec
     odom_frame = "odom" in (spec.pose_input, spec.base_action.removesuffix("-pose"))
-    source = OdometryPose() if odom_frame else GroundTruthPose()
+    map_frame = not odom_frame and (spec.has_pose_input or spec.base_is_pose)
+    cameras = list(policy.cameras)
+    if map_frame and cfg.pose_source == "map":
+        source = _map_source(cfg, policy.config)
+        cameras += [c for c in source.cameras if c not in cameras]
+    else:
+        source = OdometryPose() if odom_frame else GroundTruthPose()
+    env = SimEnv(cfg.task, params=params, render=True, cameras=cameras)
     rcfg = RuntimeConfig(replan_every=1 if cfg.temporal_ensemble else cfg.replan_every,
                          temporal_ensemble=cfg.temporal_ensemble, pose_noise=cfg.pose_noise,
                          controller=BaseControllerConfig(mode=cfg.controller, dt=env.dt))
@@ -109,9 +141,26 @@ def _worker(args) -> list[dict]:
             "n_tracked": len(pos_err), "control_hz": env.control_hz,
             "latency_ms": runner.latencies_ms,
             "watchdog_stops": sum(e.watchdog is not None for e in log),
+            "localisation": source.stats.to_dict() if hasattr(source, "stats") else None,
         })
+        if hasattr(source, "stats"):
+            source.stats = type(source.stats)()
     env.close()
     return out
+
+
+def _map_source(cfg: EvalConfig, run_config: dict):
+    from mavp.data import Dataset
+    from mavp.localisation import Localiser
+    from mavp.localisation.config import AlignmentConfig
+    from mavp.localisation.online import MapLocalisedPose
+    from mavp.mapping.kinematics import RobotModel
+
+    ref = run_config.get("dataset") or {}
+    data = ref.get("path") if isinstance(ref, dict) else ref
+    robot = RobotModel.from_dataset(Dataset(data))
+    loc = Localiser(resolve_map(cfg, run_config), robot=robot)
+    return MapLocalisedPose(loc, robot, AlignmentConfig(mode=cfg.localisation), every_n_steps=cfg.localise_every)
 
 
 def evaluate(cfg: EvalConfig, out_dir: str | Path | None = None, progress: bool = True) -> dict:
@@ -122,6 +171,8 @@ def evaluate(cfg: EvalConfig, out_dir: str | Path | None = None, progress: bool 
     from mavp.policy.runtime import load_policy
 
     policy = load_policy(cfg.run)  # fail early, in this process, on a bad run folder
+    if cfg.pose_source == "map":
+        resolve_map(cfg, policy.config)
     steps = _task_steps(cfg.task)
     seeds = [cfg.seed + i for i in range(cfg.rollouts)]
     workers = cfg.workers or min(2, os.cpu_count() or 1)
@@ -179,7 +230,7 @@ def summarise(cfg: EvalConfig, records: list[dict], steps: list[str], policy) ->
         "per_step_success": {name: float(np.mean([r["steps_done"][k] for r in records]))
                              for k, name in enumerate(steps)},
         "position_rmse_cm": pos_rmse, "yaw_rmse_deg": yaw_rmse,
-        "localisation": {"accepted": 0, "rejected": 0, "source": cfg.pose_source},
+        "localisation": _localisation_summary(cfg, records),
         "timing": {"control_hz": float(records[0]["control_hz"]) if records else None,
                    "policy_ms_p50": float(np.percentile(lat, 50)) if lat.size else None,
                    "policy_ms_p95": float(np.percentile(lat, 95)) if lat.size else None},
@@ -187,6 +238,17 @@ def summarise(cfg: EvalConfig, records: list[dict], steps: list[str], policy) ->
         "watchdog_stops": int(sum(r.get("watchdog_stops", 0) for r in records)),
         "seeds": [r["seed"] for r in records],
     }
+
+
+def _localisation_summary(cfg: EvalConfig, records: list[dict]) -> dict:
+    locs = [r["localisation"] for r in records if r.get("localisation")]
+    out = {"accepted": int(sum(x["accepted"] for x in locs)), "rejected": int(sum(x["rejected"] for x in locs)),
+           "source": cfg.pose_source}
+    if locs:
+        out["queries"] = int(sum(x["queries"] for x in locs))
+        p50 = [x["latency_ms_p50"] for x in locs if x["latency_ms_p50"] is not None]
+        out["latency_ms_p50"] = float(np.median(p50)) if p50 else None
+    return out
 
 
 def plot_trajectories(groups: dict[str, list[dict]], path: str | Path, task: str | None = None) -> None:
