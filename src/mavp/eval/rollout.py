@@ -273,7 +273,7 @@ def plot_trajectories(groups: dict[str, list[dict]], path: str | Path, task: str
         ax.set_ylabel("y (m)")
         ax.grid(alpha=0.3)
     if task:
-        fig.suptitle(f"base trajectories, {task} (green success, red failure)")
+        fig.suptitle(f"base trajectories, {task}\n(green: success, red: failure)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
