@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -98,3 +99,16 @@ def test_demo_runs_end_to_end_on_the_tiny_profile(tmp_path):
     assert -1.0 <= lo <= hi <= 1.0
     assert (out / "report.md").read_text().count("|") > 10
     assert (out / "base_trajectories.png").stat().st_size > 1000
+
+
+def test_offline_pose_sensitivity_of_the_tiny_policy(tiny):
+    from mavp.data import Dataset
+    from mavp.eval.sensitivity import pose_sensitivity
+
+    res = pose_sensitivity({"map-pose": tiny["run"]}, Dataset(tiny["data_map"]), frames=3, samples=2,
+                           levels=("low", "high"))
+    rows = res["runs"]["map-pose"]
+    assert res["frames"] == 3 and rows["low"]["n"] == 6
+    for lv in ("low", "high"):
+        assert np.isfinite(rows[lv]["dp_cm_mean"]) and rows[lv]["dp_cm_mean"] >= 0
+    assert rows["high"]["noise_cm"] == 4.0

@@ -243,7 +243,24 @@ def table_q4(cache: Cache, p: BenchProfile, out: Path) -> dict:
                 cells.setdefault(t, {}).setdefault(v, {})[n] = c
                 row += [_fmt(c), _paper(c["paper_value"])]
             lines.append("| " + " | ".join(row) + " |")
-    return {"cells": cells, "lines": lines}
+    from mavp.data import Dataset
+    from mavp.eval import sensitivity
+
+    sens = {t: sensitivity.pose_sensitivity(
+        {v: cache.path(train_unit(p, t, v)) / "run" for v in ("map-pose", "map-pose-aug")},
+        Dataset(cache.path(relabel_unit(p, t))), frames=p.extra.get("sensitivity_frames", 32)) for t in p.tasks}
+    sensitivity.write(sens, out)
+    lines += ["", "Offline pose sensitivity (Fig. 8): mean change of the predicted base target at "
+              f"{next(iter(sens.values()))['horizon_s']:.2f} s when only the pose input is perturbed (recorded images "
+              "and proprioception fixed, identical perturbations for both checkpoints).", "",
+              "| task | variant | " + " | ".join(f"{lv}: dp cm / dpsi deg" for lv in ("low", "medium", "high")) + " |",
+              "|---|---|---|---|---|"]
+    for t, res in sens.items():
+        for v, rows in res["runs"].items():
+            vals = [f"{rows[lv]['dp_cm_mean']:.2f} / {rows[lv]['dpsi_deg_mean']:.2f}" for lv in res["levels"]]
+            lines.append(f"| {t} | {v} | " + " | ".join(vals) + " |")
+    lines += ["", "![pose sensitivity](pose_sensitivity.png)", ""]
+    return {"cells": cells, "lines": lines, "extra": {"pose_sensitivity": sens}}
 
 
 def table_q5(cache: Cache, p: BenchProfile, out: Path) -> dict:
@@ -386,7 +403,8 @@ def run_bench(experiment: str, out: str | Path, profile: str | BenchProfile = "q
         qdir = out / q
         qdir.mkdir(parents=True, exist_ok=True)
         table = TABLES[q](cache, p, qdir)
-        res = {"schema": f"mavp.bench/{q}/1", "profile": p.name, "map_frame": p.map_frame, "cells": table["cells"]}
+        res = {"schema": f"mavp.bench/{q}/1", "profile": p.name, "map_frame": p.map_frame, "cells": table["cells"],
+               **table.get("extra", {})}
         (qdir / "results.json").write_text(json.dumps(res, indent=2))
         (qdir / "table.md").write_text("\n".join(table["lines"]) + "\n")
         results[q] = res
