@@ -24,8 +24,10 @@ class LocaliserConfig:
     similar to the query's. Matching: the map's matcher family (mutual nearest neighbours
     with Lowe's ratio ``ratio_threshold``). PnP: RANSAC with ``ransac_threshold_px`` and
     ``ransac_iterations`` iterations, seeded by ``seed``. Gating, per image: at least
-    ``min_inliers`` inliers, an inlier fraction of at least ``min_inlier_ratio`` and a mean
-    refined reprojection error at most ``max_reprojection_error_px``; per stereo pair: left
+    ``min_inliers`` inliers, an inlier fraction of at least ``min_inlier_ratio``, a mean
+    refined reprojection error at most ``max_reprojection_error_px`` and a camera-centre
+    standard deviation (rms over x, y, z, from the PnP covariance) at most
+    ``max_position_sigma_cm`` (None: not gated); per stereo pair: left
     and right, localised independently, agree within ``consistency_cm`` and
     ``consistency_deg`` (the right pose carried to the left camera by the calibrated rig).
     ``require_stereo``: a pair is accepted only when both views pass (False: one view may do,
@@ -33,11 +35,11 @@ class LocaliserConfig:
     map's build settings (the same extraction and the same robot mask as mapping).
 
     Defaults were set on simulated data (disassemble_and_deliver map, held-out queries and
-    queries from another task in the same room): true queries kept inlier fractions >= 0.83,
-    while a scene whose furniture differs (the room's walls shared, furniture textures reused
-    elsewhere) gave fractions <= 0.76 with poses 16 cm off; the inlier-fraction gate is what
-    rejects those. Real images may need a lower ``min_inlier_ratio``: measure with
-    ``mavp map evaluate --wrong-scene``."""
+    queries from another task in the same room): true queries kept inlier fractions >= 0.83
+    and sigma <= 0.1 cm, while a scene whose furniture differs (the room's walls shared,
+    furniture textures reused elsewhere) gave fractions <= 0.76 and sigma >= 0.18 cm with
+    poses 16 cm off; the inlier-fraction and sigma gates together reject those. Real images
+    may need looser values: measure with ``mavp map evaluate --wrong-scene``."""
 
     retrieval_top_k: int = 5
     ratio_threshold: float = 0.8
@@ -46,8 +48,9 @@ class LocaliserConfig:
     ransac_threshold_px: float = 3.0
     ransac_iterations: int = 1000
     min_inliers: int = 30
-    min_inlier_ratio: float = 0.8
+    min_inlier_ratio: float = 0.7
     max_reprojection_error_px: float = 1.5
+    max_position_sigma_cm: float | None = 0.25
     consistency_cm: float = 3.0
     consistency_deg: float = 2.0
     require_stereo: bool = True
@@ -70,6 +73,8 @@ class LocaliserConfig:
                f"min_inlier_ratio must lie in [0, 1), got {self.min_inlier_ratio}")
         _check(self.max_reprojection_error_px > 0, c,
                f"max_reprojection_error_px must be > 0, got {self.max_reprojection_error_px}")
+        _check(self.max_position_sigma_cm is None or self.max_position_sigma_cm > 0, c,
+               f"max_position_sigma_cm must be None (not gated) or > 0, got {self.max_position_sigma_cm}")
         _check(self.consistency_cm > 0 and self.consistency_deg > 0, c,
                "consistency_cm and consistency_deg must be > 0")
 

@@ -192,7 +192,8 @@ def evaluate_localisation(map_, query_data, queries: int = 100, seed: int = 0,
         "thresholds": {"consistency_cm": cfg.consistency_cm, "consistency_deg": cfg.consistency_deg,
                        "min_inliers": cfg.min_inliers, "min_inlier_ratio": cfg.min_inlier_ratio,
                        "max_reprojection_error_px": cfg.max_reprojection_error_px,
-                       "ransac_threshold_px": cfg.ransac_threshold_px},
+                       "ransac_threshold_px": cfg.ransac_threshold_px,
+                       "max_position_sigma_cm": cfg.max_position_sigma_cm},
         "rejections": _reasons(rows),
         "per_query": rows,
     }
@@ -213,7 +214,7 @@ def evaluate_localisation(map_, query_data, queries: int = 100, seed: int = 0,
 
 
 _REASONS = ("keypoints", "no matches", "PnP found no pose", "inlier fraction", "inliers <", "reprojection error",
-            "stereo inconsistent", "no right image")
+            "position sigma", "stereo inconsistent", "no right image")
 
 
 def _reasons(rows) -> dict[str, int]:

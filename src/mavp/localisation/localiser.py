@@ -254,6 +254,10 @@ class Localiser:
         elif res.reprojection_error_px > c.max_reprojection_error_px:
             reason = f"{role}: reprojection error {res.reprojection_error_px:.2f} px > {c.max_reprojection_error_px}"
         cov = _camera_centre_covariance(res.cam_from_world, res.covariance)
+        sigma_cm = None if cov is None else float(np.sqrt(np.trace(cov) / 3.0)) * 100
+        if reason is None and c.max_position_sigma_cm is not None and (sigma_cm is None
+                                                                       or sigma_cm > c.max_position_sigma_cm):
+            reason = f"{role}: position sigma {sigma_cm} cm > {c.max_position_sigma_cm}"
         return ViewResult(role, reason is None, reason, invert(res.cam_from_world), len(f), n, res.num_inliers,
                           float(ratio), res.reprojection_error_px, names, cov)
 
