@@ -196,13 +196,15 @@ def relabel(data: Path = typer.Argument(..., help="recorded dataset"),
             ground_truth: bool = typer.Option(None, help="SIMULATION ONLY: use the true base pose as map pose"),
             every: int = typer.Option(None, help="localise one frame in EVERY (default 1)"),
             threads: int = typer.Option(None, help="OpenCV threads (default 1)"),
+            diagnostics: Path = typer.Option(None, help="folder for the label-variation diagnostic (Fig. 5)"),
             config: Path = ConfigOpt, print_config: bool = PrintOpt):
     """Give every demonstration frame its map-frame base pose: localise in MAP, align odometry
     (Eq. 2, smoothed), base pose by Eq. 3; estimate the localisation noise Sigma. Settings go
     under `localiser:` and `alignment:` in --config."""
     cfg = resolve("relabel", {"data": None, "out": None, "map": None, "ground_truth": False, "every": 1,
-                              "threads": 1, "localiser": {}, "alignment": {}},
-                  dict(data=str(data), out=out, map=map, ground_truth=ground_truth, every=every, threads=threads),
+                              "threads": 1, "diagnostics": None, "localiser": {}, "alignment": {}},
+                  dict(data=str(data), out=out, map=map, ground_truth=ground_truth, every=every, threads=threads,
+                       diagnostics=diagnostics),
                   config, print_config)
     if cfg["out"] is None:
         raise ConfigError("--out DATA_MAP is required")
@@ -237,6 +239,14 @@ def relabel(data: Path = typer.Argument(..., help="recorded dataset"),
            f"{100 * noise['sigma_y_m']:.2f} cm, yaw {math.degrees(noise['sigma_yaw_rad']):.3f} deg "
            f"({noise['samples']} samples)")
     typer.echo(f"relabelled dataset written to {path}: {acc}/{tried} localisations accepted; localisation noise {sig}")
+    if cfg["diagnostics"] is not None:
+        from mavp.localisation.label_variation import label_variation
+
+        lv = label_variation(path, out_dir=cfg["diagnostics"])
+        typer.echo(f"label variation ({lv['pairs']} nearby pairs): median gap raw odometry "
+                   f"{lv['median_gap_raw_odometry_cm']} cm, aligned odometry "
+                   f"{lv['median_gap_aligned_odometry_cm']} cm, "
+                   f"map {lv['median_gap_map_cm']} cm; written to {cfg['diagnostics']}")
 
 
 # ------------------------------------------------------------------------------ train
