@@ -15,6 +15,7 @@ Only rank 0 writes the run folder.
 
 from __future__ import annotations
 
+import atexit
 import os
 from dataclasses import dataclass
 
@@ -28,7 +29,6 @@ class DistContext:
     rank: int = 0
     world_size: int = 1
     local_rank: int = 0
-    owns_group: bool = False   # this process created the group, so it destroys it
 
     @property
     def is_main(self) -> bool:
@@ -65,12 +65,15 @@ def setup(device: str) -> DistContext:
         raise RuntimeError(f"WORLD_SIZE={world} but this torch build lacks torch.distributed")
     backend = "nccl" if device.startswith("cuda") else "gloo"
     dist.init_process_group(backend)  # env:// rendezvous, from the launcher's variables
+    # Kept until the process exits: a second train_policy call in the same processes (a
+    # resume) reuses it; re-creating a group against torchrun's store hangs.
+    atexit.register(_destroy)
     return DistContext(dist.get_rank(), dist.get_world_size(),
-                       int(os.environ.get("LOCAL_RANK", 0)), owns_group=True)
+                       int(os.environ.get("LOCAL_RANK", 0)))
 
 
-def teardown(ctx: DistContext) -> None:
-    if ctx.owns_group and dist.is_initialized():
+def _destroy() -> None:
+    if dist.is_initialized():
         dist.destroy_process_group()
 
 

@@ -110,11 +110,9 @@ def train_policy(dataset_path_or_arrays, out_dir, policy: str = "act",
     if state is not None and state["step"] >= tcfg.steps:
         return out
     ctx = distributed.setup(tcfg.device)  # every rank has read the folder before rank 0 writes
-    try:
-        _train(out, ds, config, tcfg, enc, spec, policy, hyper, train_eps, val_eps, noise,
-               state, last, seed, ctx)
-    finally:
-        distributed.teardown(ctx)
+    _train(out, ds, config, tcfg, enc, spec, policy, hyper, train_eps, val_eps, noise, state,
+           last, seed, ctx)
+    distributed.barrier(ctx)              # no rank returns before the checkpoint is written
     return out
 
 
