@@ -258,7 +258,9 @@ def plot_trajectories(groups: dict[str, list[dict]], path: str | Path, task: str
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(groups), figsize=(5.2 * len(groups), 5), squeeze=False)
+    # shared axes: panels compare at a glance
+    fig, axes = plt.subplots(1, len(groups), figsize=(4.6 * len(groups), 4.8), squeeze=False, sharex=True,
+                             sharey=True)
     for ax, (name, records) in zip(axes[0], groups.items(), strict=True):
         for r in records:
             tr = np.asarray(r["trajectory"])
