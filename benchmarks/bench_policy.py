@@ -1,7 +1,8 @@
-"""ACT `cpu` preset: training throughput and batch-1 inference latency, fp32 and bf16 autocast.
+"""`cpu` preset of ACT, DP and FM: training throughput and batch-1 inference latency per
+chunk, fp32 and bf16 autocast (DP / FM with their default sampling steps).
 
-    .venv/bin/python benchmarks/bench_policy.py [--threads 2] [--accuracy-steps 0]
-        [--out out/bench_policy.json]
+    .venv/bin/python benchmarks/bench_policy.py [--policies act,dp,fm] [--threads 2]
+        [--accuracy-steps 0] [--out out/bench_policy.json]
 
 Data: synthetic in-memory episodes with 3 cameras at 64x48 (the preset's cameras and size),
 so the figures measure the policy, not video decoding. Throughput comes from
@@ -9,6 +10,12 @@ so the figures measure the policy, not video decoding. Throughput comes from
 backward, AdamW). ``--accuracy-steps N`` also trains fp32 and bf16 for N steps on the same
 20 x 300-frame data and reports validation errors, to check that bf16 keeps accuracy.
 Do not run it beside another CPU-heavy process: thread oversubscription slows torch 10-50x.
+
+Measured 2026-12-13, ``--threads 1 --repeats 1``, niced beside a long CPU-heavy experiment
+(so noisy, and slow rather than fast), torch 2.13 CPU, batch 32, map-pose-aug:
+ACT 1.65 M params: 96 samples/s fp32, 131 bf16; predict 5.4 ms p50.
+DP 2.06 M params: 127 samples/s fp32, 126 bf16; predict (10 DDIM steps) 47 ms p50, 58 p95.
+FM 2.06 M params: 125 samples/s fp32, 115 bf16; predict (10 Euler steps) 39 ms p50, 42 p95.
 """
 
 from __future__ import annotations
@@ -67,13 +74,15 @@ def _metrics(run: Path) -> list[dict]:
     return [json.loads(ln) for ln in (run / "metrics.jsonl").read_text().splitlines()]
 
 
-def train_throughput(ds, work: Path, autocast: str, steps: int) -> dict:
-    run = train_policy(ds, work / f"thr_{autocast}", variant="map-pose-aug", steps=steps,
+def train_throughput(ds, work: Path, policy: str, autocast: str, steps: int) -> dict:
+    run = train_policy(ds, work / f"thr_{policy}_{autocast}", policy=policy,
+                       variant="map-pose-aug", steps=steps,
                        overrides={"autocast": autocast, "log_every": 5, "progress": False,
                                   "checkpoint_every": steps, "eval_every": steps})
     rows = [r for r in _metrics(run) if "samples_per_s" in r][1:]   # first window warms up
     sps = float(np.median([r["samples_per_s"] for r in rows]))
-    return {"samples_per_s": sps, "step_s_batch32": 32 / sps, "run": run}
+    batch = json.loads((run / "config.json").read_text())["hyper"]["train"]["batch_size"]
+    return {"samples_per_s": sps, "batch_size": batch, "step_s": batch / sps, "run": run}
 
 
 def inference_latency(run: Path, ds, autocast: str, calls: int) -> dict:
@@ -104,15 +113,16 @@ def inference_latency(run: Path, ds, autocast: str, calls: int) -> dict:
 
     def model_only():
         with ctx:
-            policy.model.predict(batch)
+            policy.model.predict(batch, generator=policy.generator)
 
     out["model_only"] = timed(model_only)
     return out
 
 
-def accuracy(ds, work: Path, autocast: str, steps: int) -> dict:
+def accuracy(ds, work: Path, policy: str, autocast: str, steps: int) -> dict:
     t0 = time.perf_counter()
-    run = train_policy(ds, work / f"acc_{autocast}", variant="map-pose-aug", steps=steps,
+    run = train_policy(ds, work / f"acc_{policy}_{autocast}", policy=policy,
+                       variant="map-pose-aug", steps=steps,
                        overrides={"autocast": autocast, "progress": False,
                                   "eval_every": max(steps // 4, 1),
                                   "checkpoint_every": steps})
@@ -125,6 +135,7 @@ def accuracy(ds, work: Path, autocast: str, steps: int) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--policies", default="act,dp,fm")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--steps", type=int, default=30, help="training steps per throughput run")
     ap.add_argument("--calls", type=int, default=50, help="inference calls per measurement")
@@ -133,39 +144,47 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("out/bench_policy.json"))
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    result = {"schema": "mavp.bench_policy/1", "repeats": args.repeats, "policy": "act",
-              "preset": "cpu", "variant": "map-pose-aug", "cameras": list(CAMERAS),
-              "image_size": [64, 48], "batch_size": 32, "threads": args.threads,
-              "torch": torch.__version__,
-              "machine": platform.processor() or platform.machine(), "modes": {}}
+    policies = args.policies.split(",")
+    result = {"schema": "mavp.bench_policy/2", "repeats": args.repeats, "preset": "cpu",
+              "variant": "map-pose-aug", "cameras": list(CAMERAS), "image_size": [64, 48],
+              "threads": args.threads, "torch": torch.__version__,
+              "machine": platform.processor() or platform.machine(),
+              "families": {p: {"modes": {}} for p in policies}}
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         ds = synthetic_dataset(4, 120)
-        # fp32 and bf16 alternate, best of --repeats: other processes on a shared machine
-        # only ever slow a measurement down.
+        # modes and families alternate, best of --repeats: other processes on a shared
+        # machine only ever slow a measurement down.
         for rep in range(args.repeats):
-            for autocast in ("none", "bf16"):
-                name = "fp32" if autocast == "none" else "bf16"
-                thr = train_throughput(ds, work / f"r{rep}", autocast, args.steps)
-                run = thr.pop("run")
-                lat = inference_latency(run, ds, autocast, args.calls)
-                best = result["modes"].setdefault(name, {"train": thr, "inference_batch1": lat})
-                if thr["samples_per_s"] > best["train"]["samples_per_s"]:
-                    best["train"] = thr
-                for k, v in lat.items():
-                    if v["p50_ms"] < best["inference_batch1"][k]["p50_ms"]:
-                        best["inference_batch1"][k] = v
-                result.setdefault("params", sum(p.numel() for p in
-                                                load_policy(run).model.parameters()))
-                print(name, f"repeat {rep}", json.dumps({"train": thr, "inference": lat}),
-                      flush=True)
+            for policy in policies:
+                fam = result["families"][policy]
+                for autocast in ("none", "bf16"):
+                    name = "fp32" if autocast == "none" else "bf16"
+                    thr = train_throughput(ds, work / f"r{rep}", policy, autocast, args.steps)
+                    run = thr.pop("run")
+                    lat = inference_latency(run, ds, autocast, args.calls)
+                    best = fam["modes"].setdefault(name, {"train": thr, "inference_batch1": lat})
+                    if thr["samples_per_s"] > best["train"]["samples_per_s"]:
+                        best["train"] = thr
+                    for k, v in lat.items():
+                        if v["p50_ms"] < best["inference_batch1"][k]["p50_ms"]:
+                            best["inference_batch1"][k] = v
+                    if "params" not in fam:
+                        loaded = load_policy(run)
+                        hyper = loaded.config["hyper"][policy]
+                        fam["params"] = sum(p.numel() for p in loaded.model.parameters())
+                        fam["chunk_size"] = loaded.chunk_size
+                        fam["sampling_steps"] = hyper.get("num_inference_steps")
+                    print(policy, name, f"repeat {rep}",
+                          json.dumps({"train": thr, "inference": lat}), flush=True)
         if args.accuracy_steps > 0:
             big = synthetic_dataset(20, 300, seed=1)
-            for autocast in ("none", "bf16"):
-                name = "fp32" if autocast == "none" else "bf16"
-                acc = accuracy(big, work, autocast, args.accuracy_steps)
-                result["modes"][name]["accuracy"] = acc
-                print(name, "accuracy", json.dumps(acc), flush=True)
+            for policy in policies:
+                for autocast in ("none", "bf16"):
+                    name = "fp32" if autocast == "none" else "bf16"
+                    acc = accuracy(big, work, policy, autocast, args.accuracy_steps)
+                    result["families"][policy]["modes"][name]["accuracy"] = acc
+                    print(policy, name, "accuracy", json.dumps(acc), flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1))
     print(json.dumps(result, indent=1))

@@ -1,9 +1,11 @@
 """Visuomotor policies: variants, normalisation, pose-noise augmentation, the shared
-observation encoder, ACT, training and the loaded runtime policy.
+observation encoder, ACT, Diffusion Policy and Flow Matching (one DiT), training (single
+process or torchrun DDP) and the loaded runtime policy.
 
 Public entry points (imported lazily, so that ``import mavp.policy`` loads no torch)::
 
-    train_policy(dataset, out_dir, policy="act", variant="map-pose", preset="cpu") -> Path
+    train_policy(dataset, out_dir, policy="act" | "dp" | "fm", variant="map-pose",
+                 preset="cpu") -> Path
     load_policy(run_dir) -> LoadedPolicy
     VARIANTS, VariantSpec, get_variant, EpisodeArrays, ArrayDataset, TemporalEnsembler
 """

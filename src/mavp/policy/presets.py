@@ -124,7 +124,10 @@ PRESETS: dict[str, dict[str, dict]] = {
     },
 }
 # Train fields of one family that differ from its preset's ``train`` section.
+# cpu DP / FM train in fp32: bf16 autocast gave them no speed (1 thread, batch 32: DP 127 vs
+# 126 samples/s, FM 125 vs 115), so there is no reason to risk the precision.
 FAMILY_TRAIN: dict[str, dict[str, dict]] = {
+    "cpu": {"dp": {"autocast": "none"}, "fm": {"autocast": "none"}},
     "paper": {"dp": {"batch_size": 64, "lr": 2e-5}, "fm": {"batch_size": 64, "lr": 2e-5}},
 }
 

@@ -122,8 +122,9 @@ def _train(out, ds, config, tcfg, enc, spec, policy, hyper, train_eps, val_eps, 
         out.mkdir(parents=True, exist_ok=True)
         (out / "config.json").write_text(json.dumps(config, indent=1))
 
-    table = FrameTable(ds, train_eps, spec, enc.cameras, enc.image_size, tcfg.progress)
-    val_table = (FrameTable(ds, val_eps, spec, enc.cameras, enc.image_size, tcfg.progress)
+    progress = tcfg.progress and ctx.is_main
+    table = FrameTable(ds, train_eps, spec, enc.cameras, enc.image_size, progress)
+    val_table = (FrameTable(ds, val_eps, spec, enc.cameras, enc.image_size, progress)
                  if val_eps else None)
     horizon = chunk_size(policy, hyper)
     norm = (Normalizer.from_json(state["normalizer"]) if state is not None
