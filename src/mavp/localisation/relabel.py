@@ -141,7 +141,8 @@ def estimate_noise(labels: list[EpisodeLabels], min_samples: int = 10) -> dict[s
                       "map frame's x and y axes"}
 
 
-def relabel_with_map(data: str | Path, map_dir: str | Path, out: str | Path, config: RelabelConfig | None = None,
+def relabel_with_map(data: str | Path | Dataset, map_dir: str | Path, out: str | Path,
+                     config: RelabelConfig | None = None,
                      progress: bool = False) -> Path:
     """Write ``out``: ``data`` with ``observation.base_pose_map`` from map localisation and
     aligned odometry, plus map.json, localisation_noise.json and relabel_report.json."""
@@ -151,7 +152,7 @@ def relabel_with_map(data: str | Path, map_dir: str | Path, out: str | Path, con
     from mavp.mapping.mapfile import load_map
 
     config = config or RelabelConfig()
-    src = Dataset(data)
+    src = data if isinstance(data, Dataset) else Dataset(data)
     m = load_map(map_dir)
     robot = RobotModel.from_dataset(src)
     loc = Localiser(m, config.localiser, robot=robot)
