@@ -149,3 +149,25 @@ def test_velocity_variant_needs_no_pose():
     runner.reset(_obs())
     cmd, log = runner.act(_obs())
     assert log.watchdog is None and cmd.base_velocity[0] == pytest.approx(0.1)
+
+
+class HistoryTable(ChunkTable):
+    """A chunk table that also records the frames it was shown without predicting."""
+
+    n_obs_steps = 2
+
+    def __init__(self, *a):
+        super().__init__(*a)
+        self.observed = 0
+
+    def observe(self, obs):
+        self.observed += 1
+
+
+def test_a_policy_with_history_sees_every_frame():
+    pol = HistoryTable("velocity", np.array([[0.1, 0.0, 0.0]] * 4))
+    runner = PolicyRunner(pol, FixedPose([0, 0, 0]), RuntimeConfig(replan_every=4), np.random.default_rng(0))
+    runner.reset(_obs())
+    for _ in range(8):
+        runner.act(_obs())
+    assert len(runner.latencies_ms) == 2 and pol.observed == 6  # predicted at 0 and 4, observed the rest

@@ -112,3 +112,18 @@ def test_offline_pose_sensitivity_of_the_tiny_policy(tiny):
     for lv in ("low", "high"):
         assert np.isfinite(rows[lv]["dp_cm_mean"]) and rows[lv]["dp_cm_mean"] >= 0
     assert rows["high"]["noise_cm"] == 4.0
+
+
+def test_eval_writes_rollout_videos_on_request(tiny, tmp_path):
+    import av
+
+    from mavp.eval.rollout import EvalConfig, evaluate
+
+    res = evaluate(EvalConfig(run=str(tiny["run"]), task="disassemble_and_deliver", rollouts=2, workers=1,
+                              max_duration_s=0.5, video=1), out_dir=tmp_path, progress=False)
+    assert res["rollouts"] == 2
+    videos = sorted((tmp_path / "videos").glob("*.mp4"))
+    assert [v.name for v in videos] == ["rollout_1000.mp4"]  # only the first rollout
+    with av.open(str(videos[0])) as c:
+        frames = sum(1 for _ in c.decode(video=0))
+    assert frames == 6  # the first observation and one per control step (0.5 s at 10 Hz)

@@ -199,6 +199,9 @@ class PolicyRunner:
         if reason is not None:
             return self._stop(obs, pose, reason)
         need = self.chunk is None or self.k >= min(self.config.replan_every, len(self.chunk["arm"]))
+        if not (self.config.temporal_ensemble or need) and getattr(self.policy, "n_obs_steps", 1) > 1:
+            # a policy with an observation history (DP / FM, 2 steps) sees every frame
+            self.policy.observe({"images": obs.images, "state": obs.state, "base_pose": self._policy_pose(pose)})
         if self.config.temporal_ensemble or need:
             t0 = time.perf_counter()
             inputs = {"images": obs.images, "state": obs.state, "base_pose": self._policy_pose(pose)}

@@ -35,11 +35,13 @@ class EvalConfig:
     pose_source: str = "ground-truth"  # map-frame pose: "ground-truth" (simulation only) or "map"
     map: str | None = None  # map folder for pose_source="map" (default: the run's config map.path)
     localise_every: int = 10  # control steps between map queries (pose_source="map")
-    replan_every: int = 10
+    replan_every: int | None = None  # None: ACT 10, DP / FM their action_steps (24 in the paper)
     temporal_ensemble: bool = False
     workers: int = 0  # 0: min(2, cpus)
     max_duration_s: float | None = None
     sim_params: dict | None = None  # None: the simulator parameters of the run's dataset
+    video: int = 0  # write an mp4 of the first N rollouts (third person, head, wrists) into OUT/videos
+    video_dir: str | None = None  # set by evaluate() from its out_dir
 
     def __post_init__(self):
         if self.rollouts < 1:
@@ -104,13 +106,16 @@ def _worker(args) -> list[dict]:
     odom_frame = "odom" in (spec.pose_input, spec.base_action.removesuffix("-pose"))
     map_frame = not odom_frame and (spec.has_pose_input or spec.base_is_pose)
     cameras = list(policy.cameras)
+    if cfg.video:
+        cameras += [c for c in (F.HEAD_LEFT, F.WRIST_LEFT, F.WRIST_RIGHT) if c not in cameras]
     if map_frame and cfg.pose_source == "map":
         source = _map_source(cfg, policy.config)
         cameras += [c for c in source.cameras if c not in cameras]
     else:
         source = OdometryPose() if odom_frame else GroundTruthPose()
     env = SimEnv(cfg.task, params=params, render=True, cameras=cameras)
-    rcfg = RuntimeConfig(replan_every=1 if cfg.temporal_ensemble else cfg.replan_every,
+    replan = cfg.replan_every or (int(policy.action_steps) if policy.policy in ("dp", "fm") else 10)
+    rcfg = RuntimeConfig(replan_every=1 if cfg.temporal_ensemble else replan,
                          temporal_ensemble=cfg.temporal_ensemble, pose_noise=cfg.pose_noise,
                          controller=BaseControllerConfig(mode=cfg.controller, dt=env.dt))
     max_steps = int((cfg.max_duration_s or env.task.max_duration_s) * env.control_hz)
@@ -125,7 +130,27 @@ def _worker(args) -> list[dict]:
             gt.append(o.privileged[F.GT_BASE_POSE].copy())
             return bool(o.privileged[F.GT_STEPS_DONE].all())
 
+        tiles, third = [], None
+        if cfg.video_dir and seed - cfg.seed < cfg.video:
+            import mujoco
+
+            from mavp.sim.render import compose_tile
+
+            third = mujoco.Renderer(env.model, height=240, width=320)
+            label = f"{policy.variant} seed {seed}"
+            tiles.append(compose_tile(env, obs, third, label))
+
+            def stop(o, gt=gt, label=label, third=third, tiles=tiles):  # noqa: F811
+                gt.append(o.privileged[F.GT_BASE_POSE].copy())
+                tiles.append(compose_tile(env, o, third, label))
+                return bool(o.privileged[F.GT_STEPS_DONE].all())
+
         log = run_episode(env, runner, obs, max_steps, stop=stop)
+        if third is not None:
+            from mavp.sim.render import write_mp4
+
+            third.close()
+            write_mp4(tiles, Path(cfg.video_dir) / f"rollout_{seed}.mp4", env.control_hz)
         pos_err, yaw_err = [], []
         for e in log:
             if e.target is not None and e.pose is not None:
@@ -171,6 +196,12 @@ def evaluate(cfg: EvalConfig, out_dir: str | Path | None = None, progress: bool 
     from mavp.policy.runtime import load_policy
 
     policy = load_policy(cfg.run)  # fail early, in this process, on a bad run folder
+    if cfg.video:
+        if out_dir is None:
+            raise ValueError("video needs an output folder")
+        from dataclasses import replace
+
+        cfg = replace(cfg, video_dir=str(Path(out_dir) / "videos"))
     if cfg.pose_source == "map":
         resolve_map(cfg, policy.config)
     steps = _task_steps(cfg.task)
