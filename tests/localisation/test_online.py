@@ -1,0 +1,85 @@
+"""Map localisation at run time (``MapLocalisedPose``): the simulator's head stereo pair is
+localised in the small test map while the base drives; the fused map-frame pose, carried to the
+simulator's world with the reference-image fit (SIMULATION ONLY), follows the true base pose."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from loc_data import QUERY_EPISODE, TASK
+
+from mavp.data import features as F
+from mavp.geometry import pose2d_from_transform, transform_from_pose2d, wrap_angle
+from mavp.localisation import AlignmentConfig, Localiser, LocaliserConfig
+from mavp.localisation.evaluate import fit_world_from_map
+from mavp.localisation.online import MapLocalisedPose
+from mavp.mapping import load_map
+from mavp.robot.interface import Command
+
+
+@pytest.fixture(scope="module")
+def env():
+    from mavp.sim.env import SimEnv
+
+    e = SimEnv(TASK, render=True, cameras=["head_left", "head_right"])
+    yield e
+    e.close()
+
+
+def _world(fit, pose_map):
+    return pose2d_from_transform(fit @ transform_from_pose2d(np.asarray(pose_map, float)))
+
+
+def _fit(loc_map):
+    world_from_map, rot = fit_world_from_map(load_map(loc_map))
+    fit = np.eye(4)
+    fit[:3, :3], fit[:3, 3] = rot, world_from_map[:3, 3]
+    return fit
+
+
+def _drive(env, source, steps: int):
+    home = env.task.home_posture()
+    obs = env.reset(QUERY_EPISODE)
+    source.reset(obs)
+    out = []
+    for k in range(steps):
+        pose = source.pose(obs)
+        out.append((None if pose is None else pose.copy(), obs.privileged[F.GT_BASE_POSE].copy()))
+        v = np.array([0.15, 0.0, 0.2]) if k < steps // 2 else np.array([0.0, 0.1, -0.2])
+        env.apply(Command(v, home["torso"], home["arm"], np.zeros(2)))
+        obs = env.observe()
+    return out
+
+
+def test_ongoing_map_pose_follows_the_true_pose(env, loc_map, robot):
+    loc = Localiser(loc_map, LocaliserConfig(), robot=robot)
+    source = MapLocalisedPose(loc, robot, AlignmentConfig(mode="ongoing"), every_n_steps=5)
+    trace = _drive(env, source, 30)
+    fit = _fit(loc_map)
+    got = [(p, gt) for p, gt in trace if p is not None]
+    assert len(got) >= 25  # aligned from (nearly) the first step
+    err = [np.hypot(*(_world(fit, p)[:2] - gt[:2])) for p, gt in got]
+    yaw = [abs(wrap_angle(_world(fit, p)[2] - gt[2])) for p, gt in got]
+    assert np.median(err) < 0.03 and max(err) < 0.08, (np.median(err), max(err))
+    assert max(yaw) < np.radians(2.0)
+    s = source.stats.to_dict()
+    assert s["queries"] >= 6 and s["accepted"] >= 4 and s["latency_ms_p50"] > 0
+
+
+def test_initial_mode_stops_querying_after_the_first_fix(env, loc_map, robot):
+    loc = Localiser(loc_map, LocaliserConfig(), robot=robot)
+    source = MapLocalisedPose(loc, robot, AlignmentConfig(mode="initial"), every_n_steps=5)
+    trace = _drive(env, source, 20)
+    assert source.stats.accepted == 1 and source.stats.queries == source.stats.rejected + 1
+    assert trace[-1][0] is not None
+
+
+def test_missing_stereo_camera_is_a_clear_error(loc_map, robot):
+    from mavp.robot.interface import Observation
+
+    loc = Localiser(loc_map, LocaliserConfig(), robot=robot)
+    source = MapLocalisedPose(loc, robot)
+    obs = Observation(time=0.0, images={"head_left": np.zeros((240, 320, 3), np.uint8)}, state=np.zeros(18),
+                      odom_pose=np.zeros(3))
+    with pytest.raises(ValueError, match="head_right"):
+        source.pose(obs)
