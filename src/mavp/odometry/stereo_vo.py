@@ -30,7 +30,7 @@ class StereoVOConfig:
     ``min_inliers``. New keyframe below ``keyframe_min_tracks`` tracked points or beyond
     ``keyframe_max_m`` / ``keyframe_max_deg`` from the keyframe. ``seed``: RANSAC sampling."""
 
-    max_corners: int = 400
+    max_corners: int = 500
     min_corner_distance_px: float = 7.0
     corner_quality: float = 0.005
     klt_window_px: int = 21
@@ -41,7 +41,7 @@ class StereoVOConfig:
     max_stereo_error_px: float = 1.0
     ransac_threshold_px: float = 1.5
     min_inliers: int = 25
-    keyframe_min_tracks: int = 120
+    keyframe_min_tracks: int = 80
     keyframe_max_m: float = 0.5
     keyframe_max_deg: float = 20.0
     seed: int = 0
