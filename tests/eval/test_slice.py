@@ -70,6 +70,7 @@ def test_eval_reports_every_metric(tiny, tmp_path):
         assert key in res, key
     assert res["schema"] == "mavp.eval/1" and res["rollouts"] == 2 and res["seeds"] == [1000, 1001]
     assert res["position_rmse_cm"] is not None and res["timing"]["policy_ms_p50"] > 0
+    assert res["timing"]["achieved_hz_p50"] > 0
     assert (out / "trajectories.png").stat().st_size > 1000
     assert json.loads((out / "eval.json").read_text()) == res
 

@@ -12,6 +12,7 @@ import json
 import math
 import multiprocessing as mp
 import os
+import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -145,7 +146,9 @@ def _worker(args) -> list[dict]:
                 tiles.append(compose_tile(env, o, third, label))
                 return bool(o.privileged[F.GT_STEPS_DONE].all())
 
+        t_wall = time.perf_counter()
         log = run_episode(env, runner, obs, max_steps, stop=stop)
+        t_wall = time.perf_counter() - t_wall
         if third is not None:
             from mavp.sim.render import write_mp4
 
@@ -166,6 +169,7 @@ def _worker(args) -> list[dict]:
             "n_tracked": len(pos_err), "control_hz": env.control_hz,
             "latency_ms": runner.latencies_ms,
             "watchdog_stops": sum(e.watchdog is not None for e in log),
+            "wall_s": t_wall,
             "localisation": source.stats.to_dict() if hasattr(source, "stats") else None,
         })
         if hasattr(source, "stats"):
@@ -264,7 +268,10 @@ def summarise(cfg: EvalConfig, records: list[dict], steps: list[str], policy) ->
         "localisation": _localisation_summary(cfg, records),
         "timing": {"control_hz": float(records[0]["control_hz"]) if records else None,
                    "policy_ms_p50": float(np.percentile(lat, 50)) if lat.size else None,
-                   "policy_ms_p95": float(np.percentile(lat, 95)) if lat.size else None},
+                   "policy_ms_p95": float(np.percentile(lat, 95)) if lat.size else None,
+                   # control steps per wall-clock second the loop achieved (simulation + rendering included)
+                   "achieved_hz_p50": float(np.median([r["steps"] / r["wall_s"] for r in records if r.get("wall_s")]))
+                   if any(r.get("wall_s") for r in records) else None},
         "mean_duration_s": float(np.mean([r["duration_s"] for r in records])) if records else None,
         "watchdog_stops": int(sum(r.get("watchdog_stops", 0) for r in records)),
         "seeds": [r["seed"] for r in records],
