@@ -171,3 +171,30 @@ def test_a_policy_with_history_sees_every_frame():
     for _ in range(8):
         runner.act(_obs())
     assert len(runner.latencies_ms) == 2 and pol.observed == 6  # predicted at 0 and 4, observed the rest
+
+
+class EnsembledTargets:
+    """A temporally ensembled policy: one target per step(), moving 2 cm per step along x."""
+
+    def __init__(self):
+        self.spec = get_variant("map-pose")
+        self.k = 0
+
+    def reset(self):
+        self.k = 0
+
+    def step(self, obs):
+        self.k += 1
+        return {"base": np.array([0.02 * self.k, 0.0, 0.0]), "torso": np.zeros(2), "arm": np.zeros(14),
+                "gripper": np.zeros(2)}
+
+
+def test_feedforward_follows_ensembled_targets():
+    from mavp.control.base_controller import BaseControllerConfig
+
+    cfg = RuntimeConfig(replan_every=1, temporal_ensemble=True, controller=BaseControllerConfig(mode="ff"))
+    runner = PolicyRunner(EnsembledTargets(), FixedPose([0, 0, 0]), cfg, np.random.default_rng(0))
+    runner.reset(_obs())
+    speeds = [runner.act(_obs())[0].base_velocity[0] for _ in range(6)]
+    assert speeds[0] == 0.0  # nothing to differentiate yet
+    assert speeds[-1] == pytest.approx(0.2, abs=1e-6)  # 2 cm per 0.1 s step, reached within the accel limit

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mavp.control.base_controller import BaseController, BaseControllerConfig
-from mavp.geometry import wrap_angle
+from mavp.geometry import se2_difference, wrap_angle
 from mavp.robot.interface import Command, Observation
 
 # Q4 pose-input noise levels (paper Sec. IV-C): (sigma_xy m, sigma_yaw rad)
@@ -125,6 +125,7 @@ class PolicyRunner:
         self.latencies_ms: list[float] = []
         self.last_command: Command | None = None
         self.watchdog_stops = 0
+        self._last_raw_target: np.ndarray | None = None
 
     def reset(self, obs: Observation) -> None:
         self.policy.reset()
@@ -134,6 +135,7 @@ class PolicyRunner:
         self.k = 0
         self.active_target = None
         self.last_command = None
+        self._last_raw_target = None
 
     def _watchdog(self, obs: Observation, pose: np.ndarray | None) -> str | None:
         if obs.odom_time is not None and obs.time - obs.odom_time > self.config.odom_timeout_s:
@@ -149,6 +151,7 @@ class PolicyRunner:
 
         self.watchdog_stops += 1
         self.controller.reset()
+        self._last_raw_target = None
         self.chunk = None  # replan from fresh data once the watchdog clears
         last = self.last_command
         if last is None:
@@ -217,6 +220,11 @@ class PolicyRunner:
         target = None
         if self.spec.base_is_pose:
             nxt = c["base"][k + 1] if k + 1 < len(c["base"]) else None
+            if nxt is None and self.config.temporal_ensemble and self._last_raw_target is not None:
+                # one ensembled target per step: the feedforward follows its rate of change
+                prev = self._last_raw_target
+                nxt = np.asarray(c["base"][k], float) + se2_difference(c["base"][k], prev)
+            self._last_raw_target = np.asarray(c["base"][k], float).copy()
             target, nxt = self._select_target(c["base"][k], nxt)
             base_v = self.controller.command(target, nxt, pose)
         else:

@@ -31,7 +31,7 @@ STAGE_VERSIONS = {
     "relabel": 1,
     "map": 1,
     "train": 1,
-    "eval": 2,     # 2: integral base feedback, watchdogs
+    "eval": 3,     # 2: integral base feedback, watchdogs; 3: feedforward under temporal ensembling
     "map_eval": 1,
 }
 
