@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mavp.control.base_controller import BaseController, BaseControllerConfig
+from mavp.data.features import GT_BASE_POSE, STATE_SLICES
 from mavp.geometry import se2_difference, wrap_angle
 from mavp.robot.interface import Command, Observation
 
@@ -86,8 +87,6 @@ class GroundTruthPose(PoseSource):
     frame = "map"
 
     def pose(self, obs: Observation) -> np.ndarray:
-        from mavp.data.features import GT_BASE_POSE
-
         return np.asarray(obs.privileged[GT_BASE_POSE], float)
 
 
@@ -147,8 +146,6 @@ class PolicyRunner:
 
     def _stop(self, obs: Observation, pose, reason: str) -> tuple[Command, StepLog]:
         """Base at rest; everything else holds its last command (or the measured state)."""
-        from mavp.data.features import STATE_SLICES
-
         self.watchdog_stops += 1
         self.controller.reset()
         self._last_raw_target = None

@@ -20,7 +20,7 @@ import os
 import platform
 import subprocess
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -419,8 +419,4 @@ def run_bench(experiment: str, out: str | Path, profile: str | BenchProfile = "q
     return results
 
 
-def with_overrides(p: BenchProfile, **changes) -> BenchProfile:
-    return replace(p, **changes)
-
-
-__all__ = ["EXPERIMENTS", "PROFILES", "BenchProfile", "RunLog", "run_bench", "units_for", "with_overrides"]
+__all__ = ["EXPERIMENTS", "PROFILES", "BenchProfile", "RunLog", "run_bench", "units_for"]

@@ -100,6 +100,7 @@ def _worker(args) -> list[dict]:
     from mavp.policy import load_policy
     from mavp.sim.env import SimEnv
     from mavp.sim.params import load_sim_params
+    from mavp.sim.render import compose_tile, write_mp4
 
     policy = load_policy(cfg.run, temporal_ensemble_m=0.01 if cfg.temporal_ensemble else None)
     params = cfg.sim_params or _dataset_sim_params(policy.config) or load_sim_params()
@@ -126,32 +127,23 @@ def _worker(args) -> list[dict]:
         runner = PolicyRunner(policy, source, rcfg, rng)
         obs = env.reset(seed)
         gt = [obs.privileged[F.GT_BASE_POSE].copy()]
-
-        def stop(o, gt=gt):
-            gt.append(o.privileged[F.GT_BASE_POSE].copy())
-            return bool(o.privileged[F.GT_STEPS_DONE].all())
-
-        tiles, third = [], None
+        tiles, third, label = [], None, f"{policy.variant} seed {seed}"
         if cfg.video_dir and seed - cfg.seed < cfg.video:
             import mujoco
 
-            from mavp.sim.render import compose_tile
-
             third = mujoco.Renderer(env.model, height=240, width=320)
-            label = f"{policy.variant} seed {seed}"
             tiles.append(compose_tile(env, obs, third, label))
 
-            def stop(o, gt=gt, label=label, third=third, tiles=tiles):  # noqa: F811
-                gt.append(o.privileged[F.GT_BASE_POSE].copy())
+        def stop(o, gt=gt, tiles=tiles, third=third, label=label):
+            gt.append(o.privileged[F.GT_BASE_POSE].copy())
+            if third is not None:
                 tiles.append(compose_tile(env, o, third, label))
-                return bool(o.privileged[F.GT_STEPS_DONE].all())
+            return bool(o.privileged[F.GT_STEPS_DONE].all())
 
         t_wall = time.perf_counter()
         log = run_episode(env, runner, obs, max_steps, stop=stop)
         t_wall = time.perf_counter() - t_wall
         if third is not None:
-            from mavp.sim.render import write_mp4
-
             third.close()
             write_mp4(tiles, Path(cfg.video_dir) / f"rollout_{seed}.mp4", env.control_hz)
         pos_err, yaw_err = [], []
@@ -170,10 +162,8 @@ def _worker(args) -> list[dict]:
             "latency_ms": runner.latencies_ms,
             "watchdog_stops": sum(e.watchdog is not None for e in log),
             "wall_s": t_wall,
-            "localisation": source.stats.to_dict() if hasattr(source, "stats") else None,
+            "localisation": source.take_stats() if hasattr(source, "take_stats") else None,
         })
-        if hasattr(source, "stats"):
-            source.stats = type(source.stats)()
     env.close()
     return out
 

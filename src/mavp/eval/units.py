@@ -246,8 +246,8 @@ def run_local(units: Iterable[Unit], cache: Cache, log: RunLog | None = None, pa
 def run_ray(units: Iterable[Unit], cache: Cache, log: RunLog | None = None, address: str | None = None,
             num_cpus: int | None = None) -> RunLog:
     """Make every unit as a Ray task; a unit's task receives its dependencies' results, so Ray
-    starts it only when they are done. Trainings and rollouts take one CPU each... rollouts of one
-    evaluation unit use the evaluation's own worker processes inside its task."""
+    starts it only when they are done. Every task asks for one CPU; an evaluation unit's rollouts
+    run in the evaluation's own worker processes inside its task."""
     try:
         import ray
     except ImportError as exc:  # pragma: no cover - ray is a dev dependency
@@ -260,9 +260,7 @@ def run_ray(units: Iterable[Unit], cache: Cache, log: RunLog | None = None, addr
         ray.init(address=address, num_cpus=None if address else num_cpus, include_dashboard=False,
                  log_to_driver=False, ignore_reinit_error=True)
     try:
-        cpus = {"record": 1, "relabel": 1, "map": 1, "train": 1, "eval": 1, "map_eval": 1}
-
-        @ray.remote
+        @ray.remote(num_cpus=1)
         def _task(unit: Unit, root: str, *deps):
             import os
 
@@ -272,7 +270,7 @@ def run_ray(units: Iterable[Unit], cache: Cache, log: RunLog | None = None, addr
         refs: dict[str, object] = {}
         for u in todo:
             dep_refs = [refs[d.key] for d in u.deps]
-            refs[u.key] = _task.options(num_cpus=cpus[u.stage]).remote(u, str(cache.root), *dep_refs)
+            refs[u.key] = _task.remote(u, str(cache.root), *dep_refs)
         results = ray.get([refs[u.key] for u in todo])
         for u, (cached, wall) in zip(todo, results, strict=True):
             log.add(u, cached, wall)

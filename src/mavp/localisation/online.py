@@ -69,6 +69,11 @@ class MapLocalisedPose(PoseSource):
         self.stats = OnlineStats()
         self._k = 0
 
+    def take_stats(self) -> dict:
+        """The query counts and latencies since the last call (e.g. one rollout), then clear them."""
+        out, self.stats = self.stats.to_dict(), OnlineStats()
+        return out
+
     def reset(self, obs: Observation) -> None:
         if not self.keep_session:
             self.aligner.reset()
