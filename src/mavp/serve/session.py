@@ -1,0 +1,173 @@
+"""One robot's serving session: observations in, replies out, with no network in sight.
+
+A session wraps a ``PolicyRunner`` (``mavp.control.runtime``) and adds what a remote robot
+needs on top of the in-process loop:
+
+- timestamps: ``time`` must increase within an episode, and may not run ahead of the server's
+  clock by more than ``future_tolerance_s`` since the episode's first observation (this catches
+  milliseconds sent as seconds, a clock jump, a replayed log);
+- observation gaps: an observation that arrives more than ``observation_timeout_s`` after the
+  previous one (or that the server already timed out waiting for) resets the runner and is
+  answered with the base stopped and the arms holding the observed joints; the next one runs the
+  loop again from fresh data. The server never sends a command without an observation, so the
+  last command is never repeated;
+- dry run: the loop runs as usual but the reply commands zero base velocity and holds the
+  observed joints; what would have been commanded travels under ``would_command``.
+
+``step(msg, arrival)`` never raises on a bad message: it answers an ``error`` map.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from mavp.control.runtime import PolicyRunner
+from mavp.data.features import STATE_SLICES
+from mavp.robot.interface import Command, Observation
+from mavp.serve.assemble import ServedPolicy, runner_rng
+from mavp.serve.protocol import PROTOCOL, ProtocolError, command_fields, error_message, parse_observation
+
+
+def hold_command(state: np.ndarray) -> Command:
+    """Base at rest; torso, arms and grippers hold the observed joint state."""
+    st = np.asarray(state, float)
+    arm = np.concatenate([st[STATE_SLICES["left_arm"]], st[STATE_SLICES["right_arm"]]])
+    return Command(np.zeros(3), st[STATE_SLICES["torso"]], arm, np.clip(st[STATE_SLICES["gripper"]], 0.0, 1.0))
+
+
+class ServeSession:
+    def __init__(self, served: ServedPolicy, seed: int | None = None):
+        self.served = served
+        self.cfg = served.config
+        self.seed = self.cfg.seed if seed is None else int(seed)
+        self.runner = PolicyRunner(served.policy, served.source, served.runtime, runner_rng(self.seed))
+        self.episode = 0
+        self._new_episode()
+
+    # ------------------------------------------------------------------ episode state
+    def _new_episode(self) -> None:
+        self.steps = 0
+        self.started = False  # the runner is reset on the next good observation
+        self.last_time: float | None = None
+        self.last_arrival: float | None = None
+        self.anchor: tuple[float, float] | None = None  # (robot time, server time) of the first observation
+        self.timed_out = False
+
+    def reset(self, seed: int | None = None) -> dict:
+        """Start a new episode: timestamps may start again from any value; ``seed`` reseeds the
+        policy's sampler and the runner's generator (so an episode can be repeated exactly)."""
+        if seed is not None:
+            self.seed = int(seed)
+            self.served.policy.reset(seed=self.seed)
+            self.runner.rng = runner_rng(self.seed)
+        self.episode += 1
+        self._new_episode()
+        return {"type": "reset_done", "protocol": PROTOCOL, "episode": self.episode, "seed": self.seed}
+
+    def timeout(self, now: float) -> dict | None:
+        """Called when no observation arrived within ``observation_timeout_s``: marks the session
+        so the next observation restarts from a stopped base; -> a ``stop`` notice (once)."""
+        if not self.started or self.timed_out:
+            return None
+        self.timed_out = True
+        gap = now - self.last_arrival
+        return {"type": "stop", "protocol": PROTOCOL, "reason": f"no observation for {gap:.2f} s (timeout "
+                f"{self.cfg.observation_timeout_s} s): base stopped; the next observation restarts the runner",
+                "since_last_observation_s": gap}
+
+    def deadline(self) -> float | None:
+        """Server time by which the next observation must arrive, or None (not waiting for one)."""
+        if not self.started or self.timed_out:
+            return None
+        return self.last_arrival + self.cfg.observation_timeout_s
+
+    # ------------------------------------------------------------------ checks
+    def _check_times(self, obs: Observation, arrival: float) -> None:
+        cfg = self.cfg
+        if self.last_time is not None and obs.time <= self.last_time:
+            raise ProtocolError("bad_time", f"time {obs.time:.6f} is not after the previous observation's "
+                                            f"{self.last_time:.6f}; timestamps must increase (send a reset message to "
+                                            "start a new episode)")
+        if self.anchor is not None:
+            lead = (obs.time - self.anchor[0]) - (arrival - self.anchor[1])
+            if lead > cfg.future_tolerance_s:
+                raise ProtocolError("bad_time", f"time runs {lead:.3f} s ahead of the server's clock since this "
+                                                f"episode's first observation (tolerance {cfg.future_tolerance_s} s): "
+                                                "send seconds, on a clock that runs at real time")
+        if obs.odom_time is not None and obs.odom_time > obs.time + cfg.future_tolerance_s:
+            raise ProtocolError("bad_time", f"odom_time {obs.odom_time:.6f} is {obs.odom_time - obs.time:.3f} s after "
+                                            f"the observation's time {obs.time:.6f}")
+
+    def _gap(self, obs: Observation, arrival: float) -> float | None:
+        if not self.started:
+            return None
+        gap = max(arrival - self.last_arrival, obs.time - self.last_time)
+        if self.timed_out or gap > self.cfg.observation_timeout_s:
+            return gap
+        return None
+
+    # ------------------------------------------------------------------ the step
+    def step(self, msg: dict, arrival: float | None = None) -> dict:
+        """A decoded observation message -> a ``command`` or ``error`` reply map."""
+        arrival = time.monotonic() if arrival is None else arrival
+        seq = msg.get("seq") if isinstance(msg.get("seq"), int) else None
+        try:
+            seq, obs = parse_observation(msg, self.served.spec)
+            self._check_times(obs, arrival)
+        except ProtocolError as exc:
+            return error_message(exc.code, str(exc), seq)
+        gap = self._gap(obs, arrival)
+        source = self.served.source
+        stats = getattr(source, "stats", None)
+        before = None if stats is None else (stats.queries, stats.accepted, dict(stats.reasons), len(stats.latency_ms))
+        n_policy = len(self.runner.latencies_ms)
+        try:
+            if not self.started or gap is not None:
+                self.runner.reset(obs)
+                self.anchor = (obs.time, arrival)
+            if gap is not None:
+                cmd = hold_command(obs.state)
+                watchdog = (f"observations resumed after a {gap:.2f} s gap (timeout "
+                            f"{self.cfg.observation_timeout_s} s): runner reset, base stopped for this step")
+                pose = target = None
+            else:
+                cmd, log = self.runner.act(obs)
+                watchdog, pose, target = log.watchdog, log.pose, log.target
+        except Exception as exc:  # a fault in localisation or the policy must not end the session
+            return error_message("runtime_error", f"the runtime loop failed on this observation: "
+                                                  f"{type(exc).__name__}: {exc}", seq)
+        self.started, self.timed_out = True, False
+        self.last_time, self.last_arrival = obs.time, arrival
+        self.steps += 1
+        reply = {"type": "command", "protocol": PROTOCOL, "seq": seq, "time": obs.time, "episode": self.episode,
+                 "step": self.steps - 1, "dry_run": self.cfg.dry_run, "watchdog": watchdog,
+                 "pose": pose, "target": target, "pose_frame": source.frame,
+                 "policy_queried": len(self.runner.latencies_ms) > n_policy,
+                 "localisation": self._localisation(before)}
+        if self.cfg.dry_run:
+            reply["would_command"] = command_fields(cmd)
+            reply.update(command_fields(hold_command(obs.state)))
+        else:
+            reply.update(command_fields(cmd))
+        policy_ms = self.runner.latencies_ms[-1] if reply["policy_queried"] else None
+        loc_ms = (stats.latency_ms[-1] if stats is not None and len(stats.latency_ms) > before[3] else None)
+        reply["timing"] = {"server_ms": 1e3 * (time.monotonic() - arrival), "policy_ms": policy_ms,
+                           "localisation_ms": loc_ms,
+                           "clock_lead_s": (obs.time - self.anchor[0]) - (arrival - self.anchor[1])}
+        return reply
+
+    def _localisation(self, before) -> dict | None:
+        stats = getattr(self.served.source, "stats", None)
+        if stats is None or before is None:
+            return None
+        queried = stats.queries > before[0]
+        accepted = stats.accepted > before[1] if queried else None
+        reason = None
+        if queried and not accepted:
+            grown = [k for k, v in stats.reasons.items() if v > before[2].get(k, 0)]
+            reason = grown[0] if grown else "rejected"
+        return {"queried": queried, "accepted": accepted, "reason": reason,
+                "aligned": bool(getattr(self.served.source.aligner, "aligned", False)),
+                "queries": stats.queries, "accepted_total": stats.accepted, "rejected_total": stats.rejected}
