@@ -1,0 +1,110 @@
+"""``mavp serve RUN``: the runtime loop behind a websocket, for a robot process to drive.
+
+Registered on the top-level app by ``mavp.cli.main``; the protocol is in ``docs/serving.md``.
+"""
+
+from __future__ import annotations
+
+import logging
+import secrets
+from pathlib import Path
+
+import typer
+
+from mavp.cli.config import ConfigError, resolve, save_config
+
+DEFAULTS = {"run": None, "map": None, "host": "127.0.0.1", "port": 8765, "token": None, "allow_remote": False,
+            "dry_run": False, "pose_source": "auto", "localisation": "ongoing", "localise_every": 10,
+            "controller": "ff+fb", "replan_every": None, "temporal_ensemble": False, "control_hz": None,
+            "observation_timeout": 0.5, "future_tolerance": 0.5, "seed": 0, "check_image_sizes": True}
+
+
+def serve_cmd(run: Path = typer.Argument(..., help="training run folder"),
+              map: Path = typer.Option(None, "--map", help="map folder (default: the run's)"),
+              host: str = typer.Option(None, help="address to bind (default 127.0.0.1: this machine only)"),
+              port: int = typer.Option(None, help="TCP port (default 8765; 0: any free port)"),
+              token: str = typer.Option(None, envvar="MAVP_SERVE_TOKEN", show_envvar=True,
+                                        help="require 'Authorization: Bearer TOKEN' from clients "
+                                             "(prefer the environment variable: a command line is visible to ps)"),
+              allow_remote: bool = typer.Option(None, "--allow-remote",
+                                                help="allow a --host that is not loopback (use with --token)"),
+              dry_run: bool = typer.Option(None, "--dry-run",
+                                           help="run the loop but command zero base velocity and hold the observed "
+                                                "joints; the reply's would_command holds the real command"),
+              pose_source: str = typer.Option(None, help="auto | map | odometry | ground-truth (simulation only)"),
+              localisation: str = typer.Option(None, help="ongoing | initial"),
+              localise_every: int = typer.Option(None, help="control steps between map queries"),
+              controller: str = typer.Option(None, help="ff | ff+fb"),
+              replan_every: int = typer.Option(None, help="control steps executed per chunk (default ACT 10, "
+                                                          "DP/FM their action steps)"),
+              temporal_ensemble: bool = typer.Option(None, "--temporal-ensemble", help="query every step, ACT "
+                                                                                        "ensembling"),
+              control_hz: float = typer.Option(None, help="control rate (default: the run's dataset fps)"),
+              observation_timeout: float = typer.Option(None, help="seconds without an observation before the "
+                                                                   "base is stopped and the runner reset"),
+              future_tolerance: float = typer.Option(None, help="seconds the robot clock may run ahead"),
+              seed: int = typer.Option(None, help="seed of the policy's sampler (DP / FM)"),
+              check_image_sizes: bool = typer.Option(None, "--check-image-sizes/--any-image-size",
+                                                     help="images must have the sizes of the run's dataset"),
+              config: Path = typer.Option(None, "--config", help="YAML/JSON file with option values"),
+              print_config: bool = typer.Option(False, "--print-config", help="print the resolved configuration and "
+                                                                              "exit")):
+    """Serve a trained policy to a robot: observations in, base-velocity and arm commands out."""
+    cfg = resolve("serve", DEFAULTS,
+                  # the token is never printed or saved
+                  dict(run=str(run), map=map, host=host, port=port, token="***" if print_config and token else token,
+                       allow_remote=allow_remote,
+                       dry_run=dry_run, pose_source=pose_source, localisation=localisation,
+                       localise_every=localise_every, controller=controller, replan_every=replan_every,
+                       temporal_ensemble=temporal_ensemble, control_hz=control_hz,
+                       observation_timeout=observation_timeout, future_tolerance=future_tolerance, seed=seed,
+                       check_image_sizes=check_image_sizes),
+                  config, print_config)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s mavp serve: %(message)s")
+    from mavp.serve.assemble import ServeConfig, build_served_policy
+    from mavp.serve.server import PolicyServer, TransportConfig, is_loopback
+
+    if not Path(cfg["run"]).is_dir():
+        raise ConfigError(f"{cfg['run']} is not a folder (a training run)")
+    transport = TransportConfig(host=cfg["host"], port=int(cfg["port"]), token=cfg["token"],
+                                allow_remote=bool(cfg["allow_remote"]))
+    scfg = ServeConfig(pose_source=cfg["pose_source"], map=None if cfg["map"] is None else str(cfg["map"]),
+                       localisation=cfg["localisation"], localise_every=int(cfg["localise_every"]),
+                       controller=cfg["controller"],
+                       replan_every=None if cfg["replan_every"] is None else int(cfg["replan_every"]),
+                       temporal_ensemble=bool(cfg["temporal_ensemble"]),
+                       control_hz=None if cfg["control_hz"] is None else float(cfg["control_hz"]),
+                       seed=int(cfg["seed"]), dry_run=bool(cfg["dry_run"]),
+                       observation_timeout_s=float(cfg["observation_timeout"]),
+                       future_tolerance_s=float(cfg["future_tolerance"]), image_sizes=bool(cfg["check_image_sizes"]))
+    served = build_served_policy(cfg["run"], scfg)
+    server = PolicyServer(served, transport)
+    save_config(Path(cfg["run"]) / "serve_config.json", "serve", {**cfg, "token": "***" if cfg["token"] else None})
+    if not is_loopback(transport.host):
+        typer.echo(f"mavp serve: WARNING: serving on {transport.host}, beyond this machine; the connection is not "
+                   "encrypted (use a VPN or an SSH tunnel)" + ("" if transport.token else
+                                                               ", and no --token is set: anyone can command the robot"),
+                   err=True)
+    if scfg.pose_source == "ground-truth":
+        typer.echo("mavp serve: WARNING: --pose-source ground-truth takes the base pose from the client "
+                   "(simulation only; a robot has no ground truth)", err=True)
+    m = served.metadata
+    typer.echo(f"mavp serve: {m['policy']} {m['variant']} from {cfg['run']}, pose source {m['pose_source']}, "
+               f"{m['control_hz']:g} Hz, cameras {list(m['observation']['cameras'])}"
+               + (", DRY RUN (zero base velocity)" if scfg.dry_run else "")
+               + f"; listening on {server.uri}" + (" (token required)" if transport.token else ""), err=True)
+    try:
+        server.serve_forever()
+    except KeyboardInterrupt:
+        typer.echo("mavp serve: stopped", err=True)
+    finally:
+        server.shutdown()
+
+
+def new_token() -> str:
+    """A random token for --token (``python -c 'from mavp.cli.serve import new_token; print(new_token())'``)."""
+    return secrets.token_urlsafe(24)
+
+
+def register(app: typer.Typer) -> None:
+    app.command("serve")(serve_cmd)
