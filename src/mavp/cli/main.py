@@ -341,6 +341,9 @@ def bench_gate(out: Path = typer.Option(None), profile: str = typer.Option(None,
 from mavp.cli.bench import register as _register_bench  # noqa: E402  (q1 .. q8, all)
 
 _register_bench(bench_app)
+from mavp.cli.robot import register as _register_robot  # noqa: E402  (dataset import, calib check)
+
+_register_robot(app, dataset_app)
 from mavp.cli.serve import register as _register_serve  # noqa: E402  (mavp serve)
 
 _register_serve(app)
