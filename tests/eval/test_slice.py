@@ -128,3 +128,25 @@ def test_eval_writes_rollout_videos_on_request(tiny, tmp_path):
     with av.open(str(videos[0])) as c:
         frames = sum(1 for _ in c.decode(video=0))
     assert frames == 6  # the first observation and one per control step (0.5 s at 10 Hz)
+
+
+def test_sessions_drive_back_without_resetting_the_robot(tiny, tmp_path):
+    """Q8's protocol: the second trial of a session starts where the base drove back to under
+    its own estimate (here the true pose), near a demonstration's start, not at a reset pose."""
+    from mavp.data import features as F
+    from mavp.eval.rollout import EvalConfig, evaluate
+
+    res = evaluate(EvalConfig(run=str(tiny["run"]), task="disassemble_and_deliver", rollouts=3, workers=1,
+                              max_duration_s=0.5, session_trials=2), out_dir=tmp_path, progress=False)
+    s = res["sessions"]
+    assert s["trials_per_session"] == 2 and s["sessions"] == 2 and len(s["success_by_trial"]) == 2
+    assert s["returns"] == 1 and s["returns_reached"] == 1
+    recs = json.loads((tmp_path / "rollouts.json").read_text())["rollouts"]
+    assert [(r["session"], r["trial_in_session"]) for r in recs] == [(0, 0), (0, 1), (1, 0)]
+    assert recs[0]["return"] is None and recs[1]["return"]["reached"]
+    ds = Dataset(tiny["data_map"])
+    starts = np.stack([ds.episode(i).frames[F.BASE_POSE_MAP][0] for i in ds.episode_indices])
+    second = np.asarray(recs[1]["trajectory"][0])
+    assert np.hypot(*(starts[:, :2] - second[:2]).T).min() < 0.04  # parked at a demo start (3 cm tolerance)
+    with pytest.raises(ValueError, match="session_trials"):
+        EvalConfig(run="x", task="disassemble_and_deliver", session_trials=0)

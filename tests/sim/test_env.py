@@ -116,3 +116,27 @@ def test_observation_layout_and_rendering():
         assert set(np.unique(seg)) >= {0, 1}  # static scene and the robot's arms are in view
     finally:
         env.close()
+
+
+def test_reset_scene_keeps_the_robot_and_its_odometry(envs):
+    """The next trial of a session: the objects are put back, the robot is not touched."""
+    env = envs["disassemble_and_deliver"]
+    env.reset(3)
+    home = env.task.home_posture()
+    for _ in range(15):
+        env.apply(Command(np.array([0.2, 0.05, 0.1]), home["torso"], home["arm"], np.zeros(2)))
+    base, odom, t, state = env.base_pose(), env.odometry.pose.copy(), env.time, env.state()
+    assert np.abs(odom).max() > 0.05  # it drove
+    obs = env.reset_scene(4)
+    assert np.allclose(env.base_pose(), base) and np.allclose(obs.odom_pose, odom)
+    assert obs.time == pytest.approx(t) and np.allclose(obs.state[:14], state[:14], atol=1e-6)
+    assert not obs.privileged[F.GT_STEPS_DONE].any()
+    placed = dict(env.episode_params)
+    env.reset(4, start_pose=base)  # the objects are placed from the seed as in a reset from that pose
+    assert env.episode_params == placed
+    fresh = SimEnv("disassemble_and_deliver", render=False)
+    try:
+        with pytest.raises(RuntimeError, match="reset"):
+            fresh.reset_scene(0)
+    finally:
+        fresh.close()

@@ -83,6 +83,8 @@ class BenchProfile:
     map_frame: str = "ground-truth"
     pose_noise_sigma: tuple[float, float, float] = (0.01, 0.01, 0.0087)  # map-pose-aug: 1 cm, 0.5 deg
     families: tuple[str, ...] = ("act", "dp", "fm")
+    q8_session_trials: int = 5  # the paper's sessions: trials without resetting odometry or alignment
+    q8_rollouts: int | None = None  # trials per mode and task (None: rollouts)
     progress: bool = True
     extra: dict = field(default_factory=dict)
 
@@ -92,6 +94,7 @@ PROFILES = {
     "paper": BenchProfile("paper", episodes=50, steps=None, rollouts=50, preset="paper", q7_tasks=ALL_TASKS,
                           q6_episodes=20, queries=152),
     "tiny": BenchProfile("tiny", episodes=2, steps=4, rollouts=1, tasks=("disassemble_and_deliver",),
+                         q8_session_trials=2, q8_rollouts=2,
                          q6_tasks=("disassemble_and_deliver",), q7_tasks=("disassemble_and_deliver",),
                          q6_episodes=2, queries=4, max_duration_s=1.0, eval_workers=1, families=("act",),
                          progress=False),
@@ -112,32 +115,45 @@ def record_unit(p: BenchProfile, task: str, episodes: int | None = None, seed: i
                            "progress": p.progress}, label=f"{task} x{n} demos (seed {seed})")
 
 
-def relabel_unit(p: BenchProfile, task: str) -> Unit:
+def relabel_unit(p: BenchProfile, task: str, frame: str | None = None) -> Unit:
+    """The demos with their map-frame base pose: the simulator's truth (``ground-truth``) or
+    map localisation in a map built from the first ``q6_episodes`` of them (``map``)."""
     rec = record_unit(p, task)
-    if p.map_frame == "ground-truth":
+    if (frame or p.map_frame) == "ground-truth":
         return Unit("relabel", {"source": "ground-truth"}, (rec,), label=f"{task} relabelled (true pose)")
-    m = map_unit(p, task, "full", rec)
-    return Unit("relabel", {"source": "map"}, (rec, m), label=f"{task} relabelled (map)")
+    m = map_unit(p, task, "full", rec, episodes=min(p.q6_episodes, p.episodes))
+    # localise one frame in 5 (2 Hz at 10 Hz control); aligned odometry labels the frames between
+    return Unit("relabel", {"source": "map", "every_n_frames": 5}, (rec, m), label=f"{task} relabelled (map)")
 
 
-def map_unit(p: BenchProfile, task: str, variant: str, rec: Unit | None = None) -> Unit:
+def map_unit(p: BenchProfile, task: str, variant: str, rec: Unit | None = None, episodes: int | None = None) -> Unit:
     rec = rec or record_unit(p, task, p.q6_episodes)
-    return Unit("map", {"variant": variant, "progress": p.progress}, (rec,), label=f"{task} map ({variant})")
+    cfg = {"variant": variant, "progress": p.progress} | ({"episodes": list(range(episodes))} if episodes else {})
+    return Unit("map", cfg, (rec,), label=f"{task} map ({variant})")
 
 
-def train_unit(p: BenchProfile, task: str, variant: str, policy: str = "act") -> Unit:
+def train_unit(p: BenchProfile, task: str, variant: str, policy: str = "act", frame: str | None = None) -> Unit:
     overrides = {"pose_noise_sigma": list(p.pose_noise_sigma)} if variant == "map-pose-aug" else {}
     return Unit("train", {"policy": policy, "variant": variant, "preset": p.preset, "steps": p.steps, "seed": 0,
-                          "overrides": overrides}, (relabel_unit(p, task),), label=f"{policy} {variant} on {task}")
+                          "overrides": overrides}, (relabel_unit(p, task, frame),),
+                label=f"{policy} {variant} on {task}" + (" (map labels)" if frame == "map" else ""))
 
 
-def eval_unit(p: BenchProfile, task: str, variant: str, policy: str = "act", **settings) -> Unit:
+def eval_unit(p: BenchProfile, task: str, variant: str, policy: str = "act", frame: str | None = None,
+              **settings) -> Unit:
     cfg = {"task": task, "rollouts": p.rollouts, "seed": 1000, "controller": "ff+fb", "pose_noise": "none",
            "localisation": "ongoing", "temporal_ensemble": p.temporal_ensemble and policy == "act",
            "max_duration_s": p.max_duration_s, "workers": p.eval_workers, "progress": p.progress} | settings
     tag = ", ".join(f"{k}={v}" for k, v in settings.items())
-    return Unit("eval", cfg, (train_unit(p, task, variant, policy),),
+    return Unit("eval", cfg, (train_unit(p, task, variant, policy, frame),),
                 label=f"eval {policy} {variant} on {task}" + (f" ({tag})" if tag else ""))
+
+
+def q8_eval_unit(p: BenchProfile, task: str, mode: str) -> Unit:
+    """Q8: the map-pose-aug ACT policy trained on map-localised labels, localising in its map at
+    run time, in sessions of ``q8_session_trials`` trials; ``mode`` ongoing | initial."""
+    return eval_unit(p, task, "map-pose-aug", frame="map", pose_source="map", localisation=mode,
+                     session_trials=p.q8_session_trials, rollouts=p.q8_rollouts or p.rollouts)
 
 
 def map_eval_unit(p: BenchProfile, task: str, variant: str) -> Unit:
@@ -168,9 +184,7 @@ def units_for(q: str, p: BenchProfile) -> list[Unit]:
                                       f"(available: {list(FAMILIES)})")
         return [eval_unit(p, t, v, f) for t in p.q7_tasks for f in p.families for v in ("velocity", "map-pose-aug")]
     if q == "q8":
-        raise NotImplementedError("q8 (initial alignment only vs ongoing map localisation) needs rollouts that "
-                                  "localise against the map at run time; the runtime pose source for that is not "
-                                  "in this build yet (issue 7), so q8 cannot be measured")
+        return [q8_eval_unit(p, t, m) for t in p.tasks for m in ("initial", "ongoing")]
     raise ValueError(f"unknown experiment {q!r}; one of {list(EXPERIMENTS) + list(ALIASES) + ['all']}")
 
 
@@ -360,7 +374,39 @@ def table_q7(cache: Cache, p: BenchProfile, out: Path) -> dict:
     return {"cells": cells, "lines": lines}
 
 
-TABLES = {"q1": table_q1, "q4": table_q4, "q5": table_q5, "q6": table_q6, "q7": table_q7}
+def table_q8(cache: Cache, p: BenchProfile, out: Path) -> dict:
+    cells: dict = {}
+    n = p.q8_rollouts or p.rollouts
+    lines = ["# q8: initial alignment only vs ongoing map localisation (paper Table VI)", "",
+             f"Profile `{p.name}`: {p.episodes} demos per task relabelled by map localisation (map from the first "
+             f"{min(p.q6_episodes, p.episodes)}), ACT `map-pose-aug` `{p.preset}` preset"
+             f"{'' if p.steps is None else f', {p.steps} training steps'}; {n} trials per cell in sessions of "
+             f"{p.q8_session_trials}: between trials the base drives back to a demo start under its own estimate "
+             "and the scene is reset, odometry and alignment are not. Both modes run the same sessions (the paper "
+             "reuses Table II for its ongoing column). Estimate error: the map-frame pose the policy and controller "
+             "used against the truth (simulation only), median over steps, then over trials.", "",
+             "| task | initial (ours) | ongoing (ours) | paper initial / ongoing | estimate error initial / "
+             "ongoing | success by trial in session, initial / ongoing |",
+             "|---|---|---|---|---|---|"]
+    for t in p.tasks:
+        pv = PAPER["q8"].get(t, (None, None))
+        row, errs, by_trial = [t], [], []
+        for k, mode in enumerate(("initial", "ongoing")):
+            res = _eval_result(cache, q8_eval_unit(p, t, mode))
+            c = _cell(res, pv[k]) | {"estimate_error_cm_p50": res.get("estimate_error_cm_p50"),
+                                      "sessions": res.get("sessions")}
+            cells.setdefault(t, {})[mode] = c
+            row.append(_fmt(c))
+            e = res.get("estimate_error_cm_p50")
+            errs.append("-" if e is None else f"{e:.1f} cm")
+            sess = res.get("sessions") or {}
+            by_trial.append(" ".join(f"{100 * x:.0f}" for x in sess.get("success_by_trial", [])))
+        row += [f"{_paper(pv[0])} / {_paper(pv[1])}", " / ".join(errs), " / ".join(by_trial)]
+        lines.append("| " + " | ".join(row) + " |")
+    return {"cells": cells, "lines": lines}
+
+
+TABLES = {"q1": table_q1, "q4": table_q4, "q5": table_q5, "q6": table_q6, "q7": table_q7, "q8": table_q8}
 
 
 # ------------------------------------------------------------------------------ the runner

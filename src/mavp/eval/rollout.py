@@ -43,6 +43,7 @@ class EvalConfig:
     sim_params: dict | None = None  # None: the simulator parameters of the run's dataset
     video: int = 0  # write an mp4 of the first N rollouts (third person, head, wrists) into OUT/videos
     video_dir: str | None = None  # set by evaluate() from its out_dir
+    session_trials: int = 1  # >1: sessions of this many trials without resetting the robot (Q8; eval.session)
 
     def __post_init__(self):
         if self.rollouts < 1:
@@ -55,6 +56,8 @@ class EvalConfig:
             raise ValueError(f"localisation must be 'ongoing' or 'initial', got {self.localisation!r}")
         if self.localise_every < 1:
             raise ValueError(f"localise_every must be >= 1, got {self.localise_every}")
+        if self.session_trials < 1:
+            raise ValueError(f"session_trials must be >= 1, got {self.session_trials}")
 
 
 def resolve_map(cfg: EvalConfig, run_config: dict) -> str:
@@ -77,9 +80,13 @@ def resolve_map(cfg: EvalConfig, run_config: dict) -> str:
     return str(path)
 
 
-def _dataset_sim_params(run_config: dict) -> dict | None:
+def _dataset_path(run_config: dict) -> str | None:
     ref = run_config.get("dataset") or {}
-    path = ref.get("path") if isinstance(ref, dict) else ref
+    return ref.get("path") if isinstance(ref, dict) else ref
+
+
+def _dataset_sim_params(run_config: dict) -> dict | None:
+    path = _dataset_path(run_config)
     if not path:
         return None
     sim = Path(path) / "meta" / "mavp" / "sim.json"
@@ -97,6 +104,7 @@ def _worker(args) -> list[dict]:
     from mavp.control.base_controller import BaseControllerConfig
     from mavp.control.runtime import GroundTruthPose, OdometryPose, PolicyRunner, RuntimeConfig, run_episode
     from mavp.data import features as F
+    from mavp.eval.session import StartArea, drive_back, map_from_world_planar, true_pose_in_map
     from mavp.policy import load_policy
     from mavp.sim.env import SimEnv
     from mavp.sim.params import load_sim_params
@@ -121,11 +129,29 @@ def _worker(args) -> list[dict]:
                          temporal_ensemble=cfg.temporal_ensemble, pose_noise=cfg.pose_noise,
                          controller=BaseControllerConfig(mode=cfg.controller, dt=env.dt))
     max_steps = int((cfg.max_duration_s or env.task.max_duration_s) * env.control_hz)
+    sessions = cfg.session_trials > 1
+    if sessions:
+        if not map_frame:
+            raise ValueError(f"sessions of trials need a map-frame variant (the base drives back to the demos' "
+                             f"map-frame start poses); {policy.variant} has no map-frame pose")
+        area = StartArea.from_dataset(_dataset_path(policy.config))
+    truth_frame = map_from_world_planar(source) if cfg.pose_source == "map" else None
     out = []
-    for seed in seeds:
+    for trial, seed in enumerate(seeds):
         rng = np.random.default_rng(np.random.SeedSequence([seed, 2]))
         runner = PolicyRunner(policy, source, rcfg, rng)
-        obs = env.reset(seed)
+        back, pos = None, seed - cfg.seed
+        if sessions and pos % cfg.session_trials and trial:
+            # the next trial of the session: drive back under the session's own estimate, reset the scene
+            back = drive_back(env, source, *area.pick(seed))
+            back.pop("obs")
+            if hasattr(source, "take_stats"):
+                back["localisation"] = source.take_stats()
+            obs = env.reset_scene(seed)
+        else:
+            obs = env.reset(seed)
+        if hasattr(source, "keep_session"):
+            source.keep_session = back is not None  # a new session starts a new alignment
         gt = [obs.privileged[F.GT_BASE_POSE].copy()]
         tiles, third, label = [], None, f"{policy.variant} seed {seed}"
         if cfg.video_dir and seed - cfg.seed < cfg.video:
@@ -146,11 +172,13 @@ def _worker(args) -> list[dict]:
         if third is not None:
             third.close()
             write_mp4(tiles, Path(cfg.video_dir) / f"rollout_{seed}.mp4", env.control_hz)
-        pos_err, yaw_err = [], []
-        for e in log:
+        pos_err, yaw_err, est_err = [], [], []
+        for k, e in enumerate(log):
             if e.target is not None and e.pose is not None:
                 pos_err.append(float(np.hypot(*(e.target[:2] - e.pose[:2]))))
                 yaw_err.append(float(abs(math.remainder(e.target[2] - e.pose[2], math.tau))))
+            if truth_frame is not None and e.pose is not None:  # SIMULATION ONLY: the estimate against the truth
+                est_err.append(float(np.hypot(*(e.pose[:2] - true_pose_in_map(truth_frame, gt[k])[:2]))))
         out.append({
             "seed": int(seed), "success": env.success, "steps_done": env.steps_done.tolist(),
             "steps": len(log), "duration_s": len(log) * env.dt,
@@ -163,6 +191,11 @@ def _worker(args) -> list[dict]:
             "watchdog_stops": sum(e.watchdog is not None for e in log),
             "wall_s": t_wall,
             "localisation": source.take_stats() if hasattr(source, "take_stats") else None,
+            "session": pos // cfg.session_trials if sessions else None,
+            "trial_in_session": pos % cfg.session_trials if sessions else None,
+            "return": back,
+            "estimate_error_cm": {"p50": 100 * float(np.median(est_err)), "max": 100 * float(np.max(est_err))}
+            if est_err else None,
         })
     env.close()
     return out
@@ -175,9 +208,7 @@ def _map_source(cfg: EvalConfig, run_config: dict):
     from mavp.localisation.online import MapLocalisedPose
     from mavp.mapping.kinematics import RobotModel
 
-    ref = run_config.get("dataset") or {}
-    data = ref.get("path") if isinstance(ref, dict) else ref
-    robot = RobotModel.from_dataset(Dataset(data))
+    robot = RobotModel.from_dataset(Dataset(_dataset_path(run_config)))
     loc = Localiser(resolve_map(cfg, run_config), robot=robot)
     return MapLocalisedPose(loc, robot, AlignmentConfig(mode=cfg.localisation), every_n_steps=cfg.localise_every)
 
@@ -203,6 +234,8 @@ def evaluate(cfg: EvalConfig, out_dir: str | Path | None = None, progress: bool 
     workers = cfg.workers or min(2, os.cpu_count() or 1)
     # a few seeds per task: progress shows, and each worker process loads the policy once per batch
     per = max(1, math.ceil(len(seeds) / (4 * workers)))
+    if cfg.session_trials > 1:  # a batch holds whole sessions: one worker runs a session's trials in order
+        per = cfg.session_trials * max(1, math.ceil(per / cfg.session_trials))
     batches = [(cfg, seeds[i:i + per]) for i in range(0, len(seeds), per)]
     records: list[dict] = []
     bar = tqdm(total=len(seeds), desc=f"eval {Path(cfg.run).name} on {cfg.task}", unit="rollout", disable=not progress)
@@ -264,8 +297,33 @@ def summarise(cfg: EvalConfig, records: list[dict], steps: list[str], policy) ->
                    if any(r.get("wall_s") for r in records) else None},
         "mean_duration_s": float(np.mean([r["duration_s"] for r in records])) if records else None,
         "watchdog_stops": int(sum(r.get("watchdog_stops", 0) for r in records)),
+        "estimate_error_cm_p50": _median([r["estimate_error_cm"]["p50"] for r in records
+                                          if r.get("estimate_error_cm")]),
+        "sessions": _session_summary(cfg, records),
         "seeds": [r["seed"] for r in records],
     }
+
+
+def _median(values) -> float | None:
+    return float(np.median(values)) if len(values) else None
+
+
+def _session_summary(cfg: EvalConfig, records: list[dict]) -> dict | None:
+    """Per position in the session (trial 1, 2, ...): success, and (simulation only, map pose
+    source) the median estimate error against the truth; how the drives back went."""
+    if cfg.session_trials <= 1:
+        return None
+    by_pos: dict[int, list[dict]] = {}
+    for r in records:
+        by_pos.setdefault(int(r["trial_in_session"]), []).append(r)
+    backs = [r["return"] for r in records if r.get("return")]
+    return {"trials_per_session": cfg.session_trials,
+            "sessions": len({r["session"] for r in records}),
+            "success_by_trial": [float(np.mean([x["success"] for x in by_pos[k]])) for k in sorted(by_pos)],
+            "estimate_error_cm_p50_by_trial": [_median([x["estimate_error_cm"]["p50"] for x in by_pos[k]
+                                                        if x.get("estimate_error_cm")]) for k in sorted(by_pos)],
+            "returns": len(backs), "returns_reached": int(sum(b["reached"] for b in backs)),
+            "return_duration_s_p50": _median([b["duration_s"] for b in backs])}
 
 
 def _localisation_summary(cfg: EvalConfig, records: list[dict]) -> dict:

@@ -116,9 +116,10 @@ def _relabel(cfg: dict, deps: list[Path], out: Path, threads: int) -> None:
 
         relabel_ground_truth(deps[0], out)
     elif cfg["source"] == "map":
-        from mavp.localisation.relabel import relabel_with_map
+        from mavp.localisation.relabel import RelabelConfig, relabel_with_map
 
-        relabel_with_map(deps[0], deps[1] / "map", out)
+        relabel_with_map(deps[0], deps[1] / "map", out,
+                         config=RelabelConfig(every_n_frames=int(cfg.get("every_n_frames", 1))))
     else:
         raise ValueError(f"unknown relabel source {cfg['source']!r}")
 
@@ -128,7 +129,11 @@ def _map(cfg: dict, deps: list[Path], out: Path, threads: int) -> None:
 
     if out.exists():
         shutil.rmtree(out)
-    build_map(deps[0], out / "map", variant=cfg.get("variant", "full"), progress=cfg.get("progress", True))
+    from mavp.mapping.config import MapConfig
+
+    config = MapConfig(episodes=tuple(cfg["episodes"])) if cfg.get("episodes") else None
+    build_map(deps[0], out / "map", variant=cfg.get("variant", "full"), config=config,
+              progress=cfg.get("progress", True))
 
 
 def _train(cfg: dict, deps: list[Path], out: Path, threads: int) -> None:

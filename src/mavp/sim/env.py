@@ -130,6 +130,29 @@ class SimEnv:
         self._update_steps()
         return self.observe()
 
+    def reset_scene(self, seed: int | None = None) -> Observation:
+        """The next trial of a session (the paper's Q8): a person puts the task's objects back
+        (placed anew from ``seed``), while the robot is not touched — the base stays where it
+        drove to, the arms and torso where they are, and the odometry and the clock run on.
+        The base error model and the light are drawn anew from ``seed``, as in ``reset``."""
+        if not hasattr(self, "odometry"):
+            raise RuntimeError("reset_scene continues a session: call reset() first")
+        d = self.data
+        keep = {"base": self.base_pose(), "torso": d.qpos[self.torso_qadr].copy(),
+                "arm": {s: d.qpos[self.arm_qadr[s]].copy() for s in SIDES},
+                "ctrl_torso": d.ctrl[self.torso_act].copy(), "ctrl_arm": d.ctrl[self.arm_act].copy()}
+        odometry, clock = self.odometry, self.time
+        self.reset(seed, start_pose=keep["base"])
+        d.qpos[self.torso_qadr] = keep["torso"]
+        for side in SIDES:
+            d.qpos[self.arm_qadr[side]] = keep["arm"][side]
+        d.ctrl[self.torso_act] = keep["ctrl_torso"]
+        d.ctrl[self.arm_act] = keep["ctrl_arm"]
+        mujoco.mj_forward(self.model, d)
+        self.odometry, self.time = odometry, clock
+        self._update_steps()
+        return self.observe()
+
     # ------------------------------------------------------------------ stepping
     def apply(self, command: Command) -> None:
         m, d = self.model, self.data
