@@ -8,7 +8,9 @@
             reply = client.act(robot.observe())
             robot.apply(reply.command)        # always a valid Command
 
-``act`` never raises while the connection lives. If the server answers an error, or no reply
+``act`` raises only when the connection is lost (``ServeError``; stop the robot), or when
+no command has been received yet and the observed joint state is not finite (nothing to hold).
+If the server answers an error, or no reply
 comes within ``reply_deadline_s``, the returned command stops the base (zero velocity) and holds
 the arms, torso and grippers at their last commanded targets (or the observed joints before the
 first command); ``reply.ok`` is False and ``reply.error`` says why. A late reply is discarded
@@ -142,7 +144,10 @@ class PolicyClient:
 
     def _safe(self, obs: Observation) -> Command:
         if self.last_command is None:
-            return hold_command(obs.state)
+            try:
+                return hold_command(obs.state)
+            except ValueError as exc:
+                raise ServeError(f"no command received yet and {exc}: nothing safe to hold; stop the robot") from None
         last = self.last_command
         return Command(np.zeros(3), last.torso, last.arm, last.gripper)
 

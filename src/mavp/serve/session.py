@@ -24,15 +24,17 @@ import time
 import numpy as np
 
 from mavp.control.runtime import PolicyRunner
-from mavp.data.features import STATE_SLICES
+from mavp.data.features import STATE_DIM, STATE_SLICES
 from mavp.robot.interface import Command, Observation
 from mavp.serve.assemble import ServedPolicy, runner_rng
 from mavp.serve.protocol import PROTOCOL, ProtocolError, command_fields, error_message, parse_observation
 
 
 def hold_command(state: np.ndarray) -> Command:
-    """Base at rest; torso, arms and grippers hold the observed joint state."""
+    """Base at rest; torso, arms and grippers hold the observed joint state (which must be finite)."""
     st = np.asarray(state, float)
+    if st.shape != (STATE_DIM,) or not np.all(np.isfinite(st)):
+        raise ValueError(f"cannot hold the observed joints: the state is not {STATE_DIM} finite values ({st.tolist()})")
     arm = np.concatenate([st[STATE_SLICES["left_arm"]], st[STATE_SLICES["right_arm"]]])
     return Command(np.zeros(3), st[STATE_SLICES["torso"]], arm, np.clip(st[STATE_SLICES["gripper"]], 0.0, 1.0))
 

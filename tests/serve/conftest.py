@@ -1,0 +1,25 @@
+"""Serving tests share one tiny trained run; torch runs on one thread (the cores are shared)."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import pytest  # noqa: E402
+import torch  # noqa: E402
+from serve_data import tiny_run  # noqa: E402
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="session")
+def run(tmp_path_factory):
+    torch.set_num_threads(1)
+    return tiny_run(tmp_path_factory.mktemp("serve") / "run", variant="map-pose")
