@@ -173,3 +173,18 @@ def test_lerobot_errors_name_the_feature_and_leave_nothing(source, tmp_path):
     with pytest.raises(DatasetError, match=r"has no component 'heading'"):
         import_dataset(root, bad, tmp_path / "out", progress=False)
     assert not list(tmp_path.iterdir())
+
+
+def test_calib_check_draws_the_robot_over_imported_images(source, tmp_path):
+    from mavp.mapping.calib_check import calib_check
+
+    root, _, config = source
+    import_dataset(root, config, tmp_path / "data", progress=False)
+    report = calib_check(tmp_path / "data", tmp_path / "check", frames=2)
+    assert report["schema"] == "mavp.calib_check/1" and report["mean_iou"] is None  # no simulator truth
+    assert [Path(p).name for p in report["images"]] == ["episode_000000.png", "episode_000001.png"]
+    import cv2
+
+    png = cv2.imread(report["images"][0])
+    assert png.shape[0] == 2 * 5 * 48 and png.shape[1] == 2 * 5 * 64  # 2 cameras x 2 frames, enlarged 5x
+    assert all(0.0 < p["robot_fraction"] < 0.9 for p in report["per_image"])  # the arms are in view

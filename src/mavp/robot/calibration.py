@@ -395,7 +395,7 @@ def _stereo_rectification(calibration: Calibration) -> dict[str, tuple[np.ndarra
         raise CalibrationError(f"{calibration.path}: stereo.rectify needs both head cameras on one link "
                                f"({left.parent_link!r} vs {right.parent_link!r})")
     right_from_left = np.linalg.inv(right.link_from_cam) @ left.link_from_cam
-    R, T = right_from_left[:3, :3], right_from_left[:3, 3]
+    R, T = np.ascontiguousarray(right_from_left[:3, :3]), right_from_left[:3, 3].reshape(3, 1).copy()
     size = (left.width, left.height)
     if left.model == "FISHEYE" or right.model == "FISHEYE":
         if left.model != right.model:
