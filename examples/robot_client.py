@@ -62,7 +62,8 @@ def drive(env, client, seed: int, max_steps: int, realtime: bool = True, policy_
             next_tick += period
             time.sleep(max(0.0, next_tick - time.monotonic()))
     record.update(success=bool(env.success), steps=len(record["commands"]),
-                  late_or_refused=sum(e is not None for e in record["errors"]))
+                  late_or_refused=sum(e is not None for e in record["errors"]),
+                  watchdog_stops=sum(w is not None for w in record["watchdog"]))
     return record
 
 
@@ -80,11 +81,15 @@ def main(argv=None) -> None:
     args = p.parse_args(argv)
 
     os.environ.setdefault("MUJOCO_GL", "egl")
-    from mavp.serve.client import PolicyClient
+    from mavp.serve.client import PolicyClient, ServeError
     from mavp.sim.env import SimEnv
     from mavp.sim.params import load_sim_params
 
-    with PolicyClient(args.server, token=args.token, reply_deadline_s=args.reply_deadline) as client:
+    try:
+        client = PolicyClient(args.server, token=args.token, reply_deadline_s=args.reply_deadline)
+    except ServeError as exc:
+        raise SystemExit(f"robot_client: {exc}") from None
+    with client:
         meta = client.metadata
         print(f"connected: {meta['policy']} {meta['variant']}, pose source {meta['pose_source']}, "
               f"{meta['control_hz']:g} Hz{', DRY RUN' if meta['dry_run'] else ''}")
@@ -98,7 +103,13 @@ def main(argv=None) -> None:
             records.append(rec)
             print(f"seed {rec['seed']}: success={rec['success']} after {rec['steps']} steps, "
                   f"{rec['late_or_refused']} steps without a usable reply, "
+                  f"{rec['watchdog_stops']} with the base stopped by a watchdog, "
                   f"round trip p50 {np.median(rec['round_trip_ms']):.1f} ms")
+            gaps = sum("resumed after" in (w or "") for w in rec["watchdog"])
+            if gaps:
+                print(f"  {gaps} observation gaps longer than the server's {meta['observation_timeout_s']} s timeout: "
+                      "this machine steps the simulator slower than the control rate (a loaded CPU?); "
+                      "mavp serve --observation-timeout raises the limit")
         env.close()
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)

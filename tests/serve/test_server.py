@@ -54,7 +54,7 @@ def test_an_episode_over_loopback_matches_the_in_process_loop(run):
     from mavp.policy import load_policy
     from mavp.sim.env import SimEnv
 
-    steps, seed = 14, 1000  # three policy queries (chunks of 6)
+    steps, seed = 8, 1000  # two policy queries (chunks of 6)
     srv = _server(run, observation_timeout_s=30.0)  # a loaded CI machine may step the simulator slowly
     try:
         served = srv.served

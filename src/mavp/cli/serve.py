@@ -61,6 +61,7 @@ def serve_cmd(run: Path = typer.Argument(..., help="training run folder"),
                        check_image_sizes=check_image_sizes),
                   config, print_config)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s mavp serve: %(message)s")
+    logging.getLogger("mavp.serve.websockets").setLevel(logging.WARNING)  # not every handshake
     from mavp.serve.assemble import ServeConfig, build_served_policy
     from mavp.serve.server import PolicyServer, TransportConfig, is_loopback
 

@@ -79,7 +79,8 @@ class PolicyServer:
         if self._server is None:
             t = self.transport
             self._server = serve(self._handle, t.host, t.port, process_request=self._authorise,
-                                 max_size=int(t.max_message_mb * 2**20), compression=None, logger=log)
+                                 max_size=int(t.max_message_mb * 2**20), compression=None,
+                                 logger=logging.getLogger("mavp.serve.websockets"))
         return self._server
 
     @property
@@ -145,21 +146,22 @@ class PolicyServer:
     def _serve_session(self, ws, session: ServeSession) -> None:
         from websockets.exceptions import ConnectionClosed
 
-        ws.send(pack({"type": "metadata", "protocol": PROTOCOL, **self.served.metadata}))
-        while True:
-            deadline = session.deadline()
-            try:
-                frame = ws.recv(timeout=None if deadline is None else max(0.0, deadline - time.monotonic()))
-            except TimeoutError:
-                notice = session.timeout(time.monotonic())
-                if notice is not None:
-                    log.warning(notice["reason"])
-                    ws.send(pack(notice))
-                continue
-            except ConnectionClosed:
-                return
-            arrival = time.monotonic()
-            ws.send(pack(self._reply(session, frame, arrival)))
+        try:
+            ws.send(pack({"type": "metadata", "protocol": PROTOCOL, **self.served.metadata}))
+            while True:
+                deadline = session.deadline()
+                try:
+                    frame = ws.recv(timeout=None if deadline is None else max(0.0, deadline - time.monotonic()))
+                except TimeoutError:
+                    notice = session.timeout(time.monotonic())
+                    if notice is not None:
+                        log.warning(notice["reason"])
+                        ws.send(pack(notice))
+                    continue
+                arrival = time.monotonic()
+                ws.send(pack(self._reply(session, frame, arrival)))
+        except ConnectionClosed:
+            return
 
     def _reply(self, session: ServeSession, frame, arrival: float) -> dict:
         seq = None
