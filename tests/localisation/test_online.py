@@ -83,3 +83,42 @@ def test_missing_stereo_camera_is_a_clear_error(loc_map, robot):
                       odom_pose=np.zeros(3))
     with pytest.raises(ValueError, match="head_right"):
         source.pose(obs)
+
+
+def _vo(robot):
+    from mavp.odometry import make_odometry
+
+    cl, cr = robot.camera("head_left"), robot.camera("head_right")
+    return make_odometry("stereo-klt", cl.K(), np.linalg.inv(cr.link_from_cam) @ cl.link_from_cam,
+                         (cl.width, cl.height), K_right=cr.K())
+
+
+def test_map_pose_with_visual_odometry_follows_the_true_pose(env, loc_map, robot):
+    """--odometry vo: the head stereo VO replaces the base odometry between map fixes."""
+    loc = Localiser(loc_map, LocaliserConfig(), robot=robot)
+    source = MapLocalisedPose(loc, robot, AlignmentConfig(mode="ongoing"), every_n_steps=10, odometry=_vo(robot))
+    trace = _drive(env, source, 30)
+    fit = _fit(loc_map)
+    got = [(p, gt) for p, gt in trace if p is not None]
+    assert len(got) >= 25
+    err = [np.hypot(*(_world(fit, p)[:2] - gt[:2])) for p, gt in got]
+    assert np.median(err) < 0.03 and max(err) < 0.08, (np.median(err), max(err))
+    s = source.stats.to_dict()
+    assert s["vo_frames"] == 30 and s["vo_lost"] == 0 and s["queries"] >= 3
+
+
+def test_visual_odometry_pose_tracks_the_base_in_its_own_frame(env, robot):
+    """The odometry-pose baseline on VO: the base pose in the frame of the first step's base."""
+    from mavp.geometry import se2_relative
+    from mavp.localisation.online import VisualOdometryPose
+
+    source = VisualOdometryPose(_vo(robot), robot)
+    trace = _drive(env, source, 30)
+    start = trace[0][1]
+    assert np.allclose(trace[0][0], 0.0, atol=1e-6)  # identity at the start, like the base odometry
+    true_rel = np.stack([se2_relative(start, gt) for _, gt in trace])
+    est = np.stack([p for p, _ in trace])
+    err = np.hypot(*(est[:, :2] - true_rel[:, :2]).T)
+    assert np.abs(true_rel[-1, :2]).max() > 0.1  # it drove
+    assert err.max() < 0.03, err.max()
+    assert source.take_stats()["vo_frames"] == 30

@@ -299,9 +299,6 @@ def eval_cmd(run: Path = typer.Argument(..., help="training run folder"),
                        controller=controller, localisation=localisation, odometry=odometry, pose_source=pose_source,
                        localise_every=localise_every, video=video, workers=workers, session_trials=session_trials),
                   config, print_config)
-    if cfg["odometry"] != "sim":
-        raise ConfigError("--odometry vo: the stereo VO (mavp.odometry) is not wired into the rollout loop yet; "
-                          "rollouts use the simulated base odometry")
     from mavp.eval.rollout import EvalConfig, evaluate
 
     source = cfg["pose_source"]
@@ -313,7 +310,7 @@ def eval_cmd(run: Path = typer.Argument(..., help="training run folder"),
         source = "map" if cfg["map"] is not None or trained_on == "map-localisation" else "ground-truth"
     ecfg = EvalConfig(run=cfg["run"], task=cfg["task"], rollouts=int(cfg["rollouts"]), seed=int(cfg["seed"]),
                       controller=cfg["controller"], pose_noise=cfg["pose_noise"], workers=int(cfg["workers"]),
-                      localisation=cfg["localisation"], pose_source=source,
+                      localisation=cfg["localisation"], pose_source=source, odometry=cfg["odometry"],
                       map=None if cfg["map"] is None else str(cfg["map"]), localise_every=int(cfg["localise_every"]),
                       video=int(cfg["video"]),
                       replan_every=None if cfg["replan_every"] is None else int(cfg["replan_every"]),

@@ -56,6 +56,9 @@ class EvalConfig:
             raise ValueError(f"localisation must be 'ongoing' or 'initial', got {self.localisation!r}")
         if self.localise_every < 1:
             raise ValueError(f"localise_every must be >= 1, got {self.localise_every}")
+        if self.odometry not in ("sim", "vo"):
+            raise ValueError(f"odometry must be 'sim' (the robot's base odometry) or 'vo' (stereo visual odometry "
+                             f"of the head pair), got {self.odometry!r}")
         if self.session_trials < 1:
             raise ValueError(f"session_trials must be >= 1, got {self.session_trials}")
 
@@ -112,17 +115,20 @@ def _worker(args) -> list[dict]:
 
     policy = load_policy(cfg.run, temporal_ensemble_m=0.01 if cfg.temporal_ensemble else None)
     params = cfg.sim_params or _dataset_sim_params(policy.config) or load_sim_params()
-    spec = policy.spec
-    odom_frame = "odom" in (spec.pose_input, spec.base_action.removesuffix("-pose"))
-    map_frame = not odom_frame and (spec.has_pose_input or spec.base_is_pose)
+    odom_frame, map_frame = _frames(policy.spec)
     cameras = list(policy.cameras)
     if cfg.video:
         cameras += [c for c in (F.HEAD_LEFT, F.WRIST_LEFT, F.WRIST_RIGHT) if c not in cameras]
     if map_frame and cfg.pose_source == "map":
         source = _map_source(cfg, policy.config)
-        cameras += [c for c in source.cameras if c not in cameras]
+    elif odom_frame and cfg.odometry == "vo":
+        from mavp.localisation.online import VisualOdometryPose
+
+        robot = _robot_model(policy.config)
+        source = VisualOdometryPose(_head_vo(robot), robot)
     else:
         source = OdometryPose() if odom_frame else GroundTruthPose()
+    cameras += [c for c in getattr(source, "cameras", ()) if c not in cameras]
     env = SimEnv(cfg.task, params=params, render=True, cameras=cameras)
     replan = cfg.replan_every or (int(policy.action_steps) if policy.policy in ("dp", "fm") else 10)
     rcfg = RuntimeConfig(replan_every=1 if cfg.temporal_ensemble else replan,
@@ -131,9 +137,6 @@ def _worker(args) -> list[dict]:
     max_steps = int((cfg.max_duration_s or env.task.max_duration_s) * env.control_hz)
     sessions = cfg.session_trials > 1
     if sessions:
-        if not map_frame:
-            raise ValueError(f"sessions of trials need a map-frame variant (the base drives back to the demos' "
-                             f"map-frame start poses); {policy.variant} has no map-frame pose")
         area = StartArea.from_dataset(_dataset_path(policy.config))
     truth_frame = map_from_world_planar(source) if cfg.pose_source == "map" else None
     out = []
@@ -201,16 +204,48 @@ def _worker(args) -> list[dict]:
     return out
 
 
+def _frames(spec) -> tuple[bool, bool]:
+    """(odometry frame, map frame): which frame the variant's pose input / base targets are in."""
+    odom_frame = "odom" in (spec.pose_input, spec.base_action.removesuffix("-pose"))
+    return odom_frame, not odom_frame and (spec.has_pose_input or spec.base_is_pose)
+
+
+def check_sources(cfg: EvalConfig, policy) -> None:
+    """Clear errors, before any worker starts, for settings the variant cannot use."""
+    odom_frame, map_frame = _frames(policy.spec)
+    if cfg.odometry == "vo" and not (odom_frame or (map_frame and cfg.pose_source == "map")):
+        raise ValueError(f"odometry 'vo' replaces the odometry under a pose estimate: evaluate {policy.variant} with "
+                         "pose_source 'map' (map localisation fused with VO), or an odometry-pose variant")
+    if cfg.session_trials > 1 and not map_frame:
+        raise ValueError(f"sessions of trials need a map-frame variant (the base drives back to the demos' "
+                         f"map-frame start poses); {policy.variant} has no map-frame pose")
+
+
 def _map_source(cfg: EvalConfig, run_config: dict):
-    from mavp.data import Dataset
     from mavp.localisation import Localiser
     from mavp.localisation.config import AlignmentConfig
     from mavp.localisation.online import MapLocalisedPose
+
+    robot = _robot_model(run_config)
+    loc = Localiser(resolve_map(cfg, run_config), robot=robot)
+    return MapLocalisedPose(loc, robot, AlignmentConfig(mode=cfg.localisation), every_n_steps=cfg.localise_every,
+                            odometry=_head_vo(robot) if cfg.odometry == "vo" else None)
+
+
+def _robot_model(run_config: dict):
+    from mavp.data import Dataset
     from mavp.mapping.kinematics import RobotModel
 
-    robot = RobotModel.from_dataset(Dataset(_dataset_path(run_config)))
-    loc = Localiser(resolve_map(cfg, run_config), robot=robot)
-    return MapLocalisedPose(loc, robot, AlignmentConfig(mode=cfg.localisation), every_n_steps=cfg.localise_every)
+    return RobotModel.from_dataset(Dataset(_dataset_path(run_config)))
+
+
+def _head_vo(robot, cameras: tuple[str, str] = ("head_left", "head_right")):
+    """The CPU stereo VO (``mavp.odometry``, stereo-klt) of the head pair."""
+    from mavp.odometry import make_odometry
+
+    cl, cr = robot.camera(cameras[0]), robot.camera(cameras[1])
+    right_from_left = np.linalg.inv(cr.link_from_cam) @ cl.link_from_cam
+    return make_odometry("stereo-klt", cl.K(), right_from_left, (cl.width, cl.height), K_right=cr.K())
 
 
 def evaluate(cfg: EvalConfig, out_dir: str | Path | None = None, progress: bool = True) -> dict:
@@ -227,6 +262,7 @@ def evaluate(cfg: EvalConfig, out_dir: str | Path | None = None, progress: bool 
         from dataclasses import replace
 
         cfg = replace(cfg, video_dir=str(Path(out_dir) / "videos"))
+    check_sources(cfg, policy)
     if cfg.pose_source == "map":
         resolve_map(cfg, policy.config)
     steps = _task_steps(cfg.task)
@@ -332,6 +368,9 @@ def _localisation_summary(cfg: EvalConfig, records: list[dict]) -> dict:
            "source": cfg.pose_source}
     if locs:
         out["queries"] = int(sum(x["queries"] for x in locs))
+        if cfg.odometry == "vo":
+            out["vo_frames"] = int(sum(x.get("vo_frames", 0) for x in locs))
+            out["vo_lost"] = int(sum(x.get("vo_lost", 0) for x in locs))
         p50 = [x["latency_ms_p50"] for x in locs if x["latency_ms_p50"] is not None]
         out["latency_ms_p50"] = float(np.median(p50)) if p50 else None
     return out

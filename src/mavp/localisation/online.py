@@ -9,6 +9,12 @@ pair against the map. ``MapOdomAligner`` turns accepted localisations into the h
 throughout; ``initial`` keeps the first accepted one for the session and stops querying the
 map (the paper's Q8).
 
+The odometry is the robot's base odometry (``Observation.odom_pose``) carried to the head
+camera, or — with ``odometry=`` a ``mavp.odometry`` stereo VO — the head stereo pair tracked
+every step with the robot masked out; the VO's ``odom`` frame starts at the base frame of the
+first step (z up). Lost tracking is counted (``vo_lost``), not hidden; the VO restarts from its
+last pose, and in ``initial`` mode nothing corrects what the loss cost.
+
 Before the first accepted localisation there is no map-frame pose: ``pose()`` returns None and
 the runtime's watchdog keeps the base still (the arms hold) while the next queries run. A
 rejected or failed localisation keeps the last alignment.
@@ -22,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mavp.control.runtime import PoseSource
-from mavp.geometry.planar import transform_from_pose2d
+from mavp.geometry.planar import pose2d_from_transform, transform_from_pose2d
 from mavp.robot.interface import Observation
 
 
@@ -33,13 +39,77 @@ class OnlineStats:
     rejected: int = 0
     latency_ms: list[float] = field(default_factory=list)
     reasons: dict[str, int] = field(default_factory=dict)
+    vo_frames: int = 0
+    vo_lost: int = 0
 
     def to_dict(self) -> dict:
         lat = np.asarray(self.latency_ms, float)
         return {"queries": self.queries, "accepted": self.accepted, "rejected": self.rejected,
+                "vo_frames": self.vo_frames, "vo_lost": self.vo_lost,
                 "latency_ms_p50": float(np.percentile(lat, 50)) if lat.size else None,
                 "latency_ms_p95": float(np.percentile(lat, 95)) if lat.size else None,
                 "reasons": dict(self.reasons)}
+
+
+def _check_images(obs: Observation, cameras: tuple[str, ...], what: str) -> None:
+    missing = [c for c in cameras if c not in obs.images]
+    if missing:
+        raise ValueError(f"{what} needs the head stereo pair {cameras}; the observation has no {missing} "
+                         "(render those cameras)")
+
+
+class HeadVO:
+    """A stereo VO of the head pair, stepped once per observation with the robot masked out
+    (arm masks projected from the joint state); its ``odom`` frame is the base frame of the
+    first step after ``reset`` (z up, so planar poses in it are meaningful)."""
+
+    def __init__(self, odometry, robot, cameras: tuple[str, str]):
+        from mavp.mapping.arm_masks import ArmMaskProjector
+
+        self.odometry = odometry
+        self.cameras = tuple(cameras)
+        self._projector = ArmMaskProjector(robot)
+        self._started = False
+
+    def reset(self) -> None:
+        self._started = False
+
+    def odom_from_cam(self, obs: Observation, base_from_cam: np.ndarray, stats: OnlineStats) -> np.ndarray:
+        _check_images(obs, self.cameras, "visual odometry")
+        if not self._started:
+            self.odometry.reset(base_from_cam)
+            self._started = True
+        keep = ~self._projector.project(obs.state, self.cameras[0], 3)
+        r = self.odometry.track(obs.time, obs.images[self.cameras[0]], obs.images[self.cameras[1]], keep)
+        stats.vo_frames += 1
+        stats.vo_lost += bool(r.tracking_lost)
+        return np.asarray(r.odom_from_cam, float)
+
+
+class VisualOdometryPose(PoseSource):
+    """The odometry-pose baseline's pose from stereo VO instead of the base odometry: the base
+    in the VO's ``odom`` frame (the first step's base frame). ``odometry``: a
+    ``mavp.odometry.StereoOdometry``; ``robot``: the ``RobotModel`` (base_from_cam, masks)."""
+
+    frame = "odom"
+
+    def __init__(self, odometry, robot, cameras: tuple[str, str] = ("head_left", "head_right")):
+        self.robot = robot
+        self.cameras = tuple(cameras)
+        self._vo = HeadVO(odometry, robot, self.cameras)
+        self.stats = OnlineStats()
+
+    def take_stats(self) -> dict:
+        out, self.stats = self.stats.to_dict(), OnlineStats()
+        return out
+
+    def reset(self, obs: Observation) -> None:
+        self._vo.reset()
+
+    def pose(self, obs: Observation) -> np.ndarray:
+        base_from_cam = self.robot.base_from_cam(obs.state, self.cameras[0])
+        odom_from_cam = self._vo.odom_from_cam(obs, base_from_cam, self.stats)
+        return pose2d_from_transform(odom_from_cam @ np.linalg.inv(base_from_cam))
 
 
 class MapLocalisedPose(PoseSource):
@@ -50,12 +120,15 @@ class MapLocalisedPose(PoseSource):
     state; ``alignment``: an ``AlignmentConfig`` (mode ongoing / initial); ``every_n_steps``:
     how often the map is queried (control steps); ``cameras``: the head stereo pair's names in
     ``Observation.images``; ``keep_session``: ``reset()`` between trials keeps the alignment
-    (a session of several trials, the odometry not reset either — Q8's initial mode)."""
+    (a session of several trials, the odometry not reset either — Q8's initial mode);
+    ``odometry``: a ``mavp.odometry.StereoOdometry`` of the head pair, or None for the base
+    odometry."""
 
     frame = "map"
 
     def __init__(self, localiser, robot, alignment=None, every_n_steps: int = 10,
-                 cameras: tuple[str, str] = ("head_left", "head_right"), keep_session: bool = False):
+                 cameras: tuple[str, str] = ("head_left", "head_right"), keep_session: bool = False,
+                 odometry=None):
         from mavp.localisation.alignment import MapOdomAligner
 
         if every_n_steps < 1:
@@ -68,6 +141,8 @@ class MapLocalisedPose(PoseSource):
         self.keep_session = keep_session
         self.stats = OnlineStats()
         self._k = 0
+        self.odometry = odometry
+        self._vo = None if odometry is None else HeadVO(odometry, robot, self.cameras)
 
     def take_stats(self) -> dict:
         """The query counts and latencies since the last call (e.g. one rollout), then clear them."""
@@ -77,7 +152,12 @@ class MapLocalisedPose(PoseSource):
     def reset(self, obs: Observation) -> None:
         if not self.keep_session:
             self.aligner.reset()
+            if self._vo is not None:
+                self._vo.reset()
         self._k = 0
+
+    def _check_images(self, obs: Observation) -> None:
+        _check_images(obs, self.cameras, "map localisation")
 
     def _odom_from_cam(self, obs: Observation, base_from_cam: np.ndarray) -> np.ndarray:
         odom = np.asarray(obs.odom_pose, float)
@@ -86,10 +166,7 @@ class MapLocalisedPose(PoseSource):
         return transform_from_pose2d(odom) @ base_from_cam
 
     def _query(self, obs: Observation):
-        missing = [c for c in self.cameras if c not in obs.images]
-        if missing:
-            raise ValueError(f"map localisation needs the head stereo pair {self.cameras}; the observation has no "
-                             f"{missing} (render those cameras)")
+        self._check_images(obs)
         t0 = time.perf_counter()
         res = self.localiser.localise(obs.images[self.cameras[0]], obs.images[self.cameras[1]], state=obs.state)
         self.stats.latency_ms.append(1e3 * (time.perf_counter() - t0))
@@ -104,8 +181,12 @@ class MapLocalisedPose(PoseSource):
 
     def pose(self, obs: Observation) -> np.ndarray | None:
         base_from_cam = self.robot.base_from_cam(obs.state, self.cameras[0])
-        odom_from_cam = self._odom_from_cam(obs, base_from_cam)
-        t = obs.time if obs.odom_time is None else obs.odom_time
+        if self.odometry is None:
+            odom_from_cam = self._odom_from_cam(obs, base_from_cam)
+            t = obs.time if obs.odom_time is None else obs.odom_time
+        else:
+            t = obs.time
+            odom_from_cam = self._vo.odom_from_cam(obs, base_from_cam, self.stats)
         initial_done = self.aligner.config.mode == "initial" and self.aligner.aligned
         loc = None
         if not initial_done and (self._k % self.every == 0 or not self.aligner.aligned):
