@@ -60,11 +60,39 @@ def test_a_failed_unit_keeps_its_output_and_is_redone(tmp_path, monkeypatch):
     assert log.entries[0]["cached"] is True and len(calls) == 2
 
 
-def test_unknown_and_unavailable_experiments_are_clear_errors(tmp_path):
+def test_unknown_experiments_are_clear_errors():
     with pytest.raises(ValueError, match="unknown experiment"):
         units_for("q9", PROFILES["tiny"])
-    with pytest.raises(NotImplementedError, match="q8"):
-        run_bench("q8", tmp_path, profile="tiny")
+
+
+def test_q8_localises_in_a_map_of_the_demos_and_shares_one_policy(tmp_path):
+    """q8's graph: demos -> map (first q6_episodes demos) -> map relabel -> one map-pose-aug
+    policy -> sessions localising in the map at run time, in both alignment modes."""
+    from mavp.eval.experiments import table_q8
+
+    p = PROFILES["tiny"]
+    evals = units_for("q8", p)
+    assert [(u.config["localisation"], u.config["pose_source"], u.config["session_trials"]) for u in evals] == [
+        ("initial", "map", 2), ("ongoing", "map", 2)]
+    assert len({u.deps[0].key for u in evals}) == 1  # the same checkpoint for both modes
+    train = evals[0].deps[0]
+    relabel = train.deps[0]
+    assert train.config["variant"] == "map-pose-aug" and relabel.config["source"] == "map"
+    assert relabel.deps[1].stage == "map" and relabel.deps[1].config["episodes"] == [0, 1]
+    # the table from (hand-written) eval results in the cache
+    cache = U.Cache(tmp_path / "cache")
+    for u, succ in zip(evals, (0, 2), strict=True):
+        d = cache.path(u)
+        d.mkdir(parents=True)
+        (d / "eval.json").write_text(json.dumps({
+            "rollouts": 2, "successes": succ, "success_rate": succ / 2, "success_ci95": [0.1, 0.9],
+            "estimate_error_cm_p50": 1.5 + succ, "sessions": {"success_by_trial": [succ / 2, succ / 2]}}))
+    t = table_q8(cache, p, tmp_path)
+    cell = t["cells"]["disassemble_and_deliver"]
+    assert cell["initial"]["successes"] == 0 and cell["ongoing"]["successes"] == 2
+    assert cell["initial"]["paper_value"] == 64 and cell["ongoing"]["paper_value"] == 90
+    row = [line for line in t["lines"] if line.startswith("| disassemble_and_deliver")][0]
+    assert "64% / 90%" in row and "1.5 cm / 3.5 cm" in row and "0 0 / 100 100" in row
 
 
 def _cells(res: dict) -> dict:
@@ -103,6 +131,7 @@ def test_tiny_bench_writes_tables_figures_and_manifest(tiny_q5_local):
     assert m["profile"] == "tiny" and m["sim_params_sha256"].startswith("sha256:")
     assert {e["stage"] for e in m["units"]} == {"record", "relabel", "train", "eval"}
     assert all(not e["cached"] for e in m["units"])
+    assert json.loads((out / "q5" / "manifest.json").read_text())["experiment"] == "q5"
     # run again: everything comes from the cache and the tables are the same
     res2 = run_bench("q5", out, profile="tiny")
     m2 = json.loads((out / "manifest.json").read_text())

@@ -462,6 +462,8 @@ def run_bench(experiment: str, out: str | Path, profile: str | BenchProfile = "q
                 "wall_s": time.time() - t0, "units": log.entries, "skipped": skipped}
     out.mkdir(parents=True, exist_ok=True)
     (out / "manifest.json").write_text(json.dumps(manifest, indent=2))
+    for q in units:  # each experiment keeps its own, so a later bench into the same OUT loses nothing
+        (out / q / "manifest.json").write_text(json.dumps(manifest | {"experiment": q}, indent=2))
     return results
 
 
