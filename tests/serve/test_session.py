@@ -79,3 +79,9 @@ def test_the_pose_source_must_fit_the_variant(run):
         choose_pose_source(served.policy.spec, "odometry")
     with pytest.raises(ValueError, match="dataset"):  # trained in memory: no calibration to localise with
         build_served_policy(run, ServeConfig(pose_source="map"))
+    with pytest.raises(ValueError, match="dataset"):
+        build_served_policy(run, ServeConfig(pose_source="map", odometry="vo"))
+    with pytest.raises(ValueError, match="replaces the odometry"):  # nothing for VO to feed
+        build_served_policy(run, ServeConfig(pose_source="ground-truth", odometry="vo"))
+    with pytest.raises(ValueError, match="odometry must be"):
+        ServeConfig(odometry="wheels")

@@ -14,9 +14,10 @@ import typer
 from mavp.cli.config import ConfigError, resolve, save_config
 
 DEFAULTS = {"run": None, "map": None, "host": "127.0.0.1", "port": 8765, "token": None, "allow_remote": False,
-            "dry_run": False, "pose_source": "auto", "localisation": "ongoing", "localise_every": 10,
-            "controller": "ff+fb", "replan_every": None, "temporal_ensemble": False, "control_hz": None,
-            "observation_timeout": 0.5, "future_tolerance": 0.5, "seed": 0, "check_image_sizes": True}
+            "dry_run": False, "pose_source": "auto", "odometry": "base", "localisation": "ongoing",
+            "localise_every": 10, "controller": "ff+fb", "replan_every": None, "temporal_ensemble": False,
+            "control_hz": None, "observation_timeout": 0.5, "future_tolerance": 0.5, "seed": 0,
+            "check_image_sizes": True}
 
 
 def serve_cmd(run: Path = typer.Argument(..., help="training run folder"),
@@ -32,6 +33,8 @@ def serve_cmd(run: Path = typer.Argument(..., help="training run folder"),
                                            help="run the loop but command zero base velocity and hold the observed "
                                                 "joints; the reply's would_command holds the real command"),
               pose_source: str = typer.Option(None, help="auto | map | odometry | ground-truth (simulation only)"),
+              odometry: str = typer.Option(None, help="base (the observation's odom_pose) | vo (stereo VO of the "
+                                                      "head pair, on the server)"),
               localisation: str = typer.Option(None, help="ongoing | initial"),
               localise_every: int = typer.Option(None, help="control steps between map queries"),
               controller: str = typer.Option(None, help="ff | ff+fb"),
@@ -54,7 +57,7 @@ def serve_cmd(run: Path = typer.Argument(..., help="training run folder"),
                   # the token is never printed or saved
                   dict(run=str(run), map=map, host=host, port=port, token="***" if print_config and token else token,
                        allow_remote=allow_remote,
-                       dry_run=dry_run, pose_source=pose_source, localisation=localisation,
+                       dry_run=dry_run, pose_source=pose_source, odometry=odometry, localisation=localisation,
                        localise_every=localise_every, controller=controller, replan_every=replan_every,
                        temporal_ensemble=temporal_ensemble, control_hz=control_hz,
                        observation_timeout=observation_timeout, future_tolerance=future_tolerance, seed=seed,
@@ -69,7 +72,8 @@ def serve_cmd(run: Path = typer.Argument(..., help="training run folder"),
         raise ConfigError(f"{cfg['run']} is not a folder (a training run)")
     transport = TransportConfig(host=cfg["host"], port=int(cfg["port"]), token=cfg["token"],
                                 allow_remote=bool(cfg["allow_remote"]))
-    scfg = ServeConfig(pose_source=cfg["pose_source"], map=None if cfg["map"] is None else str(cfg["map"]),
+    scfg = ServeConfig(pose_source=cfg["pose_source"], odometry=cfg["odometry"],
+                       map=None if cfg["map"] is None else str(cfg["map"]),
                        localisation=cfg["localisation"], localise_every=int(cfg["localise_every"]),
                        controller=cfg["controller"],
                        replan_every=None if cfg["replan_every"] is None else int(cfg["replan_every"]),

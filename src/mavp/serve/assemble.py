@@ -22,13 +22,16 @@ POSE_SOURCES = ("auto", "map", "odometry", "ground-truth")
 @dataclass(frozen=True)
 class ServeConfig:
     """``pose_source``: auto (map for map-frame variants, else odometry) | map | odometry |
-    ground-truth (simulation only); ``map``: map folder (default: the run's config); ``control_hz``:
+    ground-truth (simulation only); ``odometry``: base (the observation's ``odom_pose``) | vo (the
+    head stereo pair's visual odometry, run on the server, as ``mavp eval --odometry vo``); ``map``:
+    map folder (default: the run's config); ``control_hz``:
     None = the run's dataset rate; ``observation_timeout_s``: an observation gap longer than this
     stops the base and resets the runner; ``future_tolerance_s``: how far the robot's clock may
     run ahead of the server's since the episode's first observation; ``image_sizes``: check image
     sizes against the run's dataset calibration."""
 
     pose_source: str = "auto"
+    odometry: str = "base"  # base: the observation's odom_pose; vo: stereo VO of the head pair, on the server
     map: str | None = None
     localisation: str = "ongoing"
     localise_every: int = 10
@@ -45,6 +48,9 @@ class ServeConfig:
     def __post_init__(self):
         if self.pose_source not in POSE_SOURCES:
             raise ValueError(f"pose_source must be one of {list(POSE_SOURCES)}, got {self.pose_source!r}")
+        if self.odometry not in ("base", "vo"):
+            raise ValueError(f"odometry must be 'base' (the robot's odom_pose) or 'vo' (stereo VO of the head "
+                             f"pair), got {self.odometry!r}")
         if self.controller not in ("ff", "ff+fb"):
             raise ValueError(f"controller must be 'ff' or 'ff+fb', got {self.controller!r}")
         if self.localisation not in ("ongoing", "initial"):
@@ -112,22 +118,33 @@ def build_served_policy(run: str | Path, cfg: ServeConfig) -> ServedPolicy:
     kind = choose_pose_source(policy.spec, cfg.pose_source)
     cameras = list(policy.cameras)
     map_path = None
-    if kind == "map":
-        from mavp.eval.rollout import EvalConfig, _map_source, resolve_map
+    if kind == "map" or (kind == "odometry" and cfg.odometry == "vo"):
+        from mavp.eval import rollout
 
-        # the very construction `mavp eval --pose-source map` rolls out with
-        ecfg = EvalConfig(run=str(run), task="serve", pose_source="map", map=cfg.map,
-                          localisation=cfg.localisation, localise_every=cfg.localise_every)
+        # the very constructions `mavp eval --pose-source map [--odometry vo]` rolls out with
+        ecfg = rollout.EvalConfig(run=str(run), task="serve", pose_source="map" if kind == "map" else "ground-truth",
+                                  map=cfg.map, localisation=cfg.localisation, localise_every=cfg.localise_every,
+                                  odometry="vo" if cfg.odometry == "vo" else "sim")
+        rollout.check_sources(ecfg, policy)
         if _dataset_path(policy.config) is None:
-            raise ValueError(f"{run}: map localisation needs the run's dataset (its calibration and robot model); "
-                             f"{policy.config.get('dataset')!r} is not a folder")
-        map_path = resolve_map(ecfg, policy.config)
-        source = _map_source(ecfg, policy.config)
-        cameras += [c for c in source.cameras if c not in cameras]
+            raise ValueError(f"{run}: map localisation and VO need the run's dataset (its calibration and robot "
+                             f"model); {policy.config.get('dataset')!r} is not a folder")
+        if kind == "map":
+            map_path = rollout.resolve_map(ecfg, policy.config)
+            source = rollout._map_source(ecfg, policy.config)
+        else:
+            from mavp.localisation.online import VisualOdometryPose
+
+            robot = rollout._robot_model(policy.config)
+            source = VisualOdometryPose(rollout._head_vo(robot), robot)
+    elif cfg.odometry == "vo":
+        raise ValueError("--odometry vo replaces the odometry under a pose estimate: serve a map-frame variant with "
+                         "--pose-source map, or an odometry-pose variant")
     elif kind == "ground-truth":
         source = GroundTruthPose()
     else:
         source = OdometryPose()
+    cameras += [c for c in getattr(source, "cameras", ()) if c not in cameras]
     hz = float(cfg.control_hz or policy.config.get("fps") or 10.0)
     replan = cfg.replan_every or (int(policy.action_steps) if policy.policy in ("dp", "fm") else 10)
     runtime = RuntimeConfig(replan_every=1 if cfg.temporal_ensemble else replan,
@@ -137,6 +154,7 @@ def build_served_policy(run: str | Path, cfg: ServeConfig) -> ServedPolicy:
     spec = ObservationSpec(cameras=sizes, privileged=kind == "ground-truth")
     metadata = {
         "run": str(run), "policy": policy.policy, "variant": policy.variant, "pose_source": kind,
+        "odometry": cfg.odometry,
         "pose_frame": source.frame, "controller": cfg.controller if policy.spec.base_is_pose else "none",
         "control_hz": hz, "replan_every": runtime.replan_every, "dry_run": cfg.dry_run,
         "observation_timeout_s": cfg.observation_timeout_s, "future_tolerance_s": cfg.future_tolerance_s,

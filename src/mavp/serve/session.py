@@ -173,5 +173,5 @@ class ServeSession:
             grown = [k for k, v in stats.reasons.items() if v > before[2].get(k, 0)]
             reason = grown[0] if grown else "rejected"
         return {"queried": queried, "accepted": accepted, "reason": reason,
-                "aligned": bool(getattr(self.served.source.aligner, "aligned", False)),
+                "aligned": bool(getattr(getattr(self.served.source, "aligner", None), "aligned", False)),
                 "queries": stats.queries, "accepted_total": stats.accepted, "rejected_total": stats.rejected}
