@@ -150,3 +150,17 @@ def test_sessions_drive_back_without_resetting_the_robot(tiny, tmp_path):
     assert np.hypot(*(starts[:, :2] - second[:2]).T).min() < 0.04  # parked at a demo start (3 cm tolerance)
     with pytest.raises(ValueError, match="session_trials"):
         EvalConfig(run="x", task="disassemble_and_deliver", session_trials=0)
+
+
+def test_eval_writes_a_rerun_recording_on_request(tiny, tmp_path):
+    pytest.importorskip("rerun", reason="optional extra: pip install 'mavp[viz]'")
+    from mavp.eval.rollout import EvalConfig, evaluate
+
+    evaluate(EvalConfig(run=str(tiny["run"]), task="disassemble_and_deliver", rollouts=2, workers=1,
+                        max_duration_s=0.5, rerun=1), out_dir=tmp_path, progress=False)
+    files = sorted((tmp_path / "rerun").glob("*.rrd"))
+    assert [f.name for f in files] == ["rollout_1000.rrd"]  # only the first rollout
+    short = files[0].stat().st_size
+    evaluate(EvalConfig(run=str(tiny["run"]), task="disassemble_and_deliver", rollouts=1, workers=1,
+                        max_duration_s=1.5, rerun=1), out_dir=tmp_path / "longer", progress=False)
+    assert (tmp_path / "longer" / "rerun" / "rollout_1000.rrd").stat().st_size > short > 10_000  # images per step

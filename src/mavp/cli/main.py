@@ -286,6 +286,8 @@ def eval_cmd(run: Path = typer.Argument(..., help="training run folder"),
                                                         "default: map when the run was trained on map labels"),
              localise_every: int = typer.Option(None, help="control steps between map queries"),
              video: int = typer.Option(None, help="write OUT/videos/rollout_SEED.mp4 for the first N rollouts"),
+             rerun: int = typer.Option(None, help="write OUT/rerun/rollout_SEED.rrd (poses, targets, head images) for "
+                                                  "the first N rollouts; needs rerun-sdk (mavp[viz])"),
              session_trials: int = typer.Option(None, help="trials per session without resetting the robot: between "
                                                            "trials the base drives back under its own estimate (Q8)"),
              workers: int = typer.Option(None), as_json: bool = typer.Option(False, "--json"),
@@ -294,10 +296,12 @@ def eval_cmd(run: Path = typer.Argument(..., help="training run folder"),
     cfg = resolve("eval", {"run": None, "task": "disassemble_and_deliver", "rollouts": 20, "seed": 1000, "out": None,
                            "map": None, "pose_noise": "none", "controller": "ff+fb", "localisation": "ongoing",
                            "odometry": "sim", "pose_source": None, "localise_every": 10, "video": 0, "workers": 0,
-                           "replan_every": None, "temporal_ensemble": False, "session_trials": 1},
+                           "replan_every": None, "temporal_ensemble": False, "session_trials": 1,
+                           "rerun": 0},
                   dict(run=str(run), task=task, rollouts=rollouts, seed=seed, out=out, map=map, pose_noise=pose_noise,
                        controller=controller, localisation=localisation, odometry=odometry, pose_source=pose_source,
-                       localise_every=localise_every, video=video, workers=workers, session_trials=session_trials),
+                       localise_every=localise_every, video=video, workers=workers, session_trials=session_trials,
+                       rerun=rerun),
                   config, print_config)
     from mavp.eval.rollout import EvalConfig, evaluate
 
@@ -314,7 +318,8 @@ def eval_cmd(run: Path = typer.Argument(..., help="training run folder"),
                       map=None if cfg["map"] is None else str(cfg["map"]), localise_every=int(cfg["localise_every"]),
                       video=int(cfg["video"]),
                       replan_every=None if cfg["replan_every"] is None else int(cfg["replan_every"]),
-                      temporal_ensemble=bool(cfg["temporal_ensemble"]), session_trials=int(cfg["session_trials"]))
+                      temporal_ensemble=bool(cfg["temporal_ensemble"]), session_trials=int(cfg["session_trials"]),
+                      rerun=int(cfg["rerun"]))
     out_dir = cfg["out"] or Path(cfg["run"]) / f"eval_{cfg['task']}"
     result = evaluate(ecfg, out_dir=out_dir, progress=not as_json)
     save_config(Path(out_dir) / "eval_config.json", "eval", cfg)

@@ -43,6 +43,8 @@ class EvalConfig:
     sim_params: dict | None = None  # None: the simulator parameters of the run's dataset
     video: int = 0  # write an mp4 of the first N rollouts (third person, head, wrists) into OUT/videos
     video_dir: str | None = None  # set by evaluate() from its out_dir
+    rerun: int = 0  # write a rerun recording (.rrd) of the first N rollouts into OUT/rerun
+    rerun_dir: str | None = None  # set by evaluate() from its out_dir
     session_trials: int = 1  # >1: sessions of this many trials without resetting the robot (Q8; eval.session)
 
     def __post_init__(self):
@@ -162,11 +164,19 @@ def _worker(args) -> list[dict]:
 
             third = mujoco.Renderer(env.model, height=240, width=320)
             tiles.append(compose_tile(env, obs, third, label))
+        rec = None
+        if cfg.rerun_dir and seed - cfg.seed < cfg.rerun:
+            from mavp.eval.recording import RolloutRecording
 
-        def stop(o, gt=gt, tiles=tiles, third=third, label=label):
+            rec = RolloutRecording(Path(cfg.rerun_dir) / f"rollout_{seed}.rrd", label, env.dt)
+            rec.observe(obs, true_pose_in_map(truth_frame, gt[0]))
+
+        def stop(o, gt=gt, tiles=tiles, third=third, label=label, rec=rec):
             gt.append(o.privileged[F.GT_BASE_POSE].copy())
             if third is not None:
                 tiles.append(compose_tile(env, o, third, label))
+            if rec is not None:
+                rec.observe(o, true_pose_in_map(truth_frame, gt[-1]))
             return bool(o.privileged[F.GT_STEPS_DONE].all())
 
         t_wall = time.perf_counter()
@@ -175,6 +185,8 @@ def _worker(args) -> list[dict]:
         if third is not None:
             third.close()
             write_mp4(tiles, Path(cfg.video_dir) / f"rollout_{seed}.mp4", env.control_hz)
+        if rec is not None:
+            rec.finish(log, [true_pose_in_map(truth_frame, g) for g in gt])
         pos_err, yaw_err, est_err = [], [], []
         for k, e in enumerate(log):
             if e.target is not None and e.pose is not None:
@@ -262,6 +274,15 @@ def evaluate(cfg: EvalConfig, out_dir: str | Path | None = None, progress: bool 
         from dataclasses import replace
 
         cfg = replace(cfg, video_dir=str(Path(out_dir) / "videos"))
+    if cfg.rerun:
+        from dataclasses import replace
+
+        from mavp.eval.recording import check_available
+
+        if out_dir is None:
+            raise ValueError("a rerun recording needs an output folder")
+        check_available()
+        cfg = replace(cfg, rerun_dir=str(Path(out_dir) / "rerun"))
     check_sources(cfg, policy)
     if cfg.pose_source == "map":
         resolve_map(cfg, policy.config)
