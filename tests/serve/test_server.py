@@ -53,12 +53,16 @@ def test_an_episode_over_loopback_matches_the_in_process_loop(run):
     from mavp.data import features as F
     from mavp.policy import load_policy
     from mavp.sim.env import SimEnv
+    from mavp.sim.params import load_sim_params
 
     steps, seed = 8, 1000  # two policy queries (chunks of 6)
+    params = load_sim_params()  # small images and textures: the scene builds in a second, not fifteen
+    params["cameras"].update(head_size=[64, 48], wrist_size=[32, 24])
+    params["textures"]["size"] = 64
     srv = _server(run, observation_timeout_s=30.0)  # a loaded CI machine may step the simulator slowly
     try:
         served = srv.served
-        env = SimEnv(TASK, cameras=tuple(served.spec.cameras))
+        env = SimEnv(TASK, params=params, cameras=tuple(served.spec.cameras))
         # in process: what `mavp eval` does with the same runtime config
         commands, trajectory = [], []
 
