@@ -68,30 +68,15 @@ class EvalConfig:
 def resolve_map(cfg: EvalConfig, run_config: dict) -> str:
     """The map folder a map-localised evaluation uses: ``cfg.map``, else the run's config;
     a missing folder or a checksum that differs from the run's record is a clear error."""
-    from mavp.mapping.layout import sha256_file
-    from mavp.mapping.mapfile import load_map
+    from mavp.localisation.online import resolve_run_map
 
-    rec = run_config.get("map") or {}
-    path = cfg.map or rec.get("path")
-    if not path:
-        raise ValueError(f"{cfg.run}: the policy was not trained on map-relabelled data (config map.source "
-                         f"{rec.get('source')!r}) and no --map was given")
-    if not Path(path).is_dir():
-        raise ValueError(f"map folder {path} does not exist")
-    m = load_map(path)
-    want = rec.get("sha256")
-    if want and cfg.map is None and sha256_file(m.layout.meta_path) != want:
-        raise ValueError(f"map {path} changed since the policy was trained (sha256 differs from the run's config)")
-    return str(path)
-
-
-def _dataset_path(run_config: dict) -> str | None:
-    ref = run_config.get("dataset") or {}
-    return ref.get("path") if isinstance(ref, dict) else ref
+    return resolve_run_map(run_config, cfg.map, cfg.run)
 
 
 def _dataset_sim_params(run_config: dict) -> dict | None:
-    path = _dataset_path(run_config)
+    from mavp.localisation.online import run_dataset_path
+
+    path = run_dataset_path(run_config)
     if not path:
         return None
     sim = Path(path) / "meta" / "mavp" / "sim.json"
@@ -110,6 +95,13 @@ def _worker(args) -> list[dict]:
     from mavp.control.runtime import GroundTruthPose, OdometryPose, PolicyRunner, RuntimeConfig, run_episode
     from mavp.data import features as F
     from mavp.eval.session import StartArea, drive_back, map_from_world_planar, true_pose_in_map
+    from mavp.localisation.online import (
+        VisualOdometryPose,
+        head_vo,
+        map_pose_source,
+        robot_model_for_run,
+        run_dataset_path,
+    )
     from mavp.policy import load_policy
     from mavp.sim.env import SimEnv
     from mavp.sim.params import load_sim_params
@@ -117,19 +109,18 @@ def _worker(args) -> list[dict]:
 
     policy = load_policy(cfg.run, temporal_ensemble_m=0.01 if cfg.temporal_ensemble else None)
     params = cfg.sim_params or _dataset_sim_params(policy.config) or load_sim_params()
-    odom_frame, map_frame = _frames(policy.spec)
+    frame = policy.spec.pose_frame
     cameras = list(policy.cameras)
     if cfg.video:
         cameras += [c for c in (F.HEAD_LEFT, F.WRIST_LEFT, F.WRIST_RIGHT) if c not in cameras]
-    if map_frame and cfg.pose_source == "map":
-        source = _map_source(cfg, policy.config)
-    elif odom_frame and cfg.odometry == "vo":
-        from mavp.localisation.online import VisualOdometryPose
-
-        robot = _robot_model(policy.config)
-        source = VisualOdometryPose(_head_vo(robot), robot)
+    if frame == "map" and cfg.pose_source == "map":
+        source = map_pose_source(resolve_map(cfg, policy.config), robot_model_for_run(policy.config),
+                                 cfg.localisation, cfg.localise_every, "vo" if cfg.odometry == "vo" else "base")
+    elif frame == "odom" and cfg.odometry == "vo":
+        robot = robot_model_for_run(policy.config)
+        source = VisualOdometryPose(head_vo(robot), robot)
     else:
-        source = OdometryPose() if odom_frame else GroundTruthPose()
+        source = OdometryPose() if frame == "odom" else GroundTruthPose()
     cameras += [c for c in getattr(source, "cameras", ()) if c not in cameras]
     env = SimEnv(cfg.task, params=params, render=True, cameras=cameras)
     replan = cfg.replan_every or (int(policy.action_steps) if policy.policy in ("dp", "fm") else 10)
@@ -139,7 +130,7 @@ def _worker(args) -> list[dict]:
     max_steps = int((cfg.max_duration_s or env.task.max_duration_s) * env.control_hz)
     sessions = cfg.session_trials > 1
     if sessions:
-        area = StartArea.from_dataset(_dataset_path(policy.config))
+        area = StartArea.from_dataset(run_dataset_path(policy.config))
     truth_frame = map_from_world_planar(source) if cfg.pose_source == "map" else None
     out = []
     for trial, seed in enumerate(seeds):
@@ -216,48 +207,15 @@ def _worker(args) -> list[dict]:
     return out
 
 
-def _frames(spec) -> tuple[bool, bool]:
-    """(odometry frame, map frame): which frame the variant's pose input / base targets are in."""
-    odom_frame = "odom" in (spec.pose_input, spec.base_action.removesuffix("-pose"))
-    return odom_frame, not odom_frame and (spec.has_pose_input or spec.base_is_pose)
-
-
 def check_sources(cfg: EvalConfig, policy) -> None:
     """Clear errors, before any worker starts, for settings the variant cannot use."""
-    odom_frame, map_frame = _frames(policy.spec)
-    if cfg.odometry == "vo" and not (odom_frame or (map_frame and cfg.pose_source == "map")):
+    frame = policy.spec.pose_frame
+    if cfg.odometry == "vo" and not (frame == "odom" or (frame == "map" and cfg.pose_source == "map")):
         raise ValueError(f"odometry 'vo' replaces the odometry under a pose estimate: evaluate {policy.variant} with "
                          "pose_source 'map' (map localisation fused with VO), or an odometry-pose variant")
-    if cfg.session_trials > 1 and not map_frame:
+    if cfg.session_trials > 1 and frame != "map":
         raise ValueError(f"sessions of trials need a map-frame variant (the base drives back to the demos' "
                          f"map-frame start poses); {policy.variant} has no map-frame pose")
-
-
-def _map_source(cfg: EvalConfig, run_config: dict):
-    from mavp.localisation import Localiser
-    from mavp.localisation.config import AlignmentConfig
-    from mavp.localisation.online import MapLocalisedPose
-
-    robot = _robot_model(run_config)
-    loc = Localiser(resolve_map(cfg, run_config), robot=robot)
-    return MapLocalisedPose(loc, robot, AlignmentConfig(mode=cfg.localisation), every_n_steps=cfg.localise_every,
-                            odometry=_head_vo(robot) if cfg.odometry == "vo" else None)
-
-
-def _robot_model(run_config: dict):
-    from mavp.data import Dataset
-    from mavp.mapping.kinematics import RobotModel
-
-    return RobotModel.from_dataset(Dataset(_dataset_path(run_config)))
-
-
-def _head_vo(robot, cameras: tuple[str, str] = ("head_left", "head_right")):
-    """The CPU stereo VO (``mavp.odometry``, stereo-klt) of the head pair."""
-    from mavp.odometry import make_odometry
-
-    cl, cr = robot.camera(cameras[0]), robot.camera(cameras[1])
-    right_from_left = np.linalg.inv(cr.link_from_cam) @ cl.link_from_cam
-    return make_odometry("stereo-klt", cl.K(), right_from_left, (cl.width, cl.height), K_right=cr.K())
 
 
 def evaluate(cfg: EvalConfig, out_dir: str | Path | None = None, progress: bool = True) -> dict:

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -193,3 +194,66 @@ class MapLocalisedPose(PoseSource):
             loc = self._query(obs)
         self._k += 1
         return self.aligner.step(t, odom_from_cam, base_from_cam, localisation=loc)
+
+
+# ---------------------------------------------------------------------------- constructions
+# What a deployment (``mavp serve``) and a simulated rollout (``mavp eval``) both build from a
+# training run: the robot model of the run's dataset, the head VO, the map pose source.
+def run_dataset_path(run_config: dict) -> str | None:
+    """The dataset folder a run was trained on (its calibration and robot model), or None."""
+    ref = run_config.get("dataset") or {}
+    return ref.get("path") if isinstance(ref, dict) else ref
+
+
+def robot_model_for_run(run_config: dict):
+    """The ``RobotModel`` (kinematics, cameras) of the run's dataset; a clear error without one."""
+    from mavp.data import Dataset
+    from mavp.mapping.kinematics import RobotModel
+
+    path = run_dataset_path(run_config)
+    if not path or not Path(path).is_dir():
+        raise ValueError(f"map localisation and visual odometry need the run's dataset (its calibration and robot "
+                         f"model); {path!r} is not a folder")
+    return RobotModel.from_dataset(Dataset(path))
+
+
+def head_vo(robot, cameras: tuple[str, str] = ("head_left", "head_right")):
+    """The CPU stereo VO (``mavp.odometry``, stereo-klt) of the head pair of ``robot``."""
+    from mavp.odometry import make_odometry
+
+    cl, cr = robot.camera(cameras[0]), robot.camera(cameras[1])
+    right_from_left = np.linalg.inv(cr.link_from_cam) @ cl.link_from_cam
+    return make_odometry("stereo-klt", cl.K(), right_from_left, (cl.width, cl.height), K_right=cr.K())
+
+
+def resolve_run_map(run_config: dict, override: str | None = None, run: str = "the run") -> str:
+    """The map folder to localise in: ``override``, else the run's config; a missing folder, or a
+    map that changed since training (sha256 of its meta.json), is a clear error."""
+    from mavp.mapping.layout import sha256_file
+    from mavp.mapping.mapfile import load_map
+
+    rec = run_config.get("map") or {}
+    path = override or rec.get("path")
+    if not path:
+        raise ValueError(f"{run}: the policy was not trained on map-relabelled data (config map.source "
+                         f"{rec.get('source')!r}) and no map was given")
+    if not Path(path).is_dir():
+        raise ValueError(f"map folder {path} does not exist")
+    m = load_map(path)
+    want = rec.get("sha256")
+    if want and override is None and sha256_file(m.layout.meta_path) != want:
+        raise ValueError(f"map {path} changed since the policy was trained (sha256 differs from the run's config)")
+    return str(path)
+
+
+def map_pose_source(map_path: str, robot, mode: str = "ongoing", every_n_steps: int = 10,
+                    odometry: str = "base") -> MapLocalisedPose:
+    """``MapLocalisedPose`` in ``map_path`` for ``robot``: alignment ``mode`` ongoing | initial,
+    ``odometry`` base (the robot's odom pose) | vo (the head stereo VO)."""
+    from mavp.localisation import Localiser
+    from mavp.localisation.config import AlignmentConfig
+
+    if odometry not in ("base", "vo"):
+        raise ValueError(f"odometry must be 'base' or 'vo', got {odometry!r}")
+    return MapLocalisedPose(Localiser(map_path, robot=robot), robot, AlignmentConfig(mode=mode),
+                            every_n_steps=every_n_steps, odometry=head_vo(robot) if odometry == "vo" else None)

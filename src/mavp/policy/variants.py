@@ -82,6 +82,14 @@ class VariantSpec:
         return self.base_action != "velocity"
 
     @property
+    def pose_frame(self) -> str | None:
+        """The frame of the base pose the variant needs at run time: "odom", "map", or None
+        (a velocity variant without pose input needs no pose)."""
+        if "odom" in (self.pose_input, self.base_action.removesuffix("-pose")):
+            return "odom"
+        return "map" if self.has_pose_input or self.base_is_pose else None
+
+    @property
     def pose_input_key(self) -> str | None:
         """Dataset key of the pose series the policy sees, or None."""
         return _POSE_KEY.get(self.pose_input)

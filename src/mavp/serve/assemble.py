@@ -96,14 +96,13 @@ def _camera_sizes(run_config: dict, cameras: list[str]) -> dict[str, tuple[int, 
 
 def choose_pose_source(spec, requested: str) -> str:
     """The pose source a variant is served with, or ValueError for one that does not fit it."""
-    odom_frame = "odom" in (spec.pose_input, spec.base_action.removesuffix("-pose"))
-    map_frame = not odom_frame and (spec.has_pose_input or spec.base_is_pose)
+    frame = spec.pose_frame
     if requested == "auto":
-        return "map" if map_frame else "odometry"
-    if requested in ("map", "ground-truth") and not map_frame:
-        raise ValueError(f"this variant works in the {'odometry' if odom_frame else 'body'} frame and needs no "
+        return "map" if frame == "map" else "odometry"
+    if requested in ("map", "ground-truth") and frame != "map":
+        raise ValueError(f"this variant works in the {'odometry' if frame == 'odom' else 'body'} frame and needs no "
                          f"map-frame pose; serve it with --pose-source odometry (or auto)")
-    if requested == "odometry" and map_frame:
+    if requested == "odometry" and frame == "map":
         raise ValueError("this variant needs a map-frame base pose; serve it with --pose-source map (or auto)")
     return requested
 
@@ -112,34 +111,30 @@ def build_served_policy(run: str | Path, cfg: ServeConfig) -> ServedPolicy:
     """Load ``run`` and build its pose source and runtime config; errors say how to fix the call."""
     from mavp.control.base_controller import BaseControllerConfig
     from mavp.control.runtime import GroundTruthPose, OdometryPose, RuntimeConfig
+    from mavp.localisation.online import (
+        VisualOdometryPose,
+        head_vo,
+        map_pose_source,
+        resolve_run_map,
+        robot_model_for_run,
+    )
     from mavp.policy import load_policy
 
     policy = load_policy(run, temporal_ensemble_m=0.01 if cfg.temporal_ensemble else None, seed=cfg.seed)
     kind = choose_pose_source(policy.spec, cfg.pose_source)
     cameras = list(policy.cameras)
     map_path = None
-    if kind == "map" or (kind == "odometry" and cfg.odometry == "vo"):
-        from mavp.eval import rollout
-
-        # the very constructions `mavp eval --pose-source map [--odometry vo]` rolls out with
-        ecfg = rollout.EvalConfig(run=str(run), task="serve", pose_source="map" if kind == "map" else "ground-truth",
-                                  map=cfg.map, localisation=cfg.localisation, localise_every=cfg.localise_every,
-                                  odometry="vo" if cfg.odometry == "vo" else "sim")
-        rollout.check_sources(ecfg, policy)
-        if _dataset_path(policy.config) is None:
-            raise ValueError(f"{run}: map localisation and VO need the run's dataset (its calibration and robot "
-                             f"model); {policy.config.get('dataset')!r} is not a folder")
-        if kind == "map":
-            map_path = rollout.resolve_map(ecfg, policy.config)
-            source = rollout._map_source(ecfg, policy.config)
-        else:
-            from mavp.localisation.online import VisualOdometryPose
-
-            robot = rollout._robot_model(policy.config)
-            source = VisualOdometryPose(rollout._head_vo(robot), robot)
+    # the same constructions `mavp eval --pose-source map [--odometry vo]` rolls out with
+    if kind == "map":
+        robot = robot_model_for_run(policy.config)
+        map_path = resolve_run_map(policy.config, cfg.map, str(run))
+        source = map_pose_source(map_path, robot, cfg.localisation, cfg.localise_every, cfg.odometry)
     elif cfg.odometry == "vo":
-        raise ValueError("--odometry vo replaces the odometry under a pose estimate: serve a map-frame variant with "
-                         "--pose-source map, or an odometry-pose variant")
+        if kind != "odometry" or policy.spec.pose_frame != "odom":
+            raise ValueError("--odometry vo replaces the odometry under a pose estimate: serve a map-frame variant "
+                             "with --pose-source map, or an odometry-pose variant")
+        robot = robot_model_for_run(policy.config)
+        source = VisualOdometryPose(head_vo(robot), robot)
     elif kind == "ground-truth":
         source = GroundTruthPose()
     else:
