@@ -62,6 +62,17 @@ def test_velocity_deadband_zeroes_tiny_commands():
     np.testing.assert_allclose(cmd.base_velocity, 0.0)
 
 
+def test_velocity_variants_keep_the_controller_speed_caps():
+    from mavp.control.base_controller import BaseControllerConfig
+
+    pol = ChunkTable("velocity", np.array([[0.6, 0.8, -2.0]] * 4))  # 1 m/s, -2 rad/s predicted
+    cfg = RuntimeConfig(controller=BaseControllerConfig(max_speed_xy=0.25, max_yaw_rate=0.5))
+    runner = PolicyRunner(pol, FixedPose([0, 0, 0]), cfg, np.random.default_rng(0))
+    runner.reset(_obs())
+    cmd, _ = runner.act(_obs())
+    np.testing.assert_allclose(cmd.base_velocity, [0.15, 0.2, -0.5])  # direction kept, speed capped
+
+
 def test_target_hysteresis_holds_a_parked_base():
     # targets creep by 2 mm per step from the current pose: within the 1 cm deadband
     base = np.array([[0.002 * (k + 1), 0.0, 0.0] for k in range(4)])

@@ -17,7 +17,7 @@ DEFAULTS = {"run": None, "map": None, "host": "127.0.0.1", "port": 8765, "token"
             "dry_run": False, "pose_source": "auto", "odometry": "base", "localisation": "ongoing",
             "localise_every": 10, "controller": "ff+fb", "replan_every": None, "temporal_ensemble": False,
             "control_hz": None, "observation_timeout": 0.5, "future_tolerance": 0.5, "seed": 0,
-            "check_image_sizes": True}
+            "check_image_sizes": True, "max_speed": 0.5, "max_yaw_rate": 1.0}
 
 
 def serve_cmd(run: Path = typer.Argument(..., help="training run folder"),
@@ -46,6 +46,9 @@ def serve_cmd(run: Path = typer.Argument(..., help="training run folder"),
               observation_timeout: float = typer.Option(None, help="seconds without an observation before the "
                                                                    "base is stopped and the runner reset"),
               future_tolerance: float = typer.Option(None, help="seconds the robot clock may run ahead"),
+              max_speed: float = typer.Option(None, help="cap on the commanded base speed, m/s (default 0.5; start "
+                                                         "lower on a robot)"),
+              max_yaw_rate: float = typer.Option(None, help="cap on the commanded yaw rate, rad/s (default 1.0)"),
               seed: int = typer.Option(None, help="seed of the policy's sampler (DP / FM)"),
               check_image_sizes: bool = typer.Option(None, "--check-image-sizes/--any-image-size",
                                                      help="images must have the sizes of the run's dataset"),
@@ -61,7 +64,7 @@ def serve_cmd(run: Path = typer.Argument(..., help="training run folder"),
                        localise_every=localise_every, controller=controller, replan_every=replan_every,
                        temporal_ensemble=temporal_ensemble, control_hz=control_hz,
                        observation_timeout=observation_timeout, future_tolerance=future_tolerance, seed=seed,
-                       check_image_sizes=check_image_sizes),
+                       check_image_sizes=check_image_sizes, max_speed=max_speed, max_yaw_rate=max_yaw_rate),
                   config, print_config)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s mavp serve: %(message)s")
     logging.getLogger("mavp.serve.websockets").setLevel(logging.WARNING)  # not every handshake
@@ -81,7 +84,8 @@ def serve_cmd(run: Path = typer.Argument(..., help="training run folder"),
                        control_hz=None if cfg["control_hz"] is None else float(cfg["control_hz"]),
                        seed=int(cfg["seed"]), dry_run=bool(cfg["dry_run"]),
                        observation_timeout_s=float(cfg["observation_timeout"]),
-                       future_tolerance_s=float(cfg["future_tolerance"]), image_sizes=bool(cfg["check_image_sizes"]))
+                       future_tolerance_s=float(cfg["future_tolerance"]), image_sizes=bool(cfg["check_image_sizes"]),
+                       max_speed_xy=float(cfg["max_speed"]), max_yaw_rate=float(cfg["max_yaw_rate"]))
     served = build_served_policy(cfg["run"], scfg)
     server = PolicyServer(served, transport)
     save_config(Path(cfg["run"]) / "serve_config.json", "serve", {**cfg, "token": "***" if cfg["token"] else None})

@@ -179,6 +179,11 @@ class PolicyRunner:
             v[:2] = 0.0
         if abs(v[2]) < cfg.velocity_deadband_rad_s:
             v[2] = 0.0
+        # the controller's speed caps hold for velocity variants too (they bypass the controller)
+        speed, cap = float(np.hypot(v[0], v[1])), cfg.controller.max_speed_xy
+        if speed > cap:
+            v[:2] *= cap / speed
+        v[2] = float(np.clip(v[2], -cfg.controller.max_yaw_rate, cfg.controller.max_yaw_rate))
         return v
 
     def _policy_pose(self, pose: np.ndarray | None) -> np.ndarray | None:

@@ -44,6 +44,8 @@ class ServeConfig:
     observation_timeout_s: float = 0.5
     future_tolerance_s: float = 0.5
     image_sizes: bool = True
+    max_speed_xy: float = 0.5  # m/s: caps of the base command (pose variants: the controller's; velocity: a clip)
+    max_yaw_rate: float = 1.0  # rad/s
 
     def __post_init__(self):
         if self.pose_source not in POSE_SOURCES:
@@ -59,7 +61,7 @@ class ServeConfig:
             raise ValueError(f"localise_every must be >= 1, got {self.localise_every}")
         if self.control_hz is not None and not self.control_hz > 0:
             raise ValueError(f"control_hz must be > 0, got {self.control_hz}")
-        for name in ("observation_timeout_s", "future_tolerance_s"):
+        for name in ("observation_timeout_s", "future_tolerance_s", "max_speed_xy", "max_yaw_rate"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
 
@@ -144,7 +146,9 @@ def build_served_policy(run: str | Path, cfg: ServeConfig) -> ServedPolicy:
     replan = cfg.replan_every or (int(policy.action_steps) if policy.policy in ("dp", "fm") else 10)
     runtime = RuntimeConfig(replan_every=1 if cfg.temporal_ensemble else replan,
                             temporal_ensemble=cfg.temporal_ensemble,
-                            controller=BaseControllerConfig(mode=cfg.controller, dt=1.0 / hz))
+                            controller=BaseControllerConfig(mode=cfg.controller, dt=1.0 / hz,
+                                                            max_speed_xy=cfg.max_speed_xy,
+                                                            max_yaw_rate=cfg.max_yaw_rate))
     sizes = _camera_sizes(policy.config, cameras) if cfg.image_sizes else {c: None for c in cameras}
     spec = ObservationSpec(cameras=sizes, privileged=kind == "ground-truth")
     metadata = {
@@ -152,6 +156,7 @@ def build_served_policy(run: str | Path, cfg: ServeConfig) -> ServedPolicy:
         "odometry": cfg.odometry,
         "pose_frame": source.frame, "controller": cfg.controller if policy.spec.base_is_pose else "none",
         "control_hz": hz, "replan_every": runtime.replan_every, "dry_run": cfg.dry_run,
+        "max_speed_xy": cfg.max_speed_xy, "max_yaw_rate": cfg.max_yaw_rate,
         "observation_timeout_s": cfg.observation_timeout_s, "future_tolerance_s": cfg.future_tolerance_s,
         "map": map_path,
         "observation": spec.to_dict(),
