@@ -411,11 +411,13 @@ TABLES = {"q1": table_q1, "q4": table_q4, "q5": table_q5, "q6": table_q6, "q7": 
 
 # ------------------------------------------------------------------------------ the runner
 def _git_commit() -> str | None:
+    """The commit of the running code: git's, or ``MAVP_GIT_COMMIT`` for a copy outside a checkout
+    (``git archive HEAD | tar -x``); None when neither is known."""
     try:
         return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10,
                               cwd=Path(__file__).resolve().parent, check=True).stdout.strip()
     except Exception:
-        return None
+        return os.environ.get("MAVP_GIT_COMMIT") or None
 
 
 def run_bench(experiment: str, out: str | Path, profile: str | BenchProfile = "quick", executor: str = "local",
