@@ -93,6 +93,7 @@ def test_q8_localises_in_a_map_of_the_demos_and_shares_one_policy(tmp_path):
     assert cell["initial"]["paper_value"] == 64 and cell["ongoing"]["paper_value"] == 90
     row = [line for line in t["lines"] if line.startswith("| disassemble_and_deliver")][0]
     assert "64% / 90%" in row and "1.5 cm / 3.5 cm" in row and "0 0 / 100 100" in row
+    assert (tmp_path / "session_drift.png").stat().st_size > 1000
 
 
 def _cells(res: dict) -> dict:

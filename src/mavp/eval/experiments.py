@@ -403,7 +403,43 @@ def table_q8(cache: Cache, p: BenchProfile, out: Path) -> dict:
             by_trial.append(" ".join(f"{100 * x:.0f}" for x in sess.get("success_by_trial", [])))
         row += [f"{_paper(pv[0])} / {_paper(pv[1])}", " / ".join(errs), " / ".join(by_trial)]
         lines.append("| " + " | ".join(row) + " |")
+    if plot_session_drift(cells, out / "session_drift.png"):
+        lines += ["", "![estimate error and success by trial in the session](session_drift.png)", ""]
     return {"cells": cells, "lines": lines}
+
+
+def plot_session_drift(cells: dict, path: Path) -> bool:
+    """Per task: the median estimate error (simulation only) and the success of each trial
+    position in the session, initial vs ongoing; False when there is nothing to draw."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = [t for t in cells if any((cells[t][m].get("sessions") or {}).get("success_by_trial") for m in cells[t])]
+    if not tasks:
+        return False
+    fig, axes = plt.subplots(2, len(tasks), figsize=(4.6 * len(tasks), 5.6), squeeze=False, sharex=True)
+    for k, t in enumerate(tasks):
+        for mode, colour in (("initial", "tab:red"), ("ongoing", "tab:blue")):
+            sess = cells[t][mode].get("sessions") or {}
+            err = [np.nan if e is None else e for e in sess.get("estimate_error_cm_p50_by_trial", [])]
+            succ = sess.get("success_by_trial", [])
+            axes[0, k].plot(range(1, len(err) + 1), err, "o-", color=colour, label=mode)
+            axes[1, k].plot(range(1, len(succ) + 1), [100 * x for x in succ], "o-", color=colour, label=mode)
+        axes[0, k].set_title(t, fontsize=10)
+        axes[0, k].set_ylabel("estimate error, median (cm)")
+        axes[1, k].set_ylabel("success (%)")
+        axes[1, k].set_xlabel("trial in the session")
+        axes[1, k].set_ylim(-5, 105)
+        for ax in axes[:, k]:
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8)
+    fig.suptitle("initial alignment only vs ongoing map localisation", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
 
 
 TABLES = {"q1": table_q1, "q4": table_q4, "q5": table_q5, "q6": table_q6, "q7": table_q7, "q8": table_q8}

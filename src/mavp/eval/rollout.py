@@ -373,7 +373,7 @@ def plot_trajectories(groups: dict[str, list[dict]], path: str | Path, task: str
             ax.plot(tr[0, 0], tr[0, 1], "o", color="k", ms=2)
             ax.plot(tr[-1, 0], tr[-1, 1], "x", color=colour, ms=4)
         s = sum(r["success"] for r in records)
-        ax.set_title(f"{name}: {s}/{len(records)} succeeded")
+        ax.set_title(f"{name}\n{s}/{len(records)} succeeded", fontsize=10)
         ax.set_aspect("equal")
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
