@@ -432,6 +432,8 @@ def plot_session_drift(cells: dict, path: Path) -> bool:
         axes[1, k].set_ylabel("success (%)")
         axes[1, k].set_xlabel("trial in the session")
         axes[1, k].set_ylim(-5, 105)
+        n = max(len((cells[t][m].get("sessions") or {}).get("success_by_trial", [])) for m in cells[t])
+        axes[1, k].set_xticks(range(1, n + 1))
         for ax in axes[:, k]:
             ax.grid(alpha=0.3)
             ax.legend(fontsize=8)
