@@ -79,17 +79,13 @@ class ServedPolicy:
     metadata: dict
 
 
-def _dataset_path(run_config: dict) -> str | None:
-    ref = run_config.get("dataset") or {}
-    path = ref.get("path") if isinstance(ref, dict) else ref
-    return path if path and Path(path).is_dir() else None
-
-
 def _camera_sizes(run_config: dict, cameras: list[str]) -> dict[str, tuple[int, int] | None]:
     """camera -> (H, W) from the run's dataset (what calibration and training saw), else None."""
-    path = _dataset_path(run_config)
+    from mavp.localisation.online import run_dataset_path
+
+    path = run_dataset_path(run_config)
     shapes = {}
-    if path is not None:
+    if path and Path(path).is_dir():
         from mavp.data import Dataset
 
         shapes = Dataset(path).camera_shapes
