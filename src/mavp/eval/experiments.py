@@ -127,7 +127,12 @@ def relabel_unit(p: BenchProfile, task: str, frame: str | None = None) -> Unit:
 
 
 def map_unit(p: BenchProfile, task: str, variant: str, rec: Unit | None = None, episodes: int | None = None) -> Unit:
-    rec = rec or record_unit(p, task, p.q6_episodes)
+    """A map of the first ``q6_episodes`` demos of ``task``. Where the profile records the task's
+    policy demos anyway (``tasks``), the map takes them from that record (episode k has seed k in
+    either record), so q6's ``full`` map is the very map q8 localises in."""
+    if rec is None:
+        rec = record_unit(p, task) if task in p.tasks else record_unit(p, task, p.q6_episodes)
+    episodes = episodes or min(p.q6_episodes, rec.config["episodes"])
     cfg = {"variant": variant, "progress": p.progress} | ({"episodes": list(range(episodes))} if episodes else {})
     return Unit("map", cfg, (rec,), label=f"{task} map ({variant})")
 
