@@ -96,6 +96,27 @@ def test_q8_localises_in_a_map_of_the_demos_and_shares_one_policy(tmp_path):
     assert (tmp_path / "session_drift.png").stat().st_size > 1000
 
 
+def test_q6_variants_start_from_the_full_map_which_is_q8s():
+    """q6's graph: one full map per task (the very map q8 localises in, from the policy demos'
+    record) and each ablation built from a copy of it; every map localises the same held-out
+    queries, recorded apart from the demos."""
+    from mavp.mapping import VARIANTS
+
+    p = PROFILES["tiny"]
+    evals = units_for("q6", p)
+    assert len(evals) == len(VARIANTS) * len(p.q6_tasks)
+    maps = {u.deps[0].config["variant"]: u.deps[0] for u in evals}
+    full = maps["full"]
+    q8_map = units_for("q8", p)[0].deps[0].deps[0].deps[1]
+    assert full.key == q8_map.key and len(full.deps) == 1
+    for v, m in maps.items():
+        assert m.config["episodes"] == [0, 1]
+        if v != "full":
+            assert [d.key for d in m.deps] == [full.deps[0].key, full.key]
+    queries = {u.deps[1].key for u in evals}
+    assert len(queries) == 1 and evals[0].deps[1].config["seed"] != full.deps[0].config["seed"]
+
+
 def _cells(res: dict) -> dict:
     """success counts per cell (timings differ between runs; outcomes must not)."""
     out = {}

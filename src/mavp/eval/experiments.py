@@ -134,7 +134,12 @@ def map_unit(p: BenchProfile, task: str, variant: str, rec: Unit | None = None, 
         rec = record_unit(p, task) if task in p.tasks else record_unit(p, task, p.q6_episodes)
     episodes = episodes or min(p.q6_episodes, rec.config["episodes"])
     cfg = {"variant": variant, "progress": p.progress} | ({"episodes": list(range(episodes))} if episodes else {})
-    return Unit("map", cfg, (rec,), label=f"{task} map ({variant})")
+    if variant == "full":
+        return Unit("map", cfg, (rec,), label=f"{task} map ({variant})")
+    # an ablation starts from a copy of the full map and redoes only the stages its change
+    # invalidates (as benchmarks/bench_mapping.py); the rest is the same computation
+    full = map_unit(p, task, "full", rec, episodes)
+    return Unit("map", cfg, (rec, full), label=f"{task} map ({variant})")
 
 
 def train_unit(p: BenchProfile, task: str, variant: str, policy: str = "act", frame: str | None = None) -> Unit:

@@ -132,6 +132,8 @@ def _map(cfg: dict, deps: list[Path], out: Path, threads: int) -> None:
     from mavp.mapping.config import MapConfig
 
     config = MapConfig(episodes=tuple(cfg["episodes"])) if cfg.get("episodes") else None
+    if len(deps) > 1:  # an ablation variant: start from the full map's folder (its stages are reused)
+        shutil.copytree(deps[1] / "map", out / "map")
     build_map(deps[0], out / "map", variant=cfg.get("variant", "full"), config=config,
               progress=cfg.get("progress", True))
 
