@@ -166,9 +166,25 @@ def q8_eval_unit(p: BenchProfile, task: str, mode: str) -> Unit:
                      session_trials=p.q8_session_trials, rollouts=p.q8_rollouts or p.rollouts)
 
 
+def query_unit(p: BenchProfile, task: str) -> Unit:
+    """Held-out stereo queries: 2 demos recorded apart (seed 500), never in a map."""
+    return record_unit(p, task, episodes=2, seed=500)
+
+
+def wrong_scene_task(task: str) -> str:
+    """The task whose room serves as ``task``'s wrong scene (the next one in ALL_TASKS)."""
+    return ALL_TASKS[(ALL_TASKS.index(task) + 1) % len(ALL_TASKS)]
+
+
 def map_eval_unit(p: BenchProfile, task: str, variant: str) -> Unit:
-    queries = record_unit(p, task, episodes=2, seed=500)  # held-out episodes, never in the map
-    return Unit("map_eval", {"queries": p.queries, "seed": 0}, (map_unit(p, task, variant), queries),
+    """Localise ``task``'s held-out queries in its ``variant`` map, and as many queries from
+    another task's room (wrong scene: accepted ones are false positives). SIMULATION ONLY
+    extras: the reference cameras against the truth and, for ``full``, the arm-mask IoU and
+    dynamic-mask recall / precision against the simulator's segmentation."""
+    m = map_unit(p, task, variant)
+    deps = (m, query_unit(p, task), query_unit(p, wrong_scene_task(task)), m.deps[0])
+    return Unit("map_eval", {"queries": p.queries, "seed": 0, "wrong_scene": True, "reference_poses": True,
+                             "masks": variant == "full"}, deps,
                 label=f"localise {task} queries in the {variant} map")
 
 

@@ -158,7 +158,22 @@ def _eval(cfg: dict, deps: list[Path], out: Path, threads: int) -> None:
 def _map_eval(cfg: dict, deps: list[Path], out: Path, threads: int) -> None:
     from mavp.localisation.evaluate import evaluate_localisation
 
-    res = evaluate_localisation(deps[0] / "map", deps[1], queries=cfg["queries"], seed=cfg.get("seed", 0))
+    # deps: map, queries, then (with the flags) wrong-scene queries and the map's own demos
+    wrong = deps[2] if cfg.get("wrong_scene") else None
+    res = evaluate_localisation(deps[0] / "map", deps[1], queries=cfg["queries"], seed=cfg.get("seed", 0),
+                                wrong_scene=wrong)
+    if cfg.get("reference_poses") or cfg.get("masks"):
+        from mavp.data import Dataset
+        from mavp.mapping import evaluate_reference_poses, load_map
+        from mavp.mapping.evaluate import evaluate_masks
+
+        demos = Dataset(deps[-1])
+        m = load_map(deps[0] / "map")
+        if cfg.get("reference_poses"):  # SIMULATION ONLY
+            res["reference_poses"] = evaluate_reference_poses(m, demos)
+        if cfg.get("masks"):  # SIMULATION ONLY
+            t0 = time.time()
+            res["masks"] = evaluate_masks(m, demos) | {"seconds": round(time.time() - t0, 1)}
     out.mkdir(parents=True, exist_ok=True)
     (out / "map_eval.json").write_text(json.dumps(res, indent=2))
 
