@@ -121,6 +121,43 @@ def test_q6_variants_start_from_the_full_map_which_is_q8s():
         assert u.config["masks"] == (u.deps[0].config["variant"] == "full")
 
 
+def test_q6_table_from_map_results(tmp_path):
+    """Table IV's rows and the per-task figures, from (hand-written) map results in the cache."""
+    from mavp.eval.experiments import map_eval_unit, map_unit, table_q6
+    from mavp.mapping import VARIANTS
+
+    p = PROFILES["tiny"]
+    cache = U.Cache(tmp_path / "cache")
+    for i, v in enumerate(VARIANTS):
+        complete = v != "no-arm-mask"
+        d = cache.path(map_unit(p, "disassemble_and_deliver", v)) / "map"
+        d.mkdir(parents=True)
+        (d / "meta.json").write_text(json.dumps({
+            "quality": {"complete": complete, "registered_images": 10 - i, "selected_images": 10, "points": 500,
+                        "mean_reprojection_error_px": 0.5},
+            "timings_s": {"matching": 99.0, "reconstruction": 99.0, "total": 300.0},
+            "cpu_s": {"matching": 2.0 * (1 + i), "reconstruction": 8.0 * (1 + i), "features": 5.0}}))
+        e = cache.path(map_eval_unit(p, "disassemble_and_deliver", v))
+        e.mkdir(parents=True)
+        (e / "map_eval.json").write_text(json.dumps({
+            "queries": 4, "consistent_pairs": 4 - (i > 2), "deployable_pairs": (4 - (i > 2)) * complete,
+            "map_complete": complete, "median_position_error_cm": 0.3, "median_yaw_error_deg": 0.04,
+            "wrong_scene": {"queries": 4, "accepted": 0},
+            "reference_poses": {"median_position_error_cm": 0.2, "median_rotation_error_deg": 0.06,
+                                "scale_error_pct": 0.16},
+            "masks": {"arm_mask_iou_undilated": 0.97, "dynamic_recall": 0.9, "dynamic_precision": 0.2}}))
+    t = table_q6(cache, p, tmp_path)
+    cells = t["cells"]
+    assert cells["full"]["complete_maps"] == 1 and cells["no-arm-mask"]["deployable_pairs"] == 0
+    assert cells["full"]["relative_cost"] == pytest.approx(1.0)
+    assert cells["temporal-only"]["relative_cost"] == pytest.approx(3.0)  # CPU seconds, not the wall's 99 s
+    row = t["extra"]["per_task"]["disassemble_and_deliver"]
+    assert row["registered_images"] == 10 and row["build_cpu_s"] == pytest.approx(15.0)
+    assert row["wrong_scene_task"] != "disassemble_and_deliver"
+    line = [x for x in t["lines"] if x.startswith("| disassemble_and_deliver")][0]
+    assert "10/10" in line and "0.20 / 0.06" in line and "0/4" in line and "0.90 / 0.20" in line
+
+
 def _cells(res: dict) -> dict:
     """success counts per cell (timings differ between runs; outcomes must not)."""
     out = {}

@@ -365,7 +365,7 @@ def table_q6(cache: Cache, p: BenchProfile, out: Path) -> dict:
         for t in p.q6_tasks:
             res = json.loads((cache.path(map_eval_unit(p, t, v)) / "map_eval.json").read_text())
             meta = json.loads((cache.path(map_unit(p, t, v)) / "map" / "meta.json").read_text())
-            cost = sum(float(meta.get("timings_s", {}).get(k, 0.0)) for k in ("matching", "reconstruction"))
+            cost = _map_cost(meta)
             if v == "full":
                 full_cost[t] = cost
             costs.append(cost / full_cost[t] if full_cost.get(t) else float("nan"))
@@ -381,7 +381,56 @@ def table_q6(cache: Cache, p: BenchProfile, out: Path) -> dict:
         pv = PAPER["q6"][v]
         lines.append(f"| {v} | {complete}/{n} | {consistent}/{total} | {deployable}/{total} | {cost:.2f} | "
                      f"{pv[0]}, {pv[1]}, {pv[2]}, {pv[3]:.2f} |")
-    return {"cells": cells, "lines": lines}
+    per_task = {t: _q6_task_row(cache, p, t) for t in p.q6_tasks}
+    lines += ["", "Per task, the `full` map (reference cameras, queries and masks against the simulator's truth: "
+              "SIMULATION ONLY; camera errors after an SE(3) fit of the reference cameras, scale after Sim(3)):", "",
+              "| task | complete | registered | points | reproj. px | ref. cam. cm / deg | scale err. % | "
+              "consistent | query cm / deg | wrong scene | arm IoU | dyn. recall / prec. | build s (CPU s) |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for t, r in per_task.items():
+        lines.append(
+            f"| {t} | {'yes' if r['complete'] else 'no'} | {r['registered_images']}/{r['selected_images']} | "
+            f"{r['points']} | {_num(r['reprojection_px'], 2)} | {_num(r['ref_position_cm'], 2)} / "
+            f"{_num(r['ref_rotation_deg'], 2)} | {_num(r['scale_error_pct'], 2)} | "
+            f"{r['consistent_pairs']}/{r['queries']} | {_num(r['query_position_cm'], 2)} / "
+            f"{_num(r['query_yaw_deg'], 3)} | {r['wrong_scene_accepted']}/{r['wrong_scene_queries']} "
+            f"({r['wrong_scene_task']}) | {_num(r['arm_mask_iou'], 3)} | {_num(r['dynamic_recall'], 2)} / "
+            f"{_num(r['dynamic_precision'], 2)} | {_num(r['build_wall_s'], 0)} ({_num(r['build_cpu_s'], 0)}) |")
+    return {"cells": cells, "lines": lines, "extra": {"per_task": per_task}}
+
+
+def _map_cost(meta: dict) -> float:
+    """Table IV's cost of a map: matching + reconstruction, in CPU seconds where the map has them
+    (comparable when other work shares the cores), else wall seconds."""
+    times = meta.get("cpu_s") or meta.get("timings_s") or {}
+    return sum(float(times.get(k) or 0.0) for k in ("matching", "reconstruction"))
+
+
+def _num(v, digits: int) -> str:
+    return "-" if v is None else f"{v:.{digits}f}"
+
+
+def _q6_task_row(cache: Cache, p: BenchProfile, task: str) -> dict:
+    res = json.loads((cache.path(map_eval_unit(p, task, "full")) / "map_eval.json").read_text())
+    meta = json.loads((cache.path(map_unit(p, task, "full")) / "map" / "meta.json").read_text())
+    q, ref = meta["quality"], res.get("reference_poses") or {}
+    masks, ws = res.get("masks") or {}, res.get("wrong_scene") or {}
+    return {"complete": bool(q["complete"]), "registered_images": q["registered_images"],
+            "selected_images": q["selected_images"], "points": q["points"],
+            "reprojection_px": q["mean_reprojection_error_px"],
+            "ref_position_cm": ref.get("median_position_error_cm"),
+            "ref_rotation_deg": ref.get("median_rotation_error_deg"), "scale_error_pct": ref.get("scale_error_pct"),
+            "queries": res["queries"], "consistent_pairs": res["consistent_pairs"],
+            "query_position_cm": res.get("median_position_error_cm"),
+            "query_yaw_deg": res.get("median_yaw_error_deg"),
+            "latency_ms_p50": (res.get("latency_ms_per_stereo_query") or {}).get("p50"),
+            "wrong_scene_task": wrong_scene_task(task), "wrong_scene_queries": ws.get("queries", 0),
+            "wrong_scene_accepted": ws.get("accepted", 0),
+            "arm_mask_iou": masks.get("arm_mask_iou_undilated"), "dynamic_recall": masks.get("dynamic_recall"),
+            "dynamic_precision": masks.get("dynamic_precision"),
+            "build_wall_s": (meta.get("timings_s") or {}).get("total"),
+            "build_cpu_s": sum(float(v or 0.0) for v in (meta.get("cpu_s") or {}).values()) or None,
+            "stage_wall_s": meta.get("timings_s"), "stage_cpu_s": meta.get("cpu_s")}
 
 
 def table_q7(cache: Cache, p: BenchProfile, out: Path) -> dict:
