@@ -86,8 +86,9 @@ def test_print_config_and_bad_config(tiny, tmp_path):
 
 
 def test_demo_runs_end_to_end_on_the_tiny_profile(tmp_path):
-    """`mavp demo` (the README's main job) on its tiny profile: every stage runs and the
-    report, results and plot are written."""
+    """`mavp demo` (the README's main job) on its tiny profile: every stage runs (demos, the shared
+    map, relabelling by localising in it, training, map-localised rollouts) and the report,
+    results and plot are written."""
     out = tmp_path / "demo"
     text = _ok(["demo", "--profile", "tiny", "--out", str(out)])
     assert "velocity" in text and "map-pose-aug" in text
@@ -100,6 +101,11 @@ def test_demo_runs_end_to_end_on_the_tiny_profile(tmp_path):
     assert -1.0 <= lo <= hi <= 1.0
     assert (out / "report.md").read_text().count("|") > 10
     assert (out / "base_trajectories.png").stat().st_size > 1000
+    m = res["comparisons"][0]["map"]
+    assert m["registered_images"] == m["selected_images"] > 0 and m["relabel"]["episodes"] == 2
+    assert m["relabel"]["localisations_accepted"] > 0
+    assert json.loads((out / "demo_maplabels" / "meta" / "mavp" / "map.json").read_text())["sha256"]
+    assert "map" in (out / "report.md").read_text()
 
 
 def test_offline_pose_sensitivity_of_the_tiny_policy(tiny):

@@ -354,10 +354,12 @@ _register_serve(app)
 
 
 @app.command("demo")
-def demo(out: Path = typer.Option(None, help="output folder"), profile: str = typer.Option(None, help="demo | tiny"),
+def demo(out: Path = typer.Option(None, help="output folder"),
+         profile: str = typer.Option(None, help="demo | demo-true-pose | tiny"),
          config: Path = ConfigOpt, print_config: bool = PrintOpt):
-    """The whole pipeline on one task on this machine: demos, relabel, train velocity and
-    map-pose-aug, evaluate, and a Markdown report comparing the two."""
+    """The whole pipeline on one task on this machine: demos, the shared map, relabel by
+    localising in it, train velocity and map-pose-aug, evaluate (map-pose-aug localising in the
+    map), and a Markdown report comparing the two."""
     cfg = resolve("demo", {"out": "out/demo", "profile": "demo"}, dict(out=out, profile=profile), config, print_config)
     from mavp.eval.gate import run_demo
 

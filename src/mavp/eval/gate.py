@@ -27,6 +27,13 @@ class Profile:
     control_experiment: bool  # also run the comparison with the base error model switched off
     variants: tuple[str, ...] = ("velocity", "map-pose")
     overrides: tuple[tuple[str, object], ...] = ()
+    # "ground-truth": the simulator's base pose is the map-frame pose; "map": a map built from the
+    # first ``map_episodes`` demos, the demos relabelled by localising in it (one frame in
+    # ``relabel_every``), and map-frame variants localising in it at run time
+    map_frame: str = "ground-truth"
+    map_episodes: int = 8
+    relabel_every: int = 5
+    max_duration_s: float | None = None  # cap on each rollout (None: the task's own limit)
 
 
 GATE_PROFILES = {
@@ -36,9 +43,14 @@ GATE_PROFILES = {
 DEMO_PROFILES = {
     "demo": Profile(episodes=20, steps=2400, rollouts=16, control_experiment=False,
                     variants=("velocity", "map-pose-aug"),
-                    overrides=(("pose_noise_sigma", (0.01, 0.01, 0.0087)),)),
+                    overrides=(("pose_noise_sigma", (0.01, 0.01, 0.0087)),), map_frame="map"),
     "tiny": Profile(episodes=2, steps=20, rollouts=2, control_experiment=False, variants=("velocity", "map-pose-aug"),
-                    overrides=(("pose_noise_sigma", (0.01, 0.01, 0.0087)),)),
+                    overrides=(("pose_noise_sigma", (0.01, 0.01, 0.0087)),), map_frame="map", map_episodes=2,
+                    max_duration_s=3.0),
+    # the demo as it was before the map: the simulator's true pose as the map-frame pose
+    "demo-true-pose": Profile(episodes=20, steps=2400, rollouts=16, control_experiment=False,
+                              variants=("velocity", "map-pose-aug"),
+                              overrides=(("pose_noise_sigma", (0.01, 0.01, 0.0087)),)),
 }
 
 
@@ -46,7 +58,7 @@ def _log(msg: str) -> None:
     print(f"[mavp {time.strftime('%H:%M:%S')}] {msg}", flush=True)
 
 
-def _dataset(out: Path, name: str, episodes: int, params: dict) -> Path:
+def _dataset(out: Path, name: str, episodes: int, params: dict, profile: Profile | None = None) -> Path:
     from mavp.data import Dataset, DatasetError
     from mavp.localisation.relabel import relabel_ground_truth
     from mavp.sim.record import record_dataset
@@ -59,6 +71,8 @@ def _dataset(out: Path, name: str, episodes: int, params: dict) -> Path:
     if have < episodes:
         _log(f"recording {episodes} demonstrations of {TASK} into {raw}")
         record_dataset(TASK, episodes, raw, seed=0, params=params, resume=raw.exists())
+    if profile is not None and profile.map_frame == "map":
+        return _map_dataset(out, name, raw, profile)
     if not (gt / "meta" / "info.json").exists():
         _log(f"relabelling {raw} with the simulator's true base pose")
         if gt.exists():
@@ -67,6 +81,35 @@ def _dataset(out: Path, name: str, episodes: int, params: dict) -> Path:
             shutil.rmtree(gt)
         relabel_ground_truth(raw, gt)
     return gt
+
+
+def _map_dataset(out: Path, name: str, raw: Path, profile: Profile) -> Path:
+    """Build the shared map of the first demos and relabel every demo by localising in it."""
+    import shutil
+
+    from mavp.localisation.relabel import RelabelConfig, relabel_with_map
+    from mavp.mapping import build_map, load_map
+    from mavp.mapping.config import MapConfig
+
+    map_dir, labelled = out / f"{name}_map", out / f"{name}_maplabels"
+    if not (map_dir / "meta.json").exists():
+        _log(f"building the shared map of demos 0-{profile.map_episodes - 1} into {map_dir}")
+        t0 = time.time()
+        if map_dir.exists():
+            shutil.rmtree(map_dir)
+        build_map(raw, map_dir, config=MapConfig(episodes=tuple(range(profile.map_episodes))))
+        _log(f"map built in {(time.time() - t0) / 60:.1f} min")
+    q = load_map(map_dir).quality
+    _log(f"map: {q['registered_images']}/{q['selected_images']} images registered, {q['points']} points, "
+         f"{'complete' if q['complete'] else 'INCOMPLETE'}")
+    if not (labelled / "meta" / "info.json").exists():
+        _log(f"relabelling {raw} by localising one frame in {profile.relabel_every} in the map")
+        t0 = time.time()
+        if labelled.exists():
+            shutil.rmtree(labelled)
+        relabel_with_map(raw, map_dir, labelled, config=RelabelConfig(every_n_frames=profile.relabel_every))
+        _log(f"relabelled in {(time.time() - t0) / 60:.1f} min")
+    return labelled
 
 
 def _train(job) -> float:
@@ -97,7 +140,8 @@ def _train_all(data: Path, out: Path, name: str, profile: Profile) -> dict[str, 
     return dict(zip(profile.variants, walls, strict=True))
 
 
-def _eval(run: Path, rollouts: int, out: Path) -> dict:
+def _eval(run: Path, rollouts: int, out: Path, pose_source: str = "ground-truth",
+          max_duration_s: float | None = None) -> dict:
     from mavp.eval.rollout import EvalConfig, evaluate
 
     done = out / "eval.json"
@@ -105,25 +149,49 @@ def _eval(run: Path, rollouts: int, out: Path) -> dict:
         res = json.loads(done.read_text())
         if res.get("rollouts") == rollouts:
             return res
-    _log(f"evaluating {run.name}: {rollouts} rollouts from seeds 1000+")
-    return evaluate(EvalConfig(run=str(run), task=TASK, rollouts=rollouts, temporal_ensemble=True), out_dir=out)
+    where = " localising in the map" if pose_source == "map" else ""
+    _log(f"evaluating {run.name}: {rollouts} rollouts from seeds 1000+{where}")
+    return evaluate(EvalConfig(run=str(run), task=TASK, rollouts=rollouts, temporal_ensemble=True,
+                               pose_source=pose_source, max_duration_s=max_duration_s), out_dir=out)
 
 
 def compare(out: Path, name: str, params: dict, profile: Profile) -> dict:
     """Record, relabel, train each variant, evaluate; returns the comparison."""
-    data = _dataset(out, name, profile.episodes, params)
+    from mavp.policy.variants import get_variant
+
+    data = _dataset(out, name, profile.episodes, params, profile)
     walls = _train_all(data, out, name, profile)
     rows = {}
     for variant in profile.variants:
-        res = _eval(out / f"run_{name}_{variant}", profile.rollouts, out / f"eval_{name}_{variant}")
+        on_map = profile.map_frame == "map" and get_variant(variant).pose_frame == "map"
+        res = _eval(out / f"run_{name}_{variant}", profile.rollouts, out / f"eval_{name}_{variant}",
+                    "map" if on_map else "ground-truth", profile.max_duration_s)
         res["train_wall_s"] = walls[variant]
         rows[variant] = res
     a, b = profile.variants[1], profile.variants[0]
     ra, rb = rows[a], rows[b]
     diff = ra["success_rate"] - rb["success_rate"]
     lo, hi = difference_interval(ra["successes"], ra["rollouts"], rb["successes"], rb["rollouts"])
-    return {"setting": name, "rows": rows, "difference": {"of": f"{a} - {b}", "value": diff, "ci95": [lo, hi],
-                                                           "method": "newcombe", "excludes_zero": lo > 0 or hi < 0}}
+    out_ = {"setting": name, "rows": rows, "difference": {"of": f"{a} - {b}", "value": diff, "ci95": [lo, hi],
+                                                          "method": "newcombe", "excludes_zero": lo > 0 or hi < 0}}
+    if profile.map_frame == "map":
+        out_["map"] = _map_summary(out / f"{name}_map", data)
+    return out_
+
+
+def _map_summary(map_dir: Path, labelled: Path) -> dict:
+    from mavp.mapping import load_map
+
+    m = load_map(map_dir)
+    q = m.quality
+    rep = json.loads((labelled / "meta" / "mavp" / "relabel_report.json").read_text())
+    tried = sum(e["localisations_tried"] for e in rep["episodes"])
+    accepted = sum(e["localisations_accepted"] for e in rep["episodes"])
+    return {"path": str(map_dir), "complete": bool(q["complete"]), "registered_images": q["registered_images"],
+            "selected_images": q["selected_images"], "points": q["points"],
+            "build_s": (m.meta.get("timings_s") or {}).get("total"),
+            "relabel": {"episodes": len(rep["episodes"]), "localisations_tried": tried,
+                        "localisations_accepted": accepted}}
 
 
 def _plot(out: Path, comparisons: list[dict]) -> Path:
@@ -158,6 +226,13 @@ def _report(out: Path, title: str, comparisons: list[dict], plot: Path, note: st
         lines.append(f"- **{c['setting']}**: difference {d['of']} = {100 * d['value']:+.0f} points, "
                      f"95% CI [{100 * d['ci95'][0]:+.0f}, {100 * d['ci95'][1]:+.0f}] (Newcombe); "
                      f"{'excludes' if d['excludes_zero'] else 'includes'} zero")
+    for c in comparisons:
+        if "map" in c:
+            m, r = c["map"], c["map"]["relabel"]
+            lines.append(f"- **map** ({c['setting']}): {m['registered_images']}/{m['selected_images']} reference "
+                         f"images registered, {m['points']} points, {'complete' if m['complete'] else 'INCOMPLETE'}; "
+                         f"relabelling {r['episodes']} demos: {r['localisations_accepted']}/"
+                         f"{r['localisations_tried']} localisations accepted")
     lines += ["", f"![base trajectories]({plot.name})", ""]
     path = out / "report.md"
     path.write_text("\n".join(lines))
@@ -199,8 +274,14 @@ def run_demo(out: str | Path, profile: str = "demo") -> dict:
     from mavp.sim.params import load_sim_params
 
     prof = DEMO_PROFILES[profile]
+    if prof.map_frame == "map":
+        pose = (f"The map-frame pose comes from a shared map of the first {prof.map_episodes} demos: the demos are "
+                f"relabelled by localising one frame in {prof.relabel_every} in it (aligned odometry between), and "
+                "map-pose-aug localises the head stereo pair in it at run time, fused with the base odometry.")
+    else:
+        pose = "The map-frame pose is the simulator's true base pose (no map)."
     note = (f"`mavp demo` on {TASK}: {prof.episodes} scripted demonstrations, ACT (cpu preset, {prof.steps} steps), "
-            f"{prof.rollouts} rollouts per variant. The map-frame pose is the simulator's true base pose until map "
-            "localisation lands; map-pose-aug adds Gaussian pose-input noise (1 cm, 0.5 deg) in training.")
+            f"{prof.rollouts} rollouts per variant. {pose} map-pose-aug adds Gaussian pose-input noise "
+            "(1 cm, 0.5 deg) in training.")
     return _run(Path(out), "mavp.demo/1", profile, [("demo", load_sim_params())], prof,
                 "mavp demo: unanchored velocity vs map-frame pose targets", note)
