@@ -293,9 +293,19 @@ def run_ray(units: Iterable[Unit], cache: Cache, log: RunLog | None = None, addr
         for u in todo:
             dep_refs = [refs[d.key] for d in u.deps]
             refs[u.key] = _task.remote(u, str(cache.root), *dep_refs)
-        results = ray.get([refs[u.key] for u in todo])
-        for u, (cached, wall) in zip(todo, results, strict=True):
-            log.add(u, cached, wall)
+        # progress as the tasks finish (their own output stays in Ray's worker logs)
+        unit_of = {refs[u.key]: u for u in todo}
+        results: dict[str, tuple[bool, float]] = {}
+        pending = list(unit_of)
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            for ref in ready:
+                u = unit_of[ref]
+                results[u.key] = cached, wall = ray.get(ref)
+                if not cached:
+                    _log(f"{len(results)}/{len(todo)} done: {u.stage} {u.label or u.key} ({wall / 60:.1f} min)")
+        for u in todo:
+            log.add(u, *results[u.key])
     finally:
         if started_here:
             ray.shutdown()
