@@ -118,6 +118,12 @@ def _train(job) -> float:
 
     t0 = time.time()
     stamp = run / "train_time.json"
+    cfg = run / "config.json"
+    if cfg.exists():  # an earlier run in this folder: it must have trained on these labels
+        was = json.loads(cfg.read_text()).get("dataset")
+        if was and Path(was).resolve() != Path(data).resolve():
+            raise ValueError(f"{run} was trained on {was}, not {data} (an earlier run with another profile?); "
+                             "choose another --out or remove that folder")
     if not stamp.exists():
         _log(f"training ACT ({variant}, {profile.steps} steps, {threads} thread(s)) into {run}")
         overrides = dict(profile.overrides) | {"num_threads": threads, "progress": False}
