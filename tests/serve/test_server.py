@@ -171,7 +171,7 @@ def test_observation_timeout_stops_the_base_on_both_sides(run):
             again = client.act(clock.obs())
             assert again.fields["policy_queried"] and again.watchdog is None  # runner restarted
             # client side: no reply within the deadline -> the client stops the base itself
-            client.reply_deadline_s = 1e-4
+            client.reply_deadline_s = 1e-9  # passed before the reply can come (1e-4 s was flaky: loopback is fast)
             late = client.act(clock.obs())
             assert not late.ok and "no reply" in late.error and not late.command.base_velocity.any()
             np.testing.assert_array_equal(late.command.arm, again.command.arm)  # arms hold their last target
