@@ -117,6 +117,8 @@ def test_q6_variants_start_from_the_full_map_which_is_q8s():
     assert len(queries) == 1 and evals[0].deps[1].config["seed"] != full.deps[0].config["seed"]
     for u in evals:  # another room's queries as the wrong scene; the map's own demos for the truth
         assert u.deps[2].config["task"] != u.deps[0].deps[0].config["task"]
+        textures = u.deps[2].config["sim_params"]["textures"]["seed"]
+        assert textures != u.deps[0].deps[0].config["sim_params"]["textures"]["seed"]  # another room
         assert u.deps[3].key == u.deps[0].deps[0].key
         assert u.config["masks"] == (u.deps[0].config["variant"] == "full")
 

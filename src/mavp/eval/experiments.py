@@ -111,10 +111,11 @@ def _sim_params(no_base_error: bool = False) -> dict:
     return without_base_error(p) if no_base_error else p
 
 
-def record_unit(p: BenchProfile, task: str, episodes: int | None = None, seed: int = 0) -> Unit:
+def record_unit(p: BenchProfile, task: str, episodes: int | None = None, seed: int = 0,
+                sim_params: dict | None = None, what: str = "") -> Unit:
     n = episodes or p.episodes
-    return Unit("record", {"task": task, "episodes": n, "seed": seed, "sim_params": _sim_params(),
-                           "progress": p.progress}, label=f"{task} x{n} demos (seed {seed})")
+    return Unit("record", {"task": task, "episodes": n, "seed": seed, "sim_params": sim_params or _sim_params(),
+                           "progress": p.progress}, label=f"{task} x{n} demos (seed {seed}){what}")
 
 
 def relabel_unit(p: BenchProfile, task: str, frame: str | None = None) -> Unit:
@@ -174,8 +175,18 @@ def query_unit(p: BenchProfile, task: str) -> Unit:
 
 
 def wrong_scene_task(task: str) -> str:
-    """The task whose room serves as ``task``'s wrong scene (the next one in ALL_TASKS)."""
+    """The task whose furniture ``task``'s wrong scene has (the next one in ALL_TASKS)."""
     return ALL_TASKS[(ALL_TASKS.index(task) + 1) % len(ALL_TASKS)]
+
+
+def wrong_scene_unit(p: BenchProfile, task: str) -> Unit:
+    """Queries from another room: the next task's furniture, and walls and floor with other
+    textures. (All six tasks share one room, so another task's queries alone can localise
+    correctly on its walls: they are not a wrong scene.)"""
+    params = _sim_params()
+    params = params | {"textures": dict(params["textures"], seed=int(params["textures"]["seed"]) + 1)}
+    return record_unit(p, wrong_scene_task(task), episodes=2, seed=500, sim_params=params,
+                       what=", another room's textures")
 
 
 def map_eval_unit(p: BenchProfile, task: str, variant: str) -> Unit:
@@ -184,7 +195,7 @@ def map_eval_unit(p: BenchProfile, task: str, variant: str) -> Unit:
     extras: the reference cameras against the truth and, for ``full``, the arm-mask IoU and
     dynamic-mask recall / precision against the simulator's segmentation."""
     m = map_unit(p, task, variant)
-    deps = (m, query_unit(p, task), query_unit(p, wrong_scene_task(task)), m.deps[0])
+    deps = (m, query_unit(p, task), wrong_scene_unit(p, task), m.deps[0])
     return Unit("map_eval", {"queries": p.queries, "seed": 0, "wrong_scene": True, "reference_poses": True,
                              "masks": variant == "full"}, deps,
                 label=f"localise {task} queries in the {variant} map")
@@ -383,7 +394,9 @@ def table_q6(cache: Cache, p: BenchProfile, out: Path) -> dict:
                      f"{pv[0]}, {pv[1]}, {pv[2]}, {pv[3]:.2f} |")
     per_task = {t: _q6_task_row(cache, p, t) for t in p.q6_tasks}
     lines += ["", "Per task, the `full` map (reference cameras, queries and masks against the simulator's truth: "
-              "SIMULATION ONLY; camera errors after an SE(3) fit of the reference cameras, scale after Sim(3)):", "",
+              "SIMULATION ONLY; camera errors after an SE(3) fit of the reference cameras, scale after Sim(3)); "
+              "wrong scene = as many queries from another room (the named task's furniture, other wall and floor "
+              "textures) and how many of them were accepted:", "",
               "| task | complete | registered | points | reproj. px | ref. cam. cm / deg | scale err. % | "
               "consistent | query cm / deg | wrong scene | arm IoU | dyn. recall / prec. | build s (CPU s) |",
               "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
