@@ -136,7 +136,7 @@ def map_unit(p: BenchProfile, task: str, variant: str, rec: Unit | None = None, 
     if rec is None:
         rec = record_unit(p, task) if task in p.tasks else record_unit(p, task, p.q6_episodes)
     episodes = episodes or min(p.q6_episodes, rec.config["episodes"])
-    cfg = {"variant": variant, "progress": p.progress} | ({"episodes": list(range(episodes))} if episodes else {})
+    cfg = {"variant": variant, "progress": p.progress, "episodes": list(range(episodes))}
     if variant == "full":
         return Unit("map", cfg, (rec,), label=f"{task} map ({variant})")
     # an ablation starts from a copy of the full map and redoes only the stages its change
@@ -191,7 +191,7 @@ def wrong_scene_unit(p: BenchProfile, task: str) -> Unit:
 
 def map_eval_unit(p: BenchProfile, task: str, variant: str) -> Unit:
     """Localise ``task``'s held-out queries in its ``variant`` map, and as many queries from
-    another task's room (wrong scene: accepted ones are false positives). SIMULATION ONLY
+    another room (``wrong_scene_unit``: accepted ones are false positives). SIMULATION ONLY
     extras: the reference cameras against the truth and, for ``full``, the arm-mask IoU and
     dynamic-mask recall / precision against the simulator's segmentation."""
     m = map_unit(p, task, variant)
