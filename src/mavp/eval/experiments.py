@@ -159,7 +159,7 @@ def eval_unit(p: BenchProfile, task: str, variant: str, policy: str = "act", fra
            "max_duration_s": p.max_duration_s, "workers": p.eval_workers, "progress": p.progress} | settings
     tag = ", ".join(f"{k}={v}" for k, v in settings.items())
     return Unit("eval", cfg, (train_unit(p, task, variant, policy, frame),),
-                label=f"eval {policy} {variant} on {task}" + (f" ({tag})" if tag else ""))
+                label=f"{policy} {variant} on {task}" + (f" ({tag})" if tag else ""))
 
 
 def q8_eval_unit(p: BenchProfile, task: str, mode: str) -> Unit:
