@@ -90,9 +90,7 @@ class BenchProfile:
 
 
 PROFILES = {
-    # q7 quick on disassemble_and_deliver only: on lidded_box_packing every variant fails at the
-    # grasp at this size (q1), so its cells would only measure the demonstrator's grasp
-    "quick": BenchProfile("quick", episodes=20, steps=1500, rollouts=10, q7_tasks=("disassemble_and_deliver",)),
+    "quick": BenchProfile("quick", episodes=20, steps=1500, rollouts=10),
     "paper": BenchProfile("paper", episodes=50, steps=None, rollouts=50, preset="paper", q7_tasks=ALL_TASKS,
                           q6_episodes=20, queries=152),
     "tiny": BenchProfile("tiny", episodes=2, steps=4, rollouts=1, tasks=("disassemble_and_deliver",),
