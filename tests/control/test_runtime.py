@@ -114,6 +114,27 @@ def test_pose_noise_reaches_only_the_policy_input(level):
         np.testing.assert_allclose(log.pose, pose)
 
 
+def test_held_pose_noise_is_one_offset_per_rollout():
+    pose = np.array([1.0, 2.0, 0.5])
+    pol = ChunkTable("map-pose", np.array([[1.0, 2.0, 0.5]] * 2))
+    runner = PolicyRunner(pol, FixedPose(pose), RuntimeConfig(replan_every=1, pose_noise="high",
+                                                              pose_noise_model="held"), np.random.default_rng(0))
+    offsets = []
+    for _ in range(300):
+        runner.reset(_obs())  # a new rollout: a new offset
+        for _ in range(5):
+            runner.act(_obs())
+        seen = np.array(pol.inputs) - pose
+        np.testing.assert_allclose(seen, np.broadcast_to(seen[0], seen.shape))  # held within the rollout
+        offsets.append(seen[0])
+    offsets = np.array(offsets)
+    s_xy, s_yaw = POSE_NOISE_LEVELS["high"]
+    assert abs(np.std(offsets[:, 0]) - s_xy) < 0.15 * s_xy and abs(np.std(offsets[:, 2]) - s_yaw) < 0.15 * s_yaw
+    assert len(np.unique(offsets[:, 0])) == 300
+    with pytest.raises(ValueError, match="pose_noise_model"):
+        RuntimeConfig(pose_noise="low", pose_noise_model="sometimes")
+
+
 def test_stale_odometry_stops_the_base_and_holds_the_arms():
     base = np.array([[0.1, 0.0, 0.0]] * 10)
     pol = ChunkTable("velocity", base)

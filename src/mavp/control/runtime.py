@@ -34,17 +34,22 @@ POSE_NOISE_LEVELS = {
     "medium": (0.02, np.radians(1.0)),
     "high": (0.04, np.radians(2.0)),
 }
+# How the noise is drawn: "fresh" at every policy query (white noise), or "held": one offset per
+# rollout (reset), like a localisation bias that persists over a trial.
+POSE_NOISE_MODELS = ("fresh", "held")
 
 
 @dataclass(frozen=True)
 class RuntimeConfig:
     """``replan_every``: control steps executed from a chunk before the policy is queried
     again (1 with temporal ensembling); ``temporal_ensemble``: query every step and average
-    overlapping chunks (ACT); ``pose_noise``: a level of ``POSE_NOISE_LEVELS``."""
+    overlapping chunks (ACT); ``pose_noise``: a level of ``POSE_NOISE_LEVELS``;
+    ``pose_noise_model``: one of ``POSE_NOISE_MODELS``."""
 
     replan_every: int = 10
     temporal_ensemble: bool = False
     pose_noise: str = "none"
+    pose_noise_model: str = "fresh"
     controller: BaseControllerConfig = field(default_factory=BaseControllerConfig)
     # Target hysteresis: a new base target replaces the active one only when it differs by
     # more than this, so a parked base does not creep on the policy's regression noise.
@@ -66,6 +71,9 @@ class RuntimeConfig:
             raise ValueError(f"replan_every must be >= 1, got {self.replan_every}")
         if self.pose_noise not in POSE_NOISE_LEVELS:
             raise ValueError(f"pose_noise must be one of {list(POSE_NOISE_LEVELS)}, got {self.pose_noise!r}")
+        if self.pose_noise_model not in POSE_NOISE_MODELS:
+            raise ValueError(f"pose_noise_model must be one of {list(POSE_NOISE_MODELS)}, "
+                             f"got {self.pose_noise_model!r}")
 
 
 class PoseSource:
@@ -125,6 +133,7 @@ class PolicyRunner:
         self.last_command: Command | None = None
         self.watchdog_stops = 0
         self._last_raw_target: np.ndarray | None = None
+        self._pose_offset: np.ndarray | None = None
 
     def reset(self, obs: Observation) -> None:
         self.policy.reset()
@@ -135,6 +144,7 @@ class PolicyRunner:
         self.active_target = None
         self.last_command = None
         self._last_raw_target = None
+        self._pose_offset = None  # a held pose-noise offset is drawn again for every rollout
 
     def _watchdog(self, obs: Observation, pose: np.ndarray | None) -> str | None:
         if obs.odom_time is not None and obs.time - obs.odom_time > self.config.odom_timeout_s:
@@ -194,7 +204,13 @@ class PolicyRunner:
         s_xy, s_yaw = POSE_NOISE_LEVELS[self.config.pose_noise]
         if s_xy == 0 and s_yaw == 0:
             return pose
-        noisy = pose + self.rng.normal(0.0, 1.0, 3) * np.array([s_xy, s_xy, s_yaw])
+        if self.config.pose_noise_model == "held":
+            if self._pose_offset is None:
+                self._pose_offset = self.rng.normal(0.0, 1.0, 3) * np.array([s_xy, s_xy, s_yaw])
+            offset = self._pose_offset
+        else:
+            offset = self.rng.normal(0.0, 1.0, 3) * np.array([s_xy, s_xy, s_yaw])
+        noisy = pose + offset
         noisy[2] = wrap_angle(noisy[2])
         return noisy
 

@@ -203,9 +203,10 @@ def units_for(q: str, p: BenchProfile) -> list[Unit]:
     q = ALIASES.get(q, q)
     if q == "q1":
         return [eval_unit(p, t, v) for t in p.tasks for v, _ in VARIANT_ROWS]
-    if q == "q4":
+    if q == "q4":  # the paper's table (noise drawn at every query), then the same levels held per rollout
         return [eval_unit(p, t, v, pose_noise=n) for t in p.tasks for v in ("map-pose", "map-pose-aug")
-                for n in NOISE_LEVELS]
+                for n in NOISE_LEVELS] + [eval_unit(p, t, v, pose_noise=n, pose_noise_model="held") for t in p.tasks
+                                          for v in ("map-pose", "map-pose-aug") for n in NOISE_LEVELS[1:]]
     if q == "q5":
         return [eval_unit(p, "conveyor_picking", "map-pose-aug", controller=c) for c in ("ff", "ff+fb")]
     if q == "q6":
@@ -293,6 +294,18 @@ def table_q4(cache: Cache, p: BenchProfile, out: Path) -> dict:
                 c = _cell(_eval_result(cache, eval_unit(p, t, v, pose_noise=n)), None if pv is None else pv[k])
                 cells.setdefault(t, {}).setdefault(v, {})[n] = c
                 row += [_fmt(c), _paper(c["paper_value"])]
+            lines.append("| " + " | ".join(row) + " |")
+    held = NOISE_LEVELS[1:]
+    lines += ["", "The same levels held over each rollout (one offset drawn per rollout, like a localisation bias "
+              "that persists over a trial; not in the paper):", "",
+              "| task | variant | " + " | ".join(f"{n} held" for n in held) + " |", "|---|---|" + "---|" * len(held)]
+    for t in p.tasks:
+        for v in ("map-pose", "map-pose-aug"):
+            row = [t, v]
+            for n in held:
+                c = _cell(_eval_result(cache, eval_unit(p, t, v, pose_noise=n, pose_noise_model="held")), None)
+                cells[t][v][f"{n} held"] = c
+                row.append(_fmt(c))
             lines.append("| " + " | ".join(row) + " |")
     from mavp.data import Dataset
     from mavp.eval import sensitivity

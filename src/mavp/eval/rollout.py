@@ -31,6 +31,7 @@ class EvalConfig:
     seed: int = 1000
     controller: str = "ff+fb"
     pose_noise: str = "none"
+    pose_noise_model: str = "fresh"  # "held": one pose-input offset per rollout (see control.runtime)
     localisation: str = "ongoing"
     odometry: str = "sim"
     pose_source: str = "ground-truth"  # map-frame pose: "ground-truth" (simulation only) or "map"
@@ -126,6 +127,7 @@ def _worker(args) -> list[dict]:
     replan = cfg.replan_every or (int(policy.action_steps) if policy.policy in ("dp", "fm") else 10)
     rcfg = RuntimeConfig(replan_every=1 if cfg.temporal_ensemble else replan,
                          temporal_ensemble=cfg.temporal_ensemble, pose_noise=cfg.pose_noise,
+                         pose_noise_model=cfg.pose_noise_model,
                          controller=BaseControllerConfig(mode=cfg.controller, dt=env.dt))
     max_steps = int((cfg.max_duration_s or env.task.max_duration_s) * env.control_hz)
     sessions = cfg.session_trials > 1
@@ -296,7 +298,8 @@ def summarise(cfg: EvalConfig, records: list[dict], steps: list[str], policy) ->
     return {
         "schema": SCHEMA, "run": str(cfg.run), "task": cfg.task, "policy": policy.policy,
         "variant": policy.variant, "controller": cfg.controller if policy.spec.base_is_pose else "none",
-        "localisation_mode": cfg.localisation, "pose_noise": cfg.pose_noise, "odometry": cfg.odometry,
+        "localisation_mode": cfg.localisation, "pose_noise": cfg.pose_noise,
+        "pose_noise_model": cfg.pose_noise_model, "odometry": cfg.odometry,
         "pose_source": cfg.pose_source,
         "rollouts": n, "successes": succ, "success_rate": succ / n if n else 0.0,
         "success_ci95": list(wilson_interval(succ, n)), "ci_method": "wilson",
