@@ -38,6 +38,18 @@ def test_shared_units_are_made_once():
     assert {u.key for u in q4 if u.stage == "train"} <= {u.key for u in us if u.stage == "train"}
 
 
+def test_q4_adds_held_noise_cells_without_touching_the_papers():
+    p = PROFILES["tiny"]
+    evals = [u for u in units_for("q4", p) if u.stage == "eval"]
+    fresh = [u for u in evals if "pose_noise_model" not in u.config]
+    held = [u for u in evals if u.config.get("pose_noise_model") == "held"]
+    assert len(fresh) == 4 * len(p.tasks) * 2 and len(held) == 3 * len(p.tasks) * 2
+    assert {u.config["pose_noise"] for u in held} == {"low", "medium", "high"}
+    assert not {u.key for u in held} & {u.key for u in fresh}
+    # the paper's cells are the q1 cells at "none" (shared, same keys)
+    assert {u.key for u in fresh if u.config["pose_noise"] == "none"} <= {u.key for u in units_for("q1", p)}
+
+
 def test_a_failed_unit_keeps_its_output_and_is_redone(tmp_path, monkeypatch):
     calls = []
 
