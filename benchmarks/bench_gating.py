@@ -34,7 +34,6 @@ os.environ.setdefault("GLOG_minloglevel", "2")
 import numpy as np  # noqa: E402
 
 from mavp.data import Dataset  # noqa: E402
-from mavp.geometry import transform_from_pose2d  # noqa: E402
 from mavp.localisation import Localiser, LocaliserConfig  # noqa: E402
 from mavp.localisation.evaluate import (  # noqa: E402
     _query_frames,
@@ -42,6 +41,7 @@ from mavp.localisation.evaluate import (  # noqa: E402
     fit_world_from_map,
     held_out_episodes,
     sample_queries,
+    world_cameras,
 )
 from mavp.mapping import load_map  # noqa: E402
 from mavp.mapping.kinematics import RobotModel  # noqa: E402
@@ -69,10 +69,8 @@ def collect(loc: Localiser, ds: Dataset, picks, fit, robot) -> list[dict]:
                "consistency_cm": None if res.consistency_m is None else res.consistency_m * 100,
                "consistency_deg": res.consistency_deg, "position_error_cm": None}
         if fit is not None and gt is not None and res.map_from_cam is not None and row["consistency_cm"] is not None:
-            world_from_map, _ = fit
-            true_cam = transform_from_pose2d(gt) @ robot.base_from_cam(state, left_cam)
-            est = world_from_map[:3, :3] @ res.map_from_cam[:3, 3] + world_from_map[:3, 3]
-            row["position_error_cm"] = float(np.linalg.norm(est - true_cam[:3, 3]) * 100)
+            true_cam, est, _ = world_cameras(fit, robot, left_cam, state, gt, res.map_from_cam)
+            row["position_error_cm"] = float(np.linalg.norm(est[:3, 3] - true_cam[:3, 3]) * 100)
         rows.append(row)
     return rows
 

@@ -204,13 +204,10 @@ class PolicyRunner:
         s_xy, s_yaw = POSE_NOISE_LEVELS[self.config.pose_noise]
         if s_xy == 0 and s_yaw == 0:
             return pose
-        if self.config.pose_noise_model == "held":
-            if self._pose_offset is None:
-                self._pose_offset = self.rng.normal(0.0, 1.0, 3) * np.array([s_xy, s_xy, s_yaw])
-            offset = self._pose_offset
-        else:
-            offset = self.rng.normal(0.0, 1.0, 3) * np.array([s_xy, s_xy, s_yaw])
-        noisy = pose + offset
+        held = self.config.pose_noise_model == "held"
+        if not held or self._pose_offset is None:
+            self._pose_offset = self.rng.normal(0.0, 1.0, 3) * np.array([s_xy, s_xy, s_yaw])
+        noisy = pose + self._pose_offset
         noisy[2] = wrap_angle(noisy[2])
         return noisy
 

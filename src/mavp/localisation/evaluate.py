@@ -110,6 +110,20 @@ def fit_world_from_map(map_: Map) -> tuple[np.ndarray, np.ndarray] | None:
     return world_from_map, R_rot
 
 
+def world_cameras(fit, robot, camera: str, state, gt_base_pose, map_from_cam: np.ndarray):
+    """SIMULATION ONLY. (world_from_cam true, world_from_cam estimated, base_from_cam), each
+    (4, 4): the truth from the simulator's base pose (x, y, yaw) and the robot's kinematics at
+    ``state``; the estimate is ``map_from_cam`` carried into the world by ``fit``
+    (``fit_world_from_map``'s output)."""
+    world_from_map, R_rot = fit
+    base_from_cam = robot.base_from_cam(state, camera)
+    true_cam = transform_from_pose2d(np.asarray(gt_base_pose, float)) @ base_from_cam
+    est = np.eye(4)
+    est[:3, :3] = R_rot @ map_from_cam[:3, :3]
+    est[:3, 3] = world_from_map[:3, :3] @ map_from_cam[:3, 3] + world_from_map[:3, 3]
+    return true_cam, est, base_from_cam
+
+
 def _pct(values, q) -> float | None:
     return float(np.percentile(values, q)) if len(values) else None
 
@@ -131,12 +145,7 @@ def _localise_rows(loc: Localiser, ds: Dataset, picks, fit, robot, progress: boo
                                "consistency_cm": None if res.consistency_m is None else res.consistency_m * 100,
                                "latency_ms": res.timings_ms["total"]}
         if fit is not None and gt is not None and res.accepted:
-            world_from_map, R_rot = fit
-            base_from_cam = robot.base_from_cam(state, left_cam)
-            true_cam = transform_from_pose2d(gt) @ base_from_cam
-            est = np.eye(4)
-            est[:3, :3] = R_rot @ res.map_from_cam[:3, :3]
-            est[:3, 3] = world_from_map[:3, :3] @ res.map_from_cam[:3, 3] + world_from_map[:3, 3]
+            true_cam, est, base_from_cam = world_cameras(fit, robot, left_cam, state, gt, res.map_from_cam)
             est_base = pose2d_from_transform(est @ invert(base_from_cam))
             row["position_error_cm"] = float(np.linalg.norm(est[:3, 3] - true_cam[:3, 3]) * 100)
             row["base_position_error_cm"] = float(np.hypot(*(est_base[:2] - gt[:2])) * 100)
