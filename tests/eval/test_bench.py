@@ -78,7 +78,7 @@ def test_unknown_experiments_are_clear_errors():
 
 
 def test_q8_localises_in_a_map_of_the_demos_and_shares_one_policy(tmp_path):
-    """q8's graph: demos -> map (first q6_episodes demos) -> map relabel -> one map-pose-aug
+    """q8's graph: demos -> map (first map_episodes demos) -> map relabel -> one map-pose-aug
     policy -> sessions localising in the map at run time, in both alignment modes."""
     from mavp.eval.experiments import table_q8
 

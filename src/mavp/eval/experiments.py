@@ -75,7 +75,8 @@ class BenchProfile:
     tasks: tuple[str, ...] = TWO_TASKS
     q6_tasks: tuple[str, ...] = ALL_TASKS
     q7_tasks: tuple[str, ...] = TWO_TASKS
-    q6_episodes: int = 8
+    map_episodes: int = 8  # maps of the policy tasks (``tasks``): relabel, q8 and their q6 rows
+    q6_episodes: int = 8  # maps of the tasks q6 alone records (the other four)
     queries: int = 100
     max_duration_s: float | None = None
     eval_workers: int = 0
@@ -90,13 +91,15 @@ class BenchProfile:
 
 
 PROFILES = {
-    "quick": BenchProfile("quick", episodes=20, steps=1500, rollouts=10),
+    # q6's other four tasks take 6 demos per map so that q6 fits its 90 minutes here
+    "quick": BenchProfile("quick", episodes=20, steps=1500, rollouts=10, q6_episodes=6),
     "paper": BenchProfile("paper", episodes=50, steps=None, rollouts=50, preset="paper", q7_tasks=ALL_TASKS,
-                          q6_episodes=20, queries=152),
+                          map_episodes=20, q6_episodes=20, queries=152),
     "tiny": BenchProfile("tiny", episodes=2, steps=4, rollouts=1, tasks=("disassemble_and_deliver",),
                          q8_session_trials=2, q8_rollouts=2,
                          q6_tasks=("disassemble_and_deliver",), q7_tasks=("disassemble_and_deliver",),
-                         q6_episodes=2, queries=4, max_duration_s=1.0, eval_workers=1, families=("act",),
+                         map_episodes=2, q6_episodes=2, queries=4, max_duration_s=1.0, eval_workers=1,
+                         families=("act",),
                          progress=False),
 }
 
@@ -118,22 +121,23 @@ def record_unit(p: BenchProfile, task: str, episodes: int | None = None, seed: i
 
 def relabel_unit(p: BenchProfile, task: str, frame: str | None = None) -> Unit:
     """The demos with their map-frame base pose: the simulator's truth (``ground-truth``) or
-    map localisation in a map built from the first ``q6_episodes`` of them (``map``)."""
+    map localisation in a map built from the first ``map_episodes`` of them (``map``)."""
     rec = record_unit(p, task)
     if (frame or p.map_frame) == "ground-truth":
         return Unit("relabel", {"source": "ground-truth"}, (rec,), label=f"{task} relabelled (true pose)")
-    m = map_unit(p, task, "full", rec, episodes=min(p.q6_episodes, p.episodes))
+    m = map_unit(p, task, "full", rec, episodes=min(p.map_episodes, p.episodes))
     # localise one frame in 5 (2 Hz at 10 Hz control); aligned odometry labels the frames between
     return Unit("relabel", {"source": "map", "every_n_frames": 5}, (rec, m), label=f"{task} relabelled (map)")
 
 
 def map_unit(p: BenchProfile, task: str, variant: str, rec: Unit | None = None, episodes: int | None = None) -> Unit:
-    """A map of the first ``q6_episodes`` demos of ``task``. Where the profile records the task's
-    policy demos anyway (``tasks``), the map takes them from that record (episode k has seed k in
-    either record), so q6's ``full`` map is the very map q8 localises in."""
+    """A map of ``task``'s first demos: ``map_episodes`` of them for a task the profile records
+    policy demos of anyway (``tasks``), taken from that record (episode k has seed k in either
+    record), so q6's ``full`` map is the very map q8 localises in; ``q6_episodes`` for the others."""
     if rec is None:
         rec = record_unit(p, task) if task in p.tasks else record_unit(p, task, p.q6_episodes)
-    episodes = episodes or min(p.q6_episodes, rec.config["episodes"])
+    wanted = p.map_episodes if task in p.tasks else p.q6_episodes
+    episodes = episodes or min(wanted, rec.config["episodes"])
     cfg = {"variant": variant, "progress": p.progress, "episodes": list(range(episodes))}
     if variant == "full":
         return Unit("map", cfg, (rec,), label=f"{task} map ({variant})")
@@ -373,7 +377,7 @@ def table_q6(cache: Cache, p: BenchProfile, out: Path) -> dict:
 
     cells: dict = {}
     lines = _header("q6", p, "map-construction ablation (paper Table IV)")
-    lines[2] = (f"Profile `{p.name}`: maps from {p.q6_episodes} demos per task, {p.queries} held-out stereo "
+    lines[2] = (f"Profile `{p.name}`: maps from {_q6_demos(p)}, {p.queries} held-out stereo "
                 "queries per task and variant (2 demos never used in the map); consistent = both views localise "
                 "and agree within "
                 "3 cm and 2 deg; deployable = consistent and the map complete; cost = median over tasks of "
@@ -421,6 +425,17 @@ def table_q6(cache: Cache, p: BenchProfile, out: Path) -> dict:
             f"({r['wrong_scene_task']}) | {_num(r['arm_mask_iou'], 3)} | {_num(r['dynamic_recall'], 2)} / "
             f"{_num(r['dynamic_precision'], 2)} | {_num(r['build_wall_s'], 0)} ({_num(r['build_cpu_s'], 0)}) |")
     return {"cells": cells, "lines": lines, "extra": {"per_task": per_task}}
+
+
+def _q6_demos(p: BenchProfile) -> str:
+    """How many demos q6's maps take, in words."""
+    policy = [t for t in p.q6_tasks if t in p.tasks]
+    n_policy = min(p.map_episodes, p.episodes)
+    if not policy or len(policy) == len(p.q6_tasks) or n_policy == p.q6_episodes:
+        n = n_policy if policy else p.q6_episodes
+        return f"{n} demos per task"
+    return (f"{n_policy} demos for {', '.join(f'`{t}`' for t in policy)} (the maps q8 localises in) and "
+            f"{p.q6_episodes} for the other tasks")
 
 
 def _map_cost(meta: dict) -> float:
@@ -480,7 +495,7 @@ def table_q8(cache: Cache, p: BenchProfile, out: Path) -> dict:
     n = p.q8_rollouts or p.rollouts
     lines = ["# q8: initial alignment only vs ongoing map localisation (paper Table VI)", "",
              f"Profile `{p.name}`: {p.episodes} demos per task relabelled by map localisation (map from the first "
-             f"{min(p.q6_episodes, p.episodes)}), ACT `map-pose-aug` `{p.preset}` preset"
+             f"{min(p.map_episodes, p.episodes)}), ACT `map-pose-aug` `{p.preset}` preset"
              f"{'' if p.steps is None else f', {p.steps} training steps'}; {n} trials per cell in sessions of "
              f"{p.q8_session_trials}: between trials the base drives back to a demo start under its own estimate "
              "and the scene is reset, odometry and alignment are not. Both modes run the same sessions (the paper "
