@@ -1,7 +1,7 @@
 """Localiser gates swept offline: which thresholds keep held-out queries and reject other scenes?
 
     .venv/bin/python benchmarks/bench_gating.py MAP QUERY_DATA [--wrong-scene NAME=DATA ...]
-        [--queries 100] [--seed 0] [--out out/bench_gating]
+        [--queries 100] [--seed 0] [--moving-masks stereo-flow] [--out out/bench_gating]
 
 Every query (``--queries`` held-out stereo pairs of QUERY_DATA, and as many from each
 ``--wrong-scene`` dataset) is localised once with every gate open; the per-view figures the
@@ -63,8 +63,8 @@ def collect(loc: Localiser, ds: Dataset, picks, fit, robot) -> list[dict]:
     """One row per stereo query: both views' gate figures, the disagreement and the error."""
     left_cam = _stereo(ds)[0]
     rows = []
-    for e, f, L, R, state, gt in _query_frames(ds, picks):
-        res = loc.localise(L, R, state)
+    for e, f, L, R, state, gt, odom, earlier in _query_frames(ds, picks, loc.config.earlier_offsets()):
+        res = loc.localise(L, R, state, odom, earlier)
         row = {"episode": e, "frame": f, "left": _view(res.left), "right": _view(res.right),
                "consistency_cm": None if res.consistency_m is None else res.consistency_m * 100,
                "consistency_deg": res.consistency_deg, "position_error_cm": None}
@@ -107,10 +107,11 @@ def main() -> None:
                     help="a dataset of another scene (repeatable); NAME labels it in the table")
     ap.add_argument("--queries", type=int, default=100)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--moving-masks", default="off", help="LocaliserConfig.moving_masks (off | stereo-flow)")
     ap.add_argument("--out", type=Path, default=Path("out/bench_gating"))
     args = ap.parse_args()
     m = load_map(args.map)
-    base = LocaliserConfig()
+    base = LocaliserConfig(moving_masks=args.moving_masks)
     open_cfg = replace(base, **OPEN)
     fit = fit_world_from_map(m)
     sets = {"held-out": Dataset(args.data)}
@@ -134,6 +135,7 @@ def main() -> None:
         g = dict(zip(GRID, values, strict=True))
         table.append({"gates": g, "default": g == default, **{n: summarise(r, g, base) for n, r in raw.items()}})
     result = {"schema": "mavp.bench_gating/1", "map": str(m.path), "map_complete": m.complete,
+              "moving_masks": base.moving_masks,
               "fixed": {"max_reprojection_error_px": base.max_reprojection_error_px,
                         "consistency_cm": base.consistency_cm, "consistency_deg": base.consistency_deg},
               "grid": {k: list(v) for k, v in GRID.items()}, "table": table, "queries": raw}

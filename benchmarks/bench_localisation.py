@@ -1,12 +1,14 @@
 """Map localisation latency per stereo query on one core, and stereo VO speed and drift.
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_localisation.py MAP QUERY_DATA
-        [--queries 50] [--seed 0] [--vo-episode E] [--vo-frames N] [--out out/bench_localisation]
+        [--queries 50] [--seed 0] [--moving-masks stereo-flow] [--vo-episode E] [--vo-frames N]
+        [--out out/bench_localisation]
 
 Localisation: ``--queries`` held-out stereo pairs of QUERY_DATA (episodes that did not build
 MAP) localised as the runtime does (robot masked, both views, gated), at the dataset's head
 resolution (the mapping resolution), with OpenCV on one thread. Reported: latency per stereo
-query (p50 / p95 / mean, ms) and per stage (features, matching, PnP; both views summed),
+query (p50 / p95 / mean, ms) and per stage (moving masks when on, features, matching, PnP; both
+views summed),
 queries per second, and the acceptance / error figures of ``mavp map evaluate``. VO: the CPU
 stereo VO over one held-out episode, fps and drift (% of distance, SIMULATION ONLY). Prints
 the figures and writes OUT/results.json (schema mavp.bench_localisation/1). Timings depend
@@ -42,6 +44,7 @@ def main() -> None:
     ap.add_argument("data")
     ap.add_argument("--queries", type=int, default=50)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--moving-masks", default="off", help="LocaliserConfig.moving_masks (off | stereo-flow)")
     ap.add_argument("--vo-episode", type=int, default=None, help="default: the first held-out episode")
     ap.add_argument("--vo-frames", type=int, default=None)
     ap.add_argument("--out", type=Path, default=Path("out/bench_localisation"))
@@ -50,26 +53,27 @@ def main() -> None:
     m, ds = load_map(args.map), Dataset(args.data)
     held = held_out_episodes(m, ds)
     load_before = os.getloadavg()
-    loc = Localiser(m, LocaliserConfig(), robot=RobotModel.from_dataset(ds))
+    cfg = LocaliserConfig(moving_masks=args.moving_masks)
+    loc = Localiser(m, cfg, robot=RobotModel.from_dataset(ds))
     picks = sample_queries(ds, held, args.queries, args.seed)
-    frames = list(_query_frames(ds, picks))  # decode first: only localisation is timed
-    lat, stages = [], {"features": [], "matching": [], "pnp": []}
+    frames = list(_query_frames(ds, picks, cfg.earlier_offsets()))  # decode first: only localisation is timed
+    lat, stages = [], {"moving_masks": [], "features": [], "matching": [], "pnp": []}
     cpu0 = time.process_time()
-    for _, _, L, R, state, _ in frames:
+    for _, _, L, R, state, _, odom, earlier in frames:
         t0 = time.perf_counter()
-        res = loc.localise(L, R, state)
+        res = loc.localise(L, R, state, odom, earlier)
         lat.append((time.perf_counter() - t0) * 1e3)
         for k in stages:
             stages[k].append(res.timings_ms.get(k, 0.0))
     cpu_ms = (time.process_time() - cpu0) * 1e3 / len(frames)
-    accuracy = evaluate_localisation(m, ds, args.queries, args.seed, LocaliserConfig())
+    accuracy = evaluate_localisation(m, ds, args.queries, args.seed, cfg)
     accuracy.pop("per_query")
     vo_ep = args.vo_episode if args.vo_episode is not None else held[0]
     vo = evaluate_odometry(ds, vo_ep, args.vo_frames)
     h, w = ds.camera_shapes["head_left"]
     result = {
         "schema": "mavp.bench_localisation/1", "map": str(m.path), "data": str(ds.root),
-        "resolution": [w, h], "queries": len(frames), "opencv_threads": 1,
+        "resolution": [w, h], "queries": len(frames), "opencv_threads": 1, "moving_masks": cfg.moving_masks,
         "latency_ms_per_stereo_query": {"p50": float(np.percentile(lat, 50)), "p95": float(np.percentile(lat, 95)),
                                         "mean": float(np.mean(lat))},
         "cpu_ms_per_stereo_query": cpu_ms,

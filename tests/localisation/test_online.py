@@ -74,6 +74,26 @@ def test_initial_mode_stops_querying_after_the_first_fix(env, loc_map, robot):
     assert trace[-1][0] is not None
 
 
+def test_moving_masks_get_the_steps_before_each_query(env, loc_map, robot):
+    """With ``moving_masks`` on, each query gets the head pairs 3 and 1 steps back (none at the
+    first step); reset forgets them."""
+    seen = []
+
+    class Recording(Localiser):
+        def localise(self, left, right=None, state=None, odom_pose=None, earlier=()):
+            seen.append(len(earlier))
+            return super().localise(left, right, state, odom_pose, earlier)
+
+    loc = Recording(loc_map, LocaliserConfig(moving_masks="stereo-flow"), robot=robot)
+    source = MapLocalisedPose(loc, robot, AlignmentConfig(mode="ongoing"), every_n_steps=5)
+    trace = _drive(env, source, 11)
+    assert seen == [0, 2, 2]
+    assert source.stats.accepted >= 2, source.stats.reasons
+    assert trace[-1][0] is not None
+    source.reset(env.observe())
+    assert len(source._history) == 0
+
+
 def test_missing_stereo_camera_is_a_clear_error(loc_map, robot):
     from mavp.robot.interface import Observation
 

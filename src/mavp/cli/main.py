@@ -148,22 +148,29 @@ def map_evaluate(map_dir: Path = typer.Argument(..., help="map folder"),
                  out: Path = typer.Option(None, help="folder for map_eval.json"),
                  wrong_scene: Path = typer.Option(None, help="dataset of another scene: its queries must be rejected"),
                  threads: int = typer.Option(None, help="OpenCV threads (default 1: the runtime's one core)"),
+                 moving_masks: str = typer.Option(None, help="mask moving regions at query time from earlier "
+                                                  "frames: off | stereo-flow (default: the localiser config's)"),
                  as_json: bool = typer.Option(False, "--json", help="print mavp.map_eval/1 JSON"),
                  config: Path = ConfigOpt, print_config: bool = PrintOpt):
     """Localise held-out stereo queries in a map (Table IV: consistent and deployable pairs; on
     simulated data, errors against ground truth). Localiser settings go under `localiser:` in
     --config (the fields of mavp.localisation.LocaliserConfig)."""
     cfg = resolve("map evaluate", {"map_dir": None, "query_data": None, "queries": 100, "seed": 0, "out": None,
-                                   "wrong_scene": None, "threads": 1, "json": False, "localiser": {}},
+                                   "wrong_scene": None, "threads": 1, "json": False, "moving_masks": None,
+                                   "localiser": {}},
                   dict(map_dir=str(map_dir), query_data=str(query_data), queries=queries, seed=seed, out=out,
-                       wrong_scene=wrong_scene, threads=threads, json=as_json), config, print_config)
+                       wrong_scene=wrong_scene, threads=threads, json=as_json, moving_masks=moving_masks), config,
+                  print_config)
+    localiser = dict(cfg["localiser"] or {})
+    if cfg["moving_masks"] is not None:
+        localiser["moving_masks"] = cfg["moving_masks"]
     import cv2
 
     cv2.setNumThreads(int(cfg["threads"]))
     from mavp.localisation import LocaliserConfig, evaluate_localisation
 
     result = evaluate_localisation(cfg["map_dir"], cfg["query_data"], int(cfg["queries"]), int(cfg["seed"]),
-                                   LocaliserConfig(**(cfg["localiser"] or {})), wrong_scene=cfg["wrong_scene"],
+                                   LocaliserConfig(**localiser), wrong_scene=cfg["wrong_scene"],
                                    progress=not cfg["json"])
     if cfg["out"] is not None:
         out_dir = Path(cfg["out"])

@@ -15,7 +15,8 @@ from mavp.localisation.config import LOCALISATION_MODES, AlignmentConfig, Locali
 
 _LAZY = {
     "Localiser": "mavp.localisation.localiser", "LocalisationResult": "mavp.localisation.localiser",
-    "ViewResult": "mavp.localisation.localiser", "solve_pnp": "mavp.localisation.pnp",
+    "ViewResult": "mavp.localisation.localiser", "EarlierFrame": "mavp.localisation.localiser",
+    "solve_pnp": "mavp.localisation.pnp",
     "PnPResult": "mavp.localisation.pnp", "MapOdomAligner": "mavp.localisation.alignment",
     "align_episode": "mavp.localisation.alignment", "alignment_from_fix": "mavp.localisation.alignment",
     "base_pose_in_map": "mavp.localisation.alignment", "evaluate_localisation": "mavp.localisation.evaluate",

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from typing import Any
 
 LOCALISATION_MODES = ("ongoing", "initial")
+MOVING_MASKS = ("off", "stereo-flow")
 
 
 def _check(ok: bool, cls: str, msg: str) -> None:
@@ -34,6 +35,14 @@ class LocaliserConfig:
     the result then says so). ``max_keypoints`` / ``arm_mask_dilate_px``: None takes the
     map's build settings (the same extraction and the same robot mask as mapping).
 
+    Moving regions at query time: with ``moving_masks="stereo-flow"`` each view also masks
+    what moves in the scene (a conveyor belt and what it carries), found as in mapping's
+    dynamic masks (``mavp.mapping.dynamic_masks.StereoFlowMasker``) between the query and
+    earlier frames of the same camera, which the caller passes (``Localiser.localise``'s
+    ``earlier``: the frame ``moving_gap_frames`` before, then the one just before as the
+    fallback); flow residuals above ``moving_residual_px`` are moving. Only past frames are
+    used, so it runs online. "off" (the default) masks the robot only.
+
     Defaults were set on simulated data (disassemble_and_deliver map, held-out queries and
     queries from another task in the same room): true queries kept inlier fractions >= 0.83
     and sigma <= 0.1 cm, while a scene whose furniture differs (the room's walls shared,
@@ -54,6 +63,9 @@ class LocaliserConfig:
     consistency_cm: float = 3.0
     consistency_deg: float = 2.0
     require_stereo: bool = True
+    moving_masks: str = "off"
+    moving_gap_frames: int = 3
+    moving_residual_px: float = 1.5
     seed: int = 0
 
     def __post_init__(self):
@@ -77,6 +89,18 @@ class LocaliserConfig:
                f"max_position_sigma_cm must be None (not gated) or > 0, got {self.max_position_sigma_cm}")
         _check(self.consistency_cm > 0 and self.consistency_deg > 0, c,
                "consistency_cm and consistency_deg must be > 0")
+        _check(self.moving_masks in MOVING_MASKS, c,
+               f"moving_masks must be one of {MOVING_MASKS}, got {self.moving_masks!r}")
+        _check(isinstance(self.moving_gap_frames, int) and self.moving_gap_frames >= 1, c,
+               f"moving_gap_frames must be an int >= 1, got {self.moving_gap_frames!r}")
+        _check(self.moving_residual_px > 0, c, f"moving_residual_px must be > 0, got {self.moving_residual_px}")
+
+    def earlier_offsets(self) -> tuple[int, ...]:
+        """How many frames before the query the earlier frames for ``moving_masks`` lie, in order
+        of preference (empty when moving masks are off)."""
+        if self.moving_masks == "off":
+            return ()
+        return tuple(sorted({self.moving_gap_frames, 1}, reverse=True))
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

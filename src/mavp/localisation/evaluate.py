@@ -58,21 +58,29 @@ def sample_queries(dataset: Dataset, episodes: list[int], count: int, seed: int)
     return out
 
 
-def _query_frames(dataset: Dataset, picks: list[tuple[int, int]]):
-    """Yield (episode, frame, left, right, state, gt_base_pose or None) in the order of picks."""
+def _query_frames(dataset: Dataset, picks: list[tuple[int, int]], offsets: tuple[int, ...] = ()):
+    """Yield (episode, frame, left, right, state, gt_base_pose or None, odom_pose, earlier) in
+    the order of picks; earlier: ``EarlierFrame``s ``offsets`` frames before (clipped to the
+    episode's start; none for its first frame)."""
+    from mavp.localisation.localiser import EarlierFrame
+
     left_cam, right_cam = _stereo(dataset)
     by_ep: dict[int, list[int]] = {}
     for e, f in picks:
         by_ep.setdefault(e, []).append(f)
     for e, frames in by_ep.items():
-        idx = np.asarray(frames)
-        L = dataset.images(e, left_cam, frames=idx)
-        R = dataset.images(e, right_cam, frames=idx)
+        before = {f: list(dict.fromkeys(max(f - o, 0) for o in offsets if f > 0)) for f in frames}
+        wanted = sorted(set(frames) | {b for bs in before.values() for b in bs})
+        idx = np.asarray(wanted)
+        L = dict(zip(wanted, dataset.images(e, left_cam, frames=idx), strict=True))
+        R = dict(zip(wanted, dataset.images(e, right_cam, frames=idx), strict=True))
         ep = dataset.episode(e)
+        state, odom = ep.frames[F.STATE].astype(float), ep.frames[F.ODOM_POSE].astype(float)
         gt = dataset.ground_truth(e)
-        for k, f in enumerate(frames):
+        for f in frames:
             g = None if gt is None or F.GT_BASE_POSE not in gt else np.asarray(gt[F.GT_BASE_POSE][f], float)
-            yield e, f, L[k], R[k], ep.frames[F.STATE][f].astype(float), g
+            earlier = [EarlierFrame(L[b], R[b], state[b], odom[b]) for b in before[f]]
+            yield e, f, L[f], R[f], state[f], g, odom[f], earlier
 
 
 def _stereo(dataset: Dataset) -> tuple[str, str]:
@@ -132,13 +140,13 @@ def _localise_rows(loc: Localiser, ds: Dataset, picks, fit, robot, progress: boo
     """Localise each picked stereo pair; per-query rows, with errors when ``fit`` is given."""
     left_cam = _stereo(ds)[0]
     rows = []
-    it = _query_frames(ds, picks)
+    it = _query_frames(ds, picks, loc.config.earlier_offsets())
     if progress:
         from tqdm import tqdm
 
         it = tqdm(it, total=len(picks), desc="queries", unit="pair")
-    for e, f, L, R, state, gt in it:
-        res = loc.localise(L, R, state)
+    for e, f, L, R, state, gt, odom, earlier in it:
+        res = loc.localise(L, R, state, odom, earlier)
         row: dict[str, Any] = {"episode": e, "frame": f, "accepted": res.accepted, "left": res.left.accepted,
                                "right": bool(res.right and res.right.accepted), "reason": res.reason,
                                "left_inliers": res.left.inliers, "right_inliers": res.right.inliers if res.right else 0,
@@ -203,6 +211,7 @@ def evaluate_localisation(map_, query_data, queries: int = 100, seed: int = 0,
                        "max_reprojection_error_px": cfg.max_reprojection_error_px,
                        "ransac_threshold_px": cfg.ransac_threshold_px,
                        "max_position_sigma_cm": cfg.max_position_sigma_cm},
+        "moving_masks": cfg.moving_masks,
         "rejections": _reasons(rows),
         "per_query": rows,
     }

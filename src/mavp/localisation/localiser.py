@@ -12,6 +12,14 @@ or the arm in front of the cameras fails one of these gates, and the result says
     loc = Localiser("MAP", LocaliserConfig(), robot=RobotModel.from_dataset(ds))
     res = loc.localise(left_rgb, right_rgb, state)   # LocalisationResult
     if res.accepted: res.map_from_cam                # (4, 4) head (left) camera in the map
+
+Moving things (a conveyor belt and its load) are not in a static map, but their features
+still match landmarks of the map that lay on them while it was built and outvote the static
+scene. With ``LocaliserConfig(moving_masks="stereo-flow")`` each view also masks what moves
+between earlier frames of the same camera and the query (the mapping's dynamic-mask method,
+on past frames only):
+
+    res = loc.localise(left, right, state, odom_pose, earlier=[EarlierFrame(l3, r3, s3, o3), ...])
 """
 
 from __future__ import annotations
@@ -24,7 +32,7 @@ from typing import Any
 import numpy as np
 
 import mavp.mapping  # noqa: F401  (imports cv2 before pycolmap)
-from mavp.geometry import interpolate_transform, invert, pose_error
+from mavp.geometry import interpolate_transform, invert, pose_error, transform_from_pose2d
 from mavp.localisation.config import LocaliserConfig
 from mavp.localisation.pnp import PnPResult, solve_pnp
 from mavp.mapping.features import Features, make_extractor
@@ -74,6 +82,19 @@ class LocalisationResult:
     @property
     def consistent(self) -> bool:
         return self.left.accepted and self.right is not None and self.right.accepted and self.reason is None
+
+
+@dataclass(frozen=True)
+class EarlierFrame:
+    """A head stereo pair from shortly before a query, for ``LocaliserConfig.moving_masks``.
+    left, right: (H, W, 3) uint8 RGB (right may be None: the right view then has no moving
+    mask); state: the joint state (18,) then; odom_pose: the base's (x, y, yaw) in the
+    odometry frame then, or None (the ego-motion then comes from the images alone)."""
+
+    left: np.ndarray
+    right: np.ndarray | None
+    state: np.ndarray
+    odom_pose: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -142,6 +163,14 @@ class Localiser:
             from mavp.mapping.arm_masks import ArmMaskProjector
 
             self._projector = ArmMaskProjector(robot)
+        self._masker = None
+        if c.moving_masks != "off":
+            if robot is None:
+                raise ValueError("LocaliserConfig.moving_masks needs the robot model (robot=RobotModel...): the "
+                                 "robot's own motion is told apart from the scene's with its kinematics")
+            from mavp.mapping.dynamic_masks import StereoFlowMasker, StereoFlowSettings
+
+            self._masker = StereoFlowMasker(StereoFlowSettings(residual_px=c.moving_residual_px))
         self._references, self._vectors, self._vocabulary = self._load_references()
 
     # --- map loading ---------------------------------------------------------------------
@@ -198,8 +227,50 @@ class Localiser:
             return None
         return self._projector.project(state, self.cameras[role]["name"], self.dilate_px)
 
-    def localise_view(self, image, role: str, state=None, timings: dict[str, float] | None = None) -> ViewResult:
-        """Localise one image (role "left" or "right"); see ``localise``."""
+    def _frame_view(self, img, role: str, state, odom_pose, dilate_px: int):
+        """A ``dynamic_masks.FrameView`` of one camera's image at one time."""
+        from mavp.mapping.dynamic_masks import FrameView
+
+        name = self.cameras[role]["name"]
+        state = np.asarray(state, float)
+        odom_from_cam = None
+        if odom_pose is not None:
+            odom = np.asarray(odom_pose, float)
+            if odom.shape != (3,) or not np.isfinite(odom).all():
+                raise ValueError(f"odom_pose must be a finite (x, y, yaw), got {odom_pose!r}")
+            odom_from_cam = transform_from_pose2d(odom) @ self.robot.base_from_cam(state, name)
+        return FrameView(self._check_image(img, role), self._projector.project(state, name, dilate_px), odom_from_cam)
+
+    def moving_masks(self, left, right, state, odom_pose=None, earlier=()) -> dict[str, np.ndarray]:
+        """Per role, (H, W) bool: True where the scene moves between the ``earlier`` frames (in
+        order of preference; see ``EarlierFrame``) and the query; {} when moving masks are off,
+        nothing earlier is given, or there is no right image to take depth from."""
+        if self._masker is None or not earlier or right is None:
+            return {}
+        from mavp.mapping.dynamic_masks import StereoContext
+
+        if state is None:
+            raise ValueError("moving masks need the joint state at the query")
+        images = {"left": left, "right": right}
+        partner_from_cam = {"left": self.right_from_left, "right": invert(self.right_from_left)}
+        out = {}
+        for role in ROLES:
+            # neighbours as mapping takes them: the robot mask dilated by 2 px
+            side = [self._frame_view(getattr(e, role), role, e.state, e.odom_pose, 2) for e in earlier
+                    if getattr(e, role) is not None]
+            if not side:
+                continue
+            partner = "right" if role == "left" else "left"
+            stereo = StereoContext(self._check_image(images[partner], partner), partner_from_cam[role])
+            ref = self._frame_view(images[role], role, state, odom_pose, self.dilate_px)
+            K = self.robot.camera(self.cameras[role]["name"]).K(opencv=True)
+            out[role] = self._masker.mask(ref, stereo, [side], K)
+        return out
+
+    def localise_view(self, image, role: str, state=None, timings: dict[str, float] | None = None,
+                      moving: np.ndarray | None = None) -> ViewResult:
+        """Localise one image (role "left" or "right"); see ``localise``. moving: (H, W) bool,
+        pixels to leave out besides the robot (``moving_masks``)."""
         if role not in ROLES:
             raise ValueError(f"role must be one of {ROLES}, got {role!r}")
         c = self.config
@@ -210,6 +281,8 @@ class Localiser:
         if state is not None:
             arm = self.robot_mask(state, role)
             keep = None if arm is None else ~arm
+        if moving is not None:
+            keep = ~moving if keep is None else keep & ~moving
         f = self.extractor.extract(img, keep)
         t1 = time.perf_counter()
         timings["features"] = timings.get("features", 0.0) + (t1 - t0) * 1e3
@@ -263,14 +336,18 @@ class Localiser:
 
     # --- the stereo pair -----------------------------------------------------------------
 
-    def localise(self, left, right=None, state=None) -> LocalisationResult:
+    def localise(self, left, right=None, state=None, odom_pose=None, earlier=()) -> LocalisationResult:
         """Localise a head stereo pair.
 
         left, right: (H, W, 3) uint8 RGB of the head cameras (right None: monocular, accepted
         only when ``require_stereo`` is False); state: the robot's (18,) joint state
         (``observation.state``) at the images' time, used to mask the robot out (needs the
-        ``robot`` model), or None. Returns a ``LocalisationResult`` whose ``map_from_cam`` is
-        the head (left) camera's pose in the map frame."""
+        ``robot`` model), or None. With ``moving_masks`` on: ``earlier``, ``EarlierFrame``s of
+        the same cameras shortly before (``LocaliserConfig.earlier_offsets`` frames back, in
+        that order), and ``odom_pose``, the base's odometry (x, y, yaw) now (or None); without
+        earlier frames (the first query of a run) only the robot is masked. Returns a
+        ``LocalisationResult`` whose ``map_from_cam`` is the head (left) camera's pose in the map
+        frame."""
         c = self.config
         if state is not None:
             s = np.asarray(state, float)
@@ -281,8 +358,12 @@ class Localiser:
                                  "pass robot=RobotModel.from_dataset(...) or state=None")
         timings: dict[str, float] = {}
         t0 = time.perf_counter()
-        lv = self.localise_view(left, "left", state, timings)
-        rv = None if right is None else self.localise_view(right, "right", state, timings)
+        moving = {}
+        if self._masker is not None:
+            moving = self.moving_masks(left, right, state, odom_pose, earlier)
+            timings["moving_masks"] = (time.perf_counter() - t0) * 1e3
+        lv = self.localise_view(left, "left", state, timings, moving.get("left"))
+        rv = None if right is None else self.localise_view(right, "right", state, timings, moving.get("right"))
         timings["total"] = (time.perf_counter() - t0) * 1e3
         d_m = d_deg = None
         left_pose = lv.map_from_cam

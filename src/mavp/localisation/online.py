@@ -23,6 +23,7 @@ rejected or failed localisation keeps the last alignment.
 from __future__ import annotations
 
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -123,7 +124,9 @@ class MapLocalisedPose(PoseSource):
     ``Observation.images``; ``keep_session``: ``reset()`` between trials keeps the alignment
     (a session of several trials, the odometry not reset either — Q8's initial mode);
     ``odometry``: a ``mavp.odometry.StereoOdometry`` of the head pair, or None for the base
-    odometry."""
+    odometry. When the localiser masks moving regions (``LocaliserConfig.moving_masks``), the
+    last few steps' head images are kept (``earlier_offsets``) and passed with each query;
+    ``reset`` clears them (the scene is reset between trials)."""
 
     frame = "map"
 
@@ -144,6 +147,8 @@ class MapLocalisedPose(PoseSource):
         self._k = 0
         self.odometry = odometry
         self._vo = None if odometry is None else HeadVO(odometry, robot, self.cameras)
+        self._offsets = localiser.config.earlier_offsets()
+        self._history: deque = deque(maxlen=max(self._offsets, default=0))
 
     def take_stats(self) -> dict:
         """The query counts and latencies since the last call (e.g. one rollout), then clear them."""
@@ -155,6 +160,7 @@ class MapLocalisedPose(PoseSource):
             self.aligner.reset()
             if self._vo is not None:
                 self._vo.reset()
+        self._history.clear()
         self._k = 0
 
     def _check_images(self, obs: Observation) -> None:
@@ -166,10 +172,25 @@ class MapLocalisedPose(PoseSource):
             raise ValueError(f"odometry pose must be a finite (x, y, yaw), got {obs.odom_pose!r}")
         return transform_from_pose2d(odom) @ base_from_cam
 
+    def _odom_pose(self, obs: Observation) -> np.ndarray | None:
+        odom = None if obs.odom_pose is None else np.asarray(obs.odom_pose, float)
+        return odom if odom is not None and odom.shape == (3,) and np.isfinite(odom).all() else None
+
+    def _remember(self, obs: Observation) -> None:
+        """Keep this step's head pair for later queries' moving masks."""
+        if self._history.maxlen:
+            from mavp.localisation.localiser import EarlierFrame
+
+            self._history.append(EarlierFrame(np.array(obs.images[self.cameras[0]]),
+                                              np.array(obs.images[self.cameras[1]]),
+                                              np.asarray(obs.state, float).copy(), self._odom_pose(obs)))
+
     def _query(self, obs: Observation):
         self._check_images(obs)
+        earlier = [self._history[-o] for o in self._offsets if len(self._history) >= o]
         t0 = time.perf_counter()
-        res = self.localiser.localise(obs.images[self.cameras[0]], obs.images[self.cameras[1]], state=obs.state)
+        res = self.localiser.localise(obs.images[self.cameras[0]], obs.images[self.cameras[1]], state=obs.state,
+                                      odom_pose=self._odom_pose(obs), earlier=earlier)
         self.stats.latency_ms.append(1e3 * (time.perf_counter() - t0))
         self.stats.queries += 1
         if res.accepted:
@@ -192,6 +213,8 @@ class MapLocalisedPose(PoseSource):
         loc = None
         if not initial_done and (self._k % self.every == 0 or not self.aligner.aligned):
             loc = self._query(obs)
+        if not initial_done:
+            self._remember(obs)
         self._k += 1
         return self.aligner.step(t, odom_from_cam, base_from_cam, localisation=loc)
 
@@ -247,13 +270,14 @@ def resolve_run_map(run_config: dict, override: str | None = None, run: str = "t
 
 
 def map_pose_source(map_path: str, robot, mode: str = "ongoing", every_n_steps: int = 10,
-                    odometry: str = "base") -> MapLocalisedPose:
+                    odometry: str = "base", localiser=None) -> MapLocalisedPose:
     """``MapLocalisedPose`` in ``map_path`` for ``robot``: alignment ``mode`` ongoing | initial,
-    ``odometry`` base (the robot's odom pose) | vo (the head stereo VO)."""
+    ``odometry`` base (the robot's odom pose) | vo (the head stereo VO); ``localiser``: a
+    ``LocaliserConfig`` (None: the defaults)."""
     from mavp.localisation import Localiser
     from mavp.localisation.config import AlignmentConfig
 
     if odometry not in ("base", "vo"):
         raise ValueError(f"odometry must be 'base' or 'vo', got {odometry!r}")
-    return MapLocalisedPose(Localiser(map_path, robot=robot), robot, AlignmentConfig(mode=mode),
+    return MapLocalisedPose(Localiser(map_path, localiser, robot=robot), robot, AlignmentConfig(mode=mode),
                             every_n_steps=every_n_steps, odometry=head_vo(robot) if odometry == "vo" else None)

@@ -90,6 +90,7 @@ def localise_episode(localiser, dataset: Dataset, episode: int, robot, config: R
                      progress: bool = False) -> EpisodeLabels:
     """Localise every n-th frame of one episode and align its odometry to the map."""
     from mavp.localisation.alignment import align_episode
+    from mavp.localisation.localiser import EarlierFrame
     from mavp.mapping.sampling import stereo_cameras
 
     left, right = stereo_cameras(dataset.calibration)
@@ -101,8 +102,12 @@ def localise_episode(localiser, dataset: Dataset, episode: int, robot, config: R
     base_from_cam = np.stack([robot.base_from_cam(s, left) for s in states])
     odom_from_cam = transform_from_pose2d(odom) @ base_from_cam
     frames = np.arange(0, ep.length, config.every_n_frames)
-    L = dataset.images(episode, left, frames=frames)
-    R = dataset.images(episode, right, frames=frames)
+    # moving masks (LocaliserConfig.moving_masks) look back at earlier frames of the episode
+    offsets = localiser.config.earlier_offsets()
+    before = {int(f): list(dict.fromkeys(max(int(f) - o, 0) for o in offsets if f > 0)) for f in frames}
+    wanted = sorted({int(f) for f in frames} | {b for bs in before.values() for b in bs})
+    L = dict(zip(wanted, dataset.images(episode, left, frames=np.asarray(wanted)), strict=True))
+    R = dict(zip(wanted, dataset.images(episode, right, frames=np.asarray(wanted)), strict=True))
     fixes_cam: dict[int, np.ndarray] = {}
     it = range(len(frames))
     if progress:
@@ -111,7 +116,8 @@ def localise_episode(localiser, dataset: Dataset, episode: int, robot, config: R
         it = tqdm(it, desc=f"episode {episode}", unit="pair", leave=False)
     for k in it:
         f = int(frames[k])
-        res = localiser.localise(L[k], R[k], states[f])
+        earlier = [EarlierFrame(L[b], R[b], states[b], odom[b]) for b in before[f]]
+        res = localiser.localise(L[f], R[f], states[f], odom[f], earlier)
         if res.accepted:
             fixes_cam[f] = res.map_from_cam
     if not fixes_cam:

@@ -1,0 +1,81 @@
+"""Moving regions masked at query time (``LocaliserConfig.moving_masks``): the settings, a
+patch that moves between an earlier frame and the query is masked out, and queries still
+localise with the masks on (one query, and ``evaluate_localisation`` with earlier frames)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from loc_data import QUERY_EPISODE
+
+from mavp.data import features as F
+from mavp.localisation import EarlierFrame, Localiser, LocaliserConfig, evaluate_localisation
+
+ON = LocaliserConfig(moving_masks="stereo-flow")
+
+
+def test_settings_are_checked_and_say_which_frames_to_pass():
+    assert LocaliserConfig().earlier_offsets() == ()
+    assert ON.earlier_offsets() == (3, 1)
+    assert LocaliserConfig(moving_masks="stereo-flow", moving_gap_frames=1).earlier_offsets() == (1,)
+    with pytest.raises(ValueError, match="moving_masks must be one of"):
+        LocaliserConfig(moving_masks="vggt4d")
+    with pytest.raises(ValueError, match="moving_gap_frames"):
+        LocaliserConfig(moving_masks="stereo-flow", moving_gap_frames=0)
+
+
+def test_moving_masks_need_the_robot_model(loc_map):
+    with pytest.raises(ValueError, match="robot model"):
+        Localiser(loc_map, ON)
+
+
+@pytest.fixture(scope="module")
+def moving_on(loc_map, robot):
+    return Localiser(loc_map, ON, robot=robot)
+
+
+def _frames(ds, frames):
+    ep = ds.episode(QUERY_EPISODE)
+    idx = np.asarray(frames)
+    L = ds.images(QUERY_EPISODE, "head_left", frames=idx)
+    R = ds.images(QUERY_EPISODE, "head_right", frames=idx)
+    return L, R, ep.frames[F.STATE][idx].astype(float), ep.frames[F.ODOM_POSE][idx].astype(float)
+
+
+def _paste(img, patch, x, y):
+    out = img.copy()
+    h, w = patch.shape[:2]
+    out[y:y + h, x:x + w] = patch
+    return out
+
+
+def test_a_patch_that_moves_is_masked_and_the_query_still_localises(moving_on, loc_dataset):
+    f = loc_dataset.episode(QUERY_EPISODE).length // 2
+    L, R, S, O = _frames(loc_dataset, [f - 3, f])
+    rng = np.random.default_rng(0)
+    patch = np.repeat(rng.integers(0, 255, (8, 10, 1), dtype=np.uint8), 6, axis=0).repeat(6, axis=1)
+    patch = np.concatenate([patch] * 3, axis=2)[:40, :48]  # a 40 x 48 px textured card
+    x, y, disparity, drop = 40, 30, 12, 14  # it falls 14 px between the frames
+    before = EarlierFrame(_paste(L[0], patch, x, y), _paste(R[0], patch, x - disparity, y), S[0], O[0])
+    left, right = _paste(L[1], patch, x, y + drop), _paste(R[1], patch, x - disparity, y + drop)
+    masks = moving_on.moving_masks(left, right, S[1], O[1], [before])
+    assert set(masks) == {"left", "right"}
+    m = masks["left"]
+    card = np.zeros_like(m)
+    card[y + drop + 4:y + drop + 36, x + 4:x + 44] = True
+    assert m[card].mean() > 0.5, m[card].mean()
+    static = ~moving_on.robot_mask(S[1], "left")
+    static[max(y - 10, 0):y + drop + 60, max(x - 10, 0):x + 70] = False
+    assert m[static].mean() < 0.05, m[static].mean()
+    res = moving_on.localise(left, right, S[1], O[1], [before])
+    assert res.accepted, res.reason
+    assert "moving_masks" in res.timings_ms
+    # without earlier frames (a run's first query) only the robot is masked
+    assert moving_on.moving_masks(left, right, S[1], O[1], []) == {}
+
+
+def test_evaluate_passes_earlier_frames(loc_map, loc_dataset):
+    r = evaluate_localisation(loc_map, loc_dataset, queries=4, seed=3, config=ON)
+    assert r["moving_masks"] == "stereo-flow"
+    assert r["consistent_pairs"] >= 3, r["rejections"]
+    assert r["median_position_error_cm"] < 1.5
