@@ -135,6 +135,24 @@ def test_q6_variants_start_from_the_full_map_which_is_q8s():
         assert u.config["masks"] == (u.deps[0].config["variant"] == "full")
 
 
+def test_quick_q6_maps_the_other_tasks_from_fewer_demos_and_keeps_q8s_maps():
+    """In the quick profile the four tasks only q6 records take q6_episodes demos per map; the two
+    policy tasks keep map_episodes, so their q6 full map is still the map q8 and relabel use."""
+    from mavp.eval.experiments import _q6_demos, map_unit
+
+    p = PROFILES["quick"]
+    assert p.q6_episodes < p.map_episodes
+    for t in p.q6_tasks:
+        m = map_unit(p, t, "full")
+        n = p.map_episodes if t in p.tasks else p.q6_episodes
+        assert m.config["episodes"] == list(range(n))
+        assert m.deps[0].config["episodes"] == (p.episodes if t in p.tasks else p.q6_episodes)
+    q8_maps = {u.deps[0].deps[0].deps[1].key for u in units_for("q8", p)}
+    assert q8_maps == {map_unit(p, t, "full").key for t in p.tasks}
+    assert "8 demos for" in _q6_demos(p) and "6 for the other tasks" in _q6_demos(p)
+    assert _q6_demos(PROFILES["tiny"]) == "2 demos per task"
+
+
 def test_q6_table_from_map_results(tmp_path):
     """Table IV's rows and the per-task figures, from (hand-written) map results in the cache."""
     from mavp.eval.experiments import map_eval_unit, map_unit, table_q6
