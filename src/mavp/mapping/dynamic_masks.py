@@ -84,6 +84,7 @@ class StereoFlowSettings:
     min_tracks: int = 30
     grow_px: int = 10
     depth_edge_rel: float = 0.03
+    flow_finest_scale: int = 0  # DIS flow's finest pyramid level: 0 full resolution, 1 half (4x cheaper)
 
 
 def _gray(rgb: np.ndarray) -> np.ndarray:
@@ -98,7 +99,7 @@ class StereoFlowMasker:
     def __init__(self, settings: StereoFlowSettings = StereoFlowSettings()):
         self.s = settings
         self._flow = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
-        self._flow.setFinestScale(0)  # full resolution: fewer flow errors at 320 x 240
+        self._flow.setFinestScale(settings.flow_finest_scale)  # 0: full resolution, fewer flow errors at 320 x 240
         block = 5
         self._sgbm = cv2.StereoSGBM_create(
             minDisparity=0, numDisparities=settings.num_disparities, blockSize=block,
