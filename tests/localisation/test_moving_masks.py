@@ -18,6 +18,8 @@ def test_settings_are_checked_and_say_which_frames_to_pass():
     assert LocaliserConfig().earlier_offsets() == ()
     assert ON.earlier_offsets() == (3, 1)
     assert LocaliserConfig(moving_masks="stereo-flow", moving_gap_frames=1).earlier_offsets() == (1,)
+    assert ON.earlier_frames(10) == [7, 9] and ON.earlier_frames(2) == [0, 1] and ON.earlier_frames(0) == []
+    assert LocaliserConfig().earlier_frames(10) == []
     with pytest.raises(ValueError, match="moving_masks must be one of"):
         LocaliserConfig(moving_masks="vggt4d")
     with pytest.raises(ValueError, match="moving_gap_frames"):

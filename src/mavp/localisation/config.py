@@ -102,6 +102,11 @@ class LocaliserConfig:
             return ()
         return tuple(sorted({self.moving_gap_frames, 1}, reverse=True))
 
+    def earlier_frames(self, frame: int) -> list[int]:
+        """The frame indices to pass as ``earlier`` with a query at ``frame`` of a recorded
+        episode: ``earlier_offsets`` back, clipped at its start (none for frame 0)."""
+        return list(dict.fromkeys(max(frame - o, 0) for o in self.earlier_offsets())) if frame > 0 else []
+
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 

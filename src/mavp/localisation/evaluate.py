@@ -58,10 +58,10 @@ def sample_queries(dataset: Dataset, episodes: list[int], count: int, seed: int)
     return out
 
 
-def _query_frames(dataset: Dataset, picks: list[tuple[int, int]], offsets: tuple[int, ...] = ()):
+def _query_frames(dataset: Dataset, picks: list[tuple[int, int]], config: LocaliserConfig | None = None):
     """Yield (episode, frame, left, right, state, gt_base_pose or None, odom_pose, earlier) in
-    the order of picks; earlier: ``EarlierFrame``s ``offsets`` frames before (clipped to the
-    episode's start; none for its first frame)."""
+    the order of picks; earlier: the ``EarlierFrame``s that ``config`` asks for (its
+    ``earlier_frames``; none without a config or with moving masks off)."""
     from mavp.localisation.localiser import EarlierFrame
 
     left_cam, right_cam = _stereo(dataset)
@@ -69,7 +69,7 @@ def _query_frames(dataset: Dataset, picks: list[tuple[int, int]], offsets: tuple
     for e, f in picks:
         by_ep.setdefault(e, []).append(f)
     for e, frames in by_ep.items():
-        before = {f: list(dict.fromkeys(max(f - o, 0) for o in offsets if f > 0)) for f in frames}
+        before = {f: config.earlier_frames(f) if config is not None else [] for f in frames}
         wanted = sorted(set(frames) | {b for bs in before.values() for b in bs})
         idx = np.asarray(wanted)
         L = dict(zip(wanted, dataset.images(e, left_cam, frames=idx), strict=True))
@@ -140,7 +140,7 @@ def _localise_rows(loc: Localiser, ds: Dataset, picks, fit, robot, progress: boo
     """Localise each picked stereo pair; per-query rows, with errors when ``fit`` is given."""
     left_cam = _stereo(ds)[0]
     rows = []
-    it = _query_frames(ds, picks, loc.config.earlier_offsets())
+    it = _query_frames(ds, picks, loc.config)
     if progress:
         from tqdm import tqdm
 
