@@ -84,7 +84,7 @@ class StereoFlowSettings:
     min_tracks: int = 30
     grow_px: int = 10
     depth_edge_rel: float = 0.03
-    flow_finest_scale: int = 0  # DIS flow's finest pyramid level: 0 full resolution, 1 half (4x cheaper)
+    flow_finest_scale: int = 0  # DIS flow's finest pyramid level: 0 full resolution, 1 half resolution
 
 
 def _gray(rgb: np.ndarray) -> np.ndarray:
