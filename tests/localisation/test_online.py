@@ -132,8 +132,21 @@ def test_visual_odometry_pose_tracks_the_base_in_its_own_frame(env, robot):
     from mavp.geometry import se2_relative
     from mavp.localisation.online import VisualOdometryPose
 
-    source = VisualOdometryPose(_vo(robot), robot)
+    vo = _vo(robot)
+    priors = []
+    track = vo.track
+
+    def recording(*a, motion_prior=None, **kw):
+        priors.append(motion_prior)
+        return track(*a, motion_prior=motion_prior, **kw)
+
+    vo.track = recording
+    source = VisualOdometryPose(vo, robot)
     trace = _drive(env, source, 30)
+    # the VO gets the camera's motion by the base odometry: none at the first step, then each step's
+    assert priors[0] is None and all(p is not None for p in priors[1:])
+    steps = [np.linalg.norm(p[:3, 3]) for p in priors[1:]]
+    assert 0.005 < np.median(steps) < 0.05, steps  # 0.15-0.2 m/s at 10 Hz, and the turn
     start = trace[0][1]
     assert np.allclose(trace[0][0], 0.0, atol=1e-6)  # identity at the start, like the base odometry
     true_rel = np.stack([se2_relative(start, gt) for _, gt in trace])

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from mavp.control.runtime import PoseSource
+from mavp.geometry import invert
 from mavp.geometry.planar import pose2d_from_transform, transform_from_pose2d
 from mavp.robot.interface import Observation
 
@@ -63,18 +64,33 @@ def _check_images(obs: Observation, cameras: tuple[str, ...], what: str) -> None
 class HeadVO:
     """A stereo VO of the head pair, stepped once per observation with the robot masked out
     (arm masks projected from the joint state); its ``odom`` frame is the base frame of the
-    first step after ``reset`` (z up, so planar poses in it are meaningful)."""
+    first step after ``reset`` (z up, so planar poses in it are meaningful). The camera's motion
+    since the previous step by the base odometry and the joint state is the VO's motion prior
+    (``motion_prior=False``: purely visual)."""
 
-    def __init__(self, odometry, robot, cameras: tuple[str, str]):
+    def __init__(self, odometry, robot, cameras: tuple[str, str], motion_prior: bool = True):
         from mavp.mapping.arm_masks import ArmMaskProjector
 
         self.odometry = odometry
         self.cameras = tuple(cameras)
+        self.motion_prior = bool(motion_prior)
         self._projector = ArmMaskProjector(robot)
         self._started = False
+        self._wheel_cam: np.ndarray | None = None
 
     def reset(self) -> None:
         self._started = False
+        self._wheel_cam = None
+
+    def _prior(self, obs: Observation, base_from_cam: np.ndarray) -> np.ndarray | None:
+        """Previous camera from this camera by the base odometry (None: no usable odometry)."""
+        odom = np.asarray(obs.odom_pose, float)
+        if not self.motion_prior or odom.shape != (3,) or not np.isfinite(odom).all():
+            self._wheel_cam = None
+            return None
+        wheel_cam = transform_from_pose2d(odom) @ base_from_cam
+        prev, self._wheel_cam = self._wheel_cam, wheel_cam
+        return None if prev is None else invert(prev) @ wheel_cam
 
     def odom_from_cam(self, obs: Observation, base_from_cam: np.ndarray, stats: OnlineStats) -> np.ndarray:
         _check_images(obs, self.cameras, "visual odometry")
@@ -82,7 +98,9 @@ class HeadVO:
             self.odometry.reset(base_from_cam)
             self._started = True
         keep = ~self._projector.project(obs.state, self.cameras[0], 3)
-        r = self.odometry.track(obs.time, obs.images[self.cameras[0]], obs.images[self.cameras[1]], keep)
+        prior = self._prior(obs, base_from_cam)
+        r = self.odometry.track(obs.time, obs.images[self.cameras[0]], obs.images[self.cameras[1]], keep,
+                                motion_prior=prior)
         stats.vo_frames += 1
         stats.vo_lost += bool(r.tracking_lost)
         return np.asarray(r.odom_from_cam, float)

@@ -55,7 +55,8 @@ class CuVSLAMOdometry:
         self._world_from_first = None
         self._last = self._start.copy()
 
-    def track(self, t: float, left, right, keep=None) -> OdometryResult:
+    def track(self, t: float, left, right, keep=None, motion_prior=None) -> OdometryResult:
+        # cuVSLAM takes no per-frame motion prior (it fuses an IMU, which this rig does not pass)
         estimate = self._tracker.track(int(round(t * 1e9)), [np.ascontiguousarray(left), np.ascontiguousarray(right)])
         pose = getattr(estimate[0] if isinstance(estimate, tuple) else estimate, "world_from_rig", None)
         if pose is None:

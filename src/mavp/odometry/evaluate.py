@@ -4,7 +4,9 @@ The odometry runs over the episode's head stereo pair (robot masked out from the
 and starts at the true first camera pose, so its trajectory and the true one share the first
 frame. Drift: the final position error as a percentage of the distance the camera travelled
 (and the largest error along the way); rotation drift in degrees. fps: tracking only (video
-decoding and masking excluded).
+decoding and masking excluded). ``motion_prior`` (default): hand the VO the camera's motion
+between frames from the recorded base odometry (``observation.odom_pose``) and the joint
+state, as the runtime does (the base odometry, never the truth); False: purely visual.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from mavp.geometry import pose_error, transform_from_pose2d
 
 
 def evaluate_odometry(dataset, episode: int, frames: int | None = None, backend: str = "stereo-klt",
-                      config=None, mask_robot: bool = True) -> dict[str, Any]:
+                      config=None, mask_robot: bool = True, motion_prior: bool = True) -> dict[str, Any]:
     """Run ``backend`` over the first ``frames`` frames (None: all) of ``episode``."""
     from mavp.mapping.arm_masks import ArmMaskProjector
     from mavp.mapping.kinematics import RobotModel
@@ -42,6 +44,9 @@ def evaluate_odometry(dataset, episode: int, frames: int | None = None, backend:
     states = ep.frames[F.STATE][:n].astype(float)
     true = np.stack([transform_from_pose2d(gt[F.GT_BASE_POSE][k].astype(float)) @ robot.base_from_cam(states[k], left)
                      for k in range(n)])
+    odom = ep.frames[F.ODOM_POSE][:n].astype(float)
+    wheel = np.stack([transform_from_pose2d(odom[k]) @ robot.base_from_cam(states[k], left)
+                      for k in range(n)]) if motion_prior else None
     vo = make_odometry(backend, cl.K(), right_from_left, (cl.width, cl.height), config, cr.K())
     vo.reset(true[0])
     proj = ArmMaskProjector(robot) if mask_robot else None
@@ -49,7 +54,8 @@ def evaluate_odometry(dataset, episode: int, frames: int | None = None, backend:
     for k in range(n):
         keep = None if proj is None else ~proj.project(states[k], left, 3)
         t0 = time.perf_counter()
-        r = vo.track(float(ep.frames["timestamp"][k]), L[k], R[k], keep)
+        prior = None if wheel is None or k == 0 else np.linalg.inv(wheel[k - 1]) @ wheel[k]
+        r = vo.track(float(ep.frames["timestamp"][k]), L[k], R[k], keep, motion_prior=prior)
         spent += time.perf_counter() - t0
         est.append(r.odom_from_cam)
         lost += r.tracking_lost
@@ -58,6 +64,7 @@ def evaluate_odometry(dataset, episode: int, frames: int | None = None, backend:
     pos_err, rot_err = pose_error(est, true)
     dist = float(np.sum(np.linalg.norm(np.diff(true[:, :3, 3], axis=0), axis=1)))
     return {"schema": "mavp.vo_eval/1", "data": str(ds.root), "episode": episode, "frames": n, "backend": backend,
+            "motion_prior": bool(motion_prior),
             "distance_m": dist, "final_position_error_cm": float(pos_err[-1] * 100),
             "max_position_error_cm": float(pos_err.max() * 100),
             "drift_pct": float(100 * pos_err[-1] / dist) if dist > 0 else None,

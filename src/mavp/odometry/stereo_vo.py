@@ -7,6 +7,12 @@ sane. Each new frame: the keyframe's points are tracked from the previous left i
 forward-backward checked), and PnP + RANSAC on the keyframe's 3-D points gives
 cam_from_keyframe; odom_from_cam = odom_from_keyframe @ inv(cam_from_keyframe). A new
 keyframe is made when too few points survive or the camera moved far from the keyframe.
+
+A motion prior (the camera's motion since the previous frame from wheel odometry and the
+joint state, ``track(..., motion_prior=...)``) gates the tracks before PnP: a track further
+than ``prior_gate_px`` from where the predicted pose puts its keyframe point moved in the
+world (a conveyor belt, a carried box) and is dropped, so that a rigidly moving majority
+cannot win RANSAC. Without a prior the VO is purely visual.
 """
 
 from __future__ import annotations
@@ -28,7 +34,10 @@ class StereoVOConfig:
     ``max_fb_error_px``; stereo points with depth in [``min_depth_m``, ``max_depth_m``] and
     right reprojection at most ``max_stereo_error_px``. PnP: ``ransac_threshold_px``, at least
     ``min_inliers``. New keyframe below ``keyframe_min_tracks`` tracked points or beyond
-    ``keyframe_max_m`` / ``keyframe_max_deg`` from the keyframe. ``seed``: RANSAC sampling."""
+    ``keyframe_max_m`` / ``keyframe_max_deg`` from the keyframe. With a motion prior, tracks
+    further than ``prior_gate_px`` from their predicted position are dropped before PnP (the
+    gate is skipped when it would leave fewer than ``min_inliers``, so a wrong prior cannot lose
+    tracking). ``seed``: RANSAC sampling."""
 
     max_corners: int = 500
     min_corner_distance_px: float = 7.0
@@ -41,9 +50,10 @@ class StereoVOConfig:
     max_stereo_error_px: float = 1.0
     ransac_threshold_px: float = 1.5
     min_inliers: int = 25
-    keyframe_min_tracks: int = 80
+    keyframe_min_tracks: int = 65
     keyframe_max_m: float = 0.5
     keyframe_max_deg: float = 20.0
+    prior_gate_px: float = 1.0
     seed: int = 0
 
     def __post_init__(self):
@@ -52,6 +62,8 @@ class StereoVOConfig:
                              "keyframe_min_tracks >= min_inliers")
         if not 0 < self.min_depth_m < self.max_depth_m:
             raise ValueError("StereoVOConfig: need 0 < min_depth_m < max_depth_m")
+        if not self.prior_gate_px > 0:
+            raise ValueError("StereoVOConfig: need prior_gate_px > 0")
 
 
 class StereoVO:
@@ -88,6 +100,7 @@ class StereoVO:
         self._t: float | None = None
         self.frames = 0
         self.lost_frames = 0
+        self.gated_tracks = 0  # tracks the motion prior dropped, over all frames
 
     # --- stereo keyframe -----------------------------------------------------------------
 
@@ -139,13 +152,28 @@ class StereoVO:
 
     # --- the interface -------------------------------------------------------------------
 
-    def track(self, t: float, left, right, keep=None) -> OdometryResult:
+    def _gate(self, pts: np.ndarray, xyz: np.ndarray, motion_prior: np.ndarray) -> np.ndarray:
+        """Tracks that sit within ``prior_gate_px`` of where the predicted pose (the previous
+        pose moved by the prior) puts their keyframe points (bool mask)."""
+        cam_from_kf = invert(self.odom_from_cam @ motion_prior) @ self._kf_pose
+        X = xyz @ cam_from_kf[:3, :3].T + cam_from_kf[:3, 3]
+        uv = X @ self._K_cv.T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = np.linalg.norm(uv[:, :2] / uv[:, 2:3] - pts, axis=1)
+            return (X[:, 2] > 1e-6) & (r <= self.config.prior_gate_px)
+
+    def track(self, t: float, left, right, keep=None, motion_prior=None) -> OdometryResult:
         """See ``mavp.odometry.base.StereoOdometry.track``."""
         c = self.config
         left, right = np.asarray(left), np.asarray(right)
         if left.ndim != 3 or left.shape != right.shape or left.dtype != np.uint8:
             raise ValueError(f"left and right must be (H, W, 3) uint8 images of one size, got {left.shape} "
                              f"{left.dtype} and {right.shape}")
+        if motion_prior is not None:
+            motion_prior = np.asarray(motion_prior, float)
+            if motion_prior.shape != (4, 4) or not np.isfinite(motion_prior).all():
+                raise ValueError(f"motion_prior must be a finite (4, 4) transform (previous camera from this "
+                                 f"camera), got shape {motion_prior.shape}")
         if self._t is not None and not t > self._t:
             raise ValueError(f"time {t} s does not follow the previous frame's {self._t} s")
         self._t = float(t)
@@ -154,6 +182,8 @@ class StereoVO:
         gr = cv2.cvtColor(right, cv2.COLOR_RGB2GRAY)
         if self._prev is None or self._kf_pose is None:  # first frame, or after a loss
             was_lost = self._lost
+            if motion_prior is not None and self._prev is not None:
+                self.odom_from_cam = self.odom_from_cam @ motion_prior  # the gap, dead-reckoned
             ok = self._keyframe(gl, gr, keep)
             self._prev = gl
             self._lost = not ok
@@ -163,12 +193,19 @@ class StereoVO:
                                   len(self._pts) if ok else 0)
         pts, ok = self._track(self._prev, gl, self._pts)
         xyz, pts = self._kf_xyz[ok], pts[ok]
+        if motion_prior is not None and not self._lost:
+            gate = self._gate(pts, xyz, motion_prior)
+            if gate.sum() >= c.min_inliers:
+                self.gated_tracks += int(len(gate) - gate.sum())
+                xyz, pts = xyz[gate], pts[gate]
         res = solve_pnp(pts + 0.5, xyz, self.K, c.ransac_threshold_px, c.min_inliers, 200, seed=c.seed)
         self._prev = gl
         if res is None:
             self.lost_frames += 1
             self._lost = True
-            self._kf_pose = None  # next frame: a fresh keyframe at the held pose
+            self._kf_pose = None  # next frame: a fresh keyframe at the held (or dead-reckoned) pose
+            if motion_prior is not None:  # dead reckoning on the prior across the gap
+                self.odom_from_cam = self.odom_from_cam @ motion_prior
             return OdometryResult(t, self.odom_from_cam.copy(), True, False, False, len(pts), 0)
         self.odom_from_cam = self._kf_pose @ invert(res.cam_from_world)
         inl = res.inliers
