@@ -8,7 +8,7 @@ forward-backward checked), and PnP + RANSAC on the keyframe's 3-D points gives
 cam_from_keyframe; odom_from_cam = odom_from_keyframe @ inv(cam_from_keyframe). A new
 keyframe is made when too few points survive or the camera moved far from the keyframe.
 
-A motion prior (the camera's motion since the previous frame from wheel odometry and the
+A motion prior (the camera's motion since the previous frame from the base odometry and the
 joint state, ``track(..., motion_prior=...)``) gates the tracks before PnP: a track further
 than ``prior_gate_px`` from where the predicted pose puts its keyframe point moved in the
 world (a conveyor belt, a carried box) and is dropped, so that a rigidly moving majority
@@ -50,7 +50,7 @@ class StereoVOConfig:
     max_stereo_error_px: float = 1.0
     ransac_threshold_px: float = 1.5
     min_inliers: int = 25
-    keyframe_min_tracks: int = 65
+    keyframe_min_tracks: int = 65  # with the prior; 80 did better without it (benchmarks/bench_odometry.py)
     keyframe_max_m: float = 0.5
     keyframe_max_deg: float = 20.0
     prior_gate_px: float = 1.0
@@ -193,7 +193,7 @@ class StereoVO:
                                   len(self._pts) if ok else 0)
         pts, ok = self._track(self._prev, gl, self._pts)
         xyz, pts = self._kf_xyz[ok], pts[ok]
-        if motion_prior is not None and not self._lost:
+        if motion_prior is not None:
             gate = self._gate(pts, xyz, motion_prior)
             if gate.sum() >= c.min_inliers:
                 self.gated_tracks += int(len(gate) - gate.sum())
