@@ -50,7 +50,7 @@ class StereoVOConfig:
     max_stereo_error_px: float = 1.0
     ransac_threshold_px: float = 1.5
     min_inliers: int = 25
-    keyframe_min_tracks: int = 65  # with the prior; 80 did better without it (benchmarks/bench_odometry.py)
+    keyframe_min_tracks: int = 65  # chosen with the prior; purely visual, 80 drifted less on D&D and drawer_packing
     keyframe_max_m: float = 0.5
     keyframe_max_deg: float = 20.0
     prior_gate_px: float = 1.0
