@@ -1,7 +1,7 @@
 """Visual odometry of the head stereo pair (the high-rate half of Sec. III-B's pose estimate).
 
     make_odometry("stereo-klt" | "cuvslam", K, right_from_left, size) -> StereoOdometry
-    odometry.track(t, left, right, keep) -> OdometryResult (odom_from_cam, tracking_lost, ...)
+    odometry.track(t, left, right, keep, motion_prior) -> OdometryResult (odom_from_cam, tracking_lost, ...)
     evaluate_odometry(dataset, episode) -> dict    drift % of distance, fps (simulated data)
 """
 
