@@ -76,21 +76,21 @@ class HeadVO:
         self.motion_prior = bool(motion_prior)
         self._projector = ArmMaskProjector(robot)
         self._started = False
-        self._wheel_cam: np.ndarray | None = None
+        self._wheelodom_from_cam: np.ndarray | None = None  # the previous step's, by the base odometry
 
     def reset(self) -> None:
         self._started = False
-        self._wheel_cam = None
+        self._wheelodom_from_cam = None
 
     def _prior(self, obs: Observation, base_from_cam: np.ndarray) -> np.ndarray | None:
         """Previous camera from this camera by the base odometry (None: no usable odometry)."""
         odom = np.asarray(obs.odom_pose, float)
         if not self.motion_prior or odom.shape != (3,) or not np.isfinite(odom).all():
-            self._wheel_cam = None
+            self._wheelodom_from_cam = None
             return None
-        wheel_cam = transform_from_pose2d(odom) @ base_from_cam
-        prev, self._wheel_cam = self._wheel_cam, wheel_cam
-        return None if prev is None else invert(prev) @ wheel_cam
+        wheelodom_from_cam = transform_from_pose2d(odom) @ base_from_cam  # the base odometry's frame, not the VO's
+        prev, self._wheelodom_from_cam = self._wheelodom_from_cam, wheelodom_from_cam
+        return None if prev is None else invert(prev) @ wheelodom_from_cam
 
     def odom_from_cam(self, obs: Observation, base_from_cam: np.ndarray, stats: OnlineStats) -> np.ndarray:
         _check_images(obs, self.cameras, "visual odometry")

@@ -2,8 +2,8 @@
 
 An odometry tracks the head (left) camera in its own continuous ``odom`` frame:
 ``track(t, left, right, keep=None, motion_prior=None) -> OdometryResult``. ``odom_from_cam``
-starts at the pose given to ``reset`` (identity by default) and may drift. A frame it cannot track is reported
-(``tracking_lost``), never hidden: the pose then holds its last value, and tracking restarts
+starts at the pose given to ``reset`` (identity by default) and may drift. A frame it cannot
+track is reported (``tracking_lost``), never hidden: the pose then holds its last value, and tracking restarts
 from there on the next frame that gives enough stereo points (``recovered``). A backend that
 takes a motion prior (the camera's motion since the previous frame, from the base odometry and
 the joint state) follows the prior across the frames it cannot track instead.

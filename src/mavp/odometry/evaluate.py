@@ -18,7 +18,7 @@ import numpy as np
 
 from mavp.data import Dataset
 from mavp.data import features as F
-from mavp.geometry import pose_error, transform_from_pose2d
+from mavp.geometry import invert, pose_error, transform_from_pose2d
 
 
 def evaluate_odometry(dataset, episode: int, frames: int | None = None, backend: str = "stereo-klt",
@@ -42,11 +42,14 @@ def evaluate_odometry(dataset, episode: int, frames: int | None = None, backend:
     idx = np.arange(n)
     L, R = ds.images(episode, left, frames=idx), ds.images(episode, right, frames=idx)
     states = ep.frames[F.STATE][:n].astype(float)
-    true = np.stack([transform_from_pose2d(gt[F.GT_BASE_POSE][k].astype(float)) @ robot.base_from_cam(states[k], left)
-                     for k in range(n)])
-    odom = ep.frames[F.ODOM_POSE][:n].astype(float)
-    wheel = np.stack([transform_from_pose2d(odom[k]) @ robot.base_from_cam(states[k], left)
-                      for k in range(n)]) if motion_prior else None
+    base_from_cam = [robot.base_from_cam(states[k], left) for k in range(n)]
+    true = np.stack([transform_from_pose2d(gt[F.GT_BASE_POSE][k].astype(float)) @ base_from_cam[k] for k in range(n)])
+    # the motion prior: the camera's motion between frames by the recorded base odometry (never the truth)
+    priors: list[np.ndarray | None] = [None] * n
+    if motion_prior:
+        wheelodom_from_cam = [transform_from_pose2d(ep.frames[F.ODOM_POSE][k].astype(float)) @ base_from_cam[k]
+                              for k in range(n)]
+        priors[1:] = [invert(wheelodom_from_cam[k - 1]) @ wheelodom_from_cam[k] for k in range(1, n)]
     vo = make_odometry(backend, cl.K(), right_from_left, (cl.width, cl.height), config, cr.K())
     vo.reset(true[0])
     proj = ArmMaskProjector(robot) if mask_robot else None
@@ -54,8 +57,7 @@ def evaluate_odometry(dataset, episode: int, frames: int | None = None, backend:
     for k in range(n):
         keep = None if proj is None else ~proj.project(states[k], left, 3)
         t0 = time.perf_counter()
-        prior = None if wheel is None or k == 0 else np.linalg.inv(wheel[k - 1]) @ wheel[k]
-        r = vo.track(float(ep.frames["timestamp"][k]), L[k], R[k], keep, motion_prior=prior)
+        r = vo.track(float(ep.frames["timestamp"][k]), L[k], R[k], keep, motion_prior=priors[k])
         spent += time.perf_counter() - t0
         est.append(r.odom_from_cam)
         lost += r.tracking_lost
