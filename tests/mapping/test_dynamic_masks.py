@@ -1,8 +1,10 @@
 """Dynamic-region masks D: a textured patch that moves against the recorded scene is found,
-the static scene is not; the VGGT4D adapter is probed with a clear message."""
+the static scene is not; an object carried in front of the camera is found when odometry says
+the camera moved; the VGGT4D adapter is probed with a clear message."""
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -53,6 +55,52 @@ def test_moving_patch_is_dynamic_and_scene_is_static(dataset):
     false_alarm = (D & ~truth & ~robot[1]).sum() / (~truth & ~robot[1]).sum()
     assert recall >= 0.8, recall
     assert false_alarm < 0.05, false_alarm
+
+
+def _translation_x(x: float) -> np.ndarray:
+    T = np.eye(4)
+    T[0, 3] = x
+    return T
+
+
+def test_carried_object_is_dynamic_when_odometry_says_the_camera_moved():
+    """A sharp textured box held still in the image (carried, 0.5 m away) in front of a faint
+    background plane (2 m away) while the camera slides 6 cm per frame. The box's corners
+    outvote the background's, so the images alone take the box's motion (none) for the
+    camera's; odometry rules that out."""
+    w, h, f, baseline, pad, step = 320, 240, 200.0, 0.1, 40, 0.06
+    rng = np.random.default_rng(0)
+    bg = cv2.resize(rng.integers(0, 255, (h // 4, (w + 2 * pad) // 4), np.uint8).astype(np.float32),
+                    (w + 2 * pad, h), interpolation=cv2.INTER_CUBIC)
+    bg = (100 + 0.1 * (cv2.GaussianBlur(bg, (0, 0), 1.0) - bg.mean())).clip(0, 255)
+    box = np.repeat(rng.integers(0, 255, (25, 25)), 4, 0).repeat(4, 1).astype(np.float32)
+    top, left = 70, 110
+
+    def view(shift_bg: float, disparity_box: float = 0.0) -> np.ndarray:
+        img = cv2.warpAffine(bg, np.float32([[1, 0, pad + shift_bg], [0, 1, 0]]), (w, h),
+                             flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+        x = int(round(left - disparity_box))
+        img[top:top + 100, x:x + 100] = box
+        return cv2.cvtColor(img.astype(np.uint8), cv2.COLOR_GRAY2RGB)
+
+    frames = [view(k * f * step / 2.0) for k in (-1, 0, 1)]  # the background plane at 2 m
+    right = view(f * baseline / 2.0, f * baseline / 0.5)
+    truth = np.zeros((h, w), bool)
+    truth[top:top + 100, left:left + 100] = True
+    K = np.array([[f, 0, w / 2], [0, f, h / 2], [0, 0, 1.0]])
+    robot = np.zeros((h, w), bool)
+
+    def masks(with_odometry: bool) -> np.ndarray:
+        views = [FrameView(img, robot, _translation_x(step * k) if with_odometry else None)
+                 for img, k in zip(frames, (-1, 0, 1), strict=True)]
+        return StereoFlowMasker(StereoFlowSettings(dilate_px=0)).mask(
+            views[1], StereoContext(right, _translation_x(-baseline)), [[views[0]], [views[2]]], K)
+
+    blind = masks(with_odometry=False)
+    assert (blind & truth).sum() / truth.sum() < 0.2  # the hard case: the images alone miss it
+    D = masks(with_odometry=True)
+    assert (D & truth).sum() / truth.sum() >= 0.9
+    assert (D & ~truth).sum() / (~truth).sum() < 0.05
 
 
 def test_vggt4d_adapter_is_probed_with_a_clear_message():

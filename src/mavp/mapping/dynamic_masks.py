@@ -13,8 +13,10 @@ For a reference image I_t of one head camera and a neighbour frame I_n (t +- gap
      stereo depth (moving objects are RANSAC outliers). A large moving surface (a conveyor
      belt) can outvote the static scene, so a second rigid motion is sought among the
      outliers and, when both are well supported, odometry + FK pick the one closer to the
-     robot's own motion; when the camera turns too fast to track, the nearest frame
-     (t +- 1) is used instead;
+     robot's own motion. A motion that odometry rules out (an object carried in front of
+     the camera stands still in the image and outvotes a motion-blurred background) gives
+     way to one that odometry allows, or to odometry's own; when the camera turns too fast
+     to track, the nearest frame (t +- 1) is used instead;
   4. the flow residual: observed flow minus the flow that depth and motion predict; where
      there is no depth, the distance of the flow's end point from its epipolar line.
 Pixels whose residual exceeds ``residual_px`` for either neighbour are dynamic; small blobs
@@ -37,6 +39,10 @@ from mavp.geometry import invert, transform_from_pose2d
 from mavp.mapping.kinematics import RobotModel
 from mavp.mapping.layout import MapLayout, read_mask, write_mask
 from mavp.mapping.progress import progress
+
+# Part of the dynamic-mask stage's settings, so that a map folder built by an earlier method
+# rebuilds its masks. 2: odometry overrules an ego-motion it rules out (a carried object).
+VERSION = 2
 
 
 class DynamicMaskUnavailable(RuntimeError):
@@ -85,6 +91,11 @@ class StereoFlowSettings:
     grow_px: int = 10
     depth_edge_rel: float = 0.03
     flow_finest_scale: int = 0  # DIS flow's finest pyramid level: 0 full resolution, 1 half resolution
+    # How far (``_motion_distance``) the image's motion may lie from odometry + FK's before
+    # odometry overrules it: prior_tolerance_m plus prior_tolerance_rel of odometry's motion.
+    # The simulated base odometry errs by up to ~20% of each step.
+    prior_tolerance_m: float = 0.01
+    prior_tolerance_rel: float = 0.3
 
 
 def _gray(rgb: np.ndarray) -> np.ndarray:
@@ -185,7 +196,10 @@ class StereoFlowMasker:
         (odometry + FK), two more candidates compete: the motion of the first one's outliers,
         and the prior refined on the tracks it explains; one that has at least 30 % of the
         first one's support and fits its tracks twice as well as the first motion does is
-        accepted, and the accepted motion nearest the prior wins."""
+        accepted, and the accepted motion nearest the prior wins. When the first motion lies
+        farther from the prior than odometry can err (``prior_tolerance_m`` +
+        ``prior_tolerance_rel`` of the prior's motion), the best-supported candidate within
+        that distance wins, or the prior itself when there is none."""
         pts = cv2.goodFeaturesToTrack(g0, 1000, 0.005, 4, mask=usable.astype(np.uint8))
         if pts is None or len(pts) < self.s.min_tracks:
             return None
@@ -213,6 +227,14 @@ class StereoFlowMasker:
         refined = self._refine(obj, img, K, prior, near)
         if refined is not None:
             candidates.append(refined)
+        # A first motion that odometry rules out (an object carried in front of the camera
+        # holds still in the image while the motion-blurred background streams past, and its
+        # tracks outvote the background's few): the best-supported candidate that odometry
+        # allows replaces it, or, when too few tracks back any, odometry's motion itself.
+        tol = self.s.prior_tolerance_m + self.s.prior_tolerance_rel * _motion_distance(prior, np.eye(4))
+        if _motion_distance(T1, prior) > tol:
+            allowed = [c for c in candidates[1:] if _motion_distance(c[0], prior) <= tol]
+            return max(allowed, key=lambda c: len(c[1]))[0] if allowed else prior
         # An alternative counts only if it is well supported and fits its own tracks much
         # better than the first motion does (the first was a compromise between two rigid
         # motions, e.g. static background and a belt moving almost like the camera).

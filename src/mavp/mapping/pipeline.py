@@ -106,6 +106,7 @@ def _build_map(data, out: str | Path, variant: str, config: MapConfig | None,
     masker = dynamic_masks.make_masker(c.dynamic_masks, c.dynamic_residual_px,
                                        c.dynamic_dilate_px, c.vggt4d_entry)
     k_dyn = stage("dynamic_masks", {"up": k_arm, "method": c.dynamic_masks,
+                                    "version": dynamic_masks.VERSION,
                                     "gap_frames": c.dynamic_gap_frames,
                                     "residual_px": c.dynamic_residual_px,
                                     "dilate_px": c.dynamic_dilate_px,
