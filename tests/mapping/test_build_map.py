@@ -14,6 +14,7 @@ from mapping_data import small_config
 from mavp.mapping import MapError, build_map, evaluate_reference_poses, load_map, show_map
 from mavp.mapping.features import load_features
 from mavp.mapping.layout import read_mask
+from mavp.mapping.reconstruction import moving_view_fraction
 
 STAGES = ["sampling", "arm_masks", "dynamic_masks", "combined_masks", "features", "pairs",
           "matching", "reconstruction"]
@@ -54,6 +55,18 @@ def test_meta_json_follows_the_contract(full_map):
     assert {"references.json", "features.npz", "global_descriptors.npz",
             "sparse/images.bin", "sparse/points3D.bin"} <= set(meta["checksums"])
     assert meta["build_config"]["pairs_per_episode"] == 6
+
+
+def test_no_kept_landmark_lies_mostly_in_dynamic_masks(full_map):
+    m = load_map(full_map)
+    rec = m.reconstruction
+    xyz = np.array([p.xyz for p in rec.points3D.values()])
+    views = [(rec.cameras[im.camera_id].img_from_cam, im.cam_from_world().matrix(),
+              read_mask(m.layout.dynamic_mask_path(im.name)))
+             for im in rec.images.values() if im.has_pose]
+    limit = m.meta["build_config"]["max_moving_view_fraction"]
+    assert (moving_view_fraction(xyz, views) <= limit).all()
+    assert isinstance(m.quality["moving_landmarks_removed"], int)
 
 
 def test_no_feature_lies_in_a_masked_pixel(full_map):

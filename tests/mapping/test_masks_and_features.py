@@ -7,6 +7,7 @@ import pytest
 
 from mavp.mapping.features import Features, SiftExtractor
 from mavp.mapping.masks import combine_masks
+from mavp.mapping.reconstruction import moving_view_fraction
 
 
 def test_combined_mask_is_eq1():
@@ -55,3 +56,22 @@ def test_keep_inside_uses_colmap_pixel_convention():
     keep = np.zeros((4, 4), bool)
     keep[1, 2] = True
     assert len(f.keep_inside(keep)) == 2
+
+
+def test_moving_view_fraction_counts_the_views_that_see_a_point():
+    def project(X):  # pinhole, f = 100 px, principal point (50, 50), COLMAP pixel convention
+        return 100.0 * X[:, :2] / X[:, 2:] + 50.0
+
+    def cam_from_world(x):  # a camera at (x, 0, 0) looking along +z
+        return np.hstack([np.eye(3), [[-x], [0.0], [0.0]]])
+
+    still, moving = np.zeros((100, 100), bool), np.zeros((100, 100), bool)
+    moving[40:60, 40:60] = True  # the image centre
+    points = np.array([[0.0, 0.0, 2.0],     # at the centre of the first two views
+                       [0.0, 0.0, -1.0],    # behind every camera
+                       [50.0, 0.0, 1.0]])   # outside every image
+    views = [(project, cam_from_world(0.0), moving), (project, cam_from_world(0.01), moving),
+             (project, cam_from_world(0.5), moving),   # sees the first point 25 px off centre
+             (project, cam_from_world(0.0), still)]
+    frac = moving_view_fraction(points, views)
+    np.testing.assert_allclose(frac, [0.5, 0.0, 0.0])

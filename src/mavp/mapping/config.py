@@ -42,7 +42,10 @@ class MapConfig:
     Reconstruction: pairs with fewer than ``min_num_matches`` verified inliers are dropped
     (two-view RANSAC runs at most ``verify_max_trials`` iterations, COLMAP's default 10000);
     a registered rig frame sharing fewer than ``min_frame_links`` points with other frames is
-    dropped (held only by its own stereo points, it can drift anywhere). The map is complete
+    dropped (held only by its own stereo points, it can drift anywhere); before that, a 3-D
+    point whose position lies in a dynamic mask in more than ``max_moving_view_fraction`` of
+    the registered images that see it is deleted (a moving thing the masks missed in the
+    frames it was triangulated from; 1.0 keeps every point). The map is complete
     when one model registers every image and passes the quality thresholds
     (``max_mean_reprojection_error_px``, ``min_mean_track_length``, ``min_points``, and the
     floor checks: every reference base pose must lie on one plane within
@@ -76,6 +79,7 @@ class MapConfig:
     min_mean_track_length: float = 2.5
     min_points: int = 200
     min_frame_links: int = 50
+    max_moving_view_fraction: float = 0.2
     max_floor_residual_cm: float = 1.0
     max_base_tilt_deg: float = 1.0
     seed: int = 0
@@ -129,6 +133,8 @@ class MapConfig:
         check(isinstance(self.min_points, int) and self.min_points >= 0, "min_points >= 0")
         check(isinstance(self.min_frame_links, int) and self.min_frame_links >= 0,
               "min_frame_links must be an int >= 0")
+        check(0.0 < self.max_moving_view_fraction <= 1.0,
+              f"max_moving_view_fraction must be in (0, 1], got {self.max_moving_view_fraction!r}")
         check(self.max_floor_residual_cm > 0 and self.max_base_tilt_deg > 0,
               "max_floor_residual_cm and max_base_tilt_deg must be > 0")
         check(isinstance(self.num_threads, int) and (self.num_threads >= 1

@@ -165,12 +165,14 @@ def _build_map(data, out: str | Path, variant: str, config: MapConfig | None,
     def make_model():
         recon_info.update(reconstruction.reconstruct(
             layout, reconstruction.ReconstructionSettings(c.min_num_matches, c.num_threads,
-                                                          c.seed, c.min_frame_links),
+                                                          c.seed, c.min_frame_links,
+                                                          c.max_moving_view_fraction),
             progress))
         _write_small_json(layout.root / "work" / "reconstruction.json", recon_info)
 
     stage("reconstruction", {"up": k_match, "min_num_matches": c.min_num_matches,
-                             "seed": c.seed, "min_frame_links": c.min_frame_links},
+                             "seed": c.seed, "min_frame_links": c.min_frame_links,
+                             "max_moving_view_fraction": c.max_moving_view_fraction},
           [layout.sparse_dir], make_model)
     if not recon_info:
         recon_info = _read_small_json(layout.root / "work" / "reconstruction.json")
@@ -192,7 +194,8 @@ def _build_map(data, out: str | Path, variant: str, config: MapConfig | None,
         {"reprojection": c.max_mean_reprojection_error_px,
          "track_length": c.min_mean_track_length, "points": c.min_points,
          "floor_residual_cm": c.max_floor_residual_cm, "base_tilt_deg": c.max_base_tilt_deg},
-        right_from_left, frame_diag, recon_info.get("weak_images"))
+        right_from_left, frame_diag, recon_info.get("weak_images"),
+        recon_info.get("moving_landmarks_removed"))
     timings["map_frame"] = round(time.perf_counter() - t0, 3)
     timings["total"] = round(time.perf_counter() - t_start, 3)
     info = pairs.read_pairs(layout)

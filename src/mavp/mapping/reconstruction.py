@@ -110,6 +110,7 @@ class ReconstructionSettings:
     num_threads: int = -1
     seed: int = 0
     min_frame_links: int = 50
+    max_moving_view_fraction: float = 0.2
 
 
 def frame_links(rec) -> dict[int, int]:
@@ -133,6 +134,49 @@ def prune_weak_frames(rec, min_links: int) -> list[str]:
     for f in weak:
         rec.deregister_frame(f)
     return names
+
+
+def moving_view_fraction(points: np.ndarray, views) -> np.ndarray:
+    """For each point (N, 3, world frame): the fraction of the views that see its position (in
+    front of the camera, projecting inside the image) whose dynamic mask covers its
+    projection; 0 where no view sees it. ``views``: iterable of (project, cam_from_world (3, 4),
+    mask (H, W) bool), ``project`` mapping (M, 3) camera-frame points to (M, 2) pixels in
+    COLMAP's convention (pixel centres at +0.5)."""
+    points = np.asarray(points, float).reshape(-1, 3)
+    seen = np.zeros(len(points))
+    covered = np.zeros(len(points))
+    for project, cam_from_world, mask in views:
+        Xc = points @ np.asarray(cam_from_world)[:, :3].T + np.asarray(cam_from_world)[:, 3]
+        front = np.where(Xc[:, 2] > 1e-3)[0]
+        if not len(front):
+            continue
+        uv = np.asarray(project(Xc[front]), float)
+        h, w = mask.shape
+        inside = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+        idx, uv = front[inside], uv[inside]
+        seen[idx] += 1
+        covered[idx] += mask[uv[:, 1].astype(int), uv[:, 0].astype(int)]
+    return np.divide(covered, seen, out=np.zeros_like(covered), where=seen > 0)
+
+
+def drop_moving_landmarks(rec, dynamic_mask, max_fraction: float) -> int:
+    """Delete the 3-D points of ``rec`` whose position lies in a dynamic mask in more than
+    ``max_fraction`` of the registered images that see it (``moving_view_fraction``).
+
+    A feature is never taken inside a mask, but the masks miss a moving thing in some
+    frames (a belt's slats where the flow check fails); a landmark triangulated there sits
+    where the masks of the other images that view it keep reporting motion. ``dynamic_mask``:
+    image name -> (H, W) bool. Returns the number of points deleted."""
+    if max_fraction >= 1.0 or rec.num_points3D() == 0:
+        return 0
+    ids = np.array(sorted(rec.points3D), dtype=np.int64)
+    xyz = np.stack([rec.points3D[int(i)].xyz for i in ids])
+    views = ((rec.cameras[im.camera_id].img_from_cam, im.cam_from_world().matrix(),
+              dynamic_mask(im.name)) for im in rec.images.values() if im.has_pose)
+    drop = ids[moving_view_fraction(xyz, views) > max_fraction]
+    for i in drop:
+        rec.delete_point3D(int(i))
+    return int(len(drop))
 
 
 def reconstruct(layout: MapLayout, settings: ReconstructionSettings,
@@ -179,11 +223,18 @@ def reconstruct(layout: MapLayout, settings: ReconstructionSettings,
         shutil.rmtree(layout.sparse_dir)
     layout.sparse_dir.mkdir(parents=True)
     weak: list[str] = []
+    moving = 0
     if ranked:
+        from mavp.mapping.layout import read_mask
+
+        moving = drop_moving_landmarks(
+            ranked[0], lambda name: read_mask(layout.dynamic_mask_path(name)),
+            settings.max_moving_view_fraction)
         weak = prune_weak_frames(ranked[0], settings.min_frame_links)
         ranked[0].write_binary(str(layout.sparse_dir))
     shutil.rmtree(work)
-    return {"components": [int(r.num_reg_images()) for r in ranked], "weak_images": weak}
+    return {"components": [int(r.num_reg_images()) for r in ranked], "weak_images": weak,
+            "moving_landmarks_removed": moving}
 
 
 def read_reconstruction(sparse_dir: Path):
@@ -208,11 +259,13 @@ def colmap_from_cams(rec) -> dict[str, np.ndarray]:
 
 def quality_report(rec, selected: int, components: list[int], thresholds: dict[str, float],
                    right_from_left: np.ndarray, floor: dict[str, float] | None = None,
-                   weak_images: list[str] | None = None) -> dict[str, Any]:
+                   weak_images: list[str] | None = None,
+                   moving_landmarks_removed: int | None = None) -> dict[str, Any]:
     """The map's quality block (CONTRACT.md): complete = one connected model that registers
     every selected image and passes every check. ``floor``: the map-frame fit's residuals
     (``map_frame.fit_map_frame``); every base pose lies on the floor, so a distorted map shows
-    there without any ground truth. ``weak_images``: images dropped as weakly linked."""
+    there without any ground truth. ``weak_images``: images dropped as weakly linked;
+    ``moving_landmarks_removed``: points dropped by ``drop_moving_landmarks``."""
     registered = int(rec.num_reg_images()) if rec is not None else 0
     points = int(rec.num_points3D()) if rec is not None else 0
     reproj = float(rec.compute_mean_reprojection_error()) if points else float("nan")
@@ -247,7 +300,8 @@ def quality_report(rec, selected: int, components: list[int], thresholds: dict[s
             "components": len(components), "component_sizes": components,
             "selected_images": selected, "registered_images": registered, "points": points,
             "mean_reprojection_error_px": reproj, "mean_track_length": track,
-            "weakly_linked_images_removed": list(weak_images or []), "checks": checks}
+            "weakly_linked_images_removed": list(weak_images or []),
+            "moving_landmarks_removed": int(moving_landmarks_removed or 0), "checks": checks}
 
 
 def _baseline_error_mm(rec, right_from_left: np.ndarray) -> float | None:
