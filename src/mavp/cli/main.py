@@ -124,7 +124,12 @@ def map_build(data: Path = typer.Argument(..., help="recorded dataset"),
     save_config(Path(path) / "build_command.json", "map build", cfg)
     q = mapping.load_map(path).meta["quality"]
     typer.echo(f"map written to {path}: complete={q['complete']}, {q['registered_images']}/{q['selected_images']} "
-               f"images registered, {q['points']} points, reprojection {q['mean_reprojection_error_px']:.2f} px")
+               f"images registered, {q['points']} points ({q.get('moving_landmarks_removed', 0)} on moving things "
+               f"removed), reprojection {q['mean_reprojection_error_px']:.2f} px")
+    failed = [name for name, check in q["checks"].items() if not check["passed"]]
+    if failed:
+        typer.echo("failed checks: " + ", ".join(
+            f"{n} ({q['checks'][n]['value']:.3g} against {q['checks'][n]['threshold']:.3g})" for n in failed))
 
 
 @map_app.command("show")
