@@ -560,6 +560,12 @@ def plot_session_drift(cells: dict, path: Path) -> bool:
     return True
 
 
+# What "map-frame pose" means in each experiment's results.json: the profile's (the simulator's
+# true pose in quick and paper), except where the experiment fixes it: q6 evaluates maps and runs
+# no policy; q8 relabels the demos by localising them in a map of the demos and localises in that
+# map at run time.
+_RESULT_MAP_FRAME = {"q6": "none", "q8": "map"}
+
 TABLES = {"q1": table_q1, "q4": table_q4, "q5": table_q5, "q6": table_q6, "q7": table_q7, "q8": table_q8}
 
 
@@ -605,7 +611,8 @@ def run_bench(experiment: str, out: str | Path, profile: str | BenchProfile = "q
         qdir = out / q
         qdir.mkdir(parents=True, exist_ok=True)
         table = TABLES[q](cache, p, qdir)
-        res = {"schema": f"mavp.bench/{q}/1", "profile": p.name, "map_frame": p.map_frame, "cells": table["cells"],
+        res = {"schema": f"mavp.bench/{q}/1", "profile": p.name, "map_frame": _RESULT_MAP_FRAME.get(q, p.map_frame),
+               "cells": table["cells"],
                **table.get("extra", {})}
         (qdir / "results.json").write_text(json.dumps(res, indent=2))
         (qdir / "table.md").write_text("\n".join(table["lines"]) + "\n")
