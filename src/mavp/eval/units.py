@@ -29,7 +29,7 @@ from pathlib import Path
 STAGE_VERSIONS = {
     "record": 2,   # 2: disassemble_and_deliver hovers lower and settles before each grasp closes
     "relabel": 1,
-    "map": 2,      # 2: the dynamic masks let odometry overrule an ego-motion it rules out
+    "map": 2,      # 2: dynamic masks: odometry overrules an ego-motion it rules out; moving landmarks deleted
     "train": 1,
     "eval": 3,     # 2: integral base feedback, watchdogs; 3: feedforward under temporal ensembling
     "map_eval": 1,
