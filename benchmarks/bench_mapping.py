@@ -68,6 +68,7 @@ def main() -> None:
         row = {"complete": q["complete"], "components": q["components"],
                "registered_images": q["registered_images"],
                "selected_images": q["selected_images"], "points": q["points"],
+               "moving_landmarks_removed": q.get("moving_landmarks_removed", 0),
                "mean_reprojection_error_px": q["mean_reprojection_error_px"],
                "mean_track_length": q["mean_track_length"],
                "pairs": m.meta["pairs"], "matching": m.meta["matching"],
@@ -77,7 +78,8 @@ def main() -> None:
         results[name] = row
         print(f"{name:14s} complete={q['complete']!s:5s} "
               f"registered={q['registered_images']}/{q['selected_images']} "
-              f"points={q['points']} reproj={q['mean_reprojection_error_px']:.3f}px "
+              f"points={q['points']} (moving removed {q.get('moving_landmarks_removed', 0)}) "
+              f"reproj={q['mean_reprojection_error_px']:.3f}px "
               f"pos={row['reference_poses'].get('median_position_error_cm', float('nan')):.2f}cm "
               f"scale_err={row['reference_poses'].get('scale_error_pct', float('nan')):.3f}% "
               f"build={wall:.0f}s", flush=True)
