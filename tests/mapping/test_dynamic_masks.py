@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from mavp.geometry import invert
+from mavp.geometry import invert, make_transform
 from mavp.mapping.arm_masks import ArmMaskProjector
 from mavp.mapping.dynamic_masks import (
     DynamicMaskUnavailable,
@@ -58,9 +58,7 @@ def test_moving_patch_is_dynamic_and_scene_is_static(dataset):
 
 
 def _translation_x(x: float) -> np.ndarray:
-    T = np.eye(4)
-    T[0, 3] = x
-    return T
+    return make_transform(np.eye(3), [x, 0.0, 0.0])
 
 
 def test_carried_object_is_dynamic_when_odometry_says_the_camera_moved():

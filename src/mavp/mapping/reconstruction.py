@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from mavp.mapping.features import Features
-from mavp.mapping.layout import MapLayout
+from mavp.mapping.layout import MapLayout, read_mask
 from mavp.mapping.progress import progress
 
 VERIFY_MAX_ERROR_PX = 2.0
@@ -146,7 +146,8 @@ def moving_view_fraction(points: np.ndarray, views) -> np.ndarray:
     seen = np.zeros(len(points))
     covered = np.zeros(len(points))
     for project, cam_from_world, mask in views:
-        Xc = points @ np.asarray(cam_from_world)[:, :3].T + np.asarray(cam_from_world)[:, 3]
+        cam_from_world = np.asarray(cam_from_world, float)
+        Xc = points @ cam_from_world[:, :3].T + cam_from_world[:, 3]
         front = np.where(Xc[:, 2] > 1e-3)[0]
         if not len(front):
             continue
@@ -225,8 +226,6 @@ def reconstruct(layout: MapLayout, settings: ReconstructionSettings,
     weak: list[str] = []
     moving = 0
     if ranked:
-        from mavp.mapping.layout import read_mask
-
         moving = drop_moving_landmarks(
             ranked[0], lambda name: read_mask(layout.dynamic_mask_path(name)),
             settings.max_moving_view_fraction)
