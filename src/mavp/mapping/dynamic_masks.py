@@ -35,7 +35,7 @@ import cv2
 import numpy as np
 
 from mavp.data import features as F
-from mavp.geometry import invert, transform_from_pose2d
+from mavp.geometry import invert, skew, transform_from_pose2d
 from mavp.mapping.kinematics import RobotModel
 from mavp.mapping.layout import MapLayout, read_mask, write_mask
 from mavp.mapping.progress import progress
@@ -181,7 +181,7 @@ class StereoFlowMasker:
             pv = K[1, 1] * Xn[..., 1] / zn + K[1, 2]
         res_depth = np.hypot(u1 - pu, v1 - pv)
         # Elsewhere: distance of the end point from its epipolar line (pixels).
-        Fm = Kinv.T @ _skew(t) @ R @ Kinv
+        Fm = Kinv.T @ skew(t) @ R @ Kinv
         lines = np.stack([uu, vv, np.ones_like(uu)], -1) @ Fm.T
         p1 = np.stack([u1, v1, np.ones_like(u1)], -1)
         res_epi = np.abs(np.sum(lines * p1, -1)) / np.maximum(
@@ -304,11 +304,6 @@ def _motion_distance(a: np.ndarray, b: np.ndarray) -> float:
     R = a[:3, :3].T @ b[:3, :3]
     angle = np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))
     return float(np.linalg.norm(a[:3, 3] - b[:3, 3]) + 0.2 * angle)
-
-
-def _skew(v) -> np.ndarray:
-    x, y, z = v
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
 class NoDynamicMasker:
