@@ -51,6 +51,36 @@ def test_a_query_reports_the_pose_stereo_agreement_and_quality(localiser, loc_da
     assert arm.shape == L.shape[:2]
 
 
+def test_a_stereo_pair_is_gated_on_its_fused_position_sigma(loc_map, robot, loc_dataset):
+    """With both views, the two views' fused camera-centre covariance (C_l^-1 + C_r^-1)^-1 is
+    held to ``max_position_sigma_cm`` / sqrt(2); a single view (no right image,
+    ``require_stereo`` off) is held to the limit itself."""
+    ep = loc_dataset.episode(QUERY_EPISODE)
+    f = ep.length // 2
+    L = loc_dataset.images(QUERY_EPISODE, "head_left", frames=np.array([f]))[0]
+    R = loc_dataset.images(QUERY_EPISODE, "head_right", frames=np.array([f]))[0]
+    state = ep.frames["observation.state"][f]
+    open_ = Localiser(loc_map, LocaliserConfig(max_position_sigma_cm=None), robot=robot).localise(L, R, state)
+    assert open_.accepted, open_.reason
+    cl, cr = open_.left.position_covariance_m2, open_.right.position_covariance_m2
+    view_cm = [np.sqrt(np.trace(c) / 3) * 100 for c in (cl, cr)]
+    fused_cm = np.sqrt(np.trace(np.linalg.inv(np.linalg.inv(cl) + np.linalg.inv(cr))) / 3) * 100
+    assert fused_cm < min(view_cm)
+    assert open_.position_sigma_m * 100 == pytest.approx(fused_cm, rel=1e-6)
+    limit = float(fused_cm * np.sqrt(2.0) * 1.01)
+    loc = Localiser(loc_map, LocaliserConfig(max_position_sigma_cm=limit, require_stereo=False), robot=robot)
+    assert loc.localise(L, R, state).accepted
+    alone = loc.localise(L, None, state)
+    assert alone.accepted == (view_cm[0] <= limit)
+    below = Localiser(loc_map, LocaliserConfig(max_position_sigma_cm=min(view_cm) * 0.99, require_stereo=False),
+                      robot=robot).localise(L, None, state)
+    assert not below.accepted and "position sigma" in below.reason
+    tight = Localiser(loc_map, LocaliserConfig(max_position_sigma_cm=float(fused_cm * np.sqrt(2.0) * 0.98)),
+                      robot=robot)
+    res = tight.localise(L, R, state)
+    assert not res.accepted and res.reason.startswith("stereo: position sigma")
+
+
 def test_another_room_is_rejected(localiser):
     """Gating: the same task rendered in a room with other wall and furniture textures."""
     from mavp.sim.env import SimEnv

@@ -10,20 +10,40 @@ from loc_data import QUERY_EPISODE
 
 from mavp.data import features as F
 from mavp.localisation import EarlierFrame, Localiser, LocaliserConfig, evaluate_localisation
+from mavp.mapping import load_map
 
 ON = LocaliserConfig(moving_masks="stereo-flow")
 
 
 def test_settings_are_checked_and_say_which_frames_to_pass():
-    assert LocaliserConfig().earlier_offsets() == ()
+    assert LocaliserConfig().moving_masks == "auto" and LocaliserConfig().earlier_offsets() == (3, 1)
+    assert LocaliserConfig(moving_masks="off").earlier_offsets() == ()
     assert ON.earlier_offsets() == (3, 1)
     assert LocaliserConfig(moving_masks="stereo-flow", moving_gap_frames=1).earlier_offsets() == (1,)
     assert ON.earlier_frames(10) == [7, 9] and ON.earlier_frames(2) == [0, 1] and ON.earlier_frames(0) == []
-    assert LocaliserConfig().earlier_frames(10) == []
+    assert LocaliserConfig(moving_masks="off").earlier_frames(10) == []
     with pytest.raises(ValueError, match="moving_masks must be one of"):
         LocaliserConfig(moving_masks="vggt4d")
     with pytest.raises(ValueError, match="moving_gap_frames"):
         LocaliserConfig(moving_masks="stereo-flow", moving_gap_frames=0)
+
+
+def test_auto_turns_moving_masks_on_for_a_map_that_removed_moving_landmarks(loc_map, robot):
+    """"auto" reads the map's quality report: on when more than ``moving_auto_fraction`` of its
+    landmarks were removed as moving (and a robot model is given), off otherwise."""
+    m = load_map(loc_map)
+    kept = m.meta["quality"]["points"]
+    m.meta["quality"]["moving_landmarks_removed"] = 0
+    assert Localiser(m, LocaliserConfig(), robot=robot).config.moving_masks == "off"
+    m.meta["quality"]["moving_landmarks_removed"] = kept // 4  # 20% of the landmarks went
+    loc = Localiser(m, LocaliserConfig(), robot=robot)
+    assert loc.moving_landmark_fraction == pytest.approx((kept // 4) / (kept + kept // 4))
+    assert loc.config.moving_masks == "stereo-flow" and loc.config.earlier_frames(10) == [7, 9]
+    assert Localiser(m, LocaliserConfig(moving_auto_fraction=0.5), robot=robot).config.moving_masks == "off"
+    assert Localiser(m, LocaliserConfig(moving_masks="off"), robot=robot).config.moving_masks == "off"
+    assert Localiser(m, LocaliserConfig()).config.moving_masks == "off"  # no robot model: no masks
+    with pytest.raises(ValueError, match="moving_auto_fraction"):
+        LocaliserConfig(moving_auto_fraction=1.0)
 
 
 def test_moving_masks_need_the_robot_model(loc_map):

@@ -11,10 +11,11 @@ import numpy as np
 import pytest
 from mapping_data import small_config
 
+from mavp.geometry import umeyama
 from mavp.mapping import MapError, build_map, evaluate_reference_poses, load_map, show_map
 from mavp.mapping.features import load_features
 from mavp.mapping.layout import read_mask
-from mavp.mapping.reconstruction import moving_view_fraction
+from mavp.mapping.reconstruction import moving_view_fraction, rebundle
 
 STAGES = ["sampling", "arm_masks", "dynamic_masks", "combined_masks", "features", "pairs",
           "matching", "reconstruction"]
@@ -67,6 +68,37 @@ def test_no_kept_landmark_lies_mostly_in_dynamic_masks(full_map):
     limit = m.meta["build_config"]["max_moving_view_fraction"]
     assert (moving_view_fraction(xyz, views) <= limit).all()
     assert isinstance(m.quality["moving_landmarks_removed"], int)
+
+
+def test_rebundle_pulls_a_displaced_frame_back(full_map):
+    """After moving landmarks are deleted the model is bundle-adjusted again (``rebundle``,
+    intrinsics and rig fixed): a rig frame knocked 3 cm off returns to where the other frames
+    and the landmarks put it."""
+    import pycolmap
+
+    rec = pycolmap.Reconstruction(str(load_map(full_map).layout.sparse_dir))
+    ids = sorted(rec.reg_frame_ids())
+
+    def centres():
+        out = {}
+        for f in ids:
+            T = rec.frames[f].rig_from_world
+            R, t = T.rotation.matrix(), np.asarray(T.translation)
+            out[f] = -R.T @ t
+        return out
+
+    before = centres()
+    moved = ids[len(ids) // 2]
+    T = rec.frames[moved].rig_from_world
+    rec.frames[moved].rig_from_world = pycolmap.Rigid3d(T.rotation, np.asarray(T.translation) + [0.03, 0.0, 0.0])
+    rebundle(rec, num_threads=1)
+    after = centres()
+    others = [f for f in ids if f != moved]
+    # the adjustment's gauge may shift the whole model slightly: compare after fitting the others
+    R, t, _ = umeyama(np.stack([after[f] for f in others]), np.stack([before[f] for f in others]),
+                      with_scale=False)
+    back = np.linalg.norm(R @ after[moved] + t - before[moved])
+    assert back < 0.005, f"the displaced frame is still {back * 100:.2f} cm off after rebundle"
 
 
 def test_no_feature_lies_in_a_masked_pixel(full_map):

@@ -154,7 +154,9 @@ def map_evaluate(map_dir: Path = typer.Argument(..., help="map folder"),
                  wrong_scene: Path = typer.Option(None, help="dataset of another scene: its queries must be rejected"),
                  threads: int = typer.Option(None, help="OpenCV threads (default 1: the runtime's one core)"),
                  moving_masks: str = typer.Option(None, help="mask moving regions at query time from earlier "
-                                                  "frames: off | stereo-flow (default: the localiser config's)"),
+                                                  "frames: off | stereo-flow | auto (default: the localiser "
+                                                  "config's; auto: on for a map that removed many moving "
+                                                  "landmarks)"),
                  as_json: bool = typer.Option(False, "--json", help="print mavp.map_eval/1 JSON"),
                  config: Path = ConfigOpt, print_config: bool = PrintOpt):
     """Localise held-out stereo queries in a map (Table IV: consistent and deployable pairs; on

@@ -29,7 +29,8 @@ from pathlib import Path
 STAGE_VERSIONS = {
     "record": 2,   # 2: disassemble_and_deliver hovers lower and settles before each grasp closes
     "relabel": 1,
-    "map": 2,      # 2: dynamic masks: odometry overrules an ego-motion it rules out; moving landmarks deleted
+    "map": 3,      # 2: dynamic masks: odometry overrules an ego-motion it rules out; moving landmarks deleted
+    #                3: bundle adjustment again after the moving landmarks go
     "train": 1,
     "eval": 3,     # 2: integral base feedback, watchdogs; 3: feedforward under temporal ensembling
     "map_eval": 1,

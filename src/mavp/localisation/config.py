@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from typing import Any
 
 LOCALISATION_MODES = ("ongoing", "initial")
-MOVING_MASKS = ("off", "stereo-flow")
+MOVING_MASKS = ("off", "stereo-flow", "auto")
 
 
 def _check(ok: bool, cls: str, msg: str) -> None:
@@ -31,6 +31,13 @@ class LocaliserConfig:
     ``max_position_sigma_cm`` (None: not gated); per stereo pair: left
     and right, localised independently, agree within ``consistency_cm`` and
     ``consistency_deg`` (the right pose carried to the left camera by the calibrated rig).
+    With both views, the sigma gate applies to the pair: the two views' camera-centre
+    covariances fused as independent estimates, (C_l^-1 + C_r^-1)^-1, must give at most
+    ``max_position_sigma_cm`` / sqrt(2), as two views each at the limit would; a single view
+    (the other failed, ``require_stereo`` off) is gated on its own. On drawer_packing's map,
+    queries of another task in the same room pass the other gates with both views near
+    0.3 cm and poses 15 cm off: the fused limit at 0.25 cm would take 26 of 100, at
+    0.25 / sqrt(2) none.
     ``require_stereo``: a pair is accepted only when both views pass (False: one view may do,
     the result then says so). ``max_keypoints`` / ``arm_mask_dilate_px``: None takes the
     map's build settings (the same extraction and the same robot mask as mapping).
@@ -41,7 +48,11 @@ class LocaliserConfig:
     earlier frames of the same camera, which the caller passes (``Localiser.localise``'s
     ``earlier``: the frame ``moving_gap_frames`` before, then the one just before as the
     fallback); flow residuals above ``moving_residual_px`` are moving. Only past frames are
-    used, so it runs online. "off" (the default) masks the robot only.
+    used, so it runs online. "off" masks the robot only. "auto" (the default) turns them on
+    for a map in which more than ``moving_auto_fraction`` of the landmarks were removed as
+    moving when it was built (``quality.moving_landmarks_removed``: a conveyor, a carried
+    object) and a robot model is given, and leaves them off otherwise; ``Localiser.config``
+    holds the resolved setting.
 
     Defaults were set on simulated data (disassemble_and_deliver map, held-out queries and
     queries from another task in the same room): true queries kept inlier fractions >= 0.83
@@ -63,7 +74,8 @@ class LocaliserConfig:
     consistency_cm: float = 3.0
     consistency_deg: float = 2.0
     require_stereo: bool = True
-    moving_masks: str = "off"
+    moving_masks: str = "auto"
+    moving_auto_fraction: float = 0.05
     moving_gap_frames: int = 3
     moving_residual_px: float = 1.5
     seed: int = 0
@@ -91,13 +103,16 @@ class LocaliserConfig:
                "consistency_cm and consistency_deg must be > 0")
         _check(self.moving_masks in MOVING_MASKS, c,
                f"moving_masks must be one of {MOVING_MASKS}, got {self.moving_masks!r}")
+        _check(0.0 <= self.moving_auto_fraction < 1.0, c,
+               f"moving_auto_fraction must lie in [0, 1), got {self.moving_auto_fraction}")
         _check(isinstance(self.moving_gap_frames, int) and self.moving_gap_frames >= 1, c,
                f"moving_gap_frames must be an int >= 1, got {self.moving_gap_frames!r}")
         _check(self.moving_residual_px > 0, c, f"moving_residual_px must be > 0, got {self.moving_residual_px}")
 
     def earlier_offsets(self) -> tuple[int, ...]:
         """How many frames before the query the earlier frames for ``moving_masks`` lie, in order
-        of preference (empty when moving masks are off)."""
+        of preference (empty when moving masks are off). "auto" gives the offsets too; the
+        ``Localiser``'s resolved config says whether they are used."""
         if self.moving_masks == "off":
             return ()
         return tuple(sorted({self.moving_gap_frames, 1}, reverse=True))

@@ -211,7 +211,7 @@ def evaluate_localisation(map_, query_data, queries: int = 100, seed: int = 0,
                        "max_reprojection_error_px": cfg.max_reprojection_error_px,
                        "ransac_threshold_px": cfg.ransac_threshold_px,
                        "max_position_sigma_cm": cfg.max_position_sigma_cm},
-        "moving_masks": cfg.moving_masks,
+        "moving_masks": loc.config.moving_masks, "moving_masks_requested": cfg.moving_masks,
         "rejections": _reasons(rows),
         "per_query": rows,
     }

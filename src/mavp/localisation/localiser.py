@@ -25,7 +25,7 @@ on past frames only):
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -67,7 +67,8 @@ class LocalisationResult:
     frame when ``accepted`` (else the best single-view pose or None); consistency_m /
     consistency_deg: how far the left pose and the right pose carried to the left camera
     disagree (None unless both views gave a pose); position_sigma_m: rms of the camera
-    centre's standard deviations (None when unknown); timings_ms: per stage."""
+    centre's standard deviations, from the two views' fused covariance (one view's when only
+    one is used; None when unknown); timings_ms: per stage."""
 
     accepted: bool
     reason: str | None
@@ -131,6 +132,17 @@ def _camera_centre_covariance(cam_from_map: np.ndarray, cov6: np.ndarray | None)
     return J @ cov6 @ J.T
 
 
+def _fuse_covariances(a: np.ndarray | None, b: np.ndarray | None) -> np.ndarray | None:
+    """(a^-1 + b^-1)^-1 of two (3, 3) covariances of independent estimates (None when either
+    is missing or singular)."""
+    if a is None or b is None:
+        return None
+    try:
+        return np.linalg.inv(np.linalg.inv(a) + np.linalg.inv(b))
+    except np.linalg.LinAlgError:
+        return None
+
+
 class Localiser:
     """Localises head stereo pairs in one map folder.
 
@@ -141,6 +153,9 @@ class Localiser:
     def __init__(self, map_: str | Path | Map, config: LocaliserConfig | None = None, robot=None):
         self.map = map_ if isinstance(map_, Map) else load_map(map_)
         self.config = config or LocaliserConfig()
+        if self.config.moving_masks == "auto":
+            on = robot is not None and self.moving_landmark_fraction > self.config.moving_auto_fraction
+            self.config = replace(self.config, moving_masks="stereo-flow" if on else "off")
         c, build = self.config, self.map.meta.get("build_config", {})
         if not self.map.complete:
             # Still usable (the evaluation reports deployability), but say so.
@@ -211,6 +226,14 @@ class Localiser:
         return [by_name[n] for n in names], gd.vectors[rows], gd.vocabulary
 
     @property
+    def moving_landmark_fraction(self) -> float:
+        """The fraction of the map's landmarks that its build removed as moving (0 for a map
+        built before they were counted); ``LocaliserConfig.moving_masks="auto"`` reads it."""
+        q = self.map.meta.get("quality") or {}
+        removed, kept = int(q.get("moving_landmarks_removed") or 0), int(q.get("points") or 0)
+        return removed / (removed + kept) if removed + kept else 0.0
+
+    @property
     def num_references(self) -> int:
         return len(self._references)
 
@@ -271,9 +294,11 @@ class Localiser:
         return out
 
     def localise_view(self, image, role: str, state=None, timings: dict[str, float] | None = None,
-                      moving: np.ndarray | None = None) -> ViewResult:
+                      moving: np.ndarray | None = None, gate_sigma: bool = True) -> ViewResult:
         """Localise one image (role "left" or "right"); see ``localise``. moving: (H, W) bool,
-        pixels to leave out besides the robot (``moving_masks``)."""
+        pixels to leave out besides the robot (``moving_masks``); gate_sigma: apply
+        ``max_position_sigma_cm`` to this view (``localise`` gates a stereo pair's fused sigma
+        instead)."""
         if role not in ROLES:
             raise ValueError(f"role must be one of {ROLES}, got {role!r}")
         c = self.config
@@ -330,12 +355,24 @@ class Localiser:
         elif res.reprojection_error_px > c.max_reprojection_error_px:
             reason = f"{role}: reprojection error {res.reprojection_error_px:.2f} px > {c.max_reprojection_error_px}"
         cov = _camera_centre_covariance(res.cam_from_world, res.covariance)
-        sigma_cm = None if cov is None else float(np.sqrt(np.trace(cov) / 3.0)) * 100
-        if reason is None and c.max_position_sigma_cm is not None and (sigma_cm is None
-                                                                       or sigma_cm > c.max_position_sigma_cm):
-            reason = f"{role}: position sigma {sigma_cm} cm > {c.max_position_sigma_cm}"
+        if reason is None and gate_sigma:
+            reason = self._sigma_reason(role, cov)
         return ViewResult(role, reason is None, reason, invert(res.cam_from_world), len(f), n, res.num_inliers,
                           float(ratio), res.reprojection_error_px, names, cov)
+
+    def _sigma_reason(self, who: str, cov: np.ndarray | None, pair: bool = False) -> str | None:
+        """Why ``cov`` (3, 3, m^2) fails the sigma gate, or None when it passes. pair: ``cov``
+        fuses two views, and is held to the limit / sqrt(2), what two views each at the limit
+        give: one good view may make up for a weaker one, two middling ones do not pass."""
+        limit = self.config.max_position_sigma_cm
+        if limit is None:
+            return None
+        limit = round(limit / np.sqrt(2.0), 4) if pair else limit
+        sigma_cm = None if cov is None else float(np.sqrt(np.trace(cov) / 3.0)) * 100
+        if sigma_cm is None or sigma_cm > limit:
+            shown = "unknown" if sigma_cm is None else f"{sigma_cm:.3f}"
+            return f"{who}: position sigma {shown} cm > {limit}"
+        return None
 
     # --- the stereo pair -----------------------------------------------------------------
 
@@ -365,8 +402,10 @@ class Localiser:
         if self._masker is not None:
             moving = self.moving_masks(left, right, state, odom_pose, earlier)
             timings["moving_masks"] = (time.perf_counter() - t0) * 1e3
-        lv = self.localise_view(left, "left", state, timings, moving.get("left"))
-        rv = None if right is None else self.localise_view(right, "right", state, timings, moving.get("right"))
+        # With two views, the sigma gate is the pair's (below), on their fused covariance.
+        lv = self.localise_view(left, "left", state, timings, moving.get("left"), gate_sigma=right is None)
+        rv = None if right is None else self.localise_view(right, "right", state, timings, moving.get("right"),
+                                                            gate_sigma=False)
         timings["total"] = (time.perf_counter() - t0) * 1e3
         d_m = d_deg = None
         left_pose = lv.map_from_cam
@@ -378,24 +417,32 @@ class Localiser:
         pose = None
         sigma = None
         if lv.accepted and rv is not None and rv.accepted:
+            w = rv.inliers / (lv.inliers + rv.inliers)
+            pose = interpolate_transform(left_pose, right_as_left, w)
+            # Two independent estimates of the camera centre (the right camera's carried by the
+            # rig; its lever arm's share of the covariance is left out, the baseline is short).
+            fused = _fuse_covariances(lv.position_covariance_m2, rv.position_covariance_m2)
+            if fused is not None:
+                sigma = float(np.sqrt(np.trace(fused) / 3.0))
             if d_m * 100 > c.consistency_cm or d_deg > c.consistency_deg:
                 reason = (f"stereo inconsistent: left and right disagree by {d_m * 100:.1f} cm / {d_deg:.2f} deg "
                           f"(> {c.consistency_cm} cm / {c.consistency_deg} deg)")
-            w = rv.inliers / (lv.inliers + rv.inliers)
-            pose = interpolate_transform(left_pose, right_as_left, w)
-            covs = [v.position_covariance_m2 for v in (lv, rv) if v.position_covariance_m2 is not None]
-            if covs:
-                sigma = float(np.sqrt(np.trace(np.mean(covs, axis=0)) / 3.0))
+            else:
+                reason = self._sigma_reason("stereo", fused, pair=True)
         else:
             views = [v for v in (lv, rv) if v is not None]
-            ok = [v for v in views if v.accepted]
+            # With a right image the views skipped their own sigma gate; a lone view takes it now.
+            sigma_failed = [] if rv is None else [
+                r for r in (self._sigma_reason(v.role, v.position_covariance_m2) for v in views if v.accepted) if r]
+            ok = [v for v in views if v.accepted
+                  and (rv is None or self._sigma_reason(v.role, v.position_covariance_m2) is None)]
             if ok and not c.require_stereo:
                 best = max(ok, key=lambda v: v.inliers)
                 pose = best.map_from_cam if best.role == "left" else right_as_left
                 if best.position_covariance_m2 is not None:
                     sigma = float(np.sqrt(np.trace(best.position_covariance_m2) / 3.0))
             else:
-                failed = [v.reason for v in views if not v.accepted]
+                failed = [v.reason for v in views if not v.accepted] + sigma_failed
                 if rv is None:
                     failed.append("no right image and require_stereo is set")
                 reason = "; ".join(failed)

@@ -45,7 +45,8 @@ class MapConfig:
     dropped (held only by its own stereo points, it can drift anywhere); before that, a 3-D
     point whose position lies in a dynamic mask in more than ``max_moving_view_fraction`` of
     the registered images that see it is deleted (a moving thing the masks missed in the
-    frames it was triangulated from; 1.0 keeps every point). The map is complete
+    frames it was triangulated from; 1.0 keeps every point), and when any went, the model is
+    bundle-adjusted again without them (intrinsics and rig fixed). The map is complete
     when one model registers every image and passes the quality thresholds
     (``max_mean_reprojection_error_px``, ``min_mean_track_length``, ``min_points``, and the
     floor checks: every reference base pose must lie on one plane within

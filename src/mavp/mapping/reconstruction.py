@@ -11,6 +11,7 @@ of the calibrated baseline.
 from __future__ import annotations
 
 import shutil
+import time
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -225,15 +226,46 @@ def reconstruct(layout: MapLayout, settings: ReconstructionSettings,
     layout.sparse_dir.mkdir(parents=True)
     weak: list[str] = []
     moving = 0
+    rebundle_s = rebundle_filtered = None
     if ranked:
         moving = drop_moving_landmarks(
             ranked[0], lambda name: read_mask(layout.dynamic_mask_path(name)),
             settings.max_moving_view_fraction)
+        if moving:
+            # The mapper's bundle adjustments ran with those points; without them the frames
+            # that leaned on them move back (conveyor_picking: reference cameras at the belt
+            # 2-9 cm off before this, at most 2.3 cm after).
+            t0 = time.perf_counter()
+            rebundle_filtered = rebundle(ranked[0], settings.num_threads)
+            rebundle_s = round(time.perf_counter() - t0, 2)
         weak = prune_weak_frames(ranked[0], settings.min_frame_links)
         ranked[0].write_binary(str(layout.sparse_dir))
     shutil.rmtree(work)
     return {"components": [int(r.num_reg_images()) for r in ranked], "weak_images": weak,
-            "moving_landmarks_removed": moving}
+            "moving_landmarks_removed": moving, "rebundle_s": rebundle_s,
+            "rebundle_filtered_observations": rebundle_filtered}
+
+
+def rebundle(rec, num_threads: int = -1) -> int:
+    """Global bundle adjustment of ``rec`` in place, intrinsics and stereo rig held fixed as
+    in mapping (the map keeps the baseline's metric scale), then COLMAP's mapper filters
+    (reprojection error over 4 px, triangulation angle under 1.5 deg, negative depth: a
+    two-view point can end up behind its cameras). Returns the observations filtered."""
+    pc = _pycolmap()
+    opts = pc.BundleAdjustmentOptions()
+    opts.refine_focal_length = False
+    opts.refine_principal_point = False
+    opts.refine_extra_params = False
+    opts.refine_sensor_from_rig = False
+    opts.print_summary = False
+    if num_threads > 0:
+        opts.ceres.solver_options.num_threads = num_threads
+    pc.bundle_adjustment(rec, opts)
+    mapper = pc.IncrementalPipelineOptions().mapper
+    filtered = int(pc.ObservationManager(rec).filter_all_points3D(mapper.filter_max_reproj_error,
+                                                                  mapper.filter_min_tri_angle))
+    rec.update_point_3d_errors()
+    return filtered
 
 
 def read_reconstruction(sparse_dir: Path):
