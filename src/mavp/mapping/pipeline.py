@@ -173,7 +173,7 @@ def _build_map(data, out: str | Path, variant: str, config: MapConfig | None,
     stage("reconstruction", {"up": k_match, "min_num_matches": c.min_num_matches,
                              "seed": c.seed, "min_frame_links": c.min_frame_links,
                              "max_moving_view_fraction": c.max_moving_view_fraction,
-                             "rebundle_after_moving": 2},
+                             "rebundle_after_moving": 2},  # 2: with the point filters after it
           [layout.sparse_dir], make_model)
     if not recon_info:
         recon_info = _read_small_json(layout.root / "work" / "reconstruction.json")
