@@ -8,6 +8,7 @@ import pytest
 from loc_data import QUERY_EPISODE
 
 from mavp.odometry import OdometryUnavailable, evaluate_odometry, make_odometry
+from mavp.odometry.stereo_vo import StereoVOConfig
 
 
 def test_vo_drift_on_a_rendered_sequence(loc_dataset):
@@ -87,6 +88,30 @@ def test_motion_prior_keeps_a_moving_belt_from_dragging_a_still_camera(loc_datas
     assert moved["visual"] > 0.05, moved  # the belt holds most corners and wins RANSAC ...
     assert moved["prior"] < 0.005, moved  # ... unless tracks off the prior's prediction are dropped
     assert vo.gated_tracks > 0
+
+
+def test_motion_prior_vetoes_a_step_when_a_moving_plane_fills_the_view(loc_dataset, robot):
+    """A textured plane 1.5 m away fills both images and slides 3 px a frame: no track passes
+    the prior's gate, so all go to PnP, which follows the plane. The prior (standing still)
+    vetoes that step: the frame is reported lost and the pose held."""
+    cl, cr, right_from_left = _rig(robot)
+    h, w = cl.height, cl.width
+    rng = np.random.default_rng(1)
+    tex = np.kron((rng.random((h // 6 + 1, w // 6 + 1)) * 255).astype(np.uint8), np.ones((6, 6), np.uint8))[:h, :w]
+    disp = int(round(cl.K()[0, 0] * abs(right_from_left[0, 3]) / 1.5))
+    moved = {}
+    for name, config in (("veto", StereoVOConfig()), ("no veto", StereoVOConfig(prior_veto_m=10.0, prior_veto_deg=90.0))):
+        vo = make_odometry("stereo-klt", cl.K(), right_from_left, (cl.width, cl.height), config, cr.K())
+        lost = 0
+        for k in range(8):
+            plane = np.roll(tex, 3 * k, axis=1)
+            L = np.repeat(plane[:, :, None], 3, axis=2)
+            R = np.repeat(np.roll(plane, -disp, axis=1)[:, :, None], 3, axis=2)
+            lost += vo.track(0.1 * k, L, R, motion_prior=None if k == 0 else np.eye(4)).tracking_lost
+        moved[name] = (float(np.linalg.norm(vo.odom_from_cam[:3, 3])), lost, vo.vetoed_frames)
+    assert moved["no veto"][0] > 0.05 and moved["no veto"][2] == 0, moved  # PnP follows the plane ...
+    assert moved["veto"][0] < 0.005, moved  # ... unless the prior rules its step out
+    assert moved["veto"][1] > 0 and moved["veto"][2] == moved["veto"][1], moved  # and says so
 
 
 def test_motion_prior_carries_the_pose_across_lost_frames(loc_dataset, robot):

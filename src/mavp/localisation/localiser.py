@@ -432,10 +432,10 @@ class Localiser:
         else:
             views = [v for v in (lv, rv) if v is not None]
             # With a right image the views skipped their own sigma gate; a lone view takes it now.
-            sigma_failed = [] if rv is None else [
-                r for r in (self._sigma_reason(v.role, v.position_covariance_m2) for v in views if v.accepted) if r]
-            ok = [v for v in views if v.accepted
-                  and (rv is None or self._sigma_reason(v.role, v.position_covariance_m2) is None)]
+            lone = {v.role: None if rv is None else self._sigma_reason(v.role, v.position_covariance_m2)
+                    for v in views if v.accepted}
+            sigma_failed = [r for r in lone.values() if r]
+            ok = [v for v in views if v.accepted and lone[v.role] is None]
             if ok and not c.require_stereo:
                 best = max(ok, key=lambda v: v.inliers)
                 pose = best.map_from_cam if best.role == "left" else right_as_left

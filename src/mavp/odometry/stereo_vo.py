@@ -12,7 +12,10 @@ A motion prior (the camera's motion since the previous frame from the base odome
 joint state, ``track(..., motion_prior=...)``) gates the tracks before PnP: a track further
 than ``prior_gate_px`` from where the predicted pose puts its keyframe point moved in the
 world (a conveyor belt, a carried box) and is dropped, so that a rigidly moving majority
-cannot win RANSAC. Without a prior the VO is purely visual.
+cannot win RANSAC. When too few tracks pass the gate, all of them go to PnP, and a step that
+the prior rules out (a carried box filling the view while the camera turns) is vetoed: the
+frame is reported lost and the pose dead-reckoned on the prior. Without a prior the VO is
+purely visual.
 """
 
 from __future__ import annotations
@@ -37,12 +40,15 @@ class StereoVOConfig:
     ``keyframe_max_m`` / ``keyframe_max_deg`` from the keyframe. With a motion prior, tracks
     further than ``prior_gate_px`` from their predicted position are dropped before PnP (the
     gate is skipped when it would leave fewer than ``min_inliers``, so a wrong prior cannot lose
-    tracking). ``seed``: RANSAC sampling."""
+    tracking), and a PnP step further from the prior's than ``prior_veto_m`` +
+    ``prior_veto_rel`` of the prior's translation, or ``prior_veto_deg`` + ``prior_veto_rel`` of
+    its rotation, is vetoed (the frame counts as lost; the prior carries the pose). ``seed``:
+    RANSAC sampling."""
 
     max_corners: int = 500
     min_corner_distance_px: float = 7.0
     corner_quality: float = 0.005
-    klt_window_px: int = 21
+    klt_window_px: int = 9  # 21 drifted 2-3x more at 320x240 (benchmarks/bench_odometry.py; README)
     klt_levels: int = 3
     max_fb_error_px: float = 1.0
     min_depth_m: float = 0.2
@@ -54,6 +60,9 @@ class StereoVOConfig:
     keyframe_max_m: float = 0.5
     keyframe_max_deg: float = 20.0
     prior_gate_px: float = 1.0
+    prior_veto_m: float = 0.02
+    prior_veto_deg: float = 1.0
+    prior_veto_rel: float = 0.3  # the simulated base odometry errs by up to ~20% of a step
     seed: int = 0
 
     def __post_init__(self):
@@ -64,6 +73,8 @@ class StereoVOConfig:
             raise ValueError("StereoVOConfig: need 0 < min_depth_m < max_depth_m")
         if not self.prior_gate_px > 0:
             raise ValueError("StereoVOConfig: need prior_gate_px > 0")
+        if not (self.prior_veto_m > 0 and self.prior_veto_deg > 0 and self.prior_veto_rel >= 0):
+            raise ValueError("StereoVOConfig: need prior_veto_m > 0, prior_veto_deg > 0 and prior_veto_rel >= 0")
 
 
 class StereoVO:
@@ -101,6 +112,7 @@ class StereoVO:
         self.frames = 0
         self.lost_frames = 0
         self.gated_tracks = 0  # tracks the motion prior dropped, over all frames
+        self.vetoed_frames = 0  # frames whose PnP step the motion prior ruled out
 
     # --- stereo keyframe -----------------------------------------------------------------
 
@@ -162,6 +174,15 @@ class StereoVO:
             r = np.linalg.norm(uv[:, :2] / uv[:, 2:3] - pts, axis=1)
             return (X[:, 2] > 1e-6) & (r <= self.config.prior_gate_px)
 
+    def _vetoed(self, pose: np.ndarray, motion_prior: np.ndarray) -> bool:
+        """Whether the step from the last pose to ``pose`` lies further from the prior's step
+        than the base odometry can err."""
+        c = self.config
+        d_m, d_rad = pose_error(self.odom_from_cam @ motion_prior, pose)
+        p_m, p_rad = pose_error(np.eye(4), motion_prior)
+        return bool(d_m > c.prior_veto_m + c.prior_veto_rel * p_m
+                    or np.degrees(d_rad) > c.prior_veto_deg + c.prior_veto_rel * np.degrees(p_rad))
+
     def track(self, t: float, left, right, keep=None, motion_prior=None) -> OdometryResult:
         """See ``mavp.odometry.base.StereoOdometry.track``."""
         c = self.config
@@ -200,6 +221,10 @@ class StereoVO:
                 xyz, pts = xyz[gate], pts[gate]
         res = solve_pnp(pts + 0.5, xyz, self.K, c.ransac_threshold_px, c.min_inliers, 200, seed=c.seed)
         self._prev = gl
+        if res is not None and motion_prior is not None and self._vetoed(self._kf_pose @ invert(res.cam_from_world),
+                                                                          motion_prior):
+            self.vetoed_frames += 1
+            res = None
         if res is None:
             self.lost_frames += 1
             self._lost = True
