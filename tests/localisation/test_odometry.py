@@ -100,7 +100,8 @@ def test_motion_prior_vetoes_a_step_when_a_moving_plane_fills_the_view(loc_datas
     tex = np.kron((rng.random((h // 6 + 1, w // 6 + 1)) * 255).astype(np.uint8), np.ones((6, 6), np.uint8))[:h, :w]
     disp = int(round(cl.K()[0, 0] * abs(right_from_left[0, 3]) / 1.5))
     moved = {}
-    for name, config in (("veto", StereoVOConfig()), ("no veto", StereoVOConfig(prior_veto_m=10.0, prior_veto_deg=90.0))):
+    no_veto = StereoVOConfig(prior_veto_m=10.0, prior_veto_deg=90.0)
+    for name, config in (("veto", StereoVOConfig()), ("no veto", no_veto)):
         vo = make_odometry("stereo-klt", cl.K(), right_from_left, (cl.width, cl.height), config, cr.K())
         lost = 0
         for k in range(8):

@@ -4,7 +4,9 @@ identical across episodes and processes; textures are cached in memory per proce
 
 from __future__ import annotations
 
+import base64
 import functools
+import zlib
 
 import cv2
 import numpy as np
@@ -45,6 +47,28 @@ def procedural_texture(seed: int, size: int = 256, base_rgb: tuple[int, int, int
     return png.tobytes()
 
 
+# Coverage (0-255) of "MAVP" in cv2.FONT_HERSHEY_SIMPLEX, scale 0.8, thickness 2, at (16, 64) of
+# a 128 px texture, as OpenCV 4.x-5.0 draws it; a (17, 65) uint8 array, zlib + base64.
+_LETTERING = (
+    "eNqNk01oU0EQxyetlZiEhICSYKmHGvUgNgcFL16qImIUxSJtVQhiDYiKEFFXhKBF9CT4dRNt8VBESw852HpRxKL4gdQiVBBE"
+    "9KAWldraxnz178zse+k7iDiHt///7M6P3Z19waw5HCAn2o1Z6shOY45bvcSYo2GbDB4xppmCWSNxcteyOs61ArjgFG1mfcbK"
+    "dSzxROUmVjmbzbLcqSU2pnI+Ws/jTJNO179mfdYuva4LVohs+AGM2OwwMB3QEjcGQup6dXofaoAFEzp9Tk0vq2YR8SrQTwp4"
+    "aEzu6SyLLgVUk1L0aQ7QAcwOAh/kkLSN01kRGRadFqCn3suiz+5niO0pzAHuAY/kGlrF+H8Cj0UwshD2APyTwBdxvJWNtHBC"
+    "RguIl4GM7z3Qo7g+3mOMKFIE8uQBNFWAt+IGgFd1l3W0gGPA7yh1A5NBsW2czxDt5iHtATTeZHFN3PYxbl8RxVUuYIRhRMvZ"
+    "7hEbmAYGie4CpagDGB8dHZMNY6u4VJse/0rIASS13UTPgPt6hn6gGPFP2bvytrGwX13K91xeRcwFXOR2r0wkEueBSqM+S7l+"
+    "acYBL+DXi5411qVoA3+7yQHM++x5KSekJFwA7vCJK4tcwI14PKY9dgCUx8eIC9jiqccbXZXnDX4DHtRKrrq/jwugUD25gNvc"
+    "tXEN7jNWy6q0pR36B0DCAiIzzmURtXDikohoSR/s4v8CdPG33cm8BL42iBgSwDD9BZAsobzW0fO/AwfpFvDO72TSZVRbROzg"
+    "bRU6aiU4XQP8AZvlFaI="
+)
+_LETTERING_AT = {128: (47, 17, 17, 65)}  # texture size -> (row, column, height, width)
+
+
+@functools.lru_cache(maxsize=1)
+def _lettering() -> np.ndarray:
+    y, x, h, w = _LETTERING_AT[128]
+    return np.frombuffer(zlib.decompress(base64.b64decode(_LETTERING)), np.uint8).reshape(h, w).astype(np.int64)
+
+
 @functools.lru_cache(maxsize=64)
 def stripe_texture(seed: int, size: int = 128, rgb_a=(200, 200, 205), rgb_b=(60, 62, 70)) -> bytes:
     """Industrial-looking texture for the robot's arms: panels, bolts and stripes."""
@@ -55,7 +79,14 @@ def stripe_texture(seed: int, size: int = 128, rgb_a=(200, 200, 205), rgb_b=(60,
     for _ in range(20):
         x, y = (int(v) for v in rng.integers(0, size, 2))
         cv2.circle(img, (x, y), int(rng.integers(2, 5)), rgb_b, -1)
-    cv2.putText(img, "MAVP", (size // 8, size // 2), cv2.FONT_HERSHEY_SIMPLEX, size / 160, (230, 120, 20), 2)
+    # The "MAVP" lettering, blended from a stored coverage map (not cv2.putText: OpenCV 5.1
+    # draws its fonts differently, and the recordings should not depend on the OpenCV release).
+    if size not in _LETTERING_AT:
+        raise ValueError(f"stripe_texture: size {size} px has no stored lettering (have {sorted(_LETTERING_AT)})")
+    alpha = np.zeros((size, size, 1), np.int64)
+    y, x, h, w = _LETTERING_AT[size]
+    alpha[y:y + h, x:x + w, 0] = _lettering()
+    img = ((img.astype(np.int64) * (255 - alpha) + np.array((230, 120, 20)) * alpha + 127) // 255).astype(np.uint8)
     ok, png = cv2.imencode(".png", img[:, :, ::-1])
     assert ok
     return png.tobytes()
