@@ -7,10 +7,11 @@ Each episode of each DATA (``--episodes``: which ones, default all) is tracked t
 head stereo VO with the robot masked out: once with the motion prior the runtime gives it (the
 camera's motion between frames from the recorded base odometry and the joint state) and once
 purely visual. Reported per episode: distance travelled, final drift (% of the distance, and
-the largest along the way), final rotation error, frames lost, keyframes and fps (tracking
-only). SIMULATION ONLY: drift needs the simulator's ground truth. Prints a table and writes
-OUT/results.json (schema mavp.bench_odometry/1); fps depends on what else runs on the machine,
-so the JSON records the load average.
+the largest along the way), final rotation error, frames lost (and of them, vetoed: the prior
+ruled the visual step out), keyframes and fps (tracking only). SIMULATION ONLY: drift needs
+the simulator's ground truth. Prints a table and writes OUT/results.json (schema
+mavp.bench_odometry/1); fps depends on what else runs on the machine, so the JSON records the
+load average.
 """
 
 from __future__ import annotations
@@ -53,7 +54,8 @@ def main() -> None:
             p, v = row["prior"], row["visual"]
             print(f"{task} ep {e}: {p['distance_m']:.2f} m | prior {p['drift_pct']:.1f}% "
                   f"(max {p['max_drift_pct']:.1f}%) {p['final_rotation_error_deg']:.1f} deg, {p['keyframes']} kf, "
-                  f"{p['lost_frames']} lost, {p['fps']:.0f} fps | visual {v['drift_pct']:.1f}% "
+                  f"{p['lost_frames']} lost ({p['vetoed_frames']} vetoed), {p['fps']:.0f} fps | "
+                  f"visual {v['drift_pct']:.1f}% "
                   f"{v['final_rotation_error_deg']:.1f} deg, {v['lost_frames']} lost", flush=True)
     summary = {name: {"median_drift_pct": float(np.median([r[name]["drift_pct"] for r in rows])),
                       "max_drift_pct": float(np.max([r[name]["drift_pct"] for r in rows])),

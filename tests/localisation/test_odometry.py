@@ -13,7 +13,7 @@ from mavp.odometry.stereo_vo import StereoVOConfig
 
 def test_vo_drift_on_a_rendered_sequence(loc_dataset):
     r = evaluate_odometry(loc_dataset, QUERY_EPISODE, frames=80)
-    assert r["lost_frames"] == 0
+    assert r["lost_frames"] == 0 and r["vetoed_frames"] == 0
     assert r["distance_m"] > 0.2
     # a bound, not the figure: the benchmark measures drift on whole episodes
     assert r["final_position_error_cm"] < max(3.0, 0.05 * 100 * r["distance_m"]), r

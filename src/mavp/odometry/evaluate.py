@@ -73,4 +73,5 @@ def evaluate_odometry(dataset, episode: int, frames: int | None = None, backend:
             "max_drift_pct": float(100 * pos_err.max() / dist) if dist > 0 else None,
             "final_rotation_error_deg": float(np.degrees(rot_err[-1])),
             "lost_frames": int(lost), "keyframes": int(keyframes),
+            "vetoed_frames": getattr(vo, "vetoed_frames", None),  # lost frames whose step the prior ruled out
             "fps": float(n / spent) if spent > 0 else None, "ms_per_frame": float(1e3 * spent / n)}
