@@ -12,10 +12,10 @@ A motion prior (the camera's motion since the previous frame from the base odome
 joint state, ``track(..., motion_prior=...)``) gates the tracks before PnP: a track further
 than ``prior_gate_px`` from where the predicted pose puts its keyframe point moved in the
 world (a conveyor belt, a carried box) and is dropped, so that a rigidly moving majority
-cannot win RANSAC. When too few tracks pass the gate, all of them go to PnP, and a step that
-the prior rules out (a carried box filling the view while the camera turns) is vetoed: the
-frame is reported lost and the pose dead-reckoned on the prior. Without a prior the VO is
-purely visual.
+cannot win RANSAC. A PnP step that the prior rules out is vetoed: the frame is reported lost
+and the pose dead-reckoned on the prior. That catches what the gate cannot: when too few
+tracks pass it (a carried box filling the view while the camera turns), all of them go to
+PnP. Without a prior the VO is purely visual.
 """
 
 from __future__ import annotations
@@ -221,18 +221,18 @@ class StereoVO:
                 xyz, pts = xyz[gate], pts[gate]
         res = solve_pnp(pts + 0.5, xyz, self.K, c.ransac_threshold_px, c.min_inliers, 200, seed=c.seed)
         self._prev = gl
-        if res is not None and motion_prior is not None and self._vetoed(self._kf_pose @ invert(res.cam_from_world),
-                                                                          motion_prior):
+        pose = None if res is None else self._kf_pose @ invert(res.cam_from_world)
+        if pose is not None and motion_prior is not None and self._vetoed(pose, motion_prior):
             self.vetoed_frames += 1
-            res = None
-        if res is None:
+            pose = None
+        if pose is None:
             self.lost_frames += 1
             self._lost = True
             self._kf_pose = None  # next frame: a fresh keyframe at the held (or dead-reckoned) pose
             if motion_prior is not None:  # dead reckoning on the prior across the gap
                 self.odom_from_cam = self.odom_from_cam @ motion_prior
             return OdometryResult(t, self.odom_from_cam.copy(), True, False, False, len(pts), 0)
-        self.odom_from_cam = self._kf_pose @ invert(res.cam_from_world)
+        self.odom_from_cam = pose
         inl = res.inliers
         self._pts, self._kf_xyz = pts[inl], xyz[inl]
         d_m, d_rad = pose_error(self._kf_pose, self.odom_from_cam)

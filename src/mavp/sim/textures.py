@@ -60,13 +60,18 @@ _LETTERING = (
     "tXEN7jNWy6q0pR36B0DCAiIzzmURtXDikohoSR/s4v8CdPG33cm8BL42iBgSwDD9BZAsobzW0fO/AwfpFvDO72TSZVRbROzg"
     "bRU6aiU4XQP8AZvlFaI="
 )
-_LETTERING_AT = {128: (47, 17, 17, 65)}  # texture size -> (row, column, height, width)
+_LETTERING_SIZE = 128  # the texture size it was drawn for
+_LETTERING_BOX = (47, 17, 17, 65)  # row, column, height, width
 
 
 @functools.lru_cache(maxsize=1)
 def _lettering() -> np.ndarray:
-    y, x, h, w = _LETTERING_AT[128]
-    return np.frombuffer(zlib.decompress(base64.b64decode(_LETTERING)), np.uint8).reshape(h, w).astype(np.int64)
+    """(size, size, 1) int64 coverage of the lettering over the whole texture."""
+    y, x, h, w = _LETTERING_BOX
+    alpha = np.zeros((_LETTERING_SIZE, _LETTERING_SIZE, 1), np.int64)
+    alpha[y:y + h, x:x + w, 0] = np.frombuffer(zlib.decompress(base64.b64decode(_LETTERING)), np.uint8).reshape(h, w)
+    alpha.setflags(write=False)  # cached: shared by every call
+    return alpha
 
 
 @functools.lru_cache(maxsize=64)
@@ -81,11 +86,9 @@ def stripe_texture(seed: int, size: int = 128, rgb_a=(200, 200, 205), rgb_b=(60,
         cv2.circle(img, (x, y), int(rng.integers(2, 5)), rgb_b, -1)
     # The "MAVP" lettering, blended from a stored coverage map (not cv2.putText: OpenCV 5.1
     # draws its fonts differently, and the recordings should not depend on the OpenCV release).
-    if size not in _LETTERING_AT:
-        raise ValueError(f"stripe_texture: size {size} px has no stored lettering (have {sorted(_LETTERING_AT)})")
-    alpha = np.zeros((size, size, 1), np.int64)
-    y, x, h, w = _LETTERING_AT[size]
-    alpha[y:y + h, x:x + w, 0] = _lettering()
+    if size != _LETTERING_SIZE:
+        raise ValueError(f"stripe_texture: size {size} px has no stored lettering (only {_LETTERING_SIZE})")
+    alpha = _lettering()
     img = ((img.astype(np.int64) * (255 - alpha) + np.array((230, 120, 20)) * alpha + 127) // 255).astype(np.uint8)
     ok, png = cv2.imencode(".png", img[:, :, ::-1])
     assert ok
