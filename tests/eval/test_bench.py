@@ -127,12 +127,14 @@ def test_q6_variants_start_from_the_full_map_which_is_q8s():
             assert [d.key for d in m.deps] == [full.deps[0].key, full.key]
     queries = {u.deps[1].key for u in evals}
     assert len(queries) == 1 and evals[0].deps[1].config["seed"] != full.deps[0].config["seed"]
-    for u in evals:  # another room's queries as the wrong scene; the map's own demos for the truth
-        assert u.deps[2].config["task"] != u.deps[0].deps[0].config["task"]
-        textures = u.deps[2].config["sim_params"]["textures"]["seed"]
-        assert textures != u.deps[0].deps[0].config["sim_params"]["textures"]["seed"]  # another room
-        assert u.deps[3].key == u.deps[0].deps[0].key
-        assert u.config["masks"] == (u.deps[0].config["variant"] == "full")
+    for u in evals:  # the map's own demos for the truth; the full map also meets another room's queries
+        full = u.deps[0].config["variant"] == "full"
+        assert u.deps[-1].key == u.deps[0].deps[0].key
+        assert u.config["masks"] == full and u.config["wrong_scene"] == full and len(u.deps) == 3 + full
+        if full:  # another room's queries as the wrong scene
+            assert u.deps[2].config["task"] != u.deps[0].deps[0].config["task"]
+            textures = u.deps[2].config["sim_params"]["textures"]["seed"]
+            assert textures != u.deps[0].deps[0].config["sim_params"]["textures"]["seed"]  # another room
 
 
 def test_quick_q6_maps_the_other_tasks_from_fewer_demos_and_keeps_q8s_maps():
@@ -146,11 +148,55 @@ def test_quick_q6_maps_the_other_tasks_from_fewer_demos_and_keeps_q8s_maps():
         m = map_unit(p, t, "full")
         n = p.map_episodes if t in p.tasks else p.q6_episodes
         assert m.config["episodes"] == list(range(n))
-        assert m.deps[0].config["episodes"] == (p.episodes if t in p.tasks else p.q6_episodes)
+        assert m.deps[0].config["episodes"] == n  # the map's record holds only the map's demos
     q8_maps = {u.deps[0].deps[0].deps[1].key for u in units_for("q8", p)}
     assert q8_maps == {map_unit(p, t, "full").key for t in p.tasks}
+    # the policy record continues from a copy of the map's record: q6 alone records 8, not 20
+    for u in units_for("q8", p):
+        relabel = u.deps[0].deps[0]
+        policy_record, m = relabel.deps
+        assert policy_record.config["episodes"] == p.episodes
+        assert policy_record.deps == (m.deps[0],) and m.deps[0].config["episodes"] == p.map_episodes
+    q6_records = [u for u in U.closure(units_for("q6", p)) if u.stage == "record"]
+    assert all(u.config["episodes"] in (2, p.map_episodes, p.q6_episodes) for u in q6_records)
     assert "8 demos for" in _q6_demos(p) and "6 for the other tasks" in _q6_demos(p)
     assert _q6_demos(PROFILES["tiny"]) == "2 demos per task"
+
+
+def test_the_longest_chain_starts_first():
+    """The Ray executor starts ready units by the estimated length of the work waiting on them."""
+    p = PROFILES["quick"]
+    todo = U.closure(units_for("q6", p))
+    level = U.critical_path_s(todo)
+    for u in todo:  # a unit's chain is at least its own cost plus any unit that waits on it
+        own = U.estimated_seconds(u)
+        assert level[u.key] >= own > 0
+        for d in u.deps:
+            assert level[d.key] >= U.estimated_seconds(d) + level[u.key] - 1e-9
+    records = sorted((u for u in todo if u.stage == "record"), key=lambda u: -level[u.key])
+    assert records[0].config["seed"] == 0 and records[-1].config["seed"] == 500  # map demos before queries
+    assert U.critical_path_s(todo, done={u.key for u in todo})[records[0].key] == 0.0
+
+
+def test_a_record_continues_from_a_copy_of_its_first_episodes(tmp_path):
+    """A record whose dependency is a shorter record of the same demos starts from a copy of it
+    (episode k keeps seed k) and records only the rest; the shorter record is left as it was."""
+    from mavp.data import Dataset
+    from mavp.eval.experiments import _sim_params
+
+    cfg = {"task": "drawer_packing", "seed": 0, "sim_params": _sim_params(), "progress": False}
+    first = U.Unit("record", cfg | {"episodes": 1})
+    both = U.Unit("record", cfg | {"episodes": 2}, (first,))
+    cache = U.Cache(tmp_path)
+    assert U.run_unit(first, cache)[0] is False
+    before = sorted(f.relative_to(cache.path(first)) for f in cache.path(first).rglob("*"))
+    assert U.run_unit(both, cache)[0] is False
+    assert sorted(f.relative_to(cache.path(first)) for f in cache.path(first).rglob("*")) == before
+    ds, ds1 = Dataset(cache.path(both)), Dataset(cache.path(first))
+    assert ds.episode_indices == [0, 1] and ds1.episode_indices == [0]
+    assert [ds.episode(e).extra["seed"] for e in (0, 1)] == [0, 1]
+    a, b = ds.episode(0).frames, ds1.episode(0).frames
+    assert a.keys() == b.keys() and all((a[k] == b[k]).all() for k in a)
 
 
 def test_q6_table_from_map_results(tmp_path):

@@ -1,6 +1,7 @@
 """Dynamic-region masks D: a textured patch that moves against the recorded scene is found,
 the static scene is not; an object carried in front of the camera is found when odometry says
-the camera moved; the VGGT4D adapter is probed with a clear message."""
+the camera moved, or when the stereo VO's tracked motion is the camera's; the VGGT4D adapter is
+probed with a clear message."""
 
 from __future__ import annotations
 
@@ -99,6 +100,21 @@ def test_carried_object_is_dynamic_when_odometry_says_the_camera_moved():
     D = masks(with_odometry=True)
     assert (D & truth).sum() / truth.sum() >= 0.9
     assert (D & ~truth).sum() / (~truth).sum() < 0.05
+
+    def vo_masks(segments) -> np.ndarray:
+        """No odometry; the stereo VO's poses, tracked in the given stretches."""
+        views = [FrameView(img, robot, None, _translation_x(step * k), seg)
+                 for img, k, seg in zip(frames, (-1, 0, 1), segments, strict=True)]
+        return StereoFlowMasker(StereoFlowSettings(dilate_px=0)).mask(
+            views[1], StereoContext(right, _translation_x(-baseline)), [[views[0]], [views[2]]], K)
+
+    # between frames of one unbroken stretch of tracking the VO's motion is the camera's
+    D = vo_masks((0, 0, 0))
+    assert (D & truth).sum() / truth.sum() >= 0.9
+    assert (D & ~truth).sum() / (~truth).sum() < 0.05
+    # tracking lost in between: the motion is estimated from the two images again
+    apart = vo_masks((0, 1, 2))
+    assert (apart & truth).sum() / truth.sum() < 0.2
 
 
 def test_vggt4d_adapter_is_probed_with_a_clear_message():

@@ -114,9 +114,16 @@ def _sim_params(no_base_error: bool = False) -> dict:
 
 def record_unit(p: BenchProfile, task: str, episodes: int | None = None, seed: int = 0,
                 sim_params: dict | None = None, what: str = "") -> Unit:
+    """``episodes`` demos of ``task`` (episode k has seed ``seed + k``). A policy task's full record
+    continues from a copy of its map's record (its first ``map_episodes``), so an experiment that
+    needs only the map (q6) records only those, and the two never record an episode twice."""
     n = episodes or p.episodes
+    deps: tuple[Unit, ...] = ()
+    if task in p.tasks and seed == 0 and sim_params is None and 0 < p.map_episodes < n:
+        deps = (record_unit(p, task, p.map_episodes),)
+        what += f", continuing the x{p.map_episodes} record"
     return Unit("record", {"task": task, "episodes": n, "seed": seed, "sim_params": sim_params or _sim_params(),
-                           "progress": p.progress}, label=f"{task} x{n} demos (seed {seed}){what}")
+                           "progress": p.progress}, deps, label=f"{task} x{n} demos (seed {seed}){what}")
 
 
 def relabel_unit(p: BenchProfile, task: str, frame: str | None = None) -> Unit:
@@ -125,19 +132,19 @@ def relabel_unit(p: BenchProfile, task: str, frame: str | None = None) -> Unit:
     rec = record_unit(p, task)
     if (frame or p.map_frame) == "ground-truth":
         return Unit("relabel", {"source": "ground-truth"}, (rec,), label=f"{task} relabelled (true pose)")
-    m = map_unit(p, task, "full", rec, episodes=min(p.map_episodes, p.episodes))
+    m = map_unit(p, task, "full")
     # localise one frame in 5 (2 Hz at 10 Hz control); aligned odometry labels the frames between
     return Unit("relabel", {"source": "map", "every_n_frames": 5}, (rec, m), label=f"{task} relabelled (map)")
 
 
 def map_unit(p: BenchProfile, task: str, variant: str, rec: Unit | None = None, episodes: int | None = None) -> Unit:
     """A map of ``task``'s first demos: ``map_episodes`` of them for a task the profile records
-    policy demos of anyway (``tasks``), taken from that record (episode k has seed k in either
-    record), so q6's ``full`` map is the very map q8 localises in; ``q6_episodes`` for the others."""
+    policy demos of (``tasks``; the policy record continues this one, see ``record_unit``), so
+    q6's ``full`` map is the very map relabelling and q8 localise in; ``q6_episodes`` for the
+    others."""
     if rec is None:
-        rec = record_unit(p, task) if task in p.tasks else record_unit(p, task, p.q6_episodes)
-    wanted = p.map_episodes if task in p.tasks else p.q6_episodes
-    episodes = episodes or min(wanted, rec.config["episodes"])
+        rec = record_unit(p, task, min(p.map_episodes, p.episodes) if task in p.tasks else p.q6_episodes)
+    episodes = episodes or rec.config["episodes"]
     cfg = {"variant": variant, "progress": p.progress, "episodes": list(range(episodes))}
     if variant == "full":
         return Unit("map", cfg, (rec,), label=f"{task} map ({variant})")
@@ -193,13 +200,14 @@ def wrong_scene_unit(p: BenchProfile, task: str) -> Unit:
 
 def map_eval_unit(p: BenchProfile, task: str, variant: str) -> Unit:
     """Localise ``task``'s held-out queries in its ``variant`` map, and as many queries from
-    another room (``wrong_scene_unit``: accepted ones are false positives). SIMULATION ONLY
+    another room in the ``full`` map (``wrong_scene_unit``: accepted ones are false positives). SIMULATION ONLY
     extras: the reference cameras against the truth and, for ``full``, the arm-mask IoU and
     dynamic-mask recall / precision against the simulator's segmentation."""
     m = map_unit(p, task, variant)
-    deps = (m, query_unit(p, task), wrong_scene_unit(p, task), m.deps[0])
-    return Unit("map_eval", {"queries": p.queries, "seed": 0, "wrong_scene": True, "reference_poses": True,
-                             "masks": variant == "full"}, deps,
+    full = variant == "full"  # the ablations' rows count consistent pairs only: no wrong scene for them
+    deps = (m, query_unit(p, task)) + ((wrong_scene_unit(p, task),) if full else ()) + (m.deps[0],)
+    return Unit("map_eval", {"queries": p.queries, "seed": 0, "wrong_scene": full, "reference_poses": True,
+                             "masks": full}, deps,
                 label=f"localise {task} queries in the {variant} map")
 
 

@@ -9,9 +9,9 @@ that file is written last, so an interrupted unit is resumed (recording and trai
 where they stopped) or redone (the other stages) on the next run.
 
 Executors: ``local`` runs the units in dependency order on this machine (trainings two at a
-time with one torch thread each, the 2-core rule of FINDINGS.md); ``ray`` submits each unit as
-a Ray task (a local Ray instance, or a cluster by address) with the dependencies as task
-arguments, so independent units run in parallel. Both produce the same files.
+time with one torch thread each, the 2-core rule of FINDINGS.md); ``ray`` runs each unit as a
+Ray task (a local Ray instance, or a cluster by address) once its dependencies are done, as many
+at once as there are CPUs, longest remaining chain first. Both produce the same files.
 """
 
 from __future__ import annotations
@@ -29,8 +29,9 @@ from pathlib import Path
 STAGE_VERSIONS = {
     "record": 2,   # 2: disassemble_and_deliver hovers lower and settles before each grasp closes
     "relabel": 1,
-    "map": 3,      # 2: dynamic masks: odometry overrules an ego-motion it rules out; moving landmarks deleted
+    "map": 4,      # 2: dynamic masks: odometry overrules an ego-motion it rules out; moving landmarks deleted
     #                3: bundle adjustment again after the moving landmarks go
+    #                4: dynamic masks take the camera's motion from the stereo VO where it tracked
     "train": 1,
     "eval": 3,     # 2: integral base feedback, watchdogs; 3: feedforward under temporal ensembling
     "map_eval": 1,
@@ -105,6 +106,14 @@ class RunLog:
 def _record(cfg: dict, deps: list[Path], out: Path, threads: int) -> None:
     from mavp.sim.record import record_dataset
 
+    if deps and not out.exists():
+        # a record of the same demos' first episodes (episode k has seed seed + k in both): start
+        # from a copy of it, made under another name first so that an interrupted copy is redone
+        part = out.with_name(out.name + ".copying")
+        if part.exists():
+            shutil.rmtree(part)
+        shutil.copytree(deps[0], part, ignore=shutil.ignore_patterns("unit.json"))
+        part.rename(out)
     record_dataset(cfg["task"], cfg["episodes"], out, seed=cfg.get("seed", 0), params=cfg.get("sim_params"),
                    resume=out.exists(), progress=cfg.get("progress", True))
 
@@ -132,7 +141,9 @@ def _map(cfg: dict, deps: list[Path], out: Path, threads: int) -> None:
         shutil.rmtree(out)
     from mavp.mapping.config import MapConfig
 
-    config = MapConfig(episodes=tuple(cfg["episodes"])) if cfg.get("episodes") else None
+    # COLMAP on the unit's own CPU: with -1 (all cores) beside another unit, the mapper spent
+    # ~40% more CPU seconds for the same map (conveyor_picking: 136 s against 86-97 s)
+    config = MapConfig(episodes=tuple(cfg["episodes"]) if cfg.get("episodes") else None, num_threads=threads)
     if len(deps) > 1:  # an ablation variant: start from the full map's folder (its stages are reused)
         shutil.copytree(deps[1] / "map", out / "map")
     build_map(deps[0], out / "map", variant=cfg.get("variant", "full"), config=config,
@@ -227,6 +238,41 @@ def closure(units: Iterable[Unit]) -> list[Unit]:
     return order
 
 
+def estimated_seconds(unit: Unit) -> float:
+    """Rough seconds that ``unit`` takes on one core here (measured orders of magnitude, quick
+    profile). Used only to order work: the longest chains start first."""
+    c = unit.config
+    if unit.stage == "record":
+        done = int(unit.deps[0].config["episodes"]) if unit.deps else 0
+        return 30.0 * max(int(c["episodes"]) - done, 1)
+    if unit.stage == "map":  # per demo; an ablation reuses the full map's masks
+        per_demo = {"full": 60.0, "no-arm-mask": 120.0, "nn-matching": 45.0, "no-temporal": 25.0,
+                    "temporal-only": 10.0}
+        return per_demo.get(c.get("variant", "full"), 60.0) * max(len(c.get("episodes") or ()), 1)
+    if unit.stage == "map_eval":
+        return 0.3 * int(c.get("queries", 100)) * (2 if c.get("wrong_scene") else 1)
+    if unit.stage == "train":
+        return 0.3 * int(c.get("steps") or 20000)
+    if unit.stage == "eval":
+        return 20.0 * int(c.get("rollouts", 10))
+    return 60.0
+
+
+def critical_path_s(todo: list[Unit], done: set[str] = frozenset()) -> dict[str, float]:
+    """For each unit of ``todo`` (dependencies first, as ``closure`` gives them), the estimated
+    seconds from its start to the end of the longest chain of units that wait on it; units in
+    ``done`` cost nothing."""
+    children: dict[str, list[Unit]] = {u.key: [] for u in todo}
+    for u in todo:
+        for d in u.deps:
+            children.setdefault(d.key, []).append(u)
+    level: dict[str, float] = {}
+    for u in reversed(todo):
+        own = 0.0 if u.key in done else estimated_seconds(u)
+        level[u.key] = own + max((level[c.key] for c in children[u.key]), default=0.0)
+    return level
+
+
 def _log(msg: str) -> None:
     print(f"[mavp {time.strftime('%H:%M:%S')}] {msg}", flush=True)
 
@@ -268,9 +314,11 @@ def run_local(units: Iterable[Unit], cache: Cache, log: RunLog | None = None, pa
 
 def run_ray(units: Iterable[Unit], cache: Cache, log: RunLog | None = None, address: str | None = None,
             num_cpus: int | None = None) -> RunLog:
-    """Make every unit as a Ray task; a unit's task receives its dependencies' results, so Ray
-    starts it only when they are done. Every task asks for one CPU; an evaluation unit's rollouts
-    run in the evaluation's own worker processes inside its task."""
+    """Make every unit as a Ray task (one CPU each) on a local Ray instance or the cluster at
+    ``address``. Units start when their dependencies are done, as many at a time as the cluster
+    has CPUs, the unit heading the longest remaining chain of work first (``critical_path_s``): a
+    long chain that started last would otherwise leave the other CPUs idle at the end. An
+    evaluation unit's rollouts run in the evaluation's own worker processes inside its task."""
     try:
         import ray
     except ImportError as exc:  # pragma: no cover - ray is a dev dependency
@@ -278,36 +326,44 @@ def run_ray(units: Iterable[Unit], cache: Cache, log: RunLog | None = None, addr
 
     log = log or RunLog()
     todo = closure(units)
+    results: dict[str, tuple[bool, float]] = {}
+    for u in todo:
+        if cache.done(u):
+            results[u.key] = (True, float(cache.record(u).get("wall_s", 0.0)))
+    done = set(results)
+    priority = critical_path_s(todo, done)
+    pending = [u for u in todo if u.key not in done]
     started_here = not ray.is_initialized()
-    if started_here:
+    if started_here and pending:
         ray.init(address=address, num_cpus=None if address else num_cpus, include_dashboard=False,
                  log_to_driver=False, ignore_reinit_error=True)
     try:
-        @ray.remote(num_cpus=1)
-        def _task(unit: Unit, root: str, *deps):
-            import os
+        if pending:
+            @ray.remote(num_cpus=1)
+            def _task(unit: Unit, root: str):
+                import os
 
-            os.environ.setdefault("MUJOCO_GL", "egl")
-            return run_unit(unit, Cache(root), threads=1)
+                os.environ.setdefault("MUJOCO_GL", "egl")
+                return run_unit(unit, Cache(root), threads=1)
 
-        refs: dict[str, object] = {}
-        for u in todo:
-            dep_refs = [refs[d.key] for d in u.deps]
-            refs[u.key] = _task.remote(u, str(cache.root), *dep_refs)
-        # progress as the tasks finish (their own output stays in Ray's worker logs)
-        unit_of = {refs[u.key]: u for u in todo}
-        results: dict[str, tuple[bool, float]] = {}
-        pending = list(unit_of)
-        while pending:
-            ready, pending = ray.wait(pending, num_returns=1)
-            for ref in ready:
-                u = unit_of[ref]
-                results[u.key] = cached, wall = ray.get(ref)
-                if not cached:
-                    _log(f"{len(results)}/{len(todo)} done: {u.stage} {u.label or u.key} ({wall / 60:.1f} min)")
+            slots = max(1, int(ray.cluster_resources().get("CPU", 1)))
+            running: dict[object, Unit] = {}
+            while pending or running:
+                ready = sorted((u for u in pending if all(d.key in done for d in u.deps)),
+                               key=lambda u: -priority[u.key])
+                for u in ready[:max(slots - len(running), 0)]:
+                    pending.remove(u)
+                    running[_task.remote(u, str(cache.root))] = u
+                    _log(f"start: {u.stage} {u.label or u.key}")
+                finished, _ = ray.wait(list(running), num_returns=1)
+                for ref in finished:
+                    u = running.pop(ref)
+                    results[u.key] = cached, wall = ray.get(ref)
+                    done.add(u.key)
+                    _log(f"{len(done)}/{len(todo)} done: {u.stage} {u.label or u.key} ({wall / 60:.1f} min)")
         for u in todo:
             log.add(u, *results[u.key])
     finally:
-        if started_here:
+        if started_here and ray.is_initialized():
             ray.shutdown()
     return log

@@ -14,6 +14,7 @@ from typing import Any
 FEATURES = ("sift", "rootsift", "xfeat", "superpoint")
 MATCHERS = ("mutual-nn+ratio", "mutual-nn", "lighterglue", "lightglue")
 DYNAMIC_METHODS = ("stereo-flow", "vggt4d", "none")
+EGO_MOTIONS = ("stereo-vo", "images")  # the dynamic masks' camera motion: dynamic_masks.build_dynamic_masks
 # Which learned matcher belongs to which learned feature.
 _MATCHER_FEATURES = {"lighterglue": ("xfeat",), "lightglue": ("superpoint",)}
 
@@ -28,8 +29,10 @@ class MapConfig:
     are added in between so that consecutive references overlap (None: uniform only, as in
     the paper).
     Masks: the projected robot (A) is dilated by ``arm_mask_dilate_px``; dynamic regions (D)
-    come from ``dynamic_masks`` ("stereo-flow": SGBM depth + PnP ego-motion + dense optical
-    flow residuals against frames ``dynamic_gap_frames`` before and after; "vggt4d": the
+    come from ``dynamic_masks`` ("stereo-flow": SGBM depth + the camera's own motion + dense
+    optical flow residuals against frames ``dynamic_gap_frames`` before and after; the motion
+    from the stereo VO run over each demonstration where it tracked, else PnP on the two images
+    (``dynamic_ego_motion`` "stereo-vo"), or always PnP on the images ("images"); "vggt4d": the
     VGGT4D adapter: ``vggt4d_entry`` names a "package.module:function" of a local VGGT4D
     installation; "none").
     Features: ``features`` with at most ``max_keypoints`` per image; ``matcher``: mutual nearest
@@ -62,6 +65,7 @@ class MapConfig:
     arm_mask_dilate_px: int = 3
     dynamic_masks: str = "stereo-flow"
     dynamic_gap_frames: int = 3
+    dynamic_ego_motion: str = "stereo-vo"
     dynamic_residual_px: float = 1.5
     dynamic_dilate_px: int = 5
     vggt4d_entry: str | None = None
@@ -105,6 +109,8 @@ class MapConfig:
               f"max_turn_deg must be None or > 0, got {self.max_turn_deg!r}")
         check(self.dynamic_masks in DYNAMIC_METHODS,
               f"dynamic_masks must be one of {DYNAMIC_METHODS}, got {self.dynamic_masks!r}")
+        check(self.dynamic_ego_motion in EGO_MOTIONS,
+              f"dynamic_ego_motion must be one of {EGO_MOTIONS}, got {self.dynamic_ego_motion!r}")
         check(self.features in FEATURES,
               f"features must be one of {FEATURES}, got {self.features!r}")
         check(self.matcher in MATCHERS,

@@ -9,7 +9,12 @@ For a reference image I_t of one head camera and a neighbour frame I_n (t +- gap
   1. depth of I_t from the stereo pair at t (OpenCV SGBM);
   2. dense optical flow I_t -> I_n and back (OpenCV DIS); pixels whose forward-backward
      check fails (occlusions, untextured areas) give no evidence;
-  3. the camera's motion cam_n_from_cam_t by PnP + RANSAC on KLT tracks of corners with
+  3. the camera's motion cam_n_from_cam_t: by default the stereo VO's (``mavp.odometry``, run
+     over the whole demonstration with the base odometry as its motion prior) wherever it
+     tracked from one frame to the other without a loss. It keys on many frames, not two, so
+     a belt that fills the view does not pull it (conveyor_picking: dynamic-mask recall 0.67 ->
+     0.74, precision 0.45 -> 0.53, as good as the true motion gives). Elsewhere, or with
+     ``ego_motion="images"``: PnP + RANSAC on KLT tracks of corners with
      stereo depth (moving objects are RANSAC outliers). A large moving surface (a conveyor
      belt) can outvote the static scene, so a second rigid motion is sought among the
      outliers and, when both are well supported, odometry + FK pick the one closer to the
@@ -36,13 +41,16 @@ import numpy as np
 
 from mavp.data import features as F
 from mavp.geometry import invert, skew, transform_from_pose2d
+from mavp.mapping.config import EGO_MOTIONS  # how the camera's own motion is found (build_dynamic_masks)
 from mavp.mapping.kinematics import RobotModel
 from mavp.mapping.layout import MapLayout, read_mask, write_mask
 from mavp.mapping.progress import progress
+from mavp.odometry.episode import track_episode
 
 # Part of the dynamic-mask stage's settings, so that a map folder built by an earlier method
-# rebuilds its masks. 2: odometry overrules an ego-motion it rules out (a carried object).
-VERSION = 2
+# rebuilds its masks. 2: odometry overrules an ego-motion it rules out (a carried object);
+# 3: the camera's motion from the stereo VO where it tracked (ego_motion "stereo-vo").
+VERSION = 3
 
 
 class DynamicMaskUnavailable(RuntimeError):
@@ -53,11 +61,16 @@ class DynamicMaskUnavailable(RuntimeError):
 class FrameView:
     """One head-camera frame: image (H, W, 3) uint8 RGB, robot (H, W) bool (the projected
     robot model, A) and, when known, odom_from_cam (4, 4): odometry and FK, which only decide
-    between rigid motions that the images support equally well (see ``_ego_motion``)."""
+    between rigid motions that the images support equally well (see ``_ego_motion``).
+    vo_from_cam (4, 4) and vo_segment: the stereo VO's pose of this camera and the unbroken
+    stretch of tracking it lies in; between two frames of one stretch the VO's motion is the
+    camera's motion (no per-pair estimate)."""
 
     image: np.ndarray
     robot: np.ndarray
     odom_from_cam: np.ndarray | None = None
+    vo_from_cam: np.ndarray | None = None
+    vo_segment: int | None = None
 
 
 @dataclass(frozen=True)
@@ -148,6 +161,9 @@ class StereoFlowMasker:
             # are the fallback when the camera turns too fast for tracking.
             for nb in side:
                 g1 = _gray(nb.image)
+                if ref.vo_segment is not None and ref.vo_segment == nb.vo_segment:
+                    n_from_t = invert(nb.vo_from_cam) @ ref.vo_from_cam
+                    break
                 prior = None
                 if ref.odom_from_cam is not None and nb.odom_from_cam is not None:
                     prior = invert(nb.odom_from_cam) @ ref.odom_from_cam
@@ -358,10 +374,17 @@ def make_masker(method: str, residual_px: float = 1.5, dilate_px: int = 5,
 
 
 def build_dynamic_masks(dataset, layout: MapLayout, model: RobotModel, masker, gap_frames: int,
-                        show_progress: bool = True) -> Path:
+                        show_progress: bool = True, ego_motion: str = "stereo-vo") -> Path:
     """Write masks/dynamic/<image name>.png (255 = dynamic) for every reference image, one
-    head-camera sequence at a time. Needs the arm masks (stage 2) for the reference frames."""
+    head-camera sequence at a time. Needs the arm masks (stage 2) for the reference frames.
+    ``ego_motion`` (stereo-flow only): "stereo-vo" takes the camera's motion between a frame and
+    its neighbours from the stereo VO run over the episode (base odometry as its motion prior),
+    where the VO tracked without a loss between them, and estimates it from the two images
+    elsewhere; "images" always estimates it from the two images."""
     from mavp.mapping.arm_masks import ArmMaskProjector
+
+    if ego_motion not in EGO_MOTIONS:
+        raise ValueError(f"ego_motion must be one of {EGO_MOTIONS}, got {ego_motion!r}")
 
     refs = layout.read_references()
     by_seq: dict[tuple[int, str], list[dict]] = {}
@@ -371,7 +394,8 @@ def build_dynamic_masks(dataset, layout: MapLayout, model: RobotModel, masker, g
     partner_from_cam = {"left": right_from_left, "right": invert(right_from_left)}
     names = {role: c["name"] for role, c in refs["cameras"].items()}
     projector = ArmMaskProjector(model)
-    for (_ep, role), seq in progress(sorted(by_seq.items()), desc="dynamic masks", unit="seq",
+    tracks: dict = {}
+    for (ep, role), seq in progress(sorted(by_seq.items()), desc="dynamic masks", unit="seq",
                                     enabled=show_progress):
         todo = [r for r in seq if not layout.dynamic_mask_path(r["name"]).exists()]
         if not todo:
@@ -381,13 +405,23 @@ def build_dynamic_masks(dataset, layout: MapLayout, model: RobotModel, masker, g
             for r, m in zip(seq, masker.sequence_masks(images), strict=True):
                 write_mask(layout.dynamic_mask_path(r["name"]), m)
             continue
+        vo = None
+        if ego_motion == "stereo-vo":
+            vo = tracks.get(ep)
+            if vo is None:
+                tracks.clear()  # one episode's track at a time (left and right sequences share it)
+                vo = tracks[ep] = track_episode(dataset, ep)
+            # the VO tracks the left camera; the right one hangs on the rig beside it
+            vo = (vo.odom_from_cam if role == "left" else vo.odom_from_cam @ invert(right_from_left),
+                  vo.segments())
         _mask_sequence(dataset, layout, projector, masker, todo, model.camera(names[role]),
-                       gap_frames, partner_from_cam[role])
+                       gap_frames, partner_from_cam[role], vo)
     return layout.dynamic_mask_dir
 
 
 def _mask_sequence(dataset, layout: MapLayout, projector, masker, todo: list[dict], cam,
-                   gap_frames: int, partner_from_cam: np.ndarray) -> None:
+                   gap_frames: int, partner_from_cam: np.ndarray,
+                   vo: tuple[np.ndarray, np.ndarray] | None = None) -> None:
     ep, role = todo[0]["episode"], todo[0]["role"]
     partner_role = "right" if role == "left" else "left"
     K = cam.K(opencv=True)
@@ -405,16 +439,20 @@ def _mask_sequence(dataset, layout: MapLayout, projector, masker, todo: list[dic
                      for g in gaps for sign in (-1, 1)} | {r["frame"] for r in todo})
     decoded = dict(zip(wanted, dataset.images(ep, cam.name, frames=np.array(wanted)),
                        strict=True))
+    def view(frame: int, robot: np.ndarray) -> FrameView:
+        if vo is None:
+            return FrameView(decoded[frame], robot, odom_from_cam(frame))
+        return FrameView(decoded[frame], robot, odom_from_cam(frame), vo[0][frame], int(vo[1][frame]))
+
     for r in todo:
         t = r["frame"]
-        ref = FrameView(decoded[t], read_mask(layout.arm_mask_path(r["name"])), odom_from_cam(t))
+        ref = view(t, read_mask(layout.arm_mask_path(r["name"])))
         sides = []
         for sign in (-1, 1):
             cands = [int(np.clip(t + sign * g, 0, T - 1)) for g in gaps]
             cands = [c for i, c in enumerate(cands) if c != t and c not in cands[:i]]
             if cands:
-                sides.append([FrameView(decoded[c], projector.project(state[c], cam, 2),
-                                        odom_from_cam(c)) for c in cands])
+                sides.append([view(c, projector.project(state[c], cam, 2)) for c in cands])
         partner = _read_rgb(layout, r["name"].replace(f"{role}/", f"{partner_role}/", 1))
         stereo = StereoContext(partner, partner_from_cam)
         write_mask(layout.dynamic_mask_path(r["name"]), masker.mask(ref, stereo, sides, K))

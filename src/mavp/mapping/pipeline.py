@@ -110,10 +110,11 @@ def _build_map(data, out: str | Path, variant: str, config: MapConfig | None,
                                     "gap_frames": c.dynamic_gap_frames,
                                     "residual_px": c.dynamic_residual_px,
                                     "dilate_px": c.dynamic_dilate_px,
-                                    "entry": c.vggt4d_entry},
+                                    "entry": c.vggt4d_entry, "ego_motion": c.dynamic_ego_motion},
                   [layout.dynamic_mask_dir],
                   lambda: dynamic_masks.build_dynamic_masks(dataset, layout, model, masker,
-                                                            c.dynamic_gap_frames, progress))
+                                                            c.dynamic_gap_frames, progress,
+                                                            c.dynamic_ego_motion))
     # 4. M = (1 - A)(1 - D), Eq. 1; the no-arm-mask variant drops A
     k_keep = stage("combined_masks", {"up": [k_arm, k_dyn], "arm": var.arm_mask},
                    [layout.keep_mask_dir],

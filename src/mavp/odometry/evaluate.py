@@ -11,58 +11,35 @@ state, as the runtime does (the base odometry, never the truth); False: purely v
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 import numpy as np
 
 from mavp.data import Dataset
 from mavp.data import features as F
-from mavp.geometry import invert, pose_error, transform_from_pose2d
+from mavp.geometry import pose_error, transform_from_pose2d
 
 
 def evaluate_odometry(dataset, episode: int, frames: int | None = None, backend: str = "stereo-klt",
                       config=None, mask_robot: bool = True, motion_prior: bool = True) -> dict[str, Any]:
     """Run ``backend`` over the first ``frames`` frames (None: all) of ``episode``."""
-    from mavp.mapping.arm_masks import ArmMaskProjector
     from mavp.mapping.kinematics import RobotModel
     from mavp.mapping.sampling import stereo_cameras
-    from mavp.odometry import make_odometry
+    from mavp.odometry.episode import track_episode
 
     ds = dataset if isinstance(dataset, Dataset) else Dataset(dataset)
     gt = ds.ground_truth(episode)
     if gt is None:
         raise ValueError(f"{ds.root}: episode {episode} has no simulator ground truth; VO drift needs it")
     robot = RobotModel.from_dataset(ds)
-    left, right = stereo_cameras(ds.calibration)
-    cl, cr = robot.camera(left), robot.camera(right)
-    right_from_left = np.linalg.inv(cr.link_from_cam) @ cl.link_from_cam
+    left, _ = stereo_cameras(ds.calibration)
     ep = ds.episode(episode)
     n = ep.length if frames is None else min(frames, ep.length)
-    idx = np.arange(n)
-    L, R = ds.images(episode, left, frames=idx), ds.images(episode, right, frames=idx)
     states = ep.frames[F.STATE][:n].astype(float)
-    base_from_cam = [robot.base_from_cam(states[k], left) for k in range(n)]
-    true = np.stack([transform_from_pose2d(gt[F.GT_BASE_POSE][k].astype(float)) @ base_from_cam[k] for k in range(n)])
-    # the motion prior: the camera's motion between frames by the recorded base odometry (never the truth)
-    priors: list[np.ndarray | None] = [None] * n
-    if motion_prior:
-        wheelodom_from_cam = [transform_from_pose2d(ep.frames[F.ODOM_POSE][k].astype(float)) @ base_from_cam[k]
-                              for k in range(n)]
-        priors[1:] = [invert(wheelodom_from_cam[k - 1]) @ wheelodom_from_cam[k] for k in range(1, n)]
-    vo = make_odometry(backend, cl.K(), right_from_left, (cl.width, cl.height), config, cr.K())
-    vo.reset(true[0])
-    proj = ArmMaskProjector(robot) if mask_robot else None
-    est, lost, keyframes, spent = [], 0, 0, 0.0
-    for k in range(n):
-        keep = None if proj is None else ~proj.project(states[k], left, 3)
-        t0 = time.perf_counter()
-        r = vo.track(float(ep.frames["timestamp"][k]), L[k], R[k], keep, motion_prior=priors[k])
-        spent += time.perf_counter() - t0
-        est.append(r.odom_from_cam)
-        lost += r.tracking_lost
-        keyframes += r.keyframe
-    est = np.stack(est)
+    true = np.stack([transform_from_pose2d(gt[F.GT_BASE_POSE][k].astype(float)) @ robot.base_from_cam(states[k], left)
+                     for k in range(n)])
+    track = track_episode(ds, episode, n, backend, config, mask_robot, motion_prior, start=true[0])
+    est, lost, keyframes, spent = track.odom_from_cam, int(track.lost.sum()), track.keyframes, track.seconds
     pos_err, rot_err = pose_error(est, true)
     dist = float(np.sum(np.linalg.norm(np.diff(true[:, :3, 3], axis=0), axis=1)))
     return {"schema": "mavp.vo_eval/1", "data": str(ds.root), "episode": episode, "frames": n, "backend": backend,
@@ -73,5 +50,5 @@ def evaluate_odometry(dataset, episode: int, frames: int | None = None, backend:
             "max_drift_pct": float(100 * pos_err.max() / dist) if dist > 0 else None,
             "final_rotation_error_deg": float(np.degrees(rot_err[-1])),
             "lost_frames": int(lost), "keyframes": int(keyframes),
-            "vetoed_frames": getattr(vo, "vetoed_frames", None),  # lost frames whose step the prior ruled out
+            "vetoed_frames": track.vetoed_frames,  # lost frames whose step the prior ruled out
             "fps": float(n / spent) if spent > 0 else None, "ms_per_frame": float(1e3 * spent / n)}
