@@ -20,7 +20,7 @@ import hashlib
 import json
 import shutil
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Collection, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -258,7 +258,7 @@ def estimated_seconds(unit: Unit) -> float:
     return 60.0
 
 
-def critical_path_s(todo: list[Unit], done: set[str] = frozenset()) -> dict[str, float]:
+def critical_path_s(todo: list[Unit], done: Collection[str] = ()) -> dict[str, float]:
     """For each unit of ``todo`` (dependencies first, as ``closure`` gives them), the estimated
     seconds from its start to the end of the longest chain of units that wait on it; units in
     ``done`` cost nothing."""
