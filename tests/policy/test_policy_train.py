@@ -172,6 +172,24 @@ def test_clear_errors_before_training(tmp_path):
         train_policy(make_episodes(1, failed=(0,)), tmp_path / "f", steps=1, overrides=SHORT)
 
 
+def test_auto_autocast_takes_bf16_only_where_the_hardware_has_it(tmp_path):
+    """The presets' "auto": bf16 on a CPU with AVX512-BF16 or AMX, fp32 elsewhere (emulated
+    bf16 is far slower than fp32); what it came to is in the run's config.json."""
+    from mavp.policy.presets import TrainConfig, resolve, resolve_autocast
+
+    native = torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported()
+    assert resolve_autocast("auto", "cpu") == ("bf16" if native else "none")
+    assert resolve_autocast("none", "cpu") == "none" and resolve_autocast("bf16", "cpu") == "bf16"
+    if not torch.cuda.is_available():
+        assert resolve_autocast("auto", "cuda") == "none"
+    assert resolve("act", "cpu")["train"]["autocast"] == "auto"
+    with pytest.raises(ValueError, match="autocast must be one of"):
+        TrainConfig(autocast="fp16")
+    eps = make_episodes(2, length=10, seed=7)
+    run = train_policy(eps, tmp_path / "auto", steps=2, overrides={**SHORT, "autocast": "auto"})
+    assert json.loads((run / "config.json").read_text())["autocast"] == resolve_autocast("auto", "cpu")
+
+
 def test_bf16_autocast_trains_and_loads(tmp_path):
     eps = make_episodes(2, length=10, seed=6)
     run = train_policy(eps, tmp_path / "bf16", steps=4, overrides={**SHORT, "autocast": "bf16"})

@@ -55,7 +55,7 @@ class TrainConfig:
     schedule: str = "cosine"            # "cosine" (to min_lr_ratio * lr) | "constant"
     min_lr_ratio: float = 0.1
     grad_clip: float = 10.0             # max global grad norm; 0 disables
-    autocast: str = "none"              # "none" | "bf16"
+    autocast: str = "none"              # "none" | "bf16" | "auto" (bf16 where the hardware has it)
     device: str = "cpu"
     num_threads: int = 0                # torch threads while training; 0 keeps torch's
     image_shift_px: int = 2             # random-shift augmentation; 0 disables
@@ -74,8 +74,8 @@ class TrainConfig:
     def __post_init__(self):
         if self.schedule not in ("cosine", "constant"):
             raise ValueError(f"schedule must be 'cosine' or 'constant', got {self.schedule!r}")
-        if self.autocast not in ("none", "bf16"):
-            raise ValueError(f"autocast must be 'none' or 'bf16', got {self.autocast!r}")
+        if self.autocast not in AUTOCAST:
+            raise ValueError(f"autocast must be one of {AUTOCAST}, got {self.autocast!r}")
         for name in ("steps", "batch_size", "checkpoint_every", "log_every", "eval_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -83,6 +83,26 @@ class TrainConfig:
             raise ValueError(f"val_fraction must be in [0, 1), got {self.val_fraction}")
         if self.pose_noise_sigma is not None and len(self.pose_noise_sigma) != 3:
             raise ValueError("pose_noise_sigma must be (sigma_x_m, sigma_y_m, sigma_yaw_rad)")
+
+
+AUTOCAST = ("none", "bf16", "auto")
+
+
+def resolve_autocast(mode: str, device: str) -> str:
+    """"bf16" or "none" for ``TrainConfig.autocast`` on ``device`` ("cpu", "cuda", "cuda:1").
+    "auto" takes bf16 only where the hardware computes it: a CUDA GPU that supports it, a CPU
+    with AVX512-BF16 or AMX. Elsewhere PyTorch emulates bf16 on the CPU, which is far slower
+    than fp32: on an AVX2-only AMD EPYC (2026-12-17) the ``cpu`` ACT preset trained at 5.7
+    samples/s under bf16 autocast, against about 140 on the Xeons it was sized on."""
+    import torch
+
+    if mode != "auto":
+        return mode
+    if device.startswith("cuda"):
+        return "bf16" if torch.cuda.is_available() and torch.cuda.is_bf16_supported() else "none"
+    native = getattr(torch.cpu, "_is_avx512_bf16_supported", lambda: False)() or \
+        getattr(torch.cpu, "_is_amx_tile_supported", lambda: False)()
+    return "bf16" if native else "none"
 
 
 SECTION_TYPES = {"encoder": EncoderConfig, "act": ACTConfig, "dp": DiffusionConfig,
@@ -107,7 +127,7 @@ PRESETS: dict[str, dict[str, dict]] = {
         "dp": {**_CPU_DIT, "num_train_timesteps": 100, "prediction_type": "sample"},
         "fm": {**_CPU_DIT, "integrator": "euler", "prediction_type": "sample"},
         "train": {"steps": 3000, "batch_size": 32, "lr": 1e-4, "warmup_steps": 100,
-                  "schedule": "cosine", "autocast": "bf16", "device": "cpu",
+                  "schedule": "cosine", "autocast": "auto", "device": "cpu",
                   "checkpoint_every": 500, "eval_every": 250},
     },
     "paper": {
@@ -119,7 +139,7 @@ PRESETS: dict[str, dict[str, dict]] = {
         "dp": {**_PAPER_DIT, "num_train_timesteps": 100, "prediction_type": "epsilon"},
         "fm": {**_PAPER_DIT, "integrator": "euler", "prediction_type": "velocity"},
         "train": {"steps": 30000, "batch_size": 32, "lr": 3e-5, "warmup_steps": 500,
-                  "schedule": "constant", "autocast": "bf16", "device": "cuda",
+                  "schedule": "constant", "autocast": "auto", "device": "cuda",
                   "checkpoint_every": 2000, "eval_every": 1000},
     },
 }

@@ -32,7 +32,7 @@ from mavp.policy.ema import EMA
 from mavp.policy.encoder import images_to_float
 from mavp.policy.families import build_policy, chunk_size, obs_steps, uses_ema
 from mavp.policy.normalize import Normalizer
-from mavp.policy.presets import build, resolve
+from mavp.policy.presets import build, resolve, resolve_autocast
 from mavp.policy.samples import ArrayDataset, BatchMaker, EpisodeArrays, FrameTable
 from mavp.policy.variants import ACTION_PARTS, get_variant
 
@@ -118,6 +118,8 @@ def train_policy(dataset_path_or_arrays, out_dir, policy: str = "act",
 
 def _train(out, ds, config, tcfg, enc, spec, policy, hyper, train_eps, val_eps, noise, state,
            last, seed, ctx) -> None:
+    # what train.autocast ("auto": bf16 where the hardware has it) came to on this machine
+    config["autocast"] = resolve_autocast(tcfg.autocast, tcfg.device)
     if ctx.is_main:
         out.mkdir(parents=True, exist_ok=True)
         (out / "config.json").write_text(json.dumps(config, indent=1))
@@ -203,7 +205,7 @@ def _loop(out, config, tcfg, spec, policy, hyper, norm, make_batch, val_batch, s
         pick = np.random.default_rng(seed + 3).permutation(n_val)[:tcfg.val_max_samples]
         val_frames = np.sort(pick)
     autocast = (torch.autocast(device.type, dtype=torch.bfloat16)
-                if tcfg.autocast == "bf16" else nullcontext())
+                if config["autocast"] == "bf16" else nullcontext())
     n_frames = len(make_batch.table)
     bar = tqdm(total=tcfg.steps, initial=step, desc=f"train {policy}/{config['variant']}",
                disable=not (tcfg.progress and ctx.is_main), dynamic_ncols=True)
