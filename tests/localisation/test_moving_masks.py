@@ -96,6 +96,51 @@ def test_a_patch_that_moves_is_masked_and_the_query_still_localises(moving_on, l
     assert moving_on.moving_masks(left, right, S[1], O[1], []) == {}
 
 
+def test_the_cameras_motion_comes_from_the_vo_where_given(moving_on, loc_map, loc_dataset, robot):
+    """With VO poses for the query and the earlier frame (``moving_ego_motion="stereo-vo"``),
+    the masks test the flow against the VO's motion, not one fitted to the two images: a VO
+    that is 8 cm off makes the static scene move; "images" ignores the VO."""
+    from mavp.geometry import transform_from_pose2d
+
+    f = loc_dataset.episode(QUERY_EPISODE).length // 2
+    L, R, S, O = _frames(loc_dataset, [f - 3, f])
+    cam = [transform_from_pose2d(O[k]) @ robot.base_from_cam(S[k], "head_left") for k in range(2)]
+    off = cam[1] @ transform_from_pose2d(np.array([0.0, 0.08, 0.0]))  # 8 cm off, along the camera's y axis
+
+    def static_fraction(loc, vo_before, vo_now):
+        masks = loc.moving_masks(L[1], R[1], S[1], O[1], [EarlierFrame(L[0], R[0], S[0], O[0], vo_before)], vo_now)
+        static = ~loc.robot_mask(S[1], "left")
+        return masks["left"][static].mean()
+
+    assert static_fraction(moving_on, cam[0], cam[1]) < 0.05  # the odometry's motion: nothing moves
+    assert static_fraction(moving_on, cam[0], off) > 0.3
+    assert static_fraction(moving_on, None, off) < 0.05  # no VO pose for the earlier frame: fitted
+    images = Localiser(loc_map, LocaliserConfig(moving_masks="stereo-flow", moving_ego_motion="images"), robot=robot)
+    assert static_fraction(images, cam[0], off) < 0.05
+    with pytest.raises(ValueError, match="moving_ego_motion must be one of"):
+        LocaliserConfig(moving_ego_motion="truth")
+    with pytest.raises(ValueError, match="vo_from_cam must be a finite"):
+        static_fraction(moving_on, cam[0], np.full((4, 4), np.nan))
+
+
+def test_earlier_frames_carry_the_vo_pose_only_within_one_stretch_of_tracking():
+    from mavp.localisation.evaluate import earlier_with_vo
+    from mavp.odometry.episode import EpisodeTrack
+
+    poses = np.stack([np.eye(4)] * 6)
+    poses[:, 0, 3] = np.arange(6)
+    lost = np.array([False, False, False, True, False, False])  # lost at frame 3: frames 3-5 are one stretch
+    track = EpisodeTrack(poses, lost, keyframes=1, seconds=0.0)
+    img = {k: np.zeros((2, 2, 3), np.uint8) for k in range(6)}
+    state, odom = np.zeros((6, 18)), np.zeros((6, 3))
+    earlier, now = earlier_with_vo(5, [2, 4], img, img, state, odom, track)
+    assert now[0, 3] == 5 and earlier[0].vo_from_cam is None and earlier[1].vo_from_cam[0, 3] == 4
+    earlier, now = earlier_with_vo(2, [0, 1], img, img, state, odom, track)
+    assert [e.vo_from_cam[0, 3] for e in earlier] == [0, 1]
+    earlier, now = earlier_with_vo(2, [0, 1], img, img, state, odom, None)  # no VO: nothing carried
+    assert now is None and all(e.vo_from_cam is None for e in earlier)
+
+
 def test_evaluate_passes_earlier_frames(loc_map, loc_dataset):
     r = evaluate_localisation(loc_map, loc_dataset, queries=4, seed=3, config=ON)
     assert r["moving_masks"] == "stereo-flow"

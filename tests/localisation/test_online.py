@@ -80,9 +80,10 @@ def test_moving_masks_get_the_steps_before_each_query(env, loc_map, robot):
     seen = []
 
     class Recording(Localiser):
-        def localise(self, left, right=None, state=None, odom_pose=None, earlier=()):
+        def localise(self, left, right=None, state=None, odom_pose=None, earlier=(), vo_from_cam=None):
             seen.append(len(earlier))
-            return super().localise(left, right, state, odom_pose, earlier)
+            assert vo_from_cam is None and all(e.vo_from_cam is None for e in earlier)  # no VO runs
+            return super().localise(left, right, state, odom_pose, earlier, vo_from_cam)
 
     loc = Recording(loc_map, LocaliserConfig(moving_masks="stereo-flow"), robot=robot)
     source = MapLocalisedPose(loc, robot, AlignmentConfig(mode="ongoing"), every_n_steps=5)
@@ -155,3 +156,39 @@ def test_visual_odometry_pose_tracks_the_base_in_its_own_frame(env, robot):
     assert np.abs(true_rel[-1, :2]).max() > 0.1  # it drove
     assert err.max() < 0.03, err.max()
     assert source.take_stats()["vo_frames"] == 30
+
+
+def test_moving_masks_get_the_vo_poses_of_the_steps_before(env, loc_map, robot):
+    """With the head VO as the odometry, each query and its earlier frames carry the VO's camera
+    poses (the moving masks then take the camera's motion from it); after a loss of tracking
+    the frames before it no longer do."""
+    seen = []
+
+    class Recording(Localiser):
+        def localise(self, left, right=None, state=None, odom_pose=None, earlier=(), vo_from_cam=None):
+            seen.append((vo_from_cam, [e.vo_from_cam for e in earlier]))
+            return super().localise(left, right, state, odom_pose, earlier, vo_from_cam)
+
+    loc = Recording(loc_map, LocaliserConfig(moving_masks="stereo-flow"), robot=robot)
+    vo = _vo(robot)
+    track, lose_at, calls = vo.track, 9, []
+
+    def losing(*a, **kw):  # the VO reports a loss at one step, as when a carried box fills the view
+        r = track(*a, **kw)
+        calls.append(r)
+        if len(calls) == lose_at + 1:
+            from dataclasses import replace
+
+            r = replace(r, tracking_lost=True)
+        return r
+
+    vo.track = losing
+    source = MapLocalisedPose(loc, robot, AlignmentConfig(mode="ongoing"), every_n_steps=5, odometry=vo)
+    _drive(env, source, 11)
+    assert [len(e) for _, e in seen] == [0, 2, 2]
+    now, before = seen[1]  # step 5: the VO poses of steps 2 and 4, and of step 5
+    assert now is not None and all(b is not None for b in before)
+    assert np.allclose(now, calls[5].odom_from_cam) and np.allclose(before[0], calls[2].odom_from_cam)
+    now, before = seen[2]  # step 10: tracking was lost at step 9, so only step 9 shares its stretch
+    assert now is not None and before[0] is None and np.allclose(before[1], calls[9].odom_from_cam)
+    assert source.stats.vo_lost == 1

@@ -8,6 +8,8 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
+from mavp.mapping.config import EGO_MOTIONS
+
 LOCALISATION_MODES = ("ongoing", "initial")
 MOVING_MASKS = ("off", "stereo-flow", "auto")
 
@@ -48,7 +50,11 @@ class LocaliserConfig:
     earlier frames of the same camera, which the caller passes (``Localiser.localise``'s
     ``earlier``: the frame ``moving_gap_frames`` before, then the one just before as the
     fallback); flow residuals above ``moving_residual_px`` are moving. Only past frames are
-    used, so it runs online. "off" masks the robot only. "auto" (the default) turns them on
+    used, so it runs online. ``moving_ego_motion``: "stereo-vo" takes the camera's motion
+    between an earlier frame and the query from a stereo VO where the caller runs one and it
+    tracked between them (``mavp map evaluate`` and ``mavp relabel`` run it over the recorded
+    episode; see ``EarlierFrame.vo_from_cam``), as the map's dynamic masks do; "images" always
+    estimates it from the two images. "off" masks the robot only. "auto" (the default) turns them on
     for a map in which more than ``moving_auto_fraction`` of the landmarks were removed as
     moving when it was built (``quality.moving_landmarks_removed``: a conveyor, a carried
     object) and a robot model is given, and leaves them off otherwise; ``Localiser.config``
@@ -78,6 +84,7 @@ class LocaliserConfig:
     moving_auto_fraction: float = 0.05
     moving_gap_frames: int = 3
     moving_residual_px: float = 1.5
+    moving_ego_motion: str = "stereo-vo"
     seed: int = 0
 
     def __post_init__(self):
@@ -108,6 +115,8 @@ class LocaliserConfig:
         _check(isinstance(self.moving_gap_frames, int) and self.moving_gap_frames >= 1, c,
                f"moving_gap_frames must be an int >= 1, got {self.moving_gap_frames!r}")
         _check(self.moving_residual_px > 0, c, f"moving_residual_px must be > 0, got {self.moving_residual_px}")
+        _check(self.moving_ego_motion in EGO_MOTIONS, c,
+               f"moving_ego_motion must be one of {EGO_MOTIONS}, got {self.moving_ego_motion!r}")
 
     def earlier_offsets(self) -> tuple[int, ...]:
         """How many frames before the query the earlier frames for ``moving_masks`` lie, in order

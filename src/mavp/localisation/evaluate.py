@@ -59,10 +59,10 @@ def sample_queries(dataset: Dataset, episodes: list[int], count: int, seed: int)
 
 
 def _query_frames(dataset: Dataset, picks: list[tuple[int, int]], config: LocaliserConfig | None = None):
-    """Yield (episode, frame, left, right, state, gt_base_pose or None, odom_pose, earlier) in
-    the order of picks; earlier: the ``EarlierFrame``s that ``config`` asks for (its
-    ``earlier_frames``; none without a config or with moving masks off)."""
-    from mavp.localisation.localiser import EarlierFrame
+    """Yield (episode, frame, left, right, state, gt_base_pose or None, odom_pose, earlier,
+    vo_from_cam) in the order of picks; earlier: the ``EarlierFrame``s that ``config`` asks for
+    (its ``earlier_frames``; none without a config or with moving masks off), with the stereo
+    VO's poses where ``config.moving_ego_motion`` wants them (``earlier_with_vo``)."""
 
     left_cam, right_cam = _stereo(dataset)
     by_ep: dict[int, list[int]] = {}
@@ -77,10 +77,36 @@ def _query_frames(dataset: Dataset, picks: list[tuple[int, int]], config: Locali
         ep = dataset.episode(e)
         state, odom = ep.frames[F.STATE].astype(float), ep.frames[F.ODOM_POSE].astype(float)
         gt = dataset.ground_truth(e)
+        track = episode_vo(dataset, e, max(wanted) + 1, config)
         for f in frames:
             g = None if gt is None or F.GT_BASE_POSE not in gt else np.asarray(gt[F.GT_BASE_POSE][f], float)
-            earlier = [EarlierFrame(L[b], R[b], state[b], odom[b]) for b in before[f]]
-            yield e, f, L[f], R[f], state[f], g, odom[f], earlier
+            earlier, vo_now = earlier_with_vo(f, before[f], L, R, state, odom, track)
+            yield e, f, L[f], R[f], state[f], g, odom[f], earlier, vo_now
+
+
+def episode_vo(dataset: Dataset, episode: int, frames: int, config: LocaliserConfig | None):
+    """The stereo VO over the first ``frames`` frames of a recorded episode, for the moving
+    masks' camera motion (``LocaliserConfig.moving_ego_motion``), or None where that config
+    does not use it (moving masks off, or "images")."""
+    if config is None or not config.earlier_offsets() or config.moving_ego_motion != "stereo-vo":
+        return None
+    from mavp.odometry.episode import track_episode
+
+    return track_episode(dataset, episode, frames)
+
+
+def earlier_with_vo(frame: int, before: list[int], left, right, state, odom, track):
+    """(earlier frames, the query's VO pose or None) for a query at ``frame`` of a recorded
+    episode; an earlier frame carries the VO's pose only when the VO tracked without a loss
+    from it to the query (``EpisodeTrack.segments``)."""
+    from mavp.localisation.localiser import EarlierFrame
+
+    if track is None:
+        return [EarlierFrame(left[b], right[b], state[b], odom[b]) for b in before], None
+    seg = track.segments()
+    earlier = [EarlierFrame(left[b], right[b], state[b], odom[b],
+                            track.odom_from_cam[b] if seg[b] == seg[frame] else None) for b in before]
+    return earlier, track.odom_from_cam[frame]
 
 
 def _stereo(dataset: Dataset) -> tuple[str, str]:
@@ -145,8 +171,8 @@ def _localise_rows(loc: Localiser, ds: Dataset, picks, fit, robot, progress: boo
         from tqdm import tqdm
 
         it = tqdm(it, total=len(picks), desc="queries", unit="pair")
-    for e, f, L, R, state, gt, odom, earlier in it:
-        res = loc.localise(L, R, state, odom, earlier)
+    for e, f, L, R, state, gt, odom, earlier, vo in it:
+        res = loc.localise(L, R, state, odom, earlier, vo)
         row: dict[str, Any] = {"episode": e, "frame": f, "accepted": res.accepted, "left": res.left.accepted,
                                "right": bool(res.right and res.right.accepted), "reason": res.reason,
                                "left_inliers": res.left.inliers, "right_inliers": res.right.inliers if res.right else 0,
@@ -212,6 +238,7 @@ def evaluate_localisation(map_, query_data, queries: int = 100, seed: int = 0,
                        "ransac_threshold_px": cfg.ransac_threshold_px,
                        "max_position_sigma_cm": cfg.max_position_sigma_cm},
         "moving_masks": loc.config.moving_masks, "moving_masks_requested": cfg.moving_masks,
+        "moving_ego_motion": cfg.moving_ego_motion if loc.config.moving_masks != "off" else None,
         "rejections": _reasons(rows),
         "per_query": rows,
     }

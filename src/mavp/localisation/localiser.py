@@ -90,12 +90,18 @@ class EarlierFrame:
     """A head stereo pair from shortly before a query, for ``LocaliserConfig.moving_masks``.
     left, right: (H, W, 3) uint8 RGB (right may be None: the right view then has no moving
     mask); state: the joint state (18,) then; odom_pose: the base's (x, y, yaw) in the
-    odometry frame then, or None (the ego-motion then comes from the images alone)."""
+    odometry frame then, or None (the ego-motion then comes from the images alone).
+    vo_from_cam: the left head camera's (4, 4) pose in the caller's visual odometry then, or
+    None. When the query has one too (``Localiser.localise``'s ``vo_from_cam``; the caller
+    gives them only where the VO tracked without a loss from this frame to the query), the
+    camera's motion between them is the VO's instead of one estimated from the two images, as
+    in map building's dynamic masks (a belt that fills much of the view pulls that estimate)."""
 
     left: np.ndarray
     right: np.ndarray | None
     state: np.ndarray
     odom_pose: np.ndarray | None = None
+    vo_from_cam: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -253,8 +259,9 @@ class Localiser:
             return None
         return self._projector.project(state, self.cameras[role]["name"], self.dilate_px)
 
-    def _frame_view(self, img, role: str, state, odom_pose, dilate_px: int):
-        """A ``dynamic_masks.FrameView`` of one camera's image at one time."""
+    def _frame_view(self, img, role: str, state, odom_pose, dilate_px: int, vo_from_cam=None):
+        """A ``dynamic_masks.FrameView`` of one camera's image at one time; vo_from_cam: the
+        left camera's pose in the caller's VO (one unbroken stretch of tracking), or None."""
         from mavp.mapping.dynamic_masks import FrameView
 
         name = self.cameras[role]["name"]
@@ -265,12 +272,21 @@ class Localiser:
             if odom.shape != (3,) or not np.isfinite(odom).all():
                 raise ValueError(f"odom_pose must be a finite (x, y, yaw), got {odom_pose!r}")
             odom_from_cam = transform_from_pose2d(odom) @ self.robot.base_from_cam(state, name)
-        return FrameView(self._check_image(img, role), self._projector.project(state, name, dilate_px), odom_from_cam)
+        vo = None
+        if vo_from_cam is not None:
+            vo = np.asarray(vo_from_cam, float)
+            if vo.shape != (4, 4) or not np.isfinite(vo).all():
+                raise ValueError(f"vo_from_cam must be a finite (4, 4) transform, got shape {vo.shape}")
+            if role == "right":  # the right camera hangs on the rig beside the left one
+                vo = vo @ invert(self.right_from_left)
+        return FrameView(self._check_image(img, role), self._projector.project(state, name, dilate_px), odom_from_cam,
+                         vo, None if vo is None else 0)
 
-    def moving_masks(self, left, right, state, odom_pose=None, earlier=()) -> dict[str, np.ndarray]:
+    def moving_masks(self, left, right, state, odom_pose=None, earlier=(), vo_from_cam=None) -> dict[str, np.ndarray]:
         """Per role, (H, W) bool: True where the scene moves between the ``earlier`` frames (in
         order of preference; see ``EarlierFrame``) and the query; {} when moving masks are off,
-        nothing earlier is given, or there is no right image to take depth from."""
+        nothing earlier is given, or there is no right image to take depth from. vo_from_cam:
+        the left camera's pose in the caller's VO now (see ``EarlierFrame.vo_from_cam``)."""
         if self._masker is None or not earlier or right is None:
             return {}
         from mavp.mapping.dynamic_masks import StereoContext
@@ -279,16 +295,19 @@ class Localiser:
             raise ValueError("moving masks need the joint state at the query")
         images = {"left": left, "right": right}
         partner_from_cam = {"left": self.right_from_left, "right": invert(self.right_from_left)}
+        if self.config.moving_ego_motion != "stereo-vo":
+            vo_from_cam = None
         out = {}
         for role in ROLES:
             # neighbours as mapping takes them: the robot mask dilated by 2 px
-            side = [self._frame_view(getattr(e, role), role, e.state, e.odom_pose, 2) for e in earlier
-                    if getattr(e, role) is not None]
+            side = [self._frame_view(getattr(e, role), role, e.state, e.odom_pose, 2,
+                                     e.vo_from_cam if vo_from_cam is not None else None)
+                    for e in earlier if getattr(e, role) is not None]
             if not side:
                 continue
             partner = "right" if role == "left" else "left"
             stereo = StereoContext(self._check_image(images[partner], partner), partner_from_cam[role])
-            ref = self._frame_view(images[role], role, state, odom_pose, self.dilate_px)
+            ref = self._frame_view(images[role], role, state, odom_pose, self.dilate_px, vo_from_cam)
             K = self.robot.camera(self.cameras[role]["name"]).K(opencv=True)
             out[role] = self._masker.mask(ref, stereo, [side], K)
         return out
@@ -376,7 +395,8 @@ class Localiser:
 
     # --- the stereo pair -----------------------------------------------------------------
 
-    def localise(self, left, right=None, state=None, odom_pose=None, earlier=()) -> LocalisationResult:
+    def localise(self, left, right=None, state=None, odom_pose=None, earlier=(), vo_from_cam=None
+                 ) -> LocalisationResult:
         """Localise a head stereo pair.
 
         left, right: (H, W, 3) uint8 RGB of the head cameras (right None: monocular, accepted
@@ -385,7 +405,10 @@ class Localiser:
         ``robot`` model), or None. With ``moving_masks`` on: ``earlier``, ``EarlierFrame``s of
         the same cameras shortly before (``LocaliserConfig.earlier_offsets`` frames back, in
         that order), and ``odom_pose``, the base's odometry (x, y, yaw) now (or None); without
-        earlier frames (the first query of a run) only the robot is masked. Returns a
+        earlier frames (the first query of a run) only the robot is masked; ``vo_from_cam``:
+        the left camera's pose in the caller's visual odometry now, for the earlier frames that
+        carry one too (``EarlierFrame.vo_from_cam``), whose motion to the query is then the
+        VO's. Returns a
         ``LocalisationResult`` whose ``map_from_cam`` is the head (left) camera's pose in the map
         frame."""
         c = self.config
@@ -400,7 +423,7 @@ class Localiser:
         t0 = time.perf_counter()
         moving = {}
         if self._masker is not None:
-            moving = self.moving_masks(left, right, state, odom_pose, earlier)
+            moving = self.moving_masks(left, right, state, odom_pose, earlier, vo_from_cam)
             timings["moving_masks"] = (time.perf_counter() - t0) * 1e3
         # With two views, the sigma gate is the pair's (below), on their fused covariance.
         lv = self.localise_view(left, "left", state, timings, moving.get("left"), gate_sigma=right is None)

@@ -144,7 +144,9 @@ class MapLocalisedPose(PoseSource):
     ``odometry``: a ``mavp.odometry.StereoOdometry`` of the head pair, or None for the base
     odometry. When the localiser masks moving regions (``LocaliserConfig.moving_masks``), the
     last few steps' head images are kept (``earlier_offsets``) and passed with each query;
-    ``reset`` clears them (the scene is reset between trials)."""
+    ``reset`` clears them (the scene is reset between trials). With the VO, they carry its
+    camera poses, so that the moving masks take the camera's motion from the VO where it
+    tracked without a loss since (``LocaliserConfig.moving_ego_motion``)."""
 
     frame = "map"
 
@@ -166,7 +168,8 @@ class MapLocalisedPose(PoseSource):
         self.odometry = odometry
         self._vo = None if odometry is None else HeadVO(odometry, robot, self.cameras)
         self._offsets = localiser.config.earlier_offsets()
-        self._history: deque = deque(maxlen=max(self._offsets, default=0))
+        self._history: deque = deque(maxlen=max(self._offsets, default=0))  # (EarlierFrame, VO stretch)
+        self._vo_stretch = 0  # counts the VO's losses: frames of one stretch were tracked one from the other
 
     def take_stats(self) -> dict:
         """The query counts and latencies since the last call (e.g. one rollout), then clear them."""
@@ -178,6 +181,7 @@ class MapLocalisedPose(PoseSource):
             self.aligner.reset()
             if self._vo is not None:
                 self._vo.reset()
+                self._vo_stretch += 1
         self._history.clear()
         self._k = 0
 
@@ -194,21 +198,25 @@ class MapLocalisedPose(PoseSource):
         odom = None if obs.odom_pose is None else np.asarray(obs.odom_pose, float)
         return odom if odom is not None and odom.shape == (3,) and np.isfinite(odom).all() else None
 
-    def _remember(self, obs: Observation) -> None:
-        """Keep this step's head pair for later queries' moving masks."""
+    def _remember(self, obs: Observation, vo_from_cam: np.ndarray | None) -> None:
+        """Keep this step's head pair (and the VO's camera pose) for later queries' moving masks."""
         if self._history.maxlen:
             from mavp.localisation.localiser import EarlierFrame
 
-            self._history.append(EarlierFrame(np.array(obs.images[self.cameras[0]]),
-                                              np.array(obs.images[self.cameras[1]]),
-                                              np.asarray(obs.state, float).copy(), self._odom_pose(obs)))
+            self._history.append((EarlierFrame(np.array(obs.images[self.cameras[0]]),
+                                               np.array(obs.images[self.cameras[1]]),
+                                               np.asarray(obs.state, float).copy(), self._odom_pose(obs),
+                                               vo_from_cam), self._vo_stretch))
 
-    def _query(self, obs: Observation):
+    def _query(self, obs: Observation, vo_from_cam: np.ndarray | None):
+        from dataclasses import replace
+
         self._check_images(obs)
-        earlier = [self._history[-o] for o in self._offsets if len(self._history) >= o]
+        earlier = [e if stretch == self._vo_stretch else replace(e, vo_from_cam=None)
+                   for e, stretch in (self._history[-o] for o in self._offsets if len(self._history) >= o)]
         t0 = time.perf_counter()
         res = self.localiser.localise(obs.images[self.cameras[0]], obs.images[self.cameras[1]], state=obs.state,
-                                      odom_pose=self._odom_pose(obs), earlier=earlier)
+                                      odom_pose=self._odom_pose(obs), earlier=earlier, vo_from_cam=vo_from_cam)
         self.stats.latency_ms.append(1e3 * (time.perf_counter() - t0))
         self.stats.queries += 1
         if res.accepted:
@@ -226,13 +234,16 @@ class MapLocalisedPose(PoseSource):
             t = obs.time if obs.odom_time is None else obs.odom_time
         else:
             t = obs.time
+            lost = self.stats.vo_lost
             odom_from_cam = self._vo.odom_from_cam(obs, base_from_cam, self.stats)
+            self._vo_stretch += self.stats.vo_lost != lost
+        vo_from_cam = None if self._vo is None else odom_from_cam
         initial_done = self.aligner.config.mode == "initial" and self.aligner.aligned
         loc = None
         if not initial_done and (self._k % self.every == 0 or not self.aligner.aligned):
-            loc = self._query(obs)
+            loc = self._query(obs, vo_from_cam)
         if not initial_done:
-            self._remember(obs)
+            self._remember(obs, vo_from_cam)
         self._k += 1
         return self.aligner.step(t, odom_from_cam, base_from_cam, localisation=loc)
 

@@ -90,7 +90,7 @@ def localise_episode(localiser, dataset: Dataset, episode: int, robot, config: R
                      progress: bool = False) -> EpisodeLabels:
     """Localise every n-th frame of one episode and align its odometry to the map."""
     from mavp.localisation.alignment import align_episode
-    from mavp.localisation.localiser import EarlierFrame
+    from mavp.localisation.evaluate import earlier_with_vo, episode_vo
     from mavp.mapping.sampling import stereo_cameras
 
     left, right = stereo_cameras(dataset.calibration)
@@ -107,6 +107,7 @@ def localise_episode(localiser, dataset: Dataset, episode: int, robot, config: R
     wanted = sorted({int(f) for f in frames} | {b for bs in before.values() for b in bs})
     L = dict(zip(wanted, dataset.images(episode, left, frames=np.asarray(wanted)), strict=True))
     R = dict(zip(wanted, dataset.images(episode, right, frames=np.asarray(wanted)), strict=True))
+    track = episode_vo(dataset, episode, max(wanted) + 1, localiser.config)
     fixes_cam: dict[int, np.ndarray] = {}
     it = range(len(frames))
     if progress:
@@ -115,8 +116,8 @@ def localise_episode(localiser, dataset: Dataset, episode: int, robot, config: R
         it = tqdm(it, desc=f"episode {episode}", unit="pair", leave=False)
     for k in it:
         f = int(frames[k])
-        earlier = [EarlierFrame(L[b], R[b], states[b], odom[b]) for b in before[f]]
-        res = localiser.localise(L[f], R[f], states[f], odom[f], earlier)
+        earlier, vo = earlier_with_vo(f, before[f], L, R, states, odom, track)
+        res = localiser.localise(L[f], R[f], states[f], odom[f], earlier, vo)
         if res.accepted:
             fixes_cam[f] = res.map_from_cam
     if not fixes_cam:
