@@ -50,15 +50,15 @@ class LocaliserConfig:
     earlier frames of the same camera, which the caller passes (``Localiser.localise``'s
     ``earlier``: the frame ``moving_gap_frames`` before, then the one just before as the
     fallback); flow residuals above ``moving_residual_px`` are moving. Only past frames are
-    used, so it runs online. ``moving_ego_motion``: "stereo-vo" takes the camera's motion
-    between an earlier frame and the query from a stereo VO where the caller runs one and it
-    tracked between them (``mavp map evaluate`` and ``mavp relabel`` run it over the recorded
-    episode; see ``EarlierFrame.vo_from_cam``), as the map's dynamic masks do; "images" always
-    estimates it from the two images. "off" masks the robot only. "auto" (the default) turns them on
+    used, so it runs online. "off" masks the robot only. "auto" (the default) turns them on
     for a map in which more than ``moving_auto_fraction`` of the landmarks were removed as
     moving when it was built (``quality.moving_landmarks_removed``: a conveyor, a carried
     object) and a robot model is given, and leaves them off otherwise; ``Localiser.config``
-    holds the resolved setting.
+    holds the resolved setting. ``moving_ego_motion``: "stereo-vo" takes the camera's motion
+    between an earlier frame and the query from a stereo VO where the caller runs one and it
+    tracked between them (``mavp map evaluate`` and ``mavp relabel`` run it over the recorded
+    episode; see ``EarlierFrame.vo_from_cam``), as the map's dynamic masks do; "images" always
+    estimates it from the two images.
 
     Defaults were set on simulated data (disassemble_and_deliver map, held-out queries and
     queries from another task in the same room): true queries kept inlier fractions >= 0.83
