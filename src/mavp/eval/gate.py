@@ -40,17 +40,20 @@ GATE_PROFILES = {
     "quick": Profile(episodes=20, steps=2400, rollouts=30, control_experiment=True),
     "tiny": Profile(episodes=2, steps=20, rollouts=2, control_experiment=False),
 }
+# Sized for 30 minutes on a 2-core AVX2 machine (no bf16): 1500 steps (in a 2400-step demo
+# map-pose-aug's validation L1 was 0.114 at step 1500, 0.111 at the end; the quick q1 profile's
+# map-pose-aug succeeded 8-9/10 at 1500), 12 rollouts per
+# variant, and rollouts end at 35 s where the task allows 45 (the demo's successes took
+# 20-24 s; a failed rollout otherwise runs the full 45).
+_DEMO = dict(episodes=20, steps=1500, rollouts=12, control_experiment=False, variants=("velocity", "map-pose-aug"),
+             overrides=(("pose_noise_sigma", (0.01, 0.01, 0.0087)),), max_duration_s=35.0)
 DEMO_PROFILES = {
-    "demo": Profile(episodes=20, steps=2400, rollouts=16, control_experiment=False,
-                    variants=("velocity", "map-pose-aug"),
-                    overrides=(("pose_noise_sigma", (0.01, 0.01, 0.0087)),), map_frame="map"),
+    "demo": Profile(**_DEMO, map_frame="map"),
     "tiny": Profile(episodes=2, steps=20, rollouts=2, control_experiment=False, variants=("velocity", "map-pose-aug"),
                     overrides=(("pose_noise_sigma", (0.01, 0.01, 0.0087)),), map_frame="map", map_episodes=2,
                     max_duration_s=3.0),
     # the demo as it was before the map: the simulator's true pose as the map-frame pose
-    "demo-true-pose": Profile(episodes=20, steps=2400, rollouts=16, control_experiment=False,
-                              variants=("velocity", "map-pose-aug"),
-                              overrides=(("pose_noise_sigma", (0.01, 0.01, 0.0087)),)),
+    "demo-true-pose": Profile(**_DEMO),
 }
 
 
@@ -58,12 +61,12 @@ def _log(msg: str) -> None:
     print(f"[mavp {time.strftime('%H:%M:%S')}] {msg}", flush=True)
 
 
-def _dataset(out: Path, name: str, episodes: int, params: dict, profile: Profile | None = None) -> Path:
+def _record(out: Path, name: str, episodes: int, params: dict) -> Path:
+    """The scripted demos (resumes a partial recording)."""
     from mavp.data import Dataset, DatasetError
-    from mavp.localisation.relabel import relabel_ground_truth
     from mavp.sim.record import record_dataset
 
-    raw, gt = out / name, out / f"{name}_gt"
+    raw = out / name
     try:
         have = len(Dataset(raw).episode_indices) if (raw / "meta" / "info.json").exists() else 0
     except DatasetError:
@@ -71,8 +74,17 @@ def _dataset(out: Path, name: str, episodes: int, params: dict, profile: Profile
     if have < episodes:
         _log(f"recording {episodes} demonstrations of {TASK} into {raw}")
         record_dataset(TASK, episodes, raw, seed=0, params=params, resume=raw.exists())
-    if profile is not None and profile.map_frame == "map":
+    return raw
+
+
+def _labelled(out: Path, name: str, raw: Path, profile: Profile) -> Path:
+    """The demos with their map-frame base pose: from the shared map (``map_frame="map"``) or
+    the simulator's truth."""
+    from mavp.localisation.relabel import relabel_ground_truth
+
+    if profile.map_frame == "map":
         return _map_dataset(out, name, raw, profile)
+    gt = out / f"{name}_gt"
     if not (gt / "meta" / "info.json").exists():
         _log(f"relabelling {raw} with the simulator's true base pose")
         if gt.exists():
@@ -133,19 +145,6 @@ def _train(job) -> float:
     return float(json.loads(stamp.read_text())["wall_s"])
 
 
-def _train_all(data: Path, out: Path, name: str, profile: Profile) -> dict[str, float]:
-    """Train every variant; two at a time with one torch thread each (2-core machines:
-    two single-threaded trainings beat one two-threaded one, and never oversubscribe)."""
-    import multiprocessing as mp
-
-    jobs = [(data, out / f"run_{name}_{v}", v, profile, 1) for v in profile.variants]
-    if len(jobs) == 1:
-        return {profile.variants[0]: _train(jobs[0])}
-    with mp.get_context("spawn").Pool(min(2, len(jobs))) as pool:
-        walls = pool.map(_train, jobs)
-    return dict(zip(profile.variants, walls, strict=True))
-
-
 def _eval(run: Path, rollouts: int, out: Path, pose_source: str = "ground-truth",
           max_duration_s: float | None = None) -> dict:
     from mavp.eval.rollout import EvalConfig, evaluate
@@ -161,11 +160,30 @@ def _eval(run: Path, rollouts: int, out: Path, pose_source: str = "ground-truth"
                                pose_source=pose_source, max_duration_s=max_duration_s), out_dir=out)
 
 
+def _train_all(data: Path, out: Path, name: str, profile: Profile) -> dict[str, float]:
+    """Train every variant; two at a time with one torch thread each (2-core machines: two
+    single-threaded trainings beat one two-threaded one, and never oversubscribe).
+
+    Tried and dropped (2026-12-17, 2-core EPYC): training ``velocity``, which reads no map
+    pose, on the recorded demos while the map is built and the demos relabelled. Both of
+    those stages keep two cores busy (the map took 6.6 min beside the training, 3.9 alone;
+    relabelling 5.1 against 3.1), and the map-pose training then ran on its own with one
+    core idle: the demo took longer, not shorter."""
+    import multiprocessing as mp
+
+    jobs = [(data, out / f"run_{name}_{v}", v, profile, 1) for v in profile.variants]
+    if len(jobs) == 1:
+        return {profile.variants[0]: _train(jobs[0])}
+    with mp.get_context("spawn").Pool(min(2, len(jobs))) as pool:
+        walls = pool.map(_train, jobs)
+    return dict(zip(profile.variants, walls, strict=True))
+
+
 def compare(out: Path, name: str, params: dict, profile: Profile) -> dict:
     """Record, relabel, train each variant, evaluate; returns the comparison."""
     from mavp.policy.variants import get_variant
 
-    data = _dataset(out, name, profile.episodes, params, profile)
+    data = _labelled(out, name, _record(out, name, profile.episodes, params), profile)
     walls = _train_all(data, out, name, profile)
     rows = {}
     for variant in profile.variants:
@@ -286,8 +304,9 @@ def run_demo(out: str | Path, profile: str = "demo") -> dict:
                 "map-pose-aug localises the head stereo pair in it at run time, fused with the base odometry.")
     else:
         pose = "The map-frame pose is the simulator's true base pose (no map)."
+    cap = f" (each ends at {prof.max_duration_s:g} s unless it succeeds first)" if prof.max_duration_s else ""
     note = (f"`mavp demo` on {TASK}: {prof.episodes} scripted demonstrations, ACT (cpu preset, {prof.steps} steps), "
-            f"{prof.rollouts} rollouts per variant. {pose} map-pose-aug adds Gaussian pose-input noise "
+            f"{prof.rollouts} rollouts per variant{cap}. {pose} map-pose-aug adds Gaussian pose-input noise "
             "(1 cm, 0.5 deg) in training.")
     return _run(Path(out), "mavp.demo/1", profile, [("demo", load_sim_params())], prof,
                 "mavp demo: unanchored velocity vs map-frame pose targets", note)

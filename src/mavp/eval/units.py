@@ -32,7 +32,7 @@ STAGE_VERSIONS = {
     "map": 4,      # 2: dynamic masks: odometry overrules an ego-motion it rules out; moving landmarks deleted
     #                3: bundle adjustment again after the moving landmarks go
     #                4: dynamic masks take the camera's motion from the stereo VO where it tracked
-    "train": 1,
+    "train": 2,    # 2: dropout masks from FastDropout (the same law, another random stream)
     "eval": 3,     # 2: integral base feedback, watchdogs; 3: feedforward under temporal ensembling
     "map_eval": 2,  # 2: as relabel's 2
 }

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from mavp.policy.dropout import fast_dropout
 from mavp.policy.encoder import ObservationEncoder
 
 
@@ -80,6 +81,7 @@ class ACT(nn.Module):
         self.decoder = nn.TransformerDecoder(layer, cfg.n_decoder_layers,
                                              norm=nn.LayerNorm(d))
         self.action_head = nn.Linear(d, action_dim)
+        fast_dropout(self)  # the transformer layers' nn.Dropout: the same masks' law, cheaper on the CPU
 
     def posterior(self, state: torch.Tensor, action: torch.Tensor):
         """-> mu, logvar (B, latent_dim) of q(z | state, action chunk)."""

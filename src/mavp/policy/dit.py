@@ -26,6 +26,8 @@ import torch
 import torch.nn.functional as nnf
 from torch import nn
 
+from mavp.policy.dropout import FastDropout
+
 
 def timestep_embedding(t: torch.Tensor, dim: int, scale: float = 1000.0) -> torch.Tensor:
     """t (B,) in [0, 1] -> (B, dim) sinusoidal features of ``scale * t`` (periods 1 .. 10^4)."""
@@ -69,7 +71,7 @@ class DiTBlock(nn.Module):
         self.self_attn = _Attention(d, n_heads, dropout)
         self.cross_attn = _Attention(d, n_heads, dropout)
         self.mlp = nn.Sequential(nn.Linear(d, ff_dim), nn.GELU(approximate="tanh"),
-                                 nn.Dropout(dropout), nn.Linear(ff_dim, d))
+                                 FastDropout(dropout), nn.Linear(ff_dim, d))
         self.ada = nn.Sequential(nn.SiLU(), nn.Linear(d, 9 * d))
         nn.init.zeros_(self.ada[1].weight)   # adaLN-Zero: every gate starts at 0
         nn.init.zeros_(self.ada[1].bias)

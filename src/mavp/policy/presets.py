@@ -15,7 +15,9 @@ took 0.21 s in fp32 and 0.17 s with bf16 autocast at 2 threads (about 0.3 s at 1
 a loaded machine), so 3000 steps (~16 epochs of 6000 frames) take ~8.5 min. bf16 gave the
 same validation L1 as fp32 (0.6101 vs 0.6103 after 300 steps on synthetic data), hence bf16
 where the CPU computes it (``autocast: auto``, ``resolve_autocast``); an AVX2-only AMD EPYC
-emulates it, and there fp32 trains at about 63 samples/s (bf16: 5.7).
+emulates it, and there fp32 trains at about 63 samples/s (bf16: 5.7). torch's dropout masks
+(one Bernoulli draw per element) took 14% of that fp32 step; ``dropout.FastDropout`` draws them
+four to a 64-bit number: 60-63 samples/s against 53-59 at one thread on the same machine.
 On simulated drawer demos (18 train episodes) lr 1e-4 brought validation L1 from
 0.25 at step 250 to a plateau of ~0.155 by step 1250 of a 1500-step cosine run; lr 3e-4 fit
 the training set faster but validated no better.
