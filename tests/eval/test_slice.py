@@ -170,3 +170,20 @@ def test_eval_writes_a_rerun_recording_on_request(tiny, tmp_path):
     evaluate(EvalConfig(run=str(tiny["run"]), task="disassemble_and_deliver", rollouts=1, workers=1,
                         max_duration_s=1.5, rerun=1), out_dir=tmp_path / "longer", progress=False)
     assert (tmp_path / "longer" / "rerun" / "rollout_1000.rrd").stat().st_size > short > 10_000  # images per step
+
+
+def test_demo_refuses_a_folder_trained_for_another_number_of_steps(tmp_path):
+    """A demo folder from an earlier profile (2400 steps) is not silently reused at 1500."""
+    from mavp.eval.gate import DEMO_PROFILES, _train
+
+    prof = DEMO_PROFILES["demo"]
+    data, run = tmp_path / "demo_maplabels", tmp_path / "run_demo_velocity"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({"dataset": str(data), "hyper": {"train": {"steps": 2400}}}))
+    (run / "train_time.json").write_text(json.dumps({"wall_s": 60.0, "threads": 1}))
+    with pytest.raises(ValueError, match="trained for 2400 steps, this profile trains 1500"):
+        _train((data, run, "velocity", prof, 1))
+    (run / "config.json").write_text(json.dumps({"dataset": str(data), "hyper": {"train": {"steps": prof.steps}}}))
+    assert _train((data, run, "velocity", prof, 1)) == 60.0  # the finished run is reused
+    with pytest.raises(ValueError, match="was trained on"):
+        _train((tmp_path / "other", run, "velocity", prof, 1))

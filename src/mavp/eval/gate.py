@@ -40,11 +40,11 @@ GATE_PROFILES = {
     "quick": Profile(episodes=20, steps=2400, rollouts=30, control_experiment=True),
     "tiny": Profile(episodes=2, steps=20, rollouts=2, control_experiment=False),
 }
-# Sized for 30 minutes on a 2-core AVX2 machine (no bf16): 1500 steps (in a 2400-step demo
-# map-pose-aug's validation L1 was 0.114 at step 1500, 0.111 at the end; the quick q1 profile's
-# map-pose-aug succeeded 8-9/10 at 1500), 12 rollouts per
-# variant, and rollouts end at 35 s where the task allows 45 (the demo's successes took
-# 20-24 s; a failed rollout otherwise runs the full 45).
+# Sized for 2-core machines without bf16 in hardware (fp32 training): 1500 steps (in a
+# 2400-step demo map-pose-aug's validation L1 was 0.114 at step 1500 and 0.111 at the end; the
+# quick q1 profile's map-pose-aug succeeded 8-9/10 at 1500), 12 rollouts per variant, and
+# rollouts end at 35 s where the task allows 45 (the demo's successes took 20-24 s; a failed
+# rollout would otherwise run the full 45).
 _DEMO = dict(episodes=20, steps=1500, rollouts=12, control_experiment=False, variants=("velocity", "map-pose-aug"),
              overrides=(("pose_noise_sigma", (0.01, 0.01, 0.0087)),), max_duration_s=35.0)
 DEMO_PROFILES = {
@@ -131,11 +131,16 @@ def _train(job) -> float:
     t0 = time.time()
     stamp = run / "train_time.json"
     cfg = run / "config.json"
-    if cfg.exists():  # an earlier run in this folder: it must have trained on these labels
-        was = json.loads(cfg.read_text()).get("dataset")
+    if cfg.exists():  # an earlier run in this folder: it must have trained on these labels, this long
+        earlier = json.loads(cfg.read_text())
+        was = earlier.get("dataset")
         if was and Path(was).resolve() != Path(data).resolve():
             raise ValueError(f"{run} was trained on {was}, not {data} (an earlier run with another profile?); "
                              "choose another --out or remove that folder")
+        steps = ((earlier.get("hyper") or {}).get("train") or {}).get("steps")
+        if stamp.exists() and steps is not None and steps != profile.steps:
+            raise ValueError(f"{run} was trained for {steps} steps, this profile trains {profile.steps} (a run of "
+                             "an earlier mavp version?); choose another --out or remove that folder")
     if not stamp.exists():
         _log(f"training ACT ({variant}, {profile.steps} steps, {threads} thread(s)) into {run}")
         overrides = dict(profile.overrides) | {"num_threads": threads, "progress": False}
