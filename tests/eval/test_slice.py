@@ -187,3 +187,19 @@ def test_demo_refuses_a_folder_trained_for_another_number_of_steps(tmp_path):
     assert _train((data, run, "velocity", prof, 1)) == 60.0  # the finished run is reused
     with pytest.raises(ValueError, match="was trained on"):
         _train((tmp_path / "other", run, "velocity", prof, 1))
+
+
+def test_rollouts_are_the_same_in_one_process_and_in_two(tiny, tmp_path):
+    """A worker keeps its policy and simulator for its next batch of seeds (in one process:
+    four batches of one seed); each rollout still depends on its seed alone."""
+    from mavp.eval import rollout
+    from mavp.eval.rollout import EvalConfig, evaluate
+
+    cfg = dict(run=str(tiny["run"]), task="disassemble_and_deliver", rollouts=4, max_duration_s=1.0)
+    one = evaluate(EvalConfig(**cfg, workers=1), out_dir=tmp_path / "one", progress=False)
+    assert not rollout._SETUP  # released after an in-process evaluation
+    two = evaluate(EvalConfig(**cfg, workers=2), out_dir=tmp_path / "two", progress=False)
+    assert one["seeds"] == two["seeds"] == [1000, 1001, 1002, 1003]
+    a, b = (json.loads((tmp_path / n / "rollouts.json").read_text())["rollouts"] for n in ("one", "two"))
+    for ra, rb in zip(a, b, strict=True):
+        assert ra["seed"] == rb["seed"] and ra["trajectory"] == rb["trajectory"] and ra["targets"] == rb["targets"]

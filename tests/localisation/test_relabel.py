@@ -47,3 +47,16 @@ def test_meta_records_the_map_and_the_noise(relabelled, loc_map):
         assert 0 <= noise[k] < 0.02
     report = relabelled.mavp_meta("relabel_report")
     assert all(e["localisations_accepted"] > 0 for e in report["episodes"])
+
+
+def test_two_worker_processes_give_the_same_labels(relabelled, loc_dataset, loc_map, tmp_path):
+    two = Dataset(relabel_with_map(loc_dataset, loc_map, tmp_path / "two", RelabelConfig(every_n_frames=8),
+                                   workers=2))
+    assert two.episode_indices == relabelled.episode_indices
+    for i in two.episode_indices:
+        np.testing.assert_array_equal(two.episode(i).frames[F.BASE_POSE_MAP],
+                                      relabelled.episode(i).frames[F.BASE_POSE_MAP])
+    assert two.mavp_meta("relabel_report") == relabelled.mavp_meta("relabel_report")
+    assert two.mavp_meta("localisation_noise") == relabelled.mavp_meta("localisation_noise")
+    with pytest.raises(ValueError, match="workers"):
+        relabel_with_map(loc_dataset, loc_map, tmp_path / "bad", workers=0)

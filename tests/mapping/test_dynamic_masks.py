@@ -122,3 +122,29 @@ def test_vggt4d_adapter_is_probed_with_a_clear_message():
         make_masker("vggt4d")
     with pytest.raises(DynamicMaskUnavailable, match="not importable"):
         make_masker("vggt4d", vggt4d_entry="no_such_vggt4d_module:masks")
+
+
+def test_two_worker_processes_write_the_same_masks(full_map, dataset, tmp_path):
+    """build_dynamic_masks(workers=2): one demonstration per process, the same masks as the
+    single-process run that built ``full_map``."""
+    import shutil
+
+    from mavp.mapping.config import MapConfig
+    from mavp.mapping.dynamic_masks import build_dynamic_masks
+    from mavp.mapping.layout import MapLayout, read_mask
+
+    copy = tmp_path / "map"
+    shutil.copytree(full_map, copy)
+    layout = MapLayout(copy)
+    shutil.rmtree(layout.dynamic_mask_dir)
+    c = MapConfig()
+    masker = make_masker(c.dynamic_masks, c.dynamic_residual_px, c.dynamic_dilate_px)
+    build_dynamic_masks(dataset, layout, RobotModel.from_dataset(dataset), masker, c.dynamic_gap_frames,
+                        show_progress=False, workers=2)
+    made = sorted(p.relative_to(layout.dynamic_mask_dir) for p in layout.dynamic_mask_dir.rglob("*.png"))
+    ref = MapLayout(full_map).dynamic_mask_dir
+    assert made == sorted(p.relative_to(ref) for p in ref.rglob("*.png")) and made
+    for name in made:
+        np.testing.assert_array_equal(read_mask(layout.dynamic_mask_dir / name), read_mask(ref / name))
+    with pytest.raises(ValueError, match="workers"):
+        build_dynamic_masks(dataset, layout, RobotModel.from_dataset(dataset), masker, 1, workers=0)

@@ -210,15 +210,16 @@ def relabel(data: Path = typer.Argument(..., help="recorded dataset"),
             ground_truth: bool = typer.Option(None, help="SIMULATION ONLY: use the true base pose as map pose"),
             every: int = typer.Option(None, help="localise one frame in EVERY (default 1)"),
             threads: int = typer.Option(None, help="OpenCV threads (default 1)"),
+            workers: int = typer.Option(None, help="processes, one episode each at a time (default 1)"),
             diagnostics: Path = typer.Option(None, help="folder for the label-variation diagnostic (Fig. 5)"),
             config: Path = ConfigOpt, print_config: bool = PrintOpt):
     """Give every demonstration frame its map-frame base pose: localise in MAP, align odometry
     (Eq. 2, smoothed), base pose by Eq. 3; estimate the localisation noise Sigma. Settings go
     under `localiser:` and `alignment:` in --config."""
     cfg = resolve("relabel", {"data": None, "out": None, "map": None, "ground_truth": False, "every": 1,
-                              "threads": 1, "diagnostics": None, "localiser": {}, "alignment": {}},
+                              "threads": 1, "workers": 1, "diagnostics": None, "localiser": {}, "alignment": {}},
                   dict(data=str(data), out=out, map=map, ground_truth=ground_truth, every=every, threads=threads,
-                       diagnostics=diagnostics),
+                       workers=workers, diagnostics=diagnostics),
                   config, print_config)
     if cfg["out"] is None:
         raise ConfigError("--out DATA_MAP is required")
@@ -240,7 +241,7 @@ def relabel(data: Path = typer.Argument(..., help="recorded dataset"),
 
     rc = RelabelConfig(every_n_frames=int(cfg["every"]), localiser=cfg["localiser"] or {},
                        alignment=cfg["alignment"] or {})
-    path = relabel_with_map(cfg["data"], cfg["map"], cfg["out"], rc, progress=True)
+    path = relabel_with_map(cfg["data"], cfg["map"], cfg["out"], rc, progress=True, workers=int(cfg["workers"]))
     save_config(Path(path) / "meta" / "mavp" / "relabel_config.json", "relabel", cfg)
     from mavp.data import Dataset
 

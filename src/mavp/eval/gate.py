@@ -10,6 +10,7 @@ complete, so an interrupted run resumes.
 from __future__ import annotations
 
 import json
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -119,7 +120,8 @@ def _map_dataset(out: Path, name: str, raw: Path, profile: Profile) -> Path:
         t0 = time.time()
         if labelled.exists():
             shutil.rmtree(labelled)
-        relabel_with_map(raw, map_dir, labelled, config=RelabelConfig(every_n_frames=profile.relabel_every))
+        relabel_with_map(raw, map_dir, labelled, config=RelabelConfig(every_n_frames=profile.relabel_every),
+                         workers=min(2, os.cpu_count() or 1))
         _log(f"relabelled in {(time.time() - t0) / 60:.1f} min")
     return labelled
 
@@ -174,12 +176,12 @@ def _train_all(data: Path, out: Path, name: str, profile: Profile) -> dict[str, 
     those stages keep two cores busy (the map took 6.6 min beside the training, 3.9 alone;
     relabelling 5.1 against 3.1), and the map-pose training then ran on its own with one
     core idle: the demo took longer, not shorter."""
-    import multiprocessing as mp
+    from mavp.parallel import worker_pool
 
     jobs = [(data, out / f"run_{name}_{v}", v, profile, 1) for v in profile.variants]
     if len(jobs) == 1:
         return {profile.variants[0]: _train(jobs[0])}
-    with mp.get_context("spawn").Pool(min(2, len(jobs))) as pool:
+    with worker_pool(min(2, len(jobs))) as pool:
         walls = pool.map(_train, jobs)
     return dict(zip(profile.variants, walls, strict=True))
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import math
-import multiprocessing as mp
 import os
 import time
 from dataclasses import asdict, dataclass
@@ -86,16 +85,31 @@ def _dataset_sim_params(run_config: dict) -> dict | None:
     return json.loads(sim.read_text()).get("params")
 
 
-def _worker(args) -> list[dict]:
-    cfg, seeds = args
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    import torch
+# A worker process's policy, pose source and simulator, kept for the next batch of the same
+# evaluation (loading them took ~5 s per batch with a map localiser). One evaluation at a time.
+_SETUP: dict = {}
 
-    torch.set_num_threads(1)
+
+def _release_setup() -> None:
+    if _SETUP:
+        _SETUP.pop("value")[3].close()
+        _SETUP.clear()
+
+
+def _setup(cfg: EvalConfig) -> tuple:
+    key = repr(cfg)
+    if _SETUP.get("key") != key:
+        _release_setup()
+        _SETUP["value"] = _make_setup(cfg)
+        _SETUP["key"] = key
+    return _SETUP["value"]
+
+
+def _make_setup(cfg: EvalConfig) -> tuple:
     from mavp.control.base_controller import BaseControllerConfig
-    from mavp.control.runtime import GroundTruthPose, OdometryPose, PolicyRunner, RuntimeConfig, run_episode
+    from mavp.control.runtime import GroundTruthPose, OdometryPose, RuntimeConfig
     from mavp.data import features as F
-    from mavp.eval.session import StartArea, drive_back, map_from_world_planar, true_pose_in_map
+    from mavp.eval.session import StartArea, map_from_world_planar
     from mavp.localisation.online import (
         VisualOdometryPose,
         head_vo,
@@ -106,7 +120,6 @@ def _worker(args) -> list[dict]:
     from mavp.policy import load_policy
     from mavp.sim.env import SimEnv
     from mavp.sim.params import load_sim_params
-    from mavp.sim.render import compose_tile, write_mp4
 
     policy = load_policy(cfg.run, temporal_ensemble_m=0.01 if cfg.temporal_ensemble else None)
     params = cfg.sim_params or _dataset_sim_params(policy.config) or load_sim_params()
@@ -134,6 +147,21 @@ def _worker(args) -> list[dict]:
     if sessions:
         area = StartArea.from_dataset(run_dataset_path(policy.config))
     truth_frame = map_from_world_planar(source) if cfg.pose_source == "map" else None
+    return policy, source, rcfg, env, max_steps, sessions, area if sessions else None, truth_frame
+
+
+def _worker(args) -> list[dict]:
+    cfg, seeds = args
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import torch
+
+    torch.set_num_threads(1)
+    from mavp.control.runtime import PolicyRunner, run_episode
+    from mavp.data import features as F
+    from mavp.eval.session import drive_back, true_pose_in_map
+    from mavp.sim.render import compose_tile, write_mp4
+
+    policy, source, rcfg, env, max_steps, sessions, area, truth_frame = _setup(cfg)
     out = []
     for trial, seed in enumerate(seeds):
         rng = np.random.default_rng(np.random.SeedSequence([seed, 2]))
@@ -205,7 +233,6 @@ def _worker(args) -> list[dict]:
             "estimate_error_cm": {"p50": 100 * float(np.median(est_err)), "max": 100 * float(np.max(est_err))}
             if est_err else None,
         })
-    env.close()
     return out
 
 
@@ -257,12 +284,17 @@ def evaluate(cfg: EvalConfig, out_dir: str | Path | None = None, progress: bool 
     records: list[dict] = []
     bar = tqdm(total=len(seeds), desc=f"eval {Path(cfg.run).name} on {cfg.task}", unit="rollout", disable=not progress)
     if workers <= 1:
-        for b in batches:
-            records += _worker(b)
-            bar.update(len(b[1]))
-            bar.set_postfix(success=f"{sum(r['success'] for r in records)}/{len(records)}")
+        try:
+            for b in batches:
+                records += _worker(b)
+                bar.update(len(b[1]))
+                bar.set_postfix(success=f"{sum(r['success'] for r in records)}/{len(records)}")
+        finally:
+            _release_setup()
     else:
-        with mp.get_context("spawn").Pool(workers) as pool:
+        from mavp.parallel import worker_pool
+
+        with worker_pool(workers) as pool:
             for res in pool.imap_unordered(_worker, batches):
                 records += res
                 bar.update(len(res))

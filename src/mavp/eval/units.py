@@ -284,7 +284,7 @@ def _train_job(args) -> tuple[bool, float]:
 
 def run_local(units: Iterable[Unit], cache: Cache, log: RunLog | None = None, parallel_trainings: int = 2) -> RunLog:
     """Make every unit in dependency order; ready trainings run ``parallel_trainings`` at a time."""
-    import multiprocessing as mp
+    from mavp.parallel import worker_pool
 
     log = log or RunLog()
     todo = closure(units)
@@ -298,7 +298,7 @@ def run_local(units: Iterable[Unit], cache: Cache, log: RunLog | None = None, pa
         trainings = [u for u in ready if u.stage == "train"][:parallel_trainings]
         if len(trainings) > 1:
             _log(f"training {', '.join(u.label or u.key for u in trainings)} in parallel (1 thread each)")
-            with mp.get_context("spawn").Pool(len(trainings)) as pool:
+            with worker_pool(len(trainings)) as pool:
                 results = pool.map(_train_job, [(u, str(cache.root)) for u in trainings])
             batch = list(zip(trainings, results, strict=True))
         else:

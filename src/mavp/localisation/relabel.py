@@ -147,27 +147,73 @@ def estimate_noise(labels: list[EpisodeLabels], min_samples: int = 10) -> dict[s
                       "map frame's x and y axes"}
 
 
+class _Relabeller:
+    """Localises one episode at a time; made once per process (the map and the localiser load
+    once), so worker processes can each hold one."""
+
+    def __init__(self, root: str, map_dir: str, config: RelabelConfig, loaded=None):
+        from mavp.localisation.localiser import Localiser
+        from mavp.mapping.kinematics import RobotModel
+        from mavp.mapping.mapfile import load_map
+
+        self.dataset = Dataset(root)
+        self.map = loaded if loaded is not None else load_map(map_dir)
+        self.robot = RobotModel.from_dataset(self.dataset)
+        self.localiser = Localiser(self.map, config.localiser, robot=self.robot)
+        self.config = config
+
+    def __call__(self, episode: int, progress: bool = False) -> EpisodeLabels:
+        return localise_episode(self.localiser, self.dataset, episode, self.robot, self.config, progress)
+
+
+_WORKER: _Relabeller | None = None
+
+
+def _init_worker(root: str, map_dir: str, config: RelabelConfig) -> None:
+    global _WORKER
+    import cv2
+
+    cv2.setNumThreads(1)  # one process per core
+    _WORKER = _Relabeller(root, map_dir, config)
+
+
+def _relabel_in_worker(episode: int) -> tuple[int, EpisodeLabels]:
+    return episode, _WORKER(episode)
+
+
 def relabel_with_map(data: str | Path | Dataset, map_dir: str | Path, out: str | Path,
                      config: RelabelConfig | None = None,
-                     progress: bool = False) -> Path:
+                     progress: bool = False, workers: int = 1) -> Path:
     """Write ``out``: ``data`` with ``observation.base_pose_map`` from map localisation and
-    aligned odometry, plus map.json, localisation_noise.json and relabel_report.json."""
-    from mavp.localisation.localiser import Localiser
-    from mavp.mapping.kinematics import RobotModel
+    aligned odometry, plus map.json, localisation_noise.json and relabel_report.json.
+    ``workers`` > 1: that many processes, one episode each at a time (the same labels)."""
     from mavp.mapping.layout import sha256_file
     from mavp.mapping.mapfile import load_map
 
     config = config or RelabelConfig()
+    if not (isinstance(workers, int) and workers >= 1):
+        raise ValueError(f"workers must be an int >= 1, got {workers!r}")
     src = data if isinstance(data, Dataset) else Dataset(data)
     m = load_map(map_dir)
-    robot = RobotModel.from_dataset(src)
-    loc = Localiser(m, config.localiser, robot=robot)
-    labels, report = {}, []
-    for i in src.episode_indices:
-        lab = localise_episode(loc, src, i, robot, config, progress)
-        labels[i] = lab
-        report.append({"episode": i, "localisations_tried": lab.tried, "localisations_accepted": lab.accepted,
-                       "alignment": lab.alignment})
+    episodes = list(src.episode_indices)
+    workers = min(workers, len(episodes))
+    labels: dict[int, EpisodeLabels] = {}
+    if workers <= 1:
+        one = _Relabeller(str(src.root), str(map_dir), config, loaded=m)
+        for i in episodes:
+            labels[i] = one(i, progress)
+    else:
+        from tqdm import tqdm
+
+        from mavp.parallel import worker_pool
+
+        with worker_pool(workers, _init_worker, (str(src.root), str(map_dir), config)) as pool:
+            for i, lab in tqdm(pool.imap_unordered(_relabel_in_worker, episodes), total=len(episodes),
+                               desc="relabel", unit="episode", disable=not progress):
+                labels[i] = lab
+    labels = {i: labels[i] for i in episodes}
+    report = [{"episode": i, "localisations_tried": lab.tried, "localisations_accepted": lab.accepted,
+               "alignment": lab.alignment} for i, lab in labels.items()]
     noise = estimate_noise(list(labels.values()), config.min_noise_samples)
     new = {i: {F.BASE_POSE_MAP: lab.base_pose_map.astype(np.float32)} for i, lab in labels.items()}
     meta = {"map": {"source": MAP_SOURCE, "path": str(Path(m.path).resolve()),

@@ -130,6 +130,9 @@ class StereoFlowMasker:
             P1=8 * block * block, P2=32 * block * block, disp12MaxDiff=1, uniquenessRatio=10,
             speckleWindowSize=100, speckleRange=2, mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)
 
+    def __reduce__(self):  # the OpenCV matchers do not pickle: a worker process makes its own
+        return (StereoFlowMasker, (self.s,))
+
     def depth(self, gray: np.ndarray, partner: np.ndarray, partner_from_cam: np.ndarray,
               K: np.ndarray) -> np.ndarray:
         """(H, W) float32 depth in metres (0 where unknown) of a rectified horizontal pair."""
@@ -374,49 +377,96 @@ def make_masker(method: str, residual_px: float = 1.5, dilate_px: int = 5,
 
 
 def build_dynamic_masks(dataset, layout: MapLayout, model: RobotModel, masker, gap_frames: int,
-                        show_progress: bool = True, ego_motion: str = "stereo-vo") -> Path:
+                        show_progress: bool = True, ego_motion: str = "stereo-vo", workers: int = 1) -> Path:
     """Write masks/dynamic/<image name>.png (255 = dynamic) for every reference image, one
     head-camera sequence at a time. Needs the arm masks (stage 2) for the reference frames.
     ``ego_motion`` (stereo-flow only): "stereo-vo" takes the camera's motion between a frame and
     its neighbours from the stereo VO run over the episode (base odometry as its motion prior),
     where the VO tracked without a loss between them, and estimates it from the two images
-    elsewhere; "images" always estimates it from the two images."""
-    from mavp.mapping.arm_masks import ArmMaskProjector
-
+    elsewhere; "images" always estimates it from the two images. ``workers`` > 1: that many
+    processes, one demonstration each at a time (the masks are the same; VGGT4D runs in this
+    process)."""
     if ego_motion not in EGO_MOTIONS:
         raise ValueError(f"ego_motion must be one of {EGO_MOTIONS}, got {ego_motion!r}")
+    if not (isinstance(workers, int) and workers >= 1):
+        raise ValueError(f"workers must be an int >= 1, got {workers!r}")
 
     refs = layout.read_references()
     by_seq: dict[tuple[int, str], list[dict]] = {}
     for r in refs["images"]:
         by_seq.setdefault((r["episode"], r["role"]), []).append(r)
-    right_from_left = np.asarray(refs["right_from_left"])
-    partner_from_cam = {"left": right_from_left, "right": invert(right_from_left)}
-    names = {role: c["name"] for role, c in refs["cameras"].items()}
-    projector = ArmMaskProjector(model)
-    tracks: dict = {}
-    for (ep, role), seq in progress(sorted(by_seq.items()), desc="dynamic masks", unit="seq",
-                                    enabled=show_progress):
+    by_episode: dict[int, list[tuple[str, list[dict], list[dict]]]] = {}
+    for (ep, role), seq in sorted(by_seq.items()):
         todo = [r for r in seq if not layout.dynamic_mask_path(r["name"]).exists()]
-        if not todo:
-            continue
-        if isinstance(masker, Vggt4dMasker):
-            images = np.stack([_read_rgb(layout, r["name"]) for r in seq])
-            for r, m in zip(seq, masker.sequence_masks(images), strict=True):
-                write_mask(layout.dynamic_mask_path(r["name"]), m)
-            continue
-        vo = None
-        if ego_motion == "stereo-vo":
-            vo = tracks.get(ep)
-            if vo is None:
-                tracks.clear()  # one episode's track at a time (left and right sequences share it)
-                vo = tracks[ep] = track_episode(dataset, ep)
-            # the VO tracks the left camera; the right one hangs on the rig beside it
-            vo = (vo.odom_from_cam if role == "left" else vo.odom_from_cam @ invert(right_from_left),
-                  vo.segments())
-        _mask_sequence(dataset, layout, projector, masker, todo, model.camera(names[role]),
-                       gap_frames, partner_from_cam[role], vo)
+        if todo:
+            by_episode.setdefault(ep, []).append((role, seq, todo))
+    job = _EpisodeMasks(dataset, layout, model, masker, gap_frames, ego_motion,
+                        np.asarray(refs["right_from_left"]),
+                        {role: c["name"] for role, c in refs["cameras"].items()})
+    items = sorted(by_episode.items())
+    workers = 1 if isinstance(masker, Vggt4dMasker) else min(workers, len(items))
+    bar = dict(desc="dynamic masks", unit="demo", enabled=show_progress, total=len(items))
+    if workers <= 1:
+        for item in progress(items, **bar):
+            job(item)
+    else:
+        from mavp.parallel import worker_pool
+
+        with worker_pool(workers, _init_worker, (job,)) as pool:
+            for _ in progress(pool.imap_unordered(_run_worker, items), **bar):
+                pass
     return layout.dynamic_mask_dir
+
+
+class _EpisodeMasks:
+    """The masks of one demonstration's head sequences (picklable, for worker processes)."""
+
+    def __init__(self, dataset, layout, model, masker, gap_frames, ego_motion, right_from_left, names):
+        self.dataset, self.layout, self.model, self.masker = dataset, layout, model, masker
+        self.gap_frames, self.ego_motion, self.names = gap_frames, ego_motion, names
+        self.right_from_left = right_from_left
+        self._projector = None
+
+    def __getstate__(self):
+        return {k: v for k, v in self.__dict__.items() if k != "_projector"} | {"_projector": None}
+
+    def __call__(self, item) -> None:
+        from mavp.mapping.arm_masks import ArmMaskProjector
+
+        ep, sequences = item
+        if self._projector is None:
+            self._projector = ArmMaskProjector(self.model)
+        partner_from_cam = {"left": self.right_from_left, "right": invert(self.right_from_left)}
+        track = None
+        for role, seq, todo in sequences:
+            if isinstance(self.masker, Vggt4dMasker):
+                images = np.stack([_read_rgb(self.layout, r["name"]) for r in seq])
+                for r, m in zip(seq, self.masker.sequence_masks(images), strict=True):
+                    write_mask(self.layout.dynamic_mask_path(r["name"]), m)
+                continue
+            vo = None
+            if self.ego_motion == "stereo-vo":
+                if track is None:  # the left and right sequences share the episode's track
+                    track = track_episode(self.dataset, ep)
+                # the VO tracks the left camera; the right one hangs on the rig beside it
+                vo = (track.odom_from_cam if role == "left" else track.odom_from_cam @ invert(self.right_from_left),
+                      track.segments())
+            _mask_sequence(self.dataset, self.layout, self._projector, self.masker, todo,
+                           self.model.camera(self.names[role]), self.gap_frames, partner_from_cam[role], vo)
+
+
+_WORKER_JOB: _EpisodeMasks | None = None
+
+
+def _init_worker(job: _EpisodeMasks) -> None:
+    global _WORKER_JOB
+    cv2.setNumThreads(1)  # one process per core
+    _WORKER_JOB = job
+
+
+def _run_worker(item) -> int:
+    _WORKER_JOB(item)
+    return item[0]
 
 
 def _mask_sequence(dataset, layout: MapLayout, projector, masker, todo: list[dict], cam,

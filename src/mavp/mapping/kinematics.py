@@ -82,6 +82,7 @@ class RobotModel:
         import yourdfpy
 
         self.calibration = calibration
+        self._urdf_path = str(urdf_path)
         robot = calibration.get("robot") or {}
         self.base_link = robot.get("base_link", "base_link")
         joints = robot.get("state_joints")
@@ -103,6 +104,9 @@ class RobotModel:
             raise RobotModelError(f"{urdf_path}: joints {missing} named in calibration.json "
                                   "robot.state_joints are not in the URDF")
         self.primitives = self._read_primitives()
+
+    def __reduce__(self):  # the parsed URDF does not pickle: a worker process reads the file again
+        return (type(self), (self._urdf_path, self.calibration))
 
     @classmethod
     def from_dataset(cls, dataset) -> RobotModel:

@@ -11,6 +11,7 @@ unchanged.
 from __future__ import annotations
 
 import logging
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -41,6 +42,11 @@ def build_map(data, out: str | Path, variant: str = "full", config: MapConfig | 
 
     with colmap_log_level(quiet=not colmap_log):
         return _build_map(data, out, variant, config, progress)
+
+
+def _processes(num_threads: int) -> int:
+    """Worker processes for the per-demonstration stages: ``num_threads``, or the cores for -1."""
+    return max(1, os.cpu_count() or 1) if num_threads == -1 else num_threads
 
 
 def _build_map(data, out: str | Path, variant: str, config: MapConfig | None,
@@ -114,7 +120,7 @@ def _build_map(data, out: str | Path, variant: str, config: MapConfig | None,
                   [layout.dynamic_mask_dir],
                   lambda: dynamic_masks.build_dynamic_masks(dataset, layout, model, masker,
                                                             c.dynamic_gap_frames, progress,
-                                                            c.dynamic_ego_motion))
+                                                            c.dynamic_ego_motion, _processes(c.num_threads)))
     # 4. M = (1 - A)(1 - D), Eq. 1; the no-arm-mask variant drops A
     k_keep = stage("combined_masks", {"up": [k_arm, k_dyn], "arm": var.arm_mask},
                    [layout.keep_mask_dir],

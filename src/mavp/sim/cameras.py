@@ -36,6 +36,9 @@ class CameraRig:
     def _renderer(self, w: int, h: int, segmentation: bool = False) -> mujoco.Renderer:
         cache = self._seg if segmentation else self._renderers
         if (w, h) not in cache:
+            # the renderer's framebuffer takes its multisampling from the model when it is made
+            # (datasets recorded before the parameter existed were rendered at MuJoCo's default, 4)
+            self.model.vis.quality.offsamples = int(self.p.get("msaa_samples", 4))
             r = mujoco.Renderer(self.model, height=h, width=w)
             if segmentation:
                 r.enable_segmentation_rendering()

@@ -18,7 +18,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco  # noqa: E402
 
 from mavp.data import features as F  # noqa: E402
-from mavp.geometry import body_to_world_velocity, wrap_angle  # noqa: E402
+from mavp.geometry import wrap_angle  # noqa: E402
 from mavp.robot.description import FINGER_TRAVEL, RobotDescription  # noqa: E402
 from mavp.robot.interface import Command, Observation  # noqa: E402
 from mavp.sim.base_model import BaseExecution, OdometryModel  # noqa: E402
@@ -165,15 +165,23 @@ class SimEnv:
             d.ctrl[self.finger_act[side]] = FINGER_TRAVEL * float(np.clip(command.gripper[k], 0.0, 1.0))
         self._update_grasps(command.gripper)
         h = m.opt.timestep
+        vx, vy, wz = (float(v) for v in executed[:3])
+        if not math.isfinite(vx + vy + wz):
+            raise ValueError(f"the executed base velocity is not finite: {executed}")
+        qx, qy, qyaw = (int(i) for i in self.base_qadr)
+        v_joint = np.empty(3)
         for _ in range(self.substeps):
             # The base is kinematic: integrate the executed velocity here, hand MuJoCo the
             # matching joint velocity (for the arms' dynamics), and undo its own integration
-            # of the base joints so the base moves exactly once.
-            yaw = d.qpos[self.base_qadr[2]]
-            vw = body_to_world_velocity(executed[:2], yaw)
-            v_joint = np.array([vw[0], vw[1], executed[2]])
-            base_q = d.qpos[self.base_qadr] + v_joint * h
-            base_q[2] = wrap_angle(base_q[2])
+            # of the base joints so the base moves exactly once. (Scalar math: this loop runs
+            # 50 times per control step, and numpy's per-call overhead was most of its cost.)
+            x, y, yaw = float(d.qpos[qx]), float(d.qpos[qy]), float(d.qpos[qyaw])
+            c, s = math.cos(yaw), math.sin(yaw)
+            v_joint[0], v_joint[1], v_joint[2] = c * vx - s * vy, s * vx + c * vy, wz
+            new_yaw = yaw + wz * h
+            if not -math.pi < new_yaw <= math.pi:
+                new_yaw = wrap_angle(new_yaw)
+            base_q = (x + v_joint[0] * h, y + v_joint[1] * h, new_yaw)
             d.qvel[self.base_dadr] = v_joint
             self.task.before_physics(self, h)
             mujoco.mj_step(m, d)

@@ -8,7 +8,6 @@ readable and a rerun with ``resume=True`` continues where it stopped.
 from __future__ import annotations
 
 import json
-import multiprocessing as mp
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -104,7 +103,6 @@ def _worker_run(job: RecordJob) -> StagedEpisode:
 
 def _init_worker() -> None:
     os.environ.setdefault("MUJOCO_GL", "egl")
-    os.environ["OMP_NUM_THREADS"] = "1"
 
 
 def record_dataset(task: str, episodes: int, out: str | Path, seed: int = 0, params: dict | None = None,
@@ -143,8 +141,9 @@ def record_dataset(task: str, episodes: int, out: str | Path, seed: int = 0, par
                 bar.update(1)
                 bar.set_postfix(success=f"{ok}/{bar.n - done}")
         else:
-            ctx = mp.get_context("spawn")
-            with ctx.Pool(workers, initializer=_init_worker) as pool:
+            from mavp.parallel import worker_pool
+
+            with worker_pool(workers, _init_worker) as pool:
                 for staged in pool.imap(_worker_run, jobs):
                     writer.commit(staged)
                     ok += staged.success

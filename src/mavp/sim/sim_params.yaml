@@ -1,7 +1,7 @@
 # mavp simulator parameters. Every dataset records the sha256 of this file's resolved content
 # (meta/mavp/sim.json), so an experiment can say exactly which simulator produced it.
 # Bump `version` whenever a change alters what the simulator produces.
-version: 1
+version: 2                  # 2: no multisampling; scalar base integration
 
 timing:
   control_hz: 10.0          # policy / teleoperation / controller rate
@@ -37,6 +37,8 @@ start:                      # the robot's start pose varies between episodes (un
 cameras:
   head_size: [320, 240]     # W, H of the head stereo pair (mapping, localisation, odometry)
   wrist_size: [128, 96]     # W, H of the wrist cameras
+  msaa_samples: 0           # multisample anti-aliasing (MuJoCo's default 4 made a head frame 1.8x as
+  #                           costly on Mesa llvmpipe: 17.5 vs 9.9 ms at 320x240; 1 and 2 cost as much as 4)
   noise_sigma: 2.0          # grey levels, Gaussian sensor noise
   exposure_sigma: 0.06      # per-episode exposure gain, 1 + N(0, s)
   light_sigma: 0.15         # per-episode scene light intensity, 1 + N(0, s)

@@ -1,0 +1,40 @@
+"""Worker processes that each keep to one core.
+
+Every process pool in mavp (recording, dynamic masks, relabelling, rollouts, trainings) runs one
+worker per core. NumPy's OpenBLAS starts a thread per core in each process by default, and its
+threads busy-wait, so two workers on two cores ran four threads: a (1000, 128) x (128, 3000)
+float32 matmul (the size of a descriptor match) took 23.6 ms in each of two processes against
+11 ms with one BLAS thread each (2026-12-17, 2-core EPYC). The children read the thread counts
+from the environment once, at start-up, so the pool sets them while it spawns its workers.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+from contextlib import contextmanager
+
+# read by OpenBLAS (OPENBLAS_NUM_THREADS, else OMP_NUM_THREADS), MKL and OpenMP at start-up
+_ONE_THREAD = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@contextmanager
+def one_thread_children():
+    """While inside, processes started by this one run their BLAS / OpenMP on one thread."""
+    before = {k: os.environ.get(k) for k in _ONE_THREAD}
+    os.environ.update({k: "1" for k in _ONE_THREAD})
+    try:
+        yield
+    finally:
+        for k, v in before.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def worker_pool(processes: int, initializer=None, initargs: tuple = ()):
+    """A ``spawn`` pool of ``processes`` workers with one BLAS / OpenMP thread each (torch's
+    own thread count is still set by whoever trains: ``num_threads``)."""
+    with one_thread_children():
+        return mp.get_context("spawn").Pool(processes, initializer=initializer, initargs=initargs)
