@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import time
 from contextlib import contextmanager
 
 # read by OpenBLAS (OPENBLAS_NUM_THREADS, else OMP_NUM_THREADS), MKL and OpenMP at start-up
@@ -33,8 +34,26 @@ def one_thread_children():
                 os.environ[k] = v
 
 
-def worker_pool(processes: int, initializer=None, initargs: tuple = ()):
-    """A ``spawn`` pool of ``processes`` workers with one BLAS / OpenMP thread each (torch's
-    own thread count is still set by whoever trains: ``num_threads``)."""
+@contextmanager
+def worker_pool(processes: int, initializer=None, initargs: tuple = (), exit_timeout_s: float = 60.0):
+    """``with worker_pool(n) as pool``: a ``spawn`` pool of ``n`` workers with one BLAS / OpenMP
+    thread each (torch's own thread count is still set by whoever trains: ``num_threads``).
+
+    On leaving the block normally the workers finish and exit on their own (up to
+    ``exit_timeout_s``); ``multiprocessing.Pool``'s own exit sends them SIGTERM, and a worker
+    that had loaded pycolmap then printed glog's "*** Aborted ... SIGTERM" stack trace. On an
+    error they are terminated at once."""
     with one_thread_children():
-        return mp.get_context("spawn").Pool(processes, initializer=initializer, initargs=initargs)
+        pool = mp.get_context("spawn").Pool(processes, initializer=initializer, initargs=initargs)
+    try:
+        yield pool
+    except BaseException:
+        pool.terminate()
+        pool.join()
+        raise
+    pool.close()
+    deadline = time.monotonic() + exit_timeout_s
+    for proc in list(getattr(pool, "_pool", ())):  # the worker processes (CPython's Pool keeps them here)
+        proc.join(max(0.0, deadline - time.monotonic()))
+    pool.terminate()  # only workers still running past the deadline get a signal
+    pool.join()
