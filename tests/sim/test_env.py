@@ -140,4 +140,3 @@ def test_reset_scene_keeps_the_robot_and_its_odometry(envs):
             fresh.reset_scene(0)
     finally:
         fresh.close()
-
