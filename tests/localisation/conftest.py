@@ -12,6 +12,7 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("GLOG_minloglevel", "2")
 import cv2  # noqa: E402  (before pycolmap: see mavp/mapping/__init__.py)
+import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from loc_data import EPISODES, GATE, TASK, small_config  # noqa: E402
 
@@ -36,8 +37,15 @@ def loc_dataset(tmp_path_factory) -> Dataset:
 
 @pytest.fixture(scope="session")
 def loc_map(loc_dataset, tmp_path_factory) -> Path:
+    from mavp.mapping import evaluate_reference_poses, load_map
+
     out = tmp_path_factory.mktemp("loc_maps") / "map"
-    return build_map(loc_dataset, out, "full", small_config(), progress=False)
+    path = build_map(loc_dataset, out, "full", small_config(), progress=False)
+    # SIMULATION ONLY: every test here measures against this map; say so when it is wrong.
+    ev = evaluate_reference_poses(path, loc_dataset)
+    assert ev.get("max_position_error_cm", np.inf) < 3.0, (
+        f"the test map's reference cameras are off the truth: {ev}; quality: {load_map(path).quality}")
+    return path
 
 
 @pytest.fixture(scope="session")

@@ -28,7 +28,9 @@ def test_held_out_queries_localise_accurately(map_eval):
     assert QUERY_EPISODE in r["query_episodes"]
     assert not set(MAP_EPISODES) & set(r["query_episodes"])  # a map episode is never a query
     assert r["queries"] == 12
-    assert r["consistent_pairs"] >= 11, r["rejections"]
+    # 9-12 of 12 on the maps of ten other recordings (seeds 1-10); another host's renderer makes
+    # another recording, and CI's once gave 10
+    assert r["consistent_pairs"] >= 9, r["rejections"]
     assert r["deployable_pairs"] == (r["consistent_pairs"] if r["map_complete"] else 0)
     assert r["median_position_error_cm"] < 1.5 and r["median_yaw_error_deg"] < 0.5
     assert set(r["latency_ms_per_stereo_query"]) >= {"p50", "p95"}

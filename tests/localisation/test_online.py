@@ -75,21 +75,26 @@ def test_initial_mode_stops_querying_after_the_first_fix(env, loc_map, robot):
 
 
 def test_moving_masks_get_the_steps_before_each_query(env, loc_map, robot):
-    """With ``moving_masks`` on, each query gets the head pairs 3 and 1 steps back (none at the
-    first step); reset forgets them."""
+    """With ``moving_masks`` on, each query gets the head pairs 3 and 1 steps back (those that
+    exist); the source queries at every step until a fix is accepted, then every 5th; reset
+    forgets the pairs."""
     seen = []
 
     class Recording(Localiser):
         def localise(self, left, right=None, state=None, odom_pose=None, earlier=(), vo_from_cam=None):
-            seen.append(len(earlier))
             assert vo_from_cam is None and all(e.vo_from_cam is None for e in earlier)  # no VO runs
-            return super().localise(left, right, state, odom_pose, earlier, vo_from_cam)
+            res = super().localise(left, right, state, odom_pose, earlier, vo_from_cam)
+            seen.append((source._k, len(earlier), res.accepted))
+            return res
 
     loc = Recording(loc_map, LocaliserConfig(moving_masks="stereo-flow"), robot=robot)
     source = MapLocalisedPose(loc, robot, AlignmentConfig(mode="ongoing"), every_n_steps=5)
     trace = _drive(env, source, 11)
-    assert seen == [0, 2, 2]
-    assert source.stats.accepted >= 2, source.stats.reasons
+    assert seen[0][:2] == (0, 0)
+    assert all(n == (k >= 1) + (k >= 3) for k, n, _ in seen), seen
+    first = next(i for i, (_, _, ok) in enumerate(seen) if ok)  # (the query demo's start may not localise)
+    assert [k for k, _, _ in seen[: first + 1]] == list(range(first + 1)), seen
+    assert [k for k, _, _ in seen[first + 1:]] == [k for k in range(seen[first][0] + 1, 11) if k % 5 == 0], seen
     assert trace[-1][0] is not None
     source.reset(env.observe())
     assert len(source._history) == 0
@@ -166,7 +171,7 @@ def test_moving_masks_get_the_vo_poses_of_the_steps_before(env, loc_map, robot):
 
     class Recording(Localiser):
         def localise(self, left, right=None, state=None, odom_pose=None, earlier=(), vo_from_cam=None):
-            seen.append((vo_from_cam, [e.vo_from_cam for e in earlier]))
+            seen.append((source._k, vo_from_cam, [e.vo_from_cam for e in earlier]))
             return super().localise(left, right, state, odom_pose, earlier, vo_from_cam)
 
     loc = Recording(loc_map, LocaliserConfig(moving_masks="stereo-flow"), robot=robot)
@@ -185,10 +190,17 @@ def test_moving_masks_get_the_vo_poses_of_the_steps_before(env, loc_map, robot):
     vo.track = losing
     source = MapLocalisedPose(loc, robot, AlignmentConfig(mode="ongoing"), every_n_steps=5, odometry=vo)
     _drive(env, source, 11)
-    assert [len(e) for _, e in seen] == [0, 2, 2]
-    now, before = seen[1]  # step 5: the VO poses of steps 2 and 4, and of step 5
-    assert now is not None and all(b is not None for b in before)
-    assert np.allclose(now, calls[5].odom_from_cam) and np.allclose(before[0], calls[2].odom_from_cam)
-    now, before = seen[2]  # step 10: tracking was lost at step 9, so only step 9 shares its stretch
-    assert now is not None and before[0] is None and np.allclose(before[1], calls[9].odom_from_cam)
+    for k, now, before in seen:  # a query at step k: the VO poses of steps k-3 and k-1, and of k
+        assert now is not None
+        if k < lose_at:
+            assert np.allclose(now, calls[k].odom_from_cam)
+        steps = [j for j in (k - 3, k - 1) if j >= 0]
+        assert len(before) == len(steps), seen
+        for j, b in zip(steps, before, strict=True):
+            if j < lose_at <= k:  # tracking was lost since step j: it no longer shares the stretch
+                assert b is None
+            else:
+                assert b is not None and np.allclose(b, calls[j].odom_from_cam)
+    assert any(j < lose_at <= k for k, _, _ in seen for j in (k - 3, k - 1))  # a query saw the loss
+    assert any(k < lose_at and len(b) == 2 for k, _, b in seen)
     assert source.stats.vo_lost == 1

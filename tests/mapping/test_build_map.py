@@ -15,7 +15,13 @@ from mavp.geometry import umeyama
 from mavp.mapping import MapError, build_map, evaluate_reference_poses, load_map, show_map
 from mavp.mapping.features import load_features
 from mavp.mapping.layout import read_mask
-from mavp.mapping.reconstruction import moving_view_fraction, rebundle
+from mavp.mapping.reconstruction import (
+    moving_view_fraction,
+    odometry_outliers,
+    odometry_residuals,
+    rebundle,
+    repair_odometry_outliers,
+)
 
 STAGES = ["sampling", "arm_masks", "dynamic_masks", "combined_masks", "features", "pairs",
           "matching", "reconstruction"]
@@ -99,6 +105,76 @@ def test_rebundle_pulls_a_displaced_frame_back(full_map):
                       with_scale=False)
     back = np.linalg.norm(R @ after[moved] + t - before[moved])
     assert back < 0.005, f"the displaced frame is still {back * 100:.2f} cm off after rebundle"
+
+
+def _frame_centres(rec) -> dict[int, np.ndarray]:
+    out = {}
+    for f in rec.reg_frame_ids():
+        T = rec.frames[f].rig_from_world
+        out[f] = -T.rotation.matrix().T @ np.asarray(T.translation)
+    return out
+
+
+def _knock(rec, frame_id: int, metres) -> None:
+    import pycolmap
+
+    T = rec.frames[frame_id].rig_from_world
+    rec.frames[frame_id].rig_from_world = pycolmap.Rigid3d(T.rotation, np.asarray(T.translation) + metres)
+
+
+def test_a_frame_the_odometry_contradicts_is_put_back(full_map):
+    """A rig frame 40 cm from where the wheel odometry puts it relative to its neighbours
+    (as PnP can place a frame that sees only distant structure) is found, and only it; it is
+    moved to the odometry's place and bundle-adjusted back to within a few mm of where it was.
+    The built map passes the odometry check and lists what it repaired."""
+    import pycolmap
+
+    m = load_map(full_map)
+    assert m.quality["checks"]["odometry_consistency"]["passed"], m.quality["checks"]
+    assert m.quality["odometry_outliers_reseated"] == m.quality["odometry_outliers_removed"] == []
+    refs = m.references
+    rec = pycolmap.Reconstruction(str(m.layout.sparse_dir))
+    res = odometry_residuals(rec, refs, 10.0, 3.0)
+    assert set(res) == set(rec.reg_frame_ids()) and max(r["residual"] for r in res.values()) < 1.0
+    same, out = repair_odometry_outliers(rec, refs, 10.0, 3.0, num_threads=1)
+    assert same is rec and out == {"reseated": [], "removed": []}
+    before = _frame_centres(rec)
+    moved = sorted(before)[1]
+    _knock(rec, moved, [0.0, 0.0, 0.4])
+    assert odometry_residuals(rec, refs, 10.0, 3.0)[moved]["position_cm"] > 30
+    assert odometry_outliers(rec, refs, 10.0, 3.0) == {moved}
+    names = sorted(im.name for im in rec.images.values() if im.frame_id == moved)
+    rec, out = repair_odometry_outliers(rec, refs, 10.0, 3.0, num_threads=1)
+    assert out == {"reseated": names, "removed": []}
+    after = _frame_centres(rec)
+    others = [f for f in before if f != moved]
+    R, t, _ = umeyama(np.stack([after[f] for f in others]), np.stack([before[f] for f in others]), with_scale=False)
+    back = np.linalg.norm(R @ after[moved] + t - before[moved])
+    assert back < 0.01, f"the re-seated frame is {back * 100:.2f} cm from where it was"
+    assert max(r["residual"] for r in odometry_residuals(rec, refs, 10.0, 3.0).values()) < 1.0
+    assert odometry_outliers(rec, refs, 10.0, 3.0) == set()
+    _knock(rec, moved, [0.0, 0.0, 0.4])
+    assert repair_odometry_outliers(rec, refs, None, 3.0) == (rec, {"reseated": [], "removed": []})  # None: no check
+
+
+def test_a_frame_with_no_consistent_neighbour_is_dropped(full_map):
+    """An episode whose frames all disagree with the odometry has nowhere to re-seat from (or
+    a re-seat that does not hold): its frames are deregistered until what is left is
+    consistent."""
+    import pycolmap
+
+    m = load_map(full_map)
+    refs = m.references
+    rec = pycolmap.Reconstruction(str(m.layout.sparse_dir))
+    ep_of = {r["name"]: r["episode"] for r in refs["images"]}
+    frames_of_ep0 = sorted({im.frame_id for im in rec.images.values() if ep_of[im.name] == 0 and im.has_pose})
+    for k, f in enumerate(frames_of_ep0):  # every frame a different way off
+        _knock(rec, f, [0.3 * np.cos(k), 0.3 * np.sin(k), 0.2 * (k % 3)])
+    rec, out = repair_odometry_outliers(rec, refs, 10.0, 3.0, num_threads=1)
+    assert out["removed"], out
+    left = {im.frame_id for im in rec.images.values() if im.has_pose}
+    assert len(left) < rec.num_frames() and set(frames_of_ep0) - left
+    assert odometry_outliers(rec, refs, 10.0, 3.0) == set()
 
 
 def test_no_feature_lies_in_a_masked_pixel(full_map):

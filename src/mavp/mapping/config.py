@@ -49,7 +49,13 @@ class MapConfig:
     point whose position lies in a dynamic mask in more than ``max_moving_view_fraction`` of
     the registered images that see it is deleted (a moving thing the masks missed in the
     frames it was triangulated from; 1.0 keeps every point), and when any went, the model is
-    bundle-adjusted again without them (intrinsics and rig fixed). The map is complete
+    bundle-adjusted again without them (intrinsics and rig fixed); then a frame the wheel
+    odometry puts apart from the rest of its demonstration is moved to the odometry's place
+    and the model bundle-adjusted, or deregistered where that does not hold (frames 1-2 apart
+    in a demonstration agree when their motion, as the map has it, is within
+    ``odometry_tolerance_cm`` / ``odometry_tolerance_deg`` plus 5 % of the distance / turn of
+    the odometry's; ``reconstruction.repair_odometry_outliers``; None: no check). The map is
+    complete
     when one model registers every image and passes the quality thresholds
     (``max_mean_reprojection_error_px``, ``min_mean_track_length``, ``min_points``, and the
     floor checks: every reference base pose must lie on one plane within
@@ -85,6 +91,8 @@ class MapConfig:
     min_points: int = 200
     min_frame_links: int = 50
     max_moving_view_fraction: float = 0.2
+    odometry_tolerance_cm: float | None = 10.0
+    odometry_tolerance_deg: float = 3.0
     max_floor_residual_cm: float = 1.0
     max_base_tilt_deg: float = 1.0
     seed: int = 0
@@ -140,6 +148,10 @@ class MapConfig:
         check(isinstance(self.min_points, int) and self.min_points >= 0, "min_points >= 0")
         check(isinstance(self.min_frame_links, int) and self.min_frame_links >= 0,
               "min_frame_links must be an int >= 0")
+        check(self.odometry_tolerance_cm is None or self.odometry_tolerance_cm > 0,
+              f"odometry_tolerance_cm must be None or > 0, got {self.odometry_tolerance_cm!r}")
+        check(self.odometry_tolerance_deg > 0,
+              f"odometry_tolerance_deg must be > 0, got {self.odometry_tolerance_deg!r}")
         check(0.0 < self.max_moving_view_fraction <= 1.0,
               f"max_moving_view_fraction must be in (0, 1], got {self.max_moving_view_fraction!r}")
         check(self.max_floor_residual_cm > 0 and self.max_base_tilt_deg > 0,

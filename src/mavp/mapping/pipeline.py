@@ -156,13 +156,13 @@ def _build_map(data, out: str | Path, variant: str, config: MapConfig | None,
     def make_matches():
         match_stats.update(reconstruction.build_database(
             layout, feats, pairs.read_pairs(layout), matcher, progress, c.min_num_matches,
-            c.verify_max_trials))
+            c.verify_max_trials, c.seed))
         (layout.root / "work").mkdir(exist_ok=True)
         _write_small_json(layout.root / "work" / "matching.json", match_stats)
 
     k_match = stage("matching", {"up": k_pairs, "matcher": matcher_name,
                                  "ratio": c.ratio_threshold, "min_inliers": c.min_num_matches,
-                                 "max_trials": c.verify_max_trials},
+                                 "max_trials": c.verify_max_trials, "seed": c.seed},
                     [layout.database_path], make_matches)
     if not match_stats:
         match_stats = _read_small_json(layout.root / "work" / "matching.json")
@@ -173,13 +173,16 @@ def _build_map(data, out: str | Path, variant: str, config: MapConfig | None,
         recon_info.update(reconstruction.reconstruct(
             layout, reconstruction.ReconstructionSettings(c.min_num_matches, c.num_threads,
                                                           c.seed, c.min_frame_links,
-                                                          c.max_moving_view_fraction),
+                                                          c.max_moving_view_fraction,
+                                                          c.odometry_tolerance_cm, c.odometry_tolerance_deg),
             progress))
         _write_small_json(layout.root / "work" / "reconstruction.json", recon_info)
 
     stage("reconstruction", {"up": k_match, "min_num_matches": c.min_num_matches,
                              "seed": c.seed, "min_frame_links": c.min_frame_links,
                              "max_moving_view_fraction": c.max_moving_view_fraction,
+                             "odometry_tolerance": [c.odometry_tolerance_cm, c.odometry_tolerance_deg],
+                             "odometry_repair": 3,  # re-seat a frame apart from its demo from the odometry, else drop
                              "rebundle_after_moving": 2},  # 2: with the point filters after it
           [layout.sparse_dir], make_model)
     if not recon_info:
@@ -193,17 +196,22 @@ def _build_map(data, out: str | Path, variant: str, config: MapConfig | None,
 
     right_from_left = np.asarray(refs["right_from_left"])
     map_from_colmap, frame_diag = np.eye(4), {"up_source": "none (no reconstruction)"}
+    odometry = None
     if rec is not None and rec.num_reg_images() > 0:
         bases = map_frame.reference_base_poses(refs, reconstruction.colmap_from_cams(rec))
         map_from_colmap, frame_diag = map_frame.fit_map_frame(np.stack([T for _, T in bases]))
         frame_diag["origin_image"] = bases[0][0]["name"]
+        if c.odometry_tolerance_cm is not None:
+            tol = (c.odometry_tolerance_cm, c.odometry_tolerance_deg)
+            odometry = {"residuals": reconstruction.odometry_residuals(rec, refs, *tol),
+                        "outliers": reconstruction.odometry_outliers(rec, refs, *tol)}
     quality = reconstruction.quality_report(
         rec, len(refs["images"]), recon_info.get("components", []),
         {"reprojection": c.max_mean_reprojection_error_px,
          "track_length": c.min_mean_track_length, "points": c.min_points,
          "floor_residual_cm": c.max_floor_residual_cm, "base_tilt_deg": c.max_base_tilt_deg},
         right_from_left, frame_diag, recon_info.get("weak_images"),
-        recon_info.get("moving_landmarks_removed"))
+        recon_info.get("moving_landmarks_removed"), odometry, recon_info.get("odometry_outliers"))
     timings["map_frame"] = round(time.perf_counter() - t0, 3)
     timings["total"] = round(time.perf_counter() - t_start, 3)
     info = pairs.read_pairs(layout)

@@ -49,9 +49,10 @@ def _pycolmap():
 def build_database(layout: MapLayout, features: dict[str, Features],
                    pairs: dict[tuple[str, str], list[str]], matcher,
                    show_progress: bool = True, min_num_inliers: int = 15,
-                   max_trials: int = 10_000) -> dict[str, Any]:
-    """Write database.db (cameras, rig, images, keypoints, raw matches) and verify the pairs.
-    Returns match statistics."""
+                   max_trials: int = 10_000, seed: int = 0) -> dict[str, Any]:
+    """Write database.db (cameras, rig, images, keypoints, raw matches) and verify the pairs
+    (RANSAC seeded with ``seed``: COLMAP's default draws a new seed each run, and the maps of
+    two runs differed). Returns match statistics."""
     pc = _pycolmap()
     refs = layout.read_references()
     path = layout.database_path
@@ -92,6 +93,7 @@ def build_database(layout: MapLayout, features: dict[str, Features],
     opts.detect_watermark = False  # rendered / camera images carry no watermark
     opts.ransac.max_error = VERIFY_MAX_ERROR_PX
     opts.ransac.max_num_trials = max_trials
+    opts.ransac.random_seed = int(seed)
     pc.verify_matches(str(path), str(layout.pairs_path), options=opts)
     db = pc.Database.open(str(path))
     try:
@@ -112,6 +114,8 @@ class ReconstructionSettings:
     seed: int = 0
     min_frame_links: int = 50
     max_moving_view_fraction: float = 0.2
+    odometry_tolerance_cm: float | None = 10.0
+    odometry_tolerance_deg: float = 3.0
 
 
 def frame_links(rec) -> dict[int, int]:
@@ -135,6 +139,196 @@ def prune_weak_frames(rec, min_links: int) -> list[str]:
     for f in weak:
         rec.deregister_frame(f)
     return names
+
+
+# Odometry may disagree with a correct map by this fraction of the distance (or turn) it
+# measured between two reference frames, on top of the absolute tolerances (the simulator's
+# odometry has a per-episode scale error of 1 %, one sigma).
+ODOMETRY_RELATIVE_TOLERANCE = 0.05
+# Each reference frame is compared with up to this many registered frames either side of it.
+ODOMETRY_WINDOW = 2
+
+
+def _base_poses_by_frame(rec, refs: dict[str, Any]) -> dict[int, tuple[int, int, np.ndarray, np.ndarray]]:
+    """Registered rig frame id -> (episode, frame index, colmap_from_base (4, 4), odom_from_base
+    (4, 4)), from the left image of each frame (any image when the left one is missing)."""
+    from mavp.geometry import invert, transform_from_pose2d
+
+    by_name = {r["name"]: r for r in refs["images"]}
+    out: dict[int, tuple[int, int, np.ndarray, np.ndarray]] = {}
+    for image in rec.images.values():
+        r = by_name.get(image.name)
+        if r is None or not image.has_pose or (image.frame_id in out and r.get("role") != "left"):
+            continue
+        odom = np.asarray(r.get("odom_pose", [np.nan] * 3), float)
+        if odom.shape != (3,) or not np.isfinite(odom).all():
+            continue
+        cam_from_world = np.eye(4)
+        cam_from_world[:3, :4] = image.cam_from_world().matrix()
+        colmap_from_base = np.linalg.inv(cam_from_world) @ invert(np.asarray(r["base_from_cam"], float))
+        out[image.frame_id] = (int(r["episode"]), int(r["frame"]), colmap_from_base, transform_from_pose2d(odom))
+    return out
+
+
+def _odometry_pairs(rec, refs: dict[str, Any], tolerance_cm: float, tolerance_deg: float
+                    ) -> dict[int, tuple[list[int], dict[tuple[int, int], tuple[float, float, float]]]]:
+    """Episode -> (its registered frame ids in time order, {(i, j) positions in that list, at
+    most ``ODOMETRY_WINDOW`` apart: (disagreement / tolerance, position cm, yaw deg)})."""
+    from mavp.geometry import invert
+
+    poses = _base_poses_by_frame(rec, refs)
+    episodes: dict[int, list[int]] = {}
+    for fid, (ep, _, _, _) in sorted(poses.items(), key=lambda kv: kv[1][:2]):
+        episodes.setdefault(ep, []).append(fid)
+    out = {}
+    for ep, fids in episodes.items():
+        pairs: dict[tuple[int, int], tuple[float, float, float]] = {}
+        for i in range(len(fids)):
+            for j in range(i + 1, min(len(fids), i + ODOMETRY_WINDOW + 1)):
+                _, _, Ci, Oi = poses[fids[i]]
+                _, _, Cj, Oj = poses[fids[j]]
+                rel_map, rel_odom = invert(Ci) @ Cj, invert(Oi) @ Oj
+                dp = float(np.linalg.norm(rel_map[:3, 3] - rel_odom[:3, 3]))
+                dR = rel_map[:3, :3] @ rel_odom[:3, :3].T
+                dyaw = float(np.degrees(np.arccos(np.clip((np.trace(dR) - 1.0) / 2.0, -1.0, 1.0))))
+                dist = float(np.linalg.norm(rel_odom[:3, 3]))
+                turn = float(np.degrees(abs(np.arctan2(rel_odom[1, 0], rel_odom[0, 0]))))
+                ratio = max(dp / (tolerance_cm / 100 + ODOMETRY_RELATIVE_TOLERANCE * dist),
+                            dyaw / (tolerance_deg + ODOMETRY_RELATIVE_TOLERANCE * turn))
+                pairs[(i, j)] = (ratio, dp * 100, dyaw)
+        out[ep] = (fids, pairs)
+    return out
+
+
+def odometry_residuals(rec, refs: dict[str, Any], tolerance_cm: float, tolerance_deg: float
+                       ) -> dict[int, dict[str, float]]:
+    """How far each registered reference frame's map pose disagrees with the wheel odometry.
+
+    For every frame and each of up to ``ODOMETRY_WINDOW`` registered frames before and after
+    it in the same episode, the base's motion between the two as the map has it (colmap_from_base
+    of both, metric because the rig is fixed) is compared with the motion the odometry
+    measured. A disagreement is divided by its tolerance, ``tolerance_cm`` (or ``tolerance_deg``
+    for the turn) plus ``ODOMETRY_RELATIVE_TOLERANCE`` of the distance (turn) travelled; a
+    frame's residual is the median over its neighbours. Episodes with fewer than 3 registered
+    frames are not judged. Returns frame id -> {"residual": tolerances, "position_cm",
+    "yaw_deg"} (the medians of the raw disagreements)."""
+    out: dict[int, dict[str, float]] = {}
+    for fids, pairs in _odometry_pairs(rec, refs, tolerance_cm, tolerance_deg).values():
+        if len(fids) < 3:
+            continue
+        for i, fid in enumerate(fids):
+            mine = [v for (a, b), v in pairs.items() if i in (a, b)]
+            out[fid] = {"residual": float(np.median([v[0] for v in mine])),
+                        "position_cm": float(np.median([v[1] for v in mine])),
+                        "yaw_deg": float(np.median([v[2] for v in mine]))}
+    return out
+
+
+def _root(parent: list[int], k: int) -> int:
+    """Union-find: the root of ``k`` (compressing the path)."""
+    while parent[k] != k:
+        parent[k] = parent[parent[k]]
+        k = parent[k]
+    return k
+
+
+def odometry_outliers(rec, refs: dict[str, Any], tolerance_cm: float, tolerance_deg: float) -> set[int]:
+    """The registered frames the odometry puts apart from the rest of their episode.
+
+    Frames of an episode are linked where their pair (``odometry_residuals``' comparison, up to
+    ``ODOMETRY_WINDOW`` frames apart) is within tolerance; the largest linked group is taken as
+    right (the earliest on a tie), every other frame of that episode is an outlier. One
+    misplaced frame is a group of its own, and the frames on either side stay linked past it;
+    a model folded in two keeps its larger part. Episodes with fewer than 3 registered frames
+    are not judged."""
+    outliers: set[int] = set()
+    for fids, pairs in _odometry_pairs(rec, refs, tolerance_cm, tolerance_deg).values():
+        if len(fids) < 3:
+            continue
+        parent = list(range(len(fids)))
+        for (a, b), (ratio, _, _) in pairs.items():
+            if ratio <= 1.0:
+                parent[_root(parent, b)] = _root(parent, a)
+        groups: dict[int, list[int]] = {}
+        for k in range(len(fids)):
+            groups.setdefault(_root(parent, k), []).append(k)
+        keep = max(groups.values(), key=lambda g: (len(g), -g[0]))
+        outliers |= {fids[k] for k in range(len(fids)) if k not in keep}
+    return outliers
+
+
+def _reseat_frame(rec, frame_id: int, colmap_from_base: np.ndarray, base_from_cam: np.ndarray,
+                  left_name: str) -> None:
+    """Put rig frame ``frame_id`` where its base pose is ``colmap_from_base`` (4, 4)."""
+    pc = _pycolmap()
+    frame = rec.frames[frame_id]
+    image = next(im for im in rec.images.values() if im.name == left_name)
+    cam_from_world = np.eye(4)
+    cam_from_world[:3, :4] = image.cam_from_world().matrix()
+    rig_from_world = np.eye(4)
+    rig_from_world[:3, :4] = frame.rig_from_world.matrix()
+    cam_from_rig = cam_from_world @ np.linalg.inv(rig_from_world)
+    new_rig_from_world = np.linalg.inv(cam_from_rig) @ np.linalg.inv(colmap_from_base @ base_from_cam)
+    frame.rig_from_world = pc.Rigid3d(pc.Rotation3d(new_rig_from_world[:3, :3]), new_rig_from_world[:3, 3])
+
+
+def repair_odometry_outliers(rec, refs: dict[str, Any], tolerance_cm: float | None,
+                             tolerance_deg: float, num_threads: int = -1):
+    """Re-seat, or failing that deregister, the reference frames the wheel odometry puts apart
+    from the rest of their demo (``odometry_outliers``), worst ``odometry_residuals`` first,
+    judging again after each.
+
+    A frame that sees mostly distant structure can be registered by PnP in the wrong place with
+    a low reprojection error (a demo's first frame, 1 m from the table, put 64 cm forward onto
+    the next frame's spot): no reprojection, track or floor check sees it, but the odometry
+    between it and its neighbours does. Such a frame is first moved, in a copy of the model, to
+    where the odometry puts it from its nearest consistent frame in the same demo, and the copy
+    bundle-adjusted (``rebundle``). The copy is kept when that frame is then no outlier and no
+    other frame became one; otherwise the frame is deregistered from the model instead (as is
+    every outlier after ``num_reg_frames // 10`` re-seats, at least 2: each costs a global
+    bundle adjustment). Returns (the repaired model: ``rec`` itself or a copy of it,
+    {"reseated": image names moved and kept, "removed": image names deregistered});
+    ``tolerance_cm`` None: no check, ``rec`` unchanged."""
+    import copy
+
+    from mavp.geometry import invert
+
+    out: dict[str, list[str]] = {"reseated": [], "removed": []}
+    if tolerance_cm is None:
+        return rec, out
+    by_name = {r["name"]: r for r in refs["images"]}
+    tried: set[int] = set()
+    max_reseats = max(2, rec.num_reg_frames() // 10)
+    for _ in range(2 * rec.num_reg_frames()):
+        bad = odometry_outliers(rec, refs, tolerance_cm, tolerance_deg)
+        if not bad:
+            break
+        res = odometry_residuals(rec, refs, tolerance_cm, tolerance_deg)
+        worst = max(bad, key=lambda f: res[f]["residual"])
+        names = sorted(im.name for im in rec.images.values() if im.frame_id == worst)
+        poses = _base_poses_by_frame(rec, refs)
+        ep, frame, _, odom_from_base = poses[worst]
+        anchors = [(abs(f - frame), fid) for fid, (e, f, _, _) in poses.items()
+                   if e == ep and fid not in bad]
+        if worst not in tried and anchors and len(tried) < max_reseats:
+            tried.add(worst)
+            left = next((n for n in names if by_name[n].get("role") == "left"), names[0])
+            _, _, colmap_from_anchor, odom_from_anchor = poses[min(anchors)[1]]
+            trial = copy.deepcopy(rec)
+            _reseat_frame(trial, worst, colmap_from_anchor @ invert(odom_from_anchor) @ odom_from_base,
+                          np.asarray(by_name[left]["base_from_cam"], float), left)
+            rebundle(trial, num_threads)
+            after = odometry_outliers(trial, refs, tolerance_cm, tolerance_deg)
+            if worst in set(trial.reg_frame_ids()) - after and after <= bad:
+                rec = trial
+                out["reseated"] += names
+                continue
+        rec.deregister_frame(worst)
+        out["removed"] += names
+    registered = {im.name for im in rec.images.values() if im.has_pose}
+    out["reseated"] = sorted(n for n in out["reseated"] if n in registered)
+    out["removed"] = sorted(out["removed"])
+    return rec, out
 
 
 def moving_view_fraction(points: np.ndarray, views) -> np.ndarray:
@@ -225,6 +419,7 @@ def reconstruct(layout: MapLayout, settings: ReconstructionSettings,
         shutil.rmtree(layout.sparse_dir)
     layout.sparse_dir.mkdir(parents=True)
     weak: list[str] = []
+    off_odometry: dict[str, list[str]] = {"reseated": [], "removed": []}
     moving = 0
     rebundle_s = rebundle_filtered = None
     if ranked:
@@ -239,9 +434,18 @@ def reconstruct(layout: MapLayout, settings: ReconstructionSettings,
             rebundle_filtered = rebundle(ranked[0], settings.num_threads)
             rebundle_s = round(time.perf_counter() - t0, 2)
         weak = prune_weak_frames(ranked[0], settings.min_frame_links)
+        ranked[0], off_odometry = repair_odometry_outliers(
+            ranked[0], layout.read_references(), settings.odometry_tolerance_cm,
+            settings.odometry_tolerance_deg, settings.num_threads)
+        if off_odometry["removed"]:
+            # The mapper placed the other frames with these; without them they settle back.
+            rebundle(ranked[0], settings.num_threads)
+        if off_odometry["removed"] or off_odometry["reseated"]:
+            weak += [n for n in prune_weak_frames(ranked[0], settings.min_frame_links) if n not in weak]
         ranked[0].write_binary(str(layout.sparse_dir))
     shutil.rmtree(work)
     return {"components": [int(r.num_reg_images()) for r in ranked], "weak_images": weak,
+            "odometry_outliers": off_odometry,
             "moving_landmarks_removed": moving, "rebundle_s": rebundle_s,
             "rebundle_filtered_observations": rebundle_filtered}
 
@@ -291,12 +495,17 @@ def colmap_from_cams(rec) -> dict[str, np.ndarray]:
 def quality_report(rec, selected: int, components: list[int], thresholds: dict[str, float],
                    right_from_left: np.ndarray, floor: dict[str, float] | None = None,
                    weak_images: list[str] | None = None,
-                   moving_landmarks_removed: int | None = None) -> dict[str, Any]:
+                   moving_landmarks_removed: int | None = None,
+                   odometry: dict[str, Any] | None = None,
+                   odometry_outliers: dict[str, list[str]] | None = None) -> dict[str, Any]:
     """The map's quality block (CONTRACT.md): complete = one connected model that registers
     every selected image and passes every check. ``floor``: the map-frame fit's residuals
     (``map_frame.fit_map_frame``); every base pose lies on the floor, so a distorted map shows
     there without any ground truth. ``weak_images``: images dropped as weakly linked;
-    ``moving_landmarks_removed``: points dropped by ``drop_moving_landmarks``."""
+    ``moving_landmarks_removed``: points dropped by ``drop_moving_landmarks``; ``odometry``: the
+    registered frames' {"residuals": ``odometry_residuals``, "outliers": ``odometry_outliers``}
+    (None: not checked), ``odometry_outliers``:
+    ``repair_odometry_outliers``'s output."""
     registered = int(rec.num_reg_images()) if rec is not None else 0
     points = int(rec.num_points3D()) if rec is not None else 0
     reproj = float(rec.compute_mean_reprojection_error()) if points else float("nan")
@@ -323,6 +532,14 @@ def quality_report(rec, selected: int, components: list[int], thresholds: dict[s
         checks["base_tilt_deg"] = {
             "value": floor["base_tilt_rms_deg"], "threshold": thresholds["base_tilt_deg"],
             "passed": floor["base_tilt_rms_deg"] <= thresholds["base_tilt_deg"]}
+    if odometry is not None:
+        # frames the odometry puts apart from their demo; the worst frame's figures beside it
+        res, bad = odometry["residuals"], odometry["outliers"]
+        worst = max(res.values(), key=lambda r: r["residual"], default={})
+        checks["odometry_consistency"] = {"value": len(bad), "threshold": 0, "passed": not bad,
+                                          "worst_residual": worst.get("residual"),
+                                          "worst_position_cm": worst.get("position_cm"),
+                                          "worst_yaw_deg": worst.get("yaw_deg")}
     if baseline_err is not None:
         # The rig is held fixed, so this only fails if COLMAP did not honour it.
         checks["stereo_baseline_mm"] = {"value": baseline_err, "threshold": 1.0,
@@ -332,7 +549,9 @@ def quality_report(rec, selected: int, components: list[int], thresholds: dict[s
             "selected_images": selected, "registered_images": registered, "points": points,
             "mean_reprojection_error_px": reproj, "mean_track_length": track,
             "weakly_linked_images_removed": list(weak_images or []),
-            "moving_landmarks_removed": int(moving_landmarks_removed or 0), "checks": checks}
+            "moving_landmarks_removed": int(moving_landmarks_removed or 0),
+            "odometry_outliers_reseated": list((odometry_outliers or {}).get("reseated", [])),
+            "odometry_outliers_removed": list((odometry_outliers or {}).get("removed", [])), "checks": checks}
 
 
 def _baseline_error_mm(rec, right_from_left: np.ndarray) -> float | None:
