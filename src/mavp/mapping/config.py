@@ -54,8 +54,10 @@ class MapConfig:
     and the model bundle-adjusted, or deregistered where that does not hold (frames 1-2 apart
     in a demonstration agree when their motion, as the map has it, is within
     ``odometry_tolerance_cm`` / ``odometry_tolerance_deg`` plus 5 % of the distance / turn of
-    the odometry's; ``reconstruction.repair_odometry_outliers``; None: no check). The map is
-    complete
+    the odometry's; ``reconstruction.repair_odometry_outliers``; None: no check). The simulated
+    odometry integrates the executed motion, so it is right over a few metres; on a base whose
+    wheels slip unseen, raise the tolerances or turn the check off, or correct frames on one
+    side of a slip are taken for outliers. The map is complete
     when one model registers every image and passes the quality thresholds
     (``max_mean_reprojection_error_px``, ``min_mean_track_length``, ``min_points``, and the
     floor checks: every reference base pose must lie on one plane within
