@@ -151,29 +151,26 @@ ODOMETRY_WINDOW = 2
 
 def _base_poses_by_frame(rec, refs: dict[str, Any]) -> dict[int, tuple[int, int, np.ndarray, np.ndarray]]:
     """Registered rig frame id -> (episode, frame index, colmap_from_base (4, 4), odom_from_base
-    (4, 4)), from the left image of each frame (any image when the left one is missing)."""
-    from mavp.geometry import invert, transform_from_pose2d
+    (4, 4)), from the left image of each frame (any image when the left one is missing);
+    frames whose odometry is missing or not finite are left out."""
+    from mavp.geometry import transform_from_pose2d
+    from mavp.mapping.map_frame import reference_base_poses
 
-    by_name = {r["name"]: r for r in refs["images"]}
+    frame_of = {im.name: im.frame_id for im in rec.images.values()}
     out: dict[int, tuple[int, int, np.ndarray, np.ndarray]] = {}
-    for image in rec.images.values():
-        r = by_name.get(image.name)
-        if r is None or not image.has_pose or (image.frame_id in out and r.get("role") != "left"):
-            continue
+    for r, colmap_from_base in reference_base_poses(refs, colmap_from_cams(rec)):
+        fid = frame_of[r["name"]]
         odom = np.asarray(r.get("odom_pose", [np.nan] * 3), float)
-        if odom.shape != (3,) or not np.isfinite(odom).all():
+        if (fid in out and r.get("role") != "left") or odom.shape != (3,) or not np.isfinite(odom).all():
             continue
-        cam_from_world = np.eye(4)
-        cam_from_world[:3, :4] = image.cam_from_world().matrix()
-        colmap_from_base = np.linalg.inv(cam_from_world) @ invert(np.asarray(r["base_from_cam"], float))
-        out[image.frame_id] = (int(r["episode"]), int(r["frame"]), colmap_from_base, transform_from_pose2d(odom))
+        out[fid] = (int(r["episode"]), int(r["frame"]), colmap_from_base, transform_from_pose2d(odom))
     return out
 
 
 def _odometry_pairs(rec, refs: dict[str, Any], tolerance_cm: float, tolerance_deg: float
                     ) -> dict[int, tuple[list[int], dict[tuple[int, int], tuple[float, float, float]]]]:
     """Episode -> (its registered frame ids in time order, {(i, j) positions in that list, at
-    most ``ODOMETRY_WINDOW`` apart: (disagreement / tolerance, position cm, yaw deg)})."""
+    most ``ODOMETRY_WINDOW`` apart: (disagreement / tolerance, position cm, rotation deg)})."""
     from mavp.geometry import invert
 
     poses = _base_poses_by_frame(rec, refs)
@@ -189,13 +186,13 @@ def _odometry_pairs(rec, refs: dict[str, Any], tolerance_cm: float, tolerance_de
                 _, _, Cj, Oj = poses[fids[j]]
                 rel_map, rel_odom = invert(Ci) @ Cj, invert(Oi) @ Oj
                 dp = float(np.linalg.norm(rel_map[:3, 3] - rel_odom[:3, 3]))
-                dR = rel_map[:3, :3] @ rel_odom[:3, :3].T
-                dyaw = float(np.degrees(np.arccos(np.clip((np.trace(dR) - 1.0) / 2.0, -1.0, 1.0))))
+                dR = rel_map[:3, :3] @ rel_odom[:3, :3].T  # the odometry is planar: any tilt counts too
+                drot = float(np.degrees(np.arccos(np.clip((np.trace(dR) - 1.0) / 2.0, -1.0, 1.0))))
                 dist = float(np.linalg.norm(rel_odom[:3, 3]))
                 turn = float(np.degrees(abs(np.arctan2(rel_odom[1, 0], rel_odom[0, 0]))))
                 ratio = max(dp / (tolerance_cm / 100 + ODOMETRY_RELATIVE_TOLERANCE * dist),
-                            dyaw / (tolerance_deg + ODOMETRY_RELATIVE_TOLERANCE * turn))
-                pairs[(i, j)] = (ratio, dp * 100, dyaw)
+                            drot / (tolerance_deg + ODOMETRY_RELATIVE_TOLERANCE * turn))
+                pairs[(i, j)] = (ratio, dp * 100, drot)
         out[ep] = (fids, pairs)
     return out
 
@@ -208,19 +205,20 @@ def odometry_residuals(rec, refs: dict[str, Any], tolerance_cm: float, tolerance
     it in the same episode, the base's motion between the two as the map has it (colmap_from_base
     of both, metric because the rig is fixed) is compared with the motion the odometry
     measured. A disagreement is divided by its tolerance, ``tolerance_cm`` (or ``tolerance_deg``
-    for the turn) plus ``ODOMETRY_RELATIVE_TOLERANCE`` of the distance (turn) travelled; a
-    frame's residual is the median over its neighbours. Episodes with fewer than 3 registered
-    frames are not judged. Returns frame id -> {"residual": tolerances, "position_cm",
-    "yaw_deg"} (the medians of the raw disagreements)."""
+    for the angle of the rotation between the two) plus ``ODOMETRY_RELATIVE_TOLERANCE`` of the
+    distance (turn) travelled; a frame's residual is the median over its neighbours. Episodes
+    with fewer than 3 registered frames are not judged. Returns frame id -> {"residual":
+    tolerances, "position_cm", "rotation_deg"} (the medians of the raw disagreements)."""
     out: dict[int, dict[str, float]] = {}
     for fids, pairs in _odometry_pairs(rec, refs, tolerance_cm, tolerance_deg).values():
         if len(fids) < 3:
             continue
         for i, fid in enumerate(fids):
-            mine = [v for (a, b), v in pairs.items() if i in (a, b)]
-            out[fid] = {"residual": float(np.median([v[0] for v in mine])),
-                        "position_cm": float(np.median([v[1] for v in mine])),
-                        "yaw_deg": float(np.median([v[2] for v in mine]))}
+            mine = np.array([pairs[(min(i, j), max(i, j))]
+                             for j in range(max(0, i - ODOMETRY_WINDOW), min(len(fids), i + ODOMETRY_WINDOW + 1))
+                             if j != i])
+            med = np.median(mine, axis=0)
+            out[fid] = {"residual": float(med[0]), "position_cm": float(med[1]), "rotation_deg": float(med[2])}
     return out
 
 
@@ -539,7 +537,7 @@ def quality_report(rec, selected: int, components: list[int], thresholds: dict[s
         checks["odometry_consistency"] = {"value": len(bad), "threshold": 0, "passed": not bad,
                                           "worst_residual": worst.get("residual"),
                                           "worst_position_cm": worst.get("position_cm"),
-                                          "worst_yaw_deg": worst.get("yaw_deg")}
+                                          "worst_rotation_deg": worst.get("rotation_deg")}
     if baseline_err is not None:
         # The rig is held fixed, so this only fails if COLMAP did not honour it.
         checks["stereo_baseline_mm"] = {"value": baseline_err, "threshold": 1.0,
