@@ -28,21 +28,6 @@ def test_keys_follow_config_deps_and_stage_version(monkeypatch):
         U.Unit("record", {"bad": object()})
 
 
-def test_a_revised_demonstrator_keys_only_its_own_tasks_records(monkeypatch):
-    from mavp.eval.experiments import record_unit
-    from mavp.sim.tasks import get_task
-
-    p = PROFILES["quick"]
-    task = get_task("disassemble_and_deliver")
-    before = record_unit(p, task.name)
-    assert "demonstrator" not in before.config  # revision 0: the key it always had
-    monkeypatch.setattr(type(task), "demonstrator_revision", 1)
-    after = record_unit(p, task.name)
-    assert after.config["demonstrator"] == 1 and after.key != before.key
-    assert after.deps[0].key != before.deps[0].key  # the map's shorter record too
-    assert "demonstrator" not in record_unit(p, "conveyor_picking").config
-
-
 def test_shared_units_are_made_once():
     p = PROFILES["tiny"]
     us = U.closure(units_for("q1", p))

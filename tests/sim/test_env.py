@@ -55,27 +55,6 @@ def test_scripted_demonstrations_succeed(envs, task):
     assert sum(results) >= 5, f"{task}: demonstrations succeeded {sum(results)}/6"
 
 
-@pytest.mark.parametrize("task", [t for t in TASKS if t != "conveyor_picking"])  # the belt's parcel is taken moving
-def test_demonstrator_rests_its_hand_before_each_grasp_closes(envs, task):
-    """Every close of a gripper follows SETTLE_S of that arm held still at the grasp point (and
-    the base still): what a policy should learn to close on."""
-    from mavp.sim.tasks.common import SETTLE_S
-
-    env = envs[task]
-    cmds: list[Command] = []
-    run_demonstration(env, 0, record=lambda obs, cmd: cmds.append(cmd))
-    grip = np.array([c.gripper for c in cmds])
-    arm = np.array([c.arm for c in cmds])
-    base = np.array([c.base_velocity for c in cmds])
-    rest = int(round(SETTLE_S / env.dt))
-    closes = [(k, side) for side in (0, 1) for k in range(1, len(cmds)) if grip[k, side] > 0.5 >= grip[k - 1, side]]
-    assert closes, f"{task}: the demonstration never closes a gripper"
-    for k, side in closes:
-        joints = arm[k - rest:k + 1, 7 * side:7 * side + 7]
-        assert np.ptp(joints, axis=0).max() < 1e-9, f"{task}: arm {side} moved in the rest before the close at step {k}"
-        assert np.abs(base[k - rest:k + 1]).max() < 1e-9, f"{task}: the base moved before the close at step {k}"
-
-
 def test_grasp_needs_the_gripper_at_the_object(envs):
     env = envs["disassemble_and_deliver"]
     env.reset(0)

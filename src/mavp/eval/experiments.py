@@ -117,18 +117,13 @@ def record_unit(p: BenchProfile, task: str, episodes: int | None = None, seed: i
     """``episodes`` demos of ``task`` (episode k has seed ``seed + k``). A policy task's full record
     continues from a copy of its map's record (its first ``map_episodes``), so an experiment that
     needs only the map (q6) records only those, and the two never record an episode twice."""
-    from mavp.sim.tasks import get_task
-
     n = episodes or p.episodes
     deps: tuple[Unit, ...] = ()
     if task in p.tasks and seed == 0 and sim_params is None and 0 < p.map_episodes < n:
         deps = (record_unit(p, task, p.map_episodes),)
         what += f", continuing the x{p.map_episodes} record"
-    cfg = {"task": task, "episodes": n, "seed": seed, "sim_params": sim_params or _sim_params(), "progress": p.progress}
-    revision = get_task(task).demonstrator_revision
-    if revision:  # in the key only once revised, so that the records of the other tasks stay valid
-        cfg["demonstrator"] = revision
-    return Unit("record", cfg, deps, label=f"{task} x{n} demos (seed {seed}){what}")
+    return Unit("record", {"task": task, "episodes": n, "seed": seed, "sim_params": sim_params or _sim_params(),
+                           "progress": p.progress}, deps, label=f"{task} x{n} demos (seed {seed}){what}")
 
 
 def relabel_unit(p: BenchProfile, task: str, frame: str | None = None) -> Unit:

@@ -21,7 +21,6 @@ import numpy as np
 
 from mavp.sim.tasks.base import Step, Task
 from mavp.sim.tasks.common import (
-    approach_and_close,
     base_pose_for,
     held_and_lifted,
     in_body_box,
@@ -52,7 +51,6 @@ class BagPacking(Task):
     )
     nominal_start = (0.0, 0.0, 0.0)
     max_duration_s = 60.0
-    demonstrator_revision = 1  # 1: rests the hand at each grasp point before closing (approach_and_close)
     initially_active_welds = ("bag_hung",)
 
     object_nominal = {"sponge": (2.14, 0.64), "tape": (2.14, 0.14)}
@@ -139,7 +137,9 @@ class BagPacking(Task):
         yield from op.random_pause(0.1, 0.4)
         bag_yaw = op.hand_yaw(math.pi / 2)  # fingers across the handle bar
         handle = env.grasp_point("bag")
-        yield from approach_and_close(op, {"right": handle}, bag_yaw, 1.0, above=0.06)
+        yield from op.move_hand("right", handle + [0, 0, 0.06], bag_yaw, 1.0)
+        yield from op.move_hand("right", handle, bag_yaw, 0.6)
+        yield from op.gripper("right", 1.0, 0.4)
         yield from op.move_hand("right", handle + [0, 0, LIFT], bag_yaw, 0.6)
         yield from op.drive_to(self.rack_pose(back=0.18), tol_m=0.02)  # off the hook arm
         yield from op.drive_to(self.table_pose() + jitter(), via_offset_sigma=0.06)
@@ -163,7 +163,9 @@ class BagPacking(Task):
         yield from op.move_hands({s: (p + [0, 0, 0.14], yaw) for s, p in drops.items()}, 0.6)
         yield from op.arms_home(0.7, sides=("left",))
         handle = env.grasp_point("bag")
-        yield from approach_and_close(op, {"right": handle}, bag_yaw, 0.8, above=0.05)
+        yield from op.move_hand("right", handle + [0, 0, 0.05], bag_yaw, 0.8)
+        yield from op.move_hand("right", handle, bag_yaw, 0.5)
+        yield from op.gripper("right", 1.0, 0.4)
         # carry it the way it was taken: handle 0.52 m ahead, 10 cm right, above the hook
         carry = robot_point(pose, 0.52, -0.10, HOOK_H + LIFT)
         yield from op.move_hand("right", carry, bag_yaw, 1.0)

@@ -29,9 +29,6 @@ class Task:
     max_duration_s: float = 60.0
     initially_active_welds: tuple[str, ...] = ()
     home_torso: tuple[float, float] = (0.05, 0.0)
-    # Raised whenever the scripted demonstration changes what it records; a bench record's cache
-    # key carries it once it is above 0, so the cached demos of unchanged tasks stay valid.
-    demonstrator_revision: int = 0
 
     # ---------------------------------------------------------------- scene
     def build_scene(self, builder) -> None:

@@ -94,42 +94,23 @@ class HingeFollower:
 
 
 # ---------------------------------------------------------------------- teleoperator motions
-# How a hand closes on anything (an object, a knob, a handle): hover low above the grasp point,
-# descend slowly, rest for a fixed moment, then close. The rest makes "hand at the bottom and
-# still" what precedes closing, so a policy learns to close on that, not on elapsed time; with
-# a quick descent and an immediate close, temporal ensembling averaged a policy's learned
-# descent shallow and its gripper closed centimetres above the point.
-HOVER = 0.07  # m above a grasp point before the final descent
-DESCENT_S = 0.9  # s of the final descent
-SETTLE_S = 0.3  # s the hand rests at a grasp point before the gripper closes
-CLOSE_S = 0.5  # s the gripper takes to close
-
-
-def approach_and_close(op, points: dict, yaw: float, hover_s: float, above: float = HOVER) -> Iterator:
-    """Each named hand (``points``: side -> world grasp point) hovers ``above`` its point
-    (reached in ``hover_s``), descends, rests and closes; all hands move together."""
-    yield from op.move_hands({s: (p + [0, 0, above], yaw) for s, p in points.items()}, hover_s)
-    yield from op.move_hands({s: (p, yaw) for s, p in points.items()}, DESCENT_S)
-    yield from op.pause(SETTLE_S)
-    if len(points) == 1:
-        yield from op.gripper(next(iter(points)), 1.0, CLOSE_S)
-    else:
-        yield from op.grippers(1.0, CLOSE_S)
-
-
-def pick(op, env, side: str, obj: str, yaw: float, lift: float = 0.12, above: float = HOVER,
+def pick(op, env, side: str, obj: str, yaw: float, lift: float = 0.12, above: float = 0.09,
          point=None) -> Iterator:
-    """Hover over the object's grasp point, descend, rest, close and lift."""
+    """Hover over the object's grasp point, descend, close and lift."""
     g = env.grasp_point(obj) if point is None else np.asarray(point, float)
-    yield from approach_and_close(op, {side: g}, yaw, 1.1, above)
+    yield from op.move_hand(side, g + [0, 0, above], yaw, 1.1)
+    yield from op.move_hand(side, g, yaw, 0.6)
+    yield from op.gripper(side, 1.0, 0.4)
     yield from op.move_hand(side, g + [0, 0, lift], yaw, 0.7)
 
 
 def pick_pair(op, env, objects: dict[str, str], yaw: float, lift: float = 0.12,
-              above: float = HOVER) -> Iterator:
-    """Both hands at once (``objects``: side -> object): hover, descend, rest, close and lift."""
+              above: float = 0.09) -> Iterator:
+    """Both hands at once (``objects``: side -> object): hover, descend, close and lift."""
     g = {side: env.grasp_point(obj) for side, obj in objects.items()}
-    yield from approach_and_close(op, g, yaw, 1.2, above)
+    yield from op.move_hands({s: (p + [0, 0, above], yaw) for s, p in g.items()}, 1.2)
+    yield from op.move_hands({s: (p, yaw) for s, p in g.items()}, 0.6)
+    yield from op.grippers(1.0, 0.4)
     yield from op.move_hands({s: (p + [0, 0, lift], yaw) for s, p in g.items()}, 0.7)
 
 
@@ -147,7 +128,9 @@ def slide_drawer(op, env, side: str, drawer, to_q: float, yaw: float, cabinet: s
     """Grasp the drawer's knob, move it along the slide to ``to_q`` (m), let go and lift."""
     knob = env.grasp_point(drawer.name)
     axis = env.body_xmat(cabinet)[:, 0]
-    yield from approach_and_close(op, {side: knob}, yaw, 0.9)
+    yield from op.move_hand(side, knob + [0, 0, 0.08], yaw, 0.9)
+    yield from op.move_hand(side, knob, yaw, 0.6)
+    yield from op.gripper(side, 1.0, 0.4)
     dq = to_q - env.joint_qpos(drawer.joint)
     end = knob + axis * dq
     yield from op.move_hand(side, end, yaw, 0.5 + 3.5 * abs(dq))
@@ -176,7 +159,9 @@ def turn_lid(op, env, side: str, lid, to_angle: float, yaw: float,
              nominal_s: float = 1.6) -> Iterator:
     """Grasp a hinged lid's handle, swing it about the hinge to ``to_angle`` (rad), let go."""
     handle = env.grasp_point(lid.name)
-    yield from approach_and_close(op, {side: handle}, yaw, 1.0)
+    yield from op.move_hand(side, handle + [0, 0, 0.07], yaw, 1.0)
+    yield from op.move_hand(side, handle, yaw, 0.6)
+    yield from op.gripper(side, 1.0, 0.4)
     hinge = env.body_pos(lid.name)  # the lid's frame sits on the hinge axis
     a = env.body_xmat(lid.box) @ np.array([0.0, -1.0, 0.0])
     r0 = handle - hinge

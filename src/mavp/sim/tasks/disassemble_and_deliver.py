@@ -16,7 +16,6 @@ import math
 import numpy as np
 
 from mavp.sim.tasks.base import Step, Task, inside_box, work_pose
-from mavp.sim.tasks.common import approach_and_close
 
 TABLE_A = (1.05, 0.0)
 TABLE_B = (0.30, 1.78)
@@ -30,6 +29,8 @@ BOX_CENTER = (TABLE_B[0], TABLE_B[1] - 0.15, TABLE_H + 0.01)
 BOX_INNER = (0.14, 0.10)
 BOX_H = 0.08
 STANDOFF = 0.48  # base centre to the work point (the box)
+HOVER = 0.07  # m above a grasp point before the final descent
+SETTLE_S = 0.3  # s the hand rests at a grasp point before the gripper closes
 
 
 class DisassembleAndDeliver(Task):
@@ -121,11 +122,20 @@ class DisassembleAndDeliver(Task):
         yield from op.drive_to(self.table_pose() + np.r_[op.rng.normal(0, 0.004, 2), 0.0], via_offset_sigma=0.08)
         yield from op.random_pause(0.1, 0.6)
         yaw = op.hand_yaw()
+        # Each grasp: hover low above the grasp point, descend, settle for a fixed moment and
+        # only then close. The settle makes "hand at the bottom and still" what precedes
+        # closing, so a policy learns to close on that, not on elapsed time.
         peg = env.grasp_point("peg")
-        yield from approach_and_close(op, {"right": peg}, yaw, 1.4)
+        yield from op.move_hand("right", peg + [0, 0, HOVER], yaw, 1.4)
+        yield from op.move_hand("right", peg, yaw, 0.9)
+        yield from op.pause(SETTLE_S)
+        yield from op.gripper("right", 1.0, 0.5)
         yield from op.move_hand("right", peg + [0, 0, 0.13], yaw, 0.9)
         blk = env.grasp_point("block")
-        yield from approach_and_close(op, {"left": blk}, yaw, 1.2)
+        yield from op.move_hand("left", blk + [0, 0, HOVER], yaw, 1.2)
+        yield from op.move_hand("left", blk, yaw, 0.9)
+        yield from op.pause(SETTLE_S)
+        yield from op.gripper("left", 1.0, 0.5)
         yield from op.move_hands({"left": (blk + [0, 0, 0.12], yaw), "right": (env.pinch_pos("right"), yaw)}, 0.8)
         yield from op.random_pause(0.0, 0.5)
         park = self.box_pose() + np.r_[op.rng.normal(0, 0.004, 2), 0.0]

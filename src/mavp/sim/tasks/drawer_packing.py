@@ -51,7 +51,6 @@ class DrawerPacking(Task):
     )
     nominal_start = (-0.40, -0.30, 0.0)
     max_duration_s = 60.0
-    demonstrator_revision = 1  # 1: rests the hand at each grasp point before closing (approach_and_close)
 
     eraser_nominal = (0.84, -0.42)
     toy_nominal = {"toy_a": -0.22, "toy_b": 0.32}  # cabinet-frame y of each toy (the top's front)

@@ -50,7 +50,6 @@ class DualDrawerReturn(Task):
     )
     nominal_start = (-0.10, -0.55, 0.0)
     max_duration_s = 55.0
-    demonstrator_revision = 1  # 1: rests the hand at each grasp point before closing (approach_and_close)
 
     object_nominal = {"red": (1.02, -0.76), "blue": (1.02, -1.04)}
 

@@ -55,7 +55,6 @@ class LiddedBoxPacking(Task):
     )
     nominal_start = (-0.45, -0.20, 0.0)
     max_duration_s = 50.0
-    demonstrator_revision = 1  # 1: rests the hand at each grasp point before closing (approach_and_close)
 
     can_nominal = (0.92, 0.46)
 
