@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from mavp.eval import units as U
-from mavp.eval.experiments import PROFILES, run_bench, units_for
+from mavp.eval.experiments import PROFILES, run_bench, units_for, with_tasks
 
 
 def test_keys_follow_config_deps_and_stage_version(monkeypatch):
@@ -36,6 +36,30 @@ def test_shared_units_are_made_once():
     assert stages.count("train") == 6 and stages.count("eval") == 6
     q4 = U.closure(units_for("q4", p))
     assert {u.key for u in q4 if u.stage == "train"} <= {u.key for u in us if u.stage == "train"}
+
+
+def test_quick_runs_the_policy_tables_on_dd_and_tasks_adds_lbp_without_changing_its_units():
+    quick = PROFILES["quick"]
+    dd, lbp = "disassemble_and_deliver", "lidded_box_packing"
+    for q in ("q1", "q4", "q7"):
+        assert {u.config["task"] for u in units_for(q, quick)} == {dd}
+    assert {u.config["task"] for u in units_for("q8", quick)} == {dd, lbp}
+    both = with_tasks(quick, f"{dd}, {lbp}")
+    assert both.tasks == quick.tasks  # the policy tasks' records and maps are keyed as before
+    q1 = units_for("q1", both)
+    assert [u.config["task"] for u in q1] == [dd] * 6 + [lbp] * 6
+    assert {u.key for u in units_for("q1", quick)} < {u.key for u in q1}
+    assert {u.key for u in units_for("q8", quick)} == {u.key for u in units_for("q8", both)}
+    # a task outside the profile's policy tasks becomes one (its record continues its map's)
+    bag = with_tasks(quick, ["bag_packing"])
+    assert "bag_packing" in bag.tasks and {u.config["task"] for u in units_for("q7", bag)} == {"bag_packing"}
+    rec = [u for u in U.closure(units_for("q1", bag)) if u.stage == "record"]
+    assert sorted(u.config["episodes"] for u in rec) == [quick.map_episodes, quick.episodes]
+    for bad in ("", "nope", [dd, "nope"]):
+        with pytest.raises(ValueError, match="task"):
+            with_tasks(quick, bad)
+    with pytest.raises(ValueError, match="profile"):
+        run_bench("q1", "/nonexistent", profile="quik")
 
 
 def test_q4_adds_held_noise_cells_without_touching_the_papers():
@@ -263,6 +287,7 @@ def test_tiny_bench_writes_tables_figures_and_manifest(tiny_q5_local):
     out, res = tiny_q5_local
     r = json.loads((out / "q5" / "results.json").read_text())
     assert r["schema"] == "mavp.bench/q5/1" and r["map_frame"] == "ground-truth"
+    assert r["tasks"] == ["conveyor_picking"]
     for cell in r["cells"].values():
         assert {"n", "successes", "success_rate", "success_ci95", "paper_value"} <= set(cell)
         assert cell["n"] == 1 and 0.0 <= cell["success_ci95"][0] <= cell["success_ci95"][1] <= 1.0

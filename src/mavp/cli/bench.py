@@ -16,19 +16,21 @@ def _make(name: str, doc: str):
     def command(out: Path = typer.Option(None, help="output folder (tables, figures, manifest)"),
                 profile: str = typer.Option(None, help="quick | paper | tiny"),
                 executor: str = typer.Option(None, help="local | ray"),
+                tasks: str = typer.Option(None, help="comma-separated tasks for q1, q4, q7 and q8 (default: the "
+                                                     "profile's; quick runs q1, q4, q7 on disassemble_and_deliver)"),
                 address: str = typer.Option(None, help="Ray cluster address (default: a local Ray instance)"),
                 cache: Path = typer.Option(None, help="unit cache shared between benches (default OUT/cache)"),
                 config: Path = typer.Option(None, "--config", help="YAML/JSON file with option values"),
                 print_config: bool = typer.Option(False, "--print-config",
                                                   help="print the resolved configuration and exit")):
         cfg = resolve(f"bench {name}", {"out": f"out/bench/{name}", "profile": "quick", "executor": "local",
-                                         "address": None, "cache": None},
-                      dict(out=out, profile=profile, executor=executor, address=address, cache=cache), config,
-                      print_config)
+                                         "tasks": None, "address": None, "cache": None},
+                      dict(out=out, profile=profile, executor=executor, tasks=tasks, address=address, cache=cache),
+                      config, print_config)
         from mavp.eval.experiments import run_bench
 
         results = run_bench(name, cfg["out"], profile=cfg["profile"], executor=cfg["executor"],
-                            address=cfg["address"], cache_dir=cfg["cache"])
+                            address=cfg["address"], cache_dir=cfg["cache"], tasks=cfg["tasks"])
         for q in results:
             typer.echo((Path(cfg["out"]) / q / "table.md").read_text())
 

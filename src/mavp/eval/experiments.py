@@ -20,7 +20,7 @@ import os
 import platform
 import subprocess
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -72,9 +72,12 @@ class BenchProfile:
     steps: int | None
     rollouts: int
     preset: str = "cpu"
-    tasks: tuple[str, ...] = TWO_TASKS
+    tasks: tuple[str, ...] = TWO_TASKS  # the policy tasks: their records continue their maps' (record_unit)
+    q1_tasks: tuple[str, ...] | None = None  # None: ``tasks``
+    q4_tasks: tuple[str, ...] | None = None
     q6_tasks: tuple[str, ...] = ALL_TASKS
     q7_tasks: tuple[str, ...] = TWO_TASKS
+    q8_tasks: tuple[str, ...] | None = None
     map_episodes: int = 8  # maps of the policy tasks (``tasks``): relabel, q8 and their q6 rows
     q6_episodes: int = 8  # maps of the tasks q6 alone records (the other four)
     queries: int = 100
@@ -90,9 +93,15 @@ class BenchProfile:
     extra: dict = field(default_factory=dict)
 
 
+QUICK_TASKS = ("disassemble_and_deliver",)
+
 PROFILES = {
-    # q6's other four tasks take 6 demos per map so that q6 fits its 90 minutes here
-    "quick": BenchProfile("quick", episodes=20, steps=1500, rollouts=10, q6_episodes=6),
+    # Sized so that each experiment fits its 90 minutes on the 2-core AVX2 host that trains in
+    # fp32 (about 14 min per 1500-step ACT training): q1, q4 and q7 take disassemble_and_deliver
+    # only (q1 on both tasks took 114 min there, and at 1500 steps no lidded_box_packing cell
+    # picks the can; ``--tasks`` adds it back); q6's other four tasks take 6 demos per map.
+    "quick": BenchProfile("quick", episodes=20, steps=1500, rollouts=10, q6_episodes=6, q1_tasks=QUICK_TASKS,
+                          q4_tasks=QUICK_TASKS, q7_tasks=QUICK_TASKS),
     "paper": BenchProfile("paper", episodes=50, steps=None, rollouts=50, preset="paper", q7_tasks=ALL_TASKS,
                           map_episodes=20, q6_episodes=20, queries=152),
     "tiny": BenchProfile("tiny", episodes=2, steps=4, rollouts=1, tasks=("disassemble_and_deliver",),
@@ -102,6 +111,25 @@ PROFILES = {
                          families=("act",),
                          progress=False),
 }
+
+
+def experiment_tasks(p: BenchProfile, q: str) -> tuple[str, ...]:
+    """The tasks experiment ``q`` runs its policies on (q5's is conveyor_picking's, q6 maps ``q6_tasks``)."""
+    q = ALIASES.get(q, q)
+    chosen = {"q1": p.q1_tasks, "q4": p.q4_tasks, "q7": p.q7_tasks, "q8": p.q8_tasks}.get(q)
+    return tuple(chosen or p.tasks)
+
+
+def with_tasks(p: BenchProfile, tasks: tuple[str, ...] | list[str] | str) -> BenchProfile:
+    """``p`` with the policy experiments (q1, q4, q7, q8) on ``tasks`` (a list, or comma-separated)."""
+    if isinstance(tasks, str):
+        tasks = [t.strip() for t in tasks.split(",") if t.strip()]
+    tasks = tuple(dict.fromkeys(tasks))
+    unknown = [t for t in tasks if t not in ALL_TASKS]
+    if not tasks or unknown:
+        raise ValueError(f"unknown task(s) {unknown or tasks!r}; choose from {list(ALL_TASKS)}")
+    return replace(p, tasks=tuple(dict.fromkeys(p.tasks + tasks)), q1_tasks=tasks, q4_tasks=tasks, q7_tasks=tasks,
+                   q8_tasks=tasks)
 
 
 # ------------------------------------------------------------------------------ unit builders
@@ -214,10 +242,11 @@ def map_eval_unit(p: BenchProfile, task: str, variant: str) -> Unit:
 def units_for(q: str, p: BenchProfile) -> list[Unit]:
     q = ALIASES.get(q, q)
     if q == "q1":
-        return [eval_unit(p, t, v) for t in p.tasks for v, _ in VARIANT_ROWS]
+        return [eval_unit(p, t, v) for t in experiment_tasks(p, q) for v, _ in VARIANT_ROWS]
     if q == "q4":  # the paper's table (noise drawn at every query), then the same levels held per rollout
-        return [eval_unit(p, t, v, pose_noise=n) for t in p.tasks for v in ("map-pose", "map-pose-aug")
-                for n in NOISE_LEVELS] + [eval_unit(p, t, v, pose_noise=n, pose_noise_model="held") for t in p.tasks
+        tasks = experiment_tasks(p, q)
+        return [eval_unit(p, t, v, pose_noise=n) for t in tasks for v in ("map-pose", "map-pose-aug")
+                for n in NOISE_LEVELS] + [eval_unit(p, t, v, pose_noise=n, pose_noise_model="held") for t in tasks
                                           for v in ("map-pose", "map-pose-aug") for n in NOISE_LEVELS[1:]]
     if q == "q5":
         return [eval_unit(p, "conveyor_picking", "map-pose-aug", controller=c) for c in ("ff", "ff+fb")]
@@ -232,9 +261,10 @@ def units_for(q: str, p: BenchProfile) -> list[Unit]:
         if missing:
             raise NotImplementedError(f"q7 needs the policy families {missing}, which this build does not have "
                                       f"(available: {list(FAMILIES)})")
-        return [eval_unit(p, t, v, f) for t in p.q7_tasks for f in p.families for v in ("velocity", "map-pose-aug")]
+        return [eval_unit(p, t, v, f) for t in experiment_tasks(p, q) for f in p.families
+                for v in ("velocity", "map-pose-aug")]
     if q == "q8":
-        return [q8_eval_unit(p, t, m) for t in p.tasks for m in ("initial", "ongoing")]
+        return [q8_eval_unit(p, t, m) for t in experiment_tasks(p, q) for m in ("initial", "ongoing")]
     raise ValueError(f"unknown experiment {q!r}; one of {list(EXPERIMENTS) + list(ALIASES) + ['all']}")
 
 
@@ -272,21 +302,22 @@ def _header(q: str, p: BenchProfile, what: str) -> list[str]:
 
 def table_q1(cache: Cache, p: BenchProfile, out: Path) -> dict:
     cells: dict = {}
+    tasks = experiment_tasks(p, "q1")
     lines = _header("q1-q3", p, "control variants (paper Table II)")
-    lines += ["| variant | " + " | ".join(f"{t} (ours) | {t} (paper)" for t in p.tasks) + " |",
-              "|---|" + "---|---|" * len(p.tasks)]
+    lines += ["| variant | " + " | ".join(f"{t} (ours) | {t} (paper)" for t in tasks) + " |",
+              "|---|" + "---|---|" * len(tasks)]
     for v, title in VARIANT_ROWS:
         row = [title]
-        for t in p.tasks:
+        for t in tasks:
             c = _cell(_eval_result(cache, eval_unit(p, t, v)), PAPER["q1"].get(t, {}).get(v))
             cells.setdefault(t, {})[v] = c
             row += [_fmt(c), _paper(c["paper_value"])]
         lines.append("| " + " | ".join(row) + " |")
     groups = {f"{v} ({t})": json.loads((cache.path(eval_unit(p, t, v)) / "rollouts.json").read_text())["rollouts"]
-              for t in p.tasks[:1] for v in ("velocity", "map-pose-aug")}
+              for t in tasks[:1] for v in ("velocity", "map-pose-aug")}
     from mavp.eval.rollout import plot_trajectories
 
-    plot_trajectories(groups, out / "base_trajectories.png", p.tasks[0])
+    plot_trajectories(groups, out / "base_trajectories.png", tasks[0])
     lines += ["", "![base trajectories (Fig. 6)](base_trajectories.png)", ""]
     return {"cells": cells, "lines": lines}
 
@@ -298,7 +329,7 @@ def table_q4(cache: Cache, p: BenchProfile, out: Path) -> dict:
               "low 1 cm/0.5 deg, medium 2 cm/1 deg, high 4 cm/2 deg.", "",
               "| task | variant | " + " | ".join(f"{n} (ours) | {n} (paper)" for n in NOISE_LEVELS) + " |",
               "|---|---|" + "---|---|" * len(NOISE_LEVELS)]
-    for t in p.tasks:
+    for t in experiment_tasks(p, "q4"):
         for v in ("map-pose", "map-pose-aug"):
             row = [t, v]
             for k, n in enumerate(NOISE_LEVELS):
@@ -311,7 +342,7 @@ def table_q4(cache: Cache, p: BenchProfile, out: Path) -> dict:
     lines += ["", "The same levels held over each rollout (one offset drawn per rollout, like a localisation bias "
               "that persists over a trial; not in the paper):", "",
               "| task | variant | " + " | ".join(f"{n} held" for n in held) + " |", "|---|---|" + "---|" * len(held)]
-    for t in p.tasks:
+    for t in experiment_tasks(p, "q4"):
         for v in ("map-pose", "map-pose-aug"):
             row = [t, v]
             for n in held:
@@ -324,7 +355,8 @@ def table_q4(cache: Cache, p: BenchProfile, out: Path) -> dict:
 
     sens = {t: sensitivity.pose_sensitivity(
         {v: cache.path(train_unit(p, t, v)) / "run" for v in ("map-pose", "map-pose-aug")},
-        Dataset(cache.path(relabel_unit(p, t))), frames=p.extra.get("sensitivity_frames", 32)) for t in p.tasks}
+        Dataset(cache.path(relabel_unit(p, t))), frames=p.extra.get("sensitivity_frames", 32))
+        for t in experiment_tasks(p, "q4")}
     sensitivity.write(sens, out)
     lines += ["", "Offline pose sensitivity (Fig. 8): mean change of the predicted base target at "
               f"{next(iter(sens.values()))['horizon_s']:.2f} s when only the pose input is perturbed (recorded images "
@@ -485,7 +517,7 @@ def table_q7(cache: Cache, p: BenchProfile, out: Path) -> dict:
     lines = _header("q7", p, "policy families (paper Table V): V = velocity, P = map-pose-aug")
     lines += ["| task | " + " | ".join(f"{f.upper()} V | {f.upper()} P | paper V/P" for f in p.families) + " |",
               "|---|" + "---|---|---|" * len(p.families)]
-    for t in p.q7_tasks:
+    for t in experiment_tasks(p, "q7"):
         row = [t]
         for f in p.families:
             pv = PAPER["q7"].get(t, {}).get(f, (None, None))
@@ -512,7 +544,7 @@ def table_q8(cache: Cache, p: BenchProfile, out: Path) -> dict:
              "| task | initial (ours) | ongoing (ours) | paper initial / ongoing | estimate error initial / "
              "ongoing | success by trial in session, initial / ongoing |",
              "|---|---|---|---|---|---|"]
-    for t in p.tasks:
+    for t in experiment_tasks(p, "q8"):
         pv = PAPER["q8"].get(t, (None, None))
         row, errs, by_trial = [t], [], []
         for k, mode in enumerate(("initial", "ongoing")):
@@ -573,6 +605,7 @@ def plot_session_drift(cells: dict, path: Path) -> bool:
 # no policy; q8 relabels the demos by localising them in a map of the demos and localises in that
 # map at run time.
 _RESULT_MAP_FRAME = {"q6": "none", "q8": "map"}
+_RESULT_TASKS = {"q5": ("conveyor_picking",)}
 
 TABLES = {"q1": table_q1, "q4": table_q4, "q5": table_q5, "q6": table_q6, "q7": table_q7, "q8": table_q8}
 
@@ -589,11 +622,17 @@ def _git_commit() -> str | None:
 
 
 def run_bench(experiment: str, out: str | Path, profile: str | BenchProfile = "quick", executor: str = "local",
-              address: str | None = None, cache_dir: str | Path | None = None) -> dict:
-    """Run ``experiment`` (q1..q8, or ``all``) into ``out``; returns {q: results}."""
+              address: str | None = None, cache_dir: str | Path | None = None,
+              tasks: tuple[str, ...] | list[str] | str | None = None) -> dict:
+    """Run ``experiment`` (q1..q8, or ``all``) into ``out``; returns {q: results}. ``tasks``
+    (a list, or comma-separated) replaces the profile's tasks of q1, q4, q7 and q8."""
     from mavp.sim.params import params_hash
 
+    if isinstance(profile, str) and profile not in PROFILES:
+        raise ValueError(f"unknown profile {profile!r}; one of {list(PROFILES)}")
     p = PROFILES[profile] if isinstance(profile, str) else profile
+    if tasks:
+        p = with_tasks(p, tasks)
     out = Path(out)
     qs = list(EXPERIMENTS) if experiment == "all" else [ALIASES.get(experiment, experiment)]
     units: dict[str, list[Unit]] = {}
@@ -620,6 +659,7 @@ def run_bench(experiment: str, out: str | Path, profile: str | BenchProfile = "q
         qdir.mkdir(parents=True, exist_ok=True)
         table = TABLES[q](cache, p, qdir)
         res = {"schema": f"mavp.bench/{q}/1", "profile": p.name, "map_frame": _RESULT_MAP_FRAME.get(q, p.map_frame),
+               "tasks": list(_RESULT_TASKS.get(q) or (p.q6_tasks if q == "q6" else experiment_tasks(p, q))),
                "cells": table["cells"],
                **table.get("extra", {})}
         (qdir / "results.json").write_text(json.dumps(res, indent=2))
