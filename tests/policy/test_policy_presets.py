@@ -31,6 +31,17 @@ def test_overrides_by_section_or_bare_name():
         resolve("bc", "cpu")
 
 
+def test_relative_targets_is_a_variant_override(tmp_path):
+    assert resolve("act", "cpu", overrides={"variant.relative_targets": True})["variant"] == {"relative_targets": True}
+    eps = make_episodes(2, length=8, seed=9)
+    run = train_policy(eps, tmp_path / "run", variant="map-pose", steps=2, overrides={**TINY, "relative_targets": True})
+    policy = load_policy(run)
+    assert policy.spec.relative_targets and policy.spec.base_action == "map-pose"
+    with pytest.raises(ValueError, match="relative_targets needs pose targets"):
+        train_policy(eps, tmp_path / "bad", variant="velocity-with-pose", steps=2,
+                     overrides={**TINY, "relative_targets": True})
+
+
 def test_odometry_pose_without_pose_input(tmp_path):
     eps = make_episodes(2, length=8, seed=9)
     run = train_policy(eps, tmp_path / "run", variant="odometry-pose", steps=2,

@@ -2,8 +2,9 @@
 
 A preset has one section per component: ``encoder`` (EncoderConfig), one per policy family
 (``act`` -> ACTConfig; DP / FM add theirs) and ``train`` (TrainConfig). Overrides name a
-field as ``"section.field"`` or, where unambiguous, just ``"field"``; ``variant.pose_input``
-/ ``variant.pose_noise`` change the variant. The resolved dict is what ``config.json`` stores.
+field as ``"section.field"`` or, where unambiguous, just ``"field"``; ``variant.pose_input``,
+``variant.pose_noise`` and ``variant.relative_targets`` change the variant. The resolved dict
+is what ``config.json`` stores.
 
 ``paper``: the paper's training setup (Sec. IV): ACT with batch 32, lr 3e-5, chunk 30, 30k
 steps, mixed precision; d = 512 and 4 encoder / 7 decoder layers as in ACT.
@@ -111,7 +112,7 @@ def resolve_autocast(mode: str, device: str) -> str:
 
 SECTION_TYPES = {"encoder": EncoderConfig, "act": ACTConfig, "dp": DiffusionConfig,
                  "fm": FlowMatchingConfig, "train": TrainConfig}
-VARIANT_FIELDS = ("pose_input", "pose_noise")
+VARIANT_FIELDS = ("pose_input", "pose_noise", "relative_targets")
 
 _CPU_DIT = {"chunk_size": 32, "n_action_steps": 24, "n_obs_steps": 1, "d_model": 128,
             "n_heads": 4, "n_layers": 4, "ff_dim": 512, "dropout": 0.0,
