@@ -125,9 +125,11 @@ def with_tasks(p: BenchProfile, tasks: tuple[str, ...] | list[str] | str) -> Ben
     if isinstance(tasks, str):
         tasks = [t.strip() for t in tasks.split(",") if t.strip()]
     tasks = tuple(dict.fromkeys(tasks))
+    if not tasks:
+        raise ValueError(f"no tasks given; choose from {list(ALL_TASKS)}")
     unknown = [t for t in tasks if t not in ALL_TASKS]
-    if not tasks or unknown:
-        raise ValueError(f"unknown task(s) {unknown or tasks!r}; choose from {list(ALL_TASKS)}")
+    if unknown:
+        raise ValueError(f"unknown task(s) {unknown}; choose from {list(ALL_TASKS)}")
     return replace(p, tasks=tuple(dict.fromkeys(p.tasks + tasks)), q1_tasks=tasks, q4_tasks=tasks, q7_tasks=tasks,
                    q8_tasks=tasks)
 
