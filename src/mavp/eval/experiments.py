@@ -94,6 +94,7 @@ class BenchProfile:
 
 
 QUICK_TASKS = ("disassemble_and_deliver",)
+Q5_TASK = "conveyor_picking"  # Q5 (Fig. 9) is the feedback ablation on the conveyor
 
 PROFILES = {
     # Sized so that each experiment fits its 90 minutes on the 2-core AVX2 host that trains in
@@ -114,9 +115,10 @@ PROFILES = {
 
 
 def experiment_tasks(p: BenchProfile, q: str) -> tuple[str, ...]:
-    """The tasks experiment ``q`` runs its policies on (q5's is conveyor_picking's, q6 maps ``q6_tasks``)."""
+    """The tasks of experiment ``q``: q5's conveyor, the maps of q6, the policy tasks of the others."""
     q = ALIASES.get(q, q)
-    chosen = {"q1": p.q1_tasks, "q4": p.q4_tasks, "q7": p.q7_tasks, "q8": p.q8_tasks}.get(q)
+    chosen = {"q1": p.q1_tasks, "q4": p.q4_tasks, "q5": (Q5_TASK,), "q6": p.q6_tasks, "q7": p.q7_tasks,
+              "q8": p.q8_tasks}.get(q)
     return tuple(chosen or p.tasks)
 
 
@@ -251,11 +253,11 @@ def units_for(q: str, p: BenchProfile) -> list[Unit]:
                 for n in NOISE_LEVELS] + [eval_unit(p, t, v, pose_noise=n, pose_noise_model="held") for t in tasks
                                           for v in ("map-pose", "map-pose-aug") for n in NOISE_LEVELS[1:]]
     if q == "q5":
-        return [eval_unit(p, "conveyor_picking", "map-pose-aug", controller=c) for c in ("ff", "ff+fb")]
+        return [eval_unit(p, Q5_TASK, "map-pose-aug", controller=c) for c in ("ff", "ff+fb")]
     if q == "q6":
         from mavp.mapping import VARIANTS
 
-        return [map_eval_unit(p, t, v) for t in p.q6_tasks for v in VARIANTS]
+        return [map_eval_unit(p, t, v) for t in experiment_tasks(p, q) for v in VARIANTS]
     if q == "q7":
         from mavp.policy.families import FAMILIES
 
@@ -378,7 +380,7 @@ def table_q5(cache: Cache, p: BenchProfile, out: Path) -> dict:
     lines = _header("q5", p, "feedforward only vs feedforward + feedback on conveyor_picking (paper Fig. 9)")
     lines += ["| controller | success | position RMSE (cm) | yaw RMSE (deg) |", "|---|---|---|---|"]
     for c in ("ff", "ff+fb"):
-        cell = _cell(_eval_result(cache, eval_unit(p, "conveyor_picking", "map-pose-aug", controller=c)), None)
+        cell = _cell(_eval_result(cache, eval_unit(p, Q5_TASK, "map-pose-aug", controller=c)), None)
         cells[c] = cell
         pr, yr = cell["position_rmse_cm"], cell["yaw_rmse_deg"]
         pr = "-" if pr is None else f"{pr:.2f}"
@@ -607,7 +609,6 @@ def plot_session_drift(cells: dict, path: Path) -> bool:
 # no policy; q8 relabels the demos by localising them in a map of the demos and localises in that
 # map at run time.
 _RESULT_MAP_FRAME = {"q6": "none", "q8": "map"}
-_RESULT_TASKS = {"q5": ("conveyor_picking",)}
 
 TABLES = {"q1": table_q1, "q4": table_q4, "q5": table_q5, "q6": table_q6, "q7": table_q7, "q8": table_q8}
 
@@ -661,7 +662,7 @@ def run_bench(experiment: str, out: str | Path, profile: str | BenchProfile = "q
         qdir.mkdir(parents=True, exist_ok=True)
         table = TABLES[q](cache, p, qdir)
         res = {"schema": f"mavp.bench/{q}/1", "profile": p.name, "map_frame": _RESULT_MAP_FRAME.get(q, p.map_frame),
-               "tasks": list(_RESULT_TASKS.get(q) or (p.q6_tasks if q == "q6" else experiment_tasks(p, q))),
+               "tasks": list(experiment_tasks(p, q)),
                "cells": table["cells"],
                **table.get("extra", {})}
         (qdir / "results.json").write_text(json.dumps(res, indent=2))
