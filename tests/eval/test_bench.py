@@ -32,7 +32,8 @@ def test_shared_units_are_made_once():
     p = PROFILES["tiny"]
     us = U.closure(units_for("q1", p))
     stages = [u.stage for u in us]
-    assert stages.count("record") == 1 and stages.count("relabel") == 1
+    assert stages.count("record") == 1 and stages.count("map") == 1
+    assert stages.count("relabel") == 2  # the true pose the policies train on; the map's, for Fig. 5
     assert stages.count("train") == 6 and stages.count("eval") == 6
     q4 = U.closure(units_for("q4", p))
     assert {u.key for u in q4 if u.stage == "train"} <= {u.key for u in us if u.stage == "train"}
@@ -42,12 +43,12 @@ def test_quick_runs_the_policy_tables_on_dd_and_tasks_adds_lbp_without_changing_
     quick = PROFILES["quick"]
     dd, lbp = "disassemble_and_deliver", "lidded_box_packing"
     for q in ("q1", "q4", "q7"):
-        assert {u.config["task"] for u in units_for(q, quick)} == {dd}
+        assert {u.config["task"] for u in units_for(q, quick) if u.stage == "eval"} == {dd}
     assert {u.config["task"] for u in units_for("q8", quick)} == {dd, lbp}
     both = with_tasks(quick, f"{dd}, {lbp}")
     assert both.tasks == quick.tasks  # the policy tasks' records and maps are keyed as before
     q1 = units_for("q1", both)
-    assert [u.config["task"] for u in q1] == [dd] * 6 + [lbp] * 6
+    assert [u.config["task"] for u in q1 if u.stage == "eval"] == [dd] * 6 + [lbp] * 6
     assert {u.key for u in units_for("q1", quick)} < {u.key for u in q1}
     assert {u.key for u in units_for("q8", quick)} == {u.key for u in units_for("q8", both)}
     # a task outside the profile's policy tasks becomes one (its record continues its map's)

@@ -8,9 +8,10 @@ has ``n``, ``successes``, ``success_rate``, ``success_ci95`` and ``paper_value``
 ``DIR/manifest.json`` records commit, date, machine, profile, the simulator parameters' hash
 and the wall time of every unit.
 
-Map frame: until the runtime localises against the map during rollouts, the map-frame pose of
-the experiments is the simulator's TRUE base pose (``map_frame="ground-truth"``), and every
-table says so. q6 (mapping) needs no policy and uses the real map pipeline.
+Map frame: the policies of q1, q4, q5 and q7 train and run on the simulator's TRUE base pose
+(``map_frame="ground-truth"``), and every table says so; q1's label-variation figure (Fig. 5)
+uses the demos relabelled in their map. q8 trains on map-localised labels and localises in the
+map at run time; q6 (mapping) needs no policy and uses the real map pipeline.
 """
 
 from __future__ import annotations
@@ -245,8 +246,9 @@ def map_eval_unit(p: BenchProfile, task: str, variant: str) -> Unit:
 
 def units_for(q: str, p: BenchProfile) -> list[Unit]:
     q = ALIASES.get(q, q)
-    if q == "q1":
-        return [eval_unit(p, t, v) for t in experiment_tasks(p, q) for v, _ in VARIANT_ROWS]
+    if q == "q1":  # Table II's cells, and the demos relabelled in their map for Fig. 5
+        tasks = experiment_tasks(p, q)
+        return [eval_unit(p, t, v) for t in tasks for v, _ in VARIANT_ROWS] + [relabel_unit(p, t, "map") for t in tasks]
     if q == "q4":  # the paper's table (noise drawn at every query), then the same levels held per rollout
         tasks = experiment_tasks(p, q)
         return [eval_unit(p, t, v, pose_noise=n) for t in tasks for v in ("map-pose", "map-pose-aug")
@@ -323,7 +325,60 @@ def table_q1(cache: Cache, p: BenchProfile, out: Path) -> dict:
 
     plot_trajectories(groups, out / "base_trajectories.png", tasks[0])
     lines += ["", "![base trajectories (Fig. 6)](base_trajectories.png)", ""]
-    return {"cells": cells, "lines": lines}
+    comparisons = {t: _q1_comparisons(cells[t]) for t in tasks}
+    lines += ["Differences in success, percentage points [95% Newcombe interval]:", "",
+              "| question | comparison | " + " | ".join(tasks) + " |", "|---|---|" + "---|" * len(tasks)]
+    for k, (q, a, b) in enumerate(Q1_COMPARISONS):
+        row = [q, f"`{a}` - `{b}`"]
+        for t in tasks:
+            c = comparisons[t][k]
+            row.append(f"{c['difference']:+.0f} [{c['ci95'][0]:+.0f}, {c['ci95'][1]:+.0f}]"
+                       + (" (excludes 0)" if c["excludes_zero"] else ""))
+        lines.append("| " + " | ".join(row) + " |")
+    labels = {t: _label_variation(cache, p, t, out) for t in tasks}
+    lines += ["", "Training-label variation (Fig. 5): pairs of frames from different demos whose base stood within "
+              "5 cm / 10 deg of each other (by the simulator's true pose), one frame in 5; median position gap of "
+              "each pair in the demos' raw odometry, in odometry aligned to the map at each demo's first frame, "
+              "and in the map coordinates from localising in a map of the first "
+              f"{min(p.map_episodes, p.episodes)} demos; fraction of the pairs whose velocity labels differ by "
+              "more than 0.05 m/s, or whose stop/move labels differ.", "",
+              "| task | pairs | true gap cm | raw odometry cm | aligned odometry cm | map cm | velocity differs "
+              "| stop/move differs |", "|---|---|---|---|---|---|---|---|"]
+    for t, lv in labels.items():
+        lines.append(f"| {t} | {lv['pairs']} | {_num(lv['median_gap_reference_cm'], 2)} | "
+                     f"{_num(lv['median_gap_raw_odometry_cm'], 2)} | {_num(lv['median_gap_aligned_odometry_cm'], 2)} | "
+                     f"{_num(lv['median_gap_map_cm'], 2)} | {_num(lv['velocity_label_differs_fraction'], 2)} | "
+                     f"{_num(lv['stop_move_label_differs_fraction'], 2)} |")
+    lines += [""] + [f"![label variation, {t} (Fig. 5)](label_variation/{t}/label_variation.png)" for t in tasks]
+    lines.append("")
+    return {"cells": cells, "lines": lines, "extra": {"comparisons": comparisons, "label_variation": labels}}
+
+
+# Q1-Q3's controlled comparisons (paper Sec. IV-B): (question, variant a, variant b), a - b
+Q1_COMPARISONS = (("Q1", "map-pose-aug", "velocity"), ("Q1", "map-pose", "odometry-pose"),
+                  ("Q2", "map-pose", "velocity-with-pose"), ("Q3", "map-pose", "map-pose-no-input"))
+
+
+def _q1_comparisons(cells: dict) -> list[dict]:
+    """Each of ``Q1_COMPARISONS`` on one task's cells: the difference in success (points) with
+    its 95% Newcombe interval."""
+    from mavp.eval.stats import difference_interval
+
+    out = []
+    for q, a, b in Q1_COMPARISONS:
+        ca, cb = cells[a], cells[b]
+        lo, hi = difference_interval(ca["successes"], ca["n"], cb["successes"], cb["n"])
+        out.append({"question": q, "a": a, "b": b, "difference": 100 * (ca["success_rate"] - cb["success_rate"]),
+                    "ci95": [100 * lo, 100 * hi], "excludes_zero": bool(lo > 0 or hi < 0)})
+    return out
+
+
+def _label_variation(cache: Cache, p: BenchProfile, task: str, out: Path) -> dict:
+    """Fig. 5 of ``task``'s demos relabelled in their map, written to ``out/label_variation/<task>/``."""
+    from mavp.localisation.label_variation import label_variation
+
+    lv = label_variation(cache.path(relabel_unit(p, task, "map")), out_dir=out / "label_variation" / task)
+    return {k: v for k, v in lv.items() if k != "data"}
 
 
 def table_q4(cache: Cache, p: BenchProfile, out: Path) -> dict:
