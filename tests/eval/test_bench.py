@@ -299,6 +299,10 @@ def test_tiny_bench_writes_tables_figures_and_manifest(tiny_q5_local):
     assert {e["stage"] for e in m["units"]} == {"record", "relabel", "train", "eval"}
     assert all(not e["cached"] for e in m["units"])
     assert json.loads((out / "q5" / "manifest.json").read_text())["experiment"] == "q5"
+    report = (out / "report.md").read_text()  # every experiment in OUT, its figures linked from its folder
+    assert not any(line.startswith("# q5") for line in report.splitlines())
+    assert "## q5: feedforward" in report and "| ff+fb |" in report
+    assert "](q5/feedback_ablation.png)" in report and "units computed" in report
     # run again: everything comes from the cache and the tables are the same
     res2 = run_bench("q5", out, profile="tiny")
     m2 = json.loads((out / "manifest.json").read_text())
@@ -312,3 +316,20 @@ def test_ray_executor_gives_the_same_cells(tiny_q5_local, tmp_path):
     assert _cells(res) == _cells(local)
     m = json.loads((Path(tmp_path) / "manifest.json").read_text())
     assert m["executor"] == "ray" and not any(e["cached"] for e in m["units"])
+
+
+def test_report_gathers_every_experiment_in_the_folder(tmp_path):
+    from mavp.eval.experiments import write_report
+
+    for q, title in (("q7", "# q7: families"), ("q1", "# q1-q3: variants")):
+        (tmp_path / q).mkdir()
+        (tmp_path / q / "table.md").write_text(f"{title}\n\nrow\n\n![plot](plot.png)\n[paper](https://x.org/a.png)\n")
+    (tmp_path / "q1" / "manifest.json").write_text(json.dumps({
+        "commit": "0123456789abcdef", "date": "2026-12-18", "profile": "quick", "executor": "ray", "wall_s": 600,
+        "bench": "all", "units": [{"cached": True}, {"cached": False}]}))
+    (tmp_path / "q7" / "manifest.json").write_text("{truncated")
+    text = write_report(tmp_path).read_text()
+    assert text.index("## q1-q3: variants") < text.index("## q7: families")  # the paper's order
+    assert "commit 0123456789, 2026-12-18" in text and "10.0 min wall for `mavp bench all`" in text
+    assert "1 units computed, 1 taken from the cache" in text and "no readable manifest" in text
+    assert "](q1/plot.png)" in text and "](q7/plot.png)" in text and "](https://x.org/a.png)" in text

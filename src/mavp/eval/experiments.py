@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import os
 import platform
+import re
 import subprocess
 import time
 from dataclasses import dataclass, field, replace
@@ -732,8 +733,44 @@ def run_bench(experiment: str, out: str | Path, profile: str | BenchProfile = "q
     out.mkdir(parents=True, exist_ok=True)
     (out / "manifest.json").write_text(json.dumps(manifest, indent=2))
     for q in units:  # each experiment keeps its own, so a later bench into the same OUT loses nothing
-        (out / q / "manifest.json").write_text(json.dumps(manifest | {"experiment": q}, indent=2))
+        (out / q / "manifest.json").write_text(json.dumps(manifest | {"experiment": q, "bench": experiment},
+                                                          indent=2))
+    write_report(out)
     return results
+
+
+_LINK = re.compile(r"\]\((?![a-z]+:|/|#)([^)]+)\)")
+
+
+def write_report(out: str | Path) -> Path:
+    """``OUT/report.md``: the table of every experiment in ``OUT`` (benches run one at a time into
+    the same folder add up), in the paper's order, each headed by the commit, date, profile and
+    wall time of the run that wrote it; its figures linked from their experiment's folder."""
+    out = Path(out)
+    lines = ["# mavp bench report", "",
+             "Each experiment's table as its last run into this folder wrote it; `<q>/results.json` has "
+             "the same cells, `<q>/manifest.json` the wall time of every unit.", ""]
+    for q in EXPERIMENTS:
+        table = out / q / "table.md"
+        if not table.exists():
+            continue
+        try:
+            m = json.loads((out / q / "manifest.json").read_text())
+            run = (f"Run: commit {(m.get('commit') or 'unknown')[:10]}, {m.get('date')}, profile `{m.get('profile')}`, "
+                   f"executor `{m.get('executor')}`, {m.get('wall_s', 0) / 60:.1f} min wall for "
+                   f"`mavp bench {m.get('bench', q)}`; {sum(not e['cached'] for e in m.get('units', []))} units "
+                   f"computed, {sum(bool(e['cached']) for e in m.get('units', []))} taken from the cache.")
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            run = f"Run: no readable manifest ({exc.__class__.__name__})."
+        body = table.read_text().splitlines()
+        title, body = ("#" + body[0], body[1:]) if body and body[0].startswith("# ") else (f"## {q}", body)
+        while body and not body[0].strip():
+            body = body[1:]
+        lines += [title, "", run, ""] + [_LINK.sub(lambda mt, q=q: f"]({q}/{mt.group(1)})", line) for line in body]
+        lines.append("")
+    path = out / "report.md"
+    path.write_text("\n".join(lines).rstrip() + "\n")
+    return path
 
 
 __all__ = ["EXPERIMENTS", "PROFILES", "BenchProfile", "RunLog", "run_bench", "units_for"]
