@@ -333,3 +333,13 @@ def test_report_gathers_every_experiment_in_the_folder(tmp_path):
     assert "commit 0123456789, 2026-12-18" in text and "10.0 min wall for `mavp bench all`" in text
     assert "1 units computed, 1 taken from the cache" in text and "no readable manifest" in text
     assert "](q1/plot.png)" in text and "](q7/plot.png)" in text and "](https://x.org/a.png)" in text
+    # the command writes it again from the tables in OUT, and says so when there are none
+    from typer.testing import CliRunner
+
+    from mavp.cli.main import app
+
+    (tmp_path / "report.md").unlink()
+    res = CliRunner().invoke(app, ["bench", "report", str(tmp_path)])
+    assert res.exit_code == 0 and "q1, q7" in res.output and (tmp_path / "report.md").read_text() == text
+    res = CliRunner().invoke(app, ["bench", "report", str(tmp_path / "q1")])
+    assert res.exit_code != 0 and "holds no experiment tables" in " ".join(res.output.replace("│", " ").split())

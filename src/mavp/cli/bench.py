@@ -33,13 +33,15 @@ def _make(name: str, doc: str):
                             address=cfg["address"], cache_dir=cfg["cache"], tasks=cfg["tasks"])
         for q in results:
             typer.echo((Path(cfg["out"]) / q / "table.md").read_text())
+        typer.echo(f"every experiment in {cfg['out']}: {Path(cfg['out']) / 'report.md'}")
 
     command.__doc__ = doc
     return command
 
 
 EXPERIMENT_HELP = {
-    "q1": "Q1-Q3 (Table II): the six control variants on two tasks, base trajectories (Fig. 6).",
+    "q1": "Q1-Q3 (Table II): the six control variants, Q1-Q3's differences, label variation (Fig. 5), base "
+          "trajectories (Fig. 6).",
     "q2": "Alias of q1 (Q2 is a comparison inside Table II).",
     "q3": "Alias of q1 (Q3 is a comparison inside Table II).",
     "q4": "Q4 (Table III): map-pose vs map-pose-aug under four pose-noise levels.",
@@ -51,6 +53,19 @@ EXPERIMENT_HELP = {
 }
 
 
+def report(out: Path = typer.Argument(..., help="a bench output folder")):
+    """Write OUT/report.md again from the experiment tables in OUT (runs nothing)."""
+    from mavp.eval.experiments import EXPERIMENTS, write_report
+
+    found = [q for q in EXPERIMENTS if (out / q / "table.md").exists()]
+    if not found:
+        tables = ", ".join(f"{q}/table.md" for q in EXPERIMENTS)
+        raise typer.BadParameter(f"{out} holds no experiment tables ({tables}); run `mavp bench QN --out` there first",
+                                 param_hint="OUT")
+    typer.echo(f"{write_report(out)}: {', '.join(found)}")
+
+
 def register(bench_app: typer.Typer) -> None:
     for name, doc in EXPERIMENT_HELP.items():
         bench_app.command(name)(_make(name, doc))
+    bench_app.command("report")(report)
