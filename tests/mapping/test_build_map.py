@@ -177,6 +177,42 @@ def test_a_frame_with_no_consistent_neighbour_is_dropped(full_map):
     assert odometry_outliers(rec, refs, 10.0, 3.0) == set()
 
 
+def test_reseat_tries_stop_after_three_that_fail(full_map, monkeypatch):
+    """Frames whose wheel odometry is wrong, not their map pose: re-seated at the odometry's
+    place, none holds. After MAX_FAILED_RESEATS such tries the other outliers are deregistered
+    without one (each try is a global bundle adjustment)."""
+    import copy
+
+    import pycolmap
+
+    from mavp.mapping import reconstruction as R
+
+    m = load_map(full_map)
+    refs = copy.deepcopy(m.references)
+    rec = pycolmap.Reconstruction(str(m.layout.sparse_dir))
+    fid_of = {im.name: im.frame_id for im in rec.images.values() if im.has_pose}
+    frame = {fid_of[r["name"]]: (r["episode"], r["frame"]) for r in refs["images"] if r["name"] in fid_of}
+    wrong: list[int] = []
+    for ep in sorted({e for e, _ in frame.values()}):  # every third frame of each demo, away from its ends
+        wrong += sorted((f for f in frame if frame[f][0] == ep), key=frame.get)[2:-2:3]
+    assert len(wrong) > R.MAX_FAILED_RESEATS
+    for r in refs["images"]:
+        if fid_of.get(r["name"]) in wrong:
+            r["odom_pose"] = list(np.asarray(r["odom_pose"], float) + [0.4, 0.0, 0.0])
+    assert R.odometry_outliers(rec, refs, 10.0, 3.0) == set(wrong)
+    tries, real = [], R.rebundle
+
+    def counted(model, num_threads=-1):
+        tries.append(1)
+        return real(model, num_threads)
+
+    monkeypatch.setattr(R, "rebundle", counted)
+    rec, out = R.repair_odometry_outliers(rec, refs, 10.0, 3.0, num_threads=1)
+    assert len(tries) == R.MAX_FAILED_RESEATS and out["reseated"] == []
+    assert {fid_of[n] for n in out["removed"]} == set(wrong)
+    assert R.odometry_outliers(rec, refs, 10.0, 3.0) == set()
+
+
 def test_no_feature_lies_in_a_masked_pixel(full_map):
     m = load_map(full_map)
     feats = load_features(m.layout.features_path)

@@ -29,10 +29,11 @@ from pathlib import Path
 STAGE_VERSIONS = {
     "record": 2,   # 2: disassemble_and_deliver hovers lower and settles before each grasp closes
     "relabel": 2,  # 2: query-time moving masks take the camera's motion from the stereo VO (maps with them on)
-    "map": 5,      # 2: dynamic masks: odometry overrules an ego-motion it rules out; moving landmarks deleted
+    "map": 6,      # 2: dynamic masks: odometry overrules an ego-motion it rules out; moving landmarks deleted
     #                3: bundle adjustment again after the moving landmarks go
     #                4: dynamic masks take the camera's motion from the stereo VO where it tracked
     #                5: frames the wheel odometry contradicts are re-seated or dropped; verification seeded
+    #                6: no re-seat tried after 3 that failed (a broken model's outliers are dropped)
     "train": 2,    # 2: dropout masks from FastDropout (the same law, another random stream)
     "eval": 3,     # 2: integral base feedback, watchdogs; 3: feedforward under temporal ensembling
     "map_eval": 2,  # 2: as relabel's 2

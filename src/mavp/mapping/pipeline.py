@@ -182,7 +182,9 @@ def _build_map(data, out: str | Path, variant: str, config: MapConfig | None,
                              "seed": c.seed, "min_frame_links": c.min_frame_links,
                              "max_moving_view_fraction": c.max_moving_view_fraction,
                              "odometry_tolerance": [c.odometry_tolerance_cm, c.odometry_tolerance_deg],
-                             "odometry_repair": 3,  # re-seat a frame apart from its demo from the odometry, else drop
+                             # re-seat a frame apart from its demo from the odometry, else drop (4: no
+                             # re-seat tried after MAX_FAILED_RESEATS that failed)
+                             "odometry_repair": 4,
                              "rebundle_after_moving": 2},  # 2: with the point filters after it
           [layout.sparse_dir], make_model)
     if not recon_info:

@@ -255,6 +255,11 @@ def odometry_outliers(rec, refs: dict[str, Any], tolerance_cm: float, tolerance_
     return outliers
 
 
+# Re-seat tries that may fail before the rest of a model's odometry outliers are deregistered
+# without one (``repair_odometry_outliers``).
+MAX_FAILED_RESEATS = 3
+
+
 def _reseat_frame(rec, frame_id: int, colmap_from_base: np.ndarray, base_from_cam: np.ndarray,
                   left_name: str) -> None:
     """Put rig frame ``frame_id`` where its base pose is ``colmap_from_base`` (4, 4)."""
@@ -282,11 +287,13 @@ def repair_odometry_outliers(rec, refs: dict[str, Any], tolerance_cm: float | No
     between it and its neighbours does. Such a frame is first moved, in a copy of the model, to
     where the odometry puts it from its nearest consistent frame in the same demo, and the copy
     bundle-adjusted (``rebundle``). The copy is kept when that frame is then no outlier and no
-    other frame became one; otherwise the frame is deregistered from the model instead (as is
-    every outlier after ``num_reg_frames // 10`` re-seats, at least 2: each costs a global
-    bundle adjustment). Returns (the repaired model: ``rec`` itself or a copy of it,
-    {"reseated": image names moved and kept, "removed": image names deregistered});
-    ``tolerance_cm`` None: no check, ``rec`` unchanged."""
+    other frame became one; otherwise the frame is deregistered from the model instead. Each
+    try costs a global bundle adjustment, so every outlier is deregistered without one after
+    ``num_reg_frames // 10`` tries (at least 2), or after ``MAX_FAILED_RESEATS`` tries that did
+    not hold: then the model is wrong, not one of its frames (a map without arm masks, tilted
+    23 deg, spent 40 min in tries that all failed). Returns (the repaired model: ``rec`` itself
+    or a copy of it, {"reseated": image names moved and kept, "removed": image names
+    deregistered}); ``tolerance_cm`` None: no check, ``rec`` unchanged."""
     import copy
 
     from mavp.geometry import invert
@@ -296,6 +303,7 @@ def repair_odometry_outliers(rec, refs: dict[str, Any], tolerance_cm: float | No
         return rec, out
     by_name = {r["name"]: r for r in refs["images"]}
     tried: set[int] = set()
+    failed = 0
     max_reseats = max(2, rec.num_reg_frames() // 10)
     for _ in range(2 * rec.num_reg_frames()):
         bad = odometry_outliers(rec, refs, tolerance_cm, tolerance_deg)
@@ -308,7 +316,7 @@ def repair_odometry_outliers(rec, refs: dict[str, Any], tolerance_cm: float | No
         ep, frame, _, odom_from_base = poses[worst]
         anchors = [(abs(f - frame), fid) for fid, (e, f, _, _) in poses.items()
                    if e == ep and fid not in bad]
-        if worst not in tried and anchors and len(tried) < max_reseats:
+        if worst not in tried and anchors and len(tried) < max_reseats and failed < MAX_FAILED_RESEATS:
             tried.add(worst)
             left = next((n for n in names if by_name[n].get("role") == "left"), names[0])
             _, _, colmap_from_anchor, odom_from_anchor = poses[min(anchors)[1]]
@@ -321,6 +329,7 @@ def repair_odometry_outliers(rec, refs: dict[str, Any], tolerance_cm: float | No
                 rec = trial
                 out["reseated"] += names
                 continue
+            failed += 1
         rec.deregister_frame(worst)
         out["removed"] += names
     registered = {im.name for im in rec.images.values() if im.has_pose}
