@@ -95,8 +95,12 @@ def label_variation(data, every_n_frames: int = 5, radius_m: float = 0.05, yaw_d
         fig, ax = plt.subplots(1, 2, figsize=(8, 3.2))
         names = list(gaps)
         ax[0].boxplot([gaps[n] * 100 for n in names], showfliers=False)
-        ax[0].set_xticks(range(1, len(names) + 1), [n.replace("_", " ") for n in names])
+        ax[0].set_xticks(range(1, len(names) + 1), [n.replace("_", "\n") for n in names])
         ax[0].set_ylabel("position gap of nearby states (cm)")
+        if out["median_gap_reference_cm"] is not None:
+            ax[0].axhline(out["median_gap_reference_cm"], color="grey", ls="--", lw=0.8,
+                          label=f"{reference} (median)")
+            ax[0].legend(fontsize=8)
         fr = [out["velocity_label_differs_fraction"] or 0.0, out["stop_move_label_differs_fraction"] or 0.0]
         ax[1].bar(["velocity differs", "stop/move differs"], fr)
         ax[1].set_ylim(0, 1)
