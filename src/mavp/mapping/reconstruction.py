@@ -291,9 +291,9 @@ def repair_odometry_outliers(rec, refs: dict[str, Any], tolerance_cm: float | No
     try costs a global bundle adjustment, so every outlier is deregistered without one after
     ``num_reg_frames // 10`` tries (at least 2), or after ``MAX_FAILED_RESEATS`` tries that did
     not hold: then the model is wrong, not one of its frames (q6's bag map without arm masks
-    took 53.5 min at version 5, sampled in such tries 11 times in 12). Returns (the repaired model: ``rec`` itself
-    or a copy of it, {"reseated": image names moved and kept, "removed": image names
-    deregistered}); ``tolerance_cm`` None: no check, ``rec`` unchanged."""
+    took 53.5 min at version 5, sampled in such tries 11 times in 12). Returns (the repaired
+    model: ``rec`` itself or a copy of it, {"reseated": image names moved and kept, "removed":
+    image names deregistered}); ``tolerance_cm`` None: no check, ``rec`` unchanged."""
     import copy
 
     from mavp.geometry import invert
