@@ -339,8 +339,10 @@ def table_q1(cache: Cache, p: BenchProfile, out: Path) -> dict:
                        + (" (excludes 0)" if c["excludes_zero"] else ""))
         lines.append("| " + " | ".join(row) + " |")
     labels = {t: _label_variation(cache, p, t, out) for t in tasks}
+    lv0 = labels[tasks[0]]
     lines += ["", "Training-label variation (Fig. 5): pairs of frames from different demos whose base stood within "
-              "5 cm / 10 deg of each other (by the simulator's true pose), one frame in 5; median position gap of "
+              f"{100 * lv0['radius_m']:g} cm / {lv0['yaw_deg']:g} deg of each other (by {lv0['reference']}), one "
+              f"frame in {lv0['every_n_frames']}; median position gap of "
               "each pair in the demos' raw odometry, in odometry aligned to the map at each demo's first frame, "
               "and in the map coordinates from localising in a map of the first "
               f"{min(p.map_episodes, p.episodes)} demos; fraction of the pairs whose velocity labels differ by "
