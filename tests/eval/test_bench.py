@@ -184,7 +184,7 @@ def test_quick_q6_maps_the_other_tasks_from_fewer_demos_and_keeps_q8s_maps():
         assert policy_record.deps == (m.deps[0],) and m.deps[0].config["episodes"] == p.map_episodes
     q6_records = [u for u in U.closure(units_for("q6", p)) if u.stage == "record"]
     assert all(u.config["episodes"] in (2, p.map_episodes, p.q6_episodes) for u in q6_records)
-    assert "8 demos for" in _q6_demos(p) and "6 for the other tasks" in _q6_demos(p)
+    assert "8 demos for" in _q6_demos(p) and "4 for the other tasks" in _q6_demos(p)
     assert _q6_demos(PROFILES["tiny"]) == "2 demos per task"
 
 

@@ -102,10 +102,9 @@ PROFILES = {
     # Sized so that each experiment fits its 90 minutes on the 2-core AVX2 host that trains in
     # fp32 (about 14 min per 1500-step ACT training): q1, q4 and q7 take disassemble_and_deliver
     # only (q1 on both tasks took 114 min there, and at 1500 steps no lidded_box_packing cell
-    # picks the can; ``--tasks`` adds it back); q6's other four tasks take 6 demos per map. q6 is
-    # not yet sized for that host: 137 min at map version 5 (broken ablation maps in re-seat
-    # tries, capped since), about 110 min estimated from its unit times at version 6.
-    "quick": BenchProfile("quick", episodes=20, steps=1500, rollouts=10, q6_episodes=6, q1_tasks=QUICK_TASKS,
+    # picks the can; ``--tasks`` adds it back); q6's other four tasks take 4 demos per map (with 6,
+    # q6 took 137 min at map version 5, two broken ablation maps in re-seat tries, capped since).
+    "quick": BenchProfile("quick", episodes=20, steps=1500, rollouts=10, q6_episodes=4, q1_tasks=QUICK_TASKS,
                           q4_tasks=QUICK_TASKS, q7_tasks=QUICK_TASKS),
     "paper": BenchProfile("paper", episodes=50, steps=None, rollouts=50, preset="paper", q7_tasks=ALL_TASKS,
                           map_episodes=20, q6_episodes=20, queries=152),
