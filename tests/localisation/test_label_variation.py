@@ -107,5 +107,6 @@ def test_q1_table_states_q1_to_q3_differences_and_fig5(tmp_path):
     lv = t["extra"]["label_variation"][task]
     assert lv["pairs"] > 0 and lv["median_gap_raw_odometry_cm"] > lv["median_gap_map_cm"]
     assert f"| {task} | {lv['pairs']} |" in text
+    assert "differ by more than 0.05 m/s, or whose stop/move labels (below 0.01 m/s: stopped) differ" in text
     assert (tmp_path / "q1" / "label_variation" / task / "label_variation.png").stat().st_size > 1000
     assert (tmp_path / "q1" / "base_trajectories.png").stat().st_size > 1000

@@ -345,7 +345,8 @@ def table_q1(cache: Cache, p: BenchProfile, out: Path) -> dict:
               "each pair in the demos' raw odometry, in odometry aligned to the map at each demo's first frame, "
               "and in the map coordinates from localising in a map of the first "
               f"{min(p.map_episodes, p.episodes)} demos; fraction of the pairs whose velocity labels differ by "
-              "more than 0.05 m/s, or whose stop/move labels differ.", "",
+              f"more than {lv0['velocity_gap_m_s']:g} m/s, or whose stop/move labels (below "
+              f"{lv0['stop_speed_m_s']:g} m/s: stopped) differ.", "",
               "| task | pairs | true gap cm | raw odometry cm | aligned odometry cm | map cm | velocity differs "
               "| stop/move differs |", "|---|---|---|---|---|---|---|---|"]
     for t, lv in labels.items():

@@ -64,7 +64,8 @@ def label_variation(data, every_n_frames: int = 5, radius_m: float = 0.05, yaw_d
     near = (d <= radius_m) & (dyaw <= np.radians(yaw_deg)) & (ep_a[:, None] != ep_a[None, :])
     a, b = np.nonzero(np.triu(near, 1))
     out: dict[str, Any] = {"schema": SCHEMA, "data": str(ds.root), "reference": reference, "pairs": int(len(a)),
-                           "radius_m": radius_m, "yaw_deg": yaw_deg, "every_n_frames": every_n_frames}
+                           "radius_m": radius_m, "yaw_deg": yaw_deg, "every_n_frames": every_n_frames,
+                           "velocity_gap_m_s": velocity_gap_m_s, "stop_speed_m_s": stop_speed_m_s}
     gaps = {}
     # the true gap of the selected pairs (bounded by radius_m): the floor the others approach
     out["median_gap_reference_cm"] = float(np.median(d[a, b]) * 100) if len(a) else None
