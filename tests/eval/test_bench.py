@@ -343,3 +343,24 @@ def test_report_gathers_every_experiment_in_the_folder(tmp_path):
     assert res.exit_code == 0 and "q1, q7" in res.output and (tmp_path / "report.md").read_text() == text
     res = CliRunner().invoke(app, ["bench", "report", str(tmp_path / "q1")])
     assert res.exit_code != 0 and "holds no experiment tables" in " ".join(res.output.replace("│", " ").split())
+
+
+def test_dry_run_lists_the_units_and_what_the_cache_holds_and_runs_nothing(tmp_path):
+    from typer.testing import CliRunner
+
+    from mavp.cli.main import app
+    from mavp.eval.experiments import plan_bench
+
+    plan = plan_bench("q5", tmp_path, profile="tiny")
+    assert [u["stage"] for u in plan] == ["record", "relabel", "train", "eval", "eval"]  # dependencies first
+    assert not any(u["cached"] for u in plan)
+    # a unit the cache holds (its unit.json written) is listed as cached
+    (tmp_path / "cache" / "record" / plan[0]["key"]).mkdir(parents=True)
+    (tmp_path / "cache" / "record" / plan[0]["key"] / "unit.json").write_text("{}")
+    res = CliRunner().invoke(app, ["bench", "q5", "--profile", "tiny", "--out", str(tmp_path), "--dry-run"])
+    assert res.exit_code == 0, res.output
+    lines = res.output.splitlines()
+    assert lines[0].startswith("cached   record") and lines[1].startswith("compute  relabel")
+    assert lines[-1] == "5 units: 1 cached, 4 to compute (1 relabel, 1 train, 2 eval)"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cache"]  # no table, manifest or report
+    assert sorted(p.name for p in (tmp_path / "cache").iterdir()) == ["record"]

@@ -22,12 +22,20 @@ def _make(name: str, doc: str):
                 cache: Path = typer.Option(None, help="unit cache shared between benches (default OUT/cache)"),
                 config: Path = typer.Option(None, "--config", help="YAML/JSON file with option values"),
                 print_config: bool = typer.Option(False, "--print-config",
-                                                  help="print the resolved configuration and exit")):
+                                                  help="print the resolved configuration and exit"),
+                dry_run: bool = typer.Option(False, "--dry-run",
+                                             help="list the units the bench needs and which the cache holds; "
+                                                  "run nothing")):
         cfg = resolve(f"bench {name}", {"out": f"out/bench/{name}", "profile": "quick", "executor": "local",
                                          "tasks": None, "address": None, "cache": None},
                       dict(out=out, profile=profile, executor=executor, tasks=tasks, address=address, cache=cache),
                       config, print_config)
-        from mavp.eval.experiments import run_bench
+        from mavp.eval.experiments import plan_bench, run_bench
+
+        if dry_run:
+            _print_plan(plan_bench(name, cfg["out"], profile=cfg["profile"], cache_dir=cfg["cache"],
+                                   tasks=cfg["tasks"]))
+            return
 
         results = run_bench(name, cfg["out"], profile=cfg["profile"], executor=cfg["executor"],
                             address=cfg["address"], cache_dir=cfg["cache"], tasks=cfg["tasks"])
@@ -37,6 +45,19 @@ def _make(name: str, doc: str):
 
     command.__doc__ = doc
     return command
+
+
+def _print_plan(plan: list[dict]) -> None:
+    for u in plan:
+        typer.echo(f"{'cached ' if u['cached'] else 'compute'}  {u['stage']:<8}  {u['label']}")
+    todo: dict[str, int] = {}
+    for u in plan:
+        if not u["cached"]:
+            todo[u["stage"]] = todo.get(u["stage"], 0) + 1
+    n_cached = sum(u["cached"] for u in plan)
+    by_stage = ", ".join(f"{n} {stage}" for stage, n in todo.items())
+    typer.echo(f"{len(plan)} units: {n_cached} cached, {len(plan) - n_cached} to compute"
+               + (f" ({by_stage})" if by_stage else ""))
 
 
 EXPERIMENT_HELP = {

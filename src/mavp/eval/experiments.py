@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mavp.eval.units import Cache, RunLog, Unit, run_local, run_ray
+from mavp.eval.units import Cache, RunLog, Unit, closure, run_local, run_ray
 
 EXPERIMENTS = ("q1", "q4", "q5", "q6", "q7", "q8")  # q1 covers Q1-Q3 (one table)
 ALIASES = {"q2": "q1", "q3": "q1"}
@@ -684,19 +684,13 @@ def _git_commit() -> str | None:
         return os.environ.get("MAVP_GIT_COMMIT") or None
 
 
-def run_bench(experiment: str, out: str | Path, profile: str | BenchProfile = "quick", executor: str = "local",
-              address: str | None = None, cache_dir: str | Path | None = None,
-              tasks: tuple[str, ...] | list[str] | str | None = None) -> dict:
-    """Run ``experiment`` (q1..q8, or ``all``) into ``out``; returns {q: results}. ``tasks``
-    (a list, or comma-separated) replaces the profile's tasks of q1, q4, q7 and q8."""
-    from mavp.sim.params import params_hash
-
+def _bench_units(experiment: str, profile: str | BenchProfile, tasks) -> tuple[BenchProfile, dict, dict]:
+    """The profile, {q: the units it asks for}, and {q: why it is skipped} of a bench."""
     if isinstance(profile, str) and profile not in PROFILES:
         raise ValueError(f"unknown profile {profile!r}; one of {list(PROFILES)}")
     p = PROFILES[profile] if isinstance(profile, str) else profile
     if tasks:
         p = with_tasks(p, tasks)
-    out = Path(out)
     qs = list(EXPERIMENTS) if experiment == "all" else [ALIASES.get(experiment, experiment)]
     units: dict[str, list[Unit]] = {}
     skipped: dict[str, str] = {}
@@ -707,6 +701,29 @@ def run_bench(experiment: str, out: str | Path, profile: str | BenchProfile = "q
             if experiment != "all":
                 raise
             skipped[q] = str(exc)
+    return p, units, skipped
+
+
+def plan_bench(experiment: str, out: str | Path, profile: str | BenchProfile = "quick",
+               cache_dir: str | Path | None = None, tasks: tuple[str, ...] | list[str] | str | None = None
+               ) -> list[dict]:
+    """What ``run_bench`` with the same arguments would do, running nothing: every unit it needs,
+    dependencies first, each with its stage, label, cache key and whether the cache holds it."""
+    _, units, _ = _bench_units(experiment, profile, tasks)
+    cache = Cache(cache_dir or Path(out) / "cache")
+    return [{"stage": u.stage, "label": u.label, "key": u.key, "cached": cache.done(u)}
+            for u in closure(u for us in units.values() for u in us)]
+
+
+def run_bench(experiment: str, out: str | Path, profile: str | BenchProfile = "quick", executor: str = "local",
+              address: str | None = None, cache_dir: str | Path | None = None,
+              tasks: tuple[str, ...] | list[str] | str | None = None) -> dict:
+    """Run ``experiment`` (q1..q8, or ``all``) into ``out``; returns {q: results}. ``tasks``
+    (a list, or comma-separated) replaces the profile's tasks of q1, q4, q7 and q8."""
+    from mavp.sim.params import params_hash
+
+    p, units, skipped = _bench_units(experiment, profile, tasks)
+    out = Path(out)
     cache = Cache(cache_dir or out / "cache")
     t0 = time.time()
     wanted = [u for us in units.values() for u in us]
