@@ -48,15 +48,13 @@ def _make(name: str, doc: str):
 
 
 def _print_plan(plan: list[dict]) -> None:
+    from collections import Counter
+
     for u in plan:
         typer.echo(f"{'cached ' if u['cached'] else 'compute'}  {u['stage']:<8}  {u['label']}")
-    todo: dict[str, int] = {}
-    for u in plan:
-        if not u["cached"]:
-            todo[u["stage"]] = todo.get(u["stage"], 0) + 1
-    n_cached = sum(u["cached"] for u in plan)
+    todo = Counter(u["stage"] for u in plan if not u["cached"])
     by_stage = ", ".join(f"{n} {stage}" for stage, n in todo.items())
-    typer.echo(f"{len(plan)} units: {n_cached} cached, {len(plan) - n_cached} to compute"
+    typer.echo(f"{len(plan)} units: {len(plan) - todo.total()} cached, {todo.total()} to compute"
                + (f" ({by_stage})" if by_stage else ""))
 
 

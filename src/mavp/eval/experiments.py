@@ -100,7 +100,7 @@ Q5_TASK = "conveyor_picking"  # Q5 (Fig. 9) is the feedback ablation on the conv
 
 PROFILES = {
     # Sized so that each experiment fits its 90 minutes on the 2-core AVX2 host that trains in
-    # fp32 (about 14 min per 1500-step ACT training): q1, q4 and q7 take disassemble_and_deliver
+    # fp32 (9-17 min per 1500-step ACT training): q1, q4 and q7 take disassemble_and_deliver
     # only (q1 on both tasks took 114 min there, and at 1500 steps no lidded_box_packing cell
     # picks the can; ``--tasks`` adds it back); q6's other four tasks take 4 demos per map (with 6,
     # q6 took 137 min at map version 5, two broken ablation maps in re-seat tries, capped since).
