@@ -1,8 +1,22 @@
 #!/usr/bin/env bash
 # Sets up mavp on a fresh Debian machine: Mesa EGL for headless MuJoCo rendering, a .venv
-# made with pip, the CPU build of torch, and mavp itself (editable, with the dev extra).
+# made with pip holding exactly the locked dependency set (requirements-lock.txt, the CPU
+# build of torch included), and mavp itself (editable, with the dev extra).
+#
+#   bash scripts/setup.sh            the locked set, in .venv
+#   bash scripts/setup.sh --latest   the newest versions pyproject.toml allows, in .venv-latest
+#                                    (the check before a lock bump; docs/dependencies.md)
+# MAVP_TORCH chooses another torch requirement (e.g. a CUDA build); the lock's torch then yields.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+
+latest=0
+for arg in "$@"; do
+  case "$arg" in
+    --latest) latest=1 ;;
+    *) echo "setup.sh: unknown option '$arg' (valid: --latest)" >&2; exit 2 ;;
+  esac
+done
 
 need=()
 for pkg in libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1; do
@@ -16,9 +30,27 @@ if [ ${#need[@]} -gt 0 ]; then
 fi
 
 PY=${PYTHON:-python3}
-[ -x .venv/bin/python ] || "$PY" -m venv .venv
-.venv/bin/python -m pip install -q --upgrade pip 2>&1 | grep -v "^WARNING: Location" || true
-# CPU build on machines without a GPU; set MAVP_TORCH to choose another torch requirement.
-.venv/bin/python -m pip install -q "${MAVP_TORCH:-torch==2.13.0}" 2>&1 | grep -v "^WARNING: Location" || true
-.venv/bin/python -m pip install -q -e ".[dev]" 2>&1 | grep -v "^WARNING: Location" || true
-.venv/bin/python -c "import mavp, mujoco, pycolmap, torch; print('[setup] mavp', mavp.__version__, '| mujoco', mujoco.__version__, '| pycolmap', pycolmap.__version__, '| torch', torch.__version__)"
+LOCK=requirements-lock.txt
+VENV=.venv
+[ "$latest" = 1 ] && VENV=.venv-latest
+[ -x "$VENV/bin/python" ] || "$PY" -m venv "$VENV"
+pip() { "$VENV/bin/python" -m pip "$@" 2>&1 | grep -v "^WARNING: Location" || true; }
+
+if [ "$latest" = 1 ]; then
+  pip install -q --upgrade pip
+  pip install -q "${MAVP_TORCH:-torch==2.13.0}"
+  pip install -q --upgrade --upgrade-strategy eager -e ".[dev]"
+else
+  locked=$LOCK
+  if [ -n "${MAVP_TORCH:-}" ]; then  # the user's torch replaces the locked one
+    locked=$(mktemp); grep -vE '^torch==' "$LOCK" > "$locked"
+    pip install -q "$MAVP_TORCH"
+  fi
+  pip install -q "$(grep -E '^pip==' "$LOCK")"
+  pip install -q -r "$locked" -e ".[dev]"
+  # Anything installed that the lock does not name, or names at another version, is said.
+  drift=$("$VENV/bin/python" -m pip freeze --exclude-editable 2>/dev/null | sed 's/+cpu$//' \
+          | grep -vxFf <(grep -vE '^#' "$locked") | grep -vE '^torch==' || true)
+  [ -z "$drift" ] || { echo "[setup] installed but not in $LOCK as locked (run scripts/lock.sh to record):"; echo "$drift" | sed 's/^/  /'; }
+fi
+"$VENV/bin/python" -c "import mavp, mujoco, cv2, pycolmap, torch, numpy; print('[setup]', '$VENV', '| mavp', mavp.__version__, '| mujoco', mujoco.__version__, '| opencv', cv2.__version__, '| pycolmap', pycolmap.__version__, '| torch', torch.__version__, '| numpy', numpy.__version__)"

@@ -1,7 +1,15 @@
 #!/usr/bin/env bash
 # Sets up the project (scripts/setup.sh) and runs the whole test suite.
+#   bash scripts/test.sh [PYTEST ARGS]            with the locked dependency set (.venv)
+#   bash scripts/test.sh --latest [PYTEST ARGS]   with the newest allowed versions (.venv-latest)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/setup.sh
+VENV=.venv
+if [ "${1:-}" = "--latest" ]; then
+  shift; VENV=.venv-latest
+  bash scripts/setup.sh --latest
+else
+  bash scripts/setup.sh
+fi
 export MUJOCO_GL=${MUJOCO_GL:-egl}
-.venv/bin/python -m pytest -q "$@"
+"$VENV/bin/python" -m pytest -q "$@"
