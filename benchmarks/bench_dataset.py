@@ -59,6 +59,7 @@ import numpy as np
 from mavp.data import Dataset, DatasetWriter, VideoConfig
 from mavp.data.features import CAMERAS, VECTOR_FEATURES
 from mavp.data.video import DEFAULT_VIDEO, VideoReader, encode_video
+from mavp.provenance import dependency_versions
 
 FPS = 10.0
 HEAD = (240, 320)
@@ -296,7 +297,7 @@ def main() -> None:
         shutil.rmtree(folder, ignore_errors=True)
     result = {
         "schema": "mavp.bench/dataset/1",
-        "machine": {"platform": platform.platform(), "cpus": os.cpu_count()},
+        "machine": {"platform": platform.platform(), "cpus": os.cpu_count()}, "versions": dependency_versions(),
         "frames": args.frames, "noise_sigma": args.noise,
         "head_shape_hw": list(HEAD), "wrist_shape_hw": list(WRIST),
         "options": options, "episode": episode,

@@ -36,6 +36,7 @@ from mavp.localisation.evaluate import _query_frames, held_out_episodes, sample_
 from mavp.mapping import load_map  # noqa: E402
 from mavp.mapping.kinematics import RobotModel  # noqa: E402
 from mavp.odometry import evaluate_odometry  # noqa: E402
+from mavp.provenance import dependency_versions
 
 
 def main() -> None:
@@ -80,6 +81,7 @@ def main() -> None:
         "stereo_queries_per_s": 1e3 / float(np.mean(lat)),
         "stage_ms_mean": {k: float(np.mean(v)) for k, v in stages.items()},
         "accuracy": accuracy, "vo": vo,
+        "versions": dependency_versions(),
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "load_avg_before": load_before,
                     "load_avg_after": os.getloadavg()},
     }

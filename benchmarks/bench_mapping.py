@@ -31,6 +31,7 @@ os.environ.setdefault("GLOG_minloglevel", "2")
 from mavp.data import Dataset  # noqa: E402
 from mavp.mapping import VARIANTS, MapConfig, build_map, evaluate_reference_poses, load_map  # noqa: E402
 from mavp.mapping.evaluate import evaluate_masks  # noqa: E402
+from mavp.provenance import dependency_versions
 
 COST_STAGES = ("matching", "reconstruction")
 
@@ -90,7 +91,8 @@ def main() -> None:
         row["relative_cost_wall"] = c["wall"] / full_cost["wall"] if full_cost["wall"] else None
     report = {"schema": "mavp.bench_mapping/1", "data": str(Path(args.data).resolve()),
               "episodes": list(episodes), "pairs_per_episode": args.pairs,
-              "config": config.to_dict(), "machine": {"platform": platform.platform(),
+              "config": config.to_dict(),
+              "versions": dependency_versions(), "machine": {"platform": platform.platform(),
                                                       "cpus": os.cpu_count()},
               "variants": results}
     if not args.no_mask_eval:

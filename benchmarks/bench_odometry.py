@@ -29,6 +29,7 @@ import numpy as np  # noqa: E402
 
 from mavp.data import Dataset  # noqa: E402
 from mavp.odometry import evaluate_odometry  # noqa: E402
+from mavp.provenance import dependency_versions
 
 
 def main() -> None:
@@ -63,6 +64,7 @@ def main() -> None:
                for name in ("prior", "visual")}
     result = {"schema": "mavp.bench_odometry/1", "backend": args.backend, "opencv_threads": 1,
               "episodes": rows, "summary": summary,
+              "versions": dependency_versions(),
               "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "load_avg_before": load_before,
                           "load_avg_after": os.getloadavg()}}
     args.out.mkdir(parents=True, exist_ok=True)

@@ -34,6 +34,7 @@ from mavp.data import features as F
 from mavp.policy.runtime import load_policy
 from mavp.policy.samples import ArrayDataset, EpisodeArrays
 from mavp.policy.train import train_policy
+from mavp.provenance import dependency_versions
 
 CAMERAS = ("head_left", "wrist_left", "wrist_right")
 SIGMA = {"sigma_x_m": 0.01, "sigma_y_m": 0.01, "sigma_yaw_rad": 0.005, "samples": 100}
@@ -148,7 +149,7 @@ def main() -> None:
     result = {"schema": "mavp.bench_policy/2", "repeats": args.repeats, "preset": "cpu",
               "variant": "map-pose-aug", "cameras": list(CAMERAS), "image_size": [64, 48],
               "threads": args.threads, "torch": torch.__version__,
-              "machine": platform.processor() or platform.machine(),
+              "machine": platform.processor() or platform.machine(), "versions": dependency_versions(),
               "families": {p: {"modes": {}} for p in policies}}
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)

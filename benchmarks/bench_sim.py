@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from mavp.provenance import dependency_versions
+
 
 def main() -> None:
     ap = argparse.ArgumentParser()
@@ -36,7 +38,7 @@ def main() -> None:
     from mavp.sim.record import record_dataset
 
     res: dict = {"schema": "mavp.bench/sim/1", "task": args.task, "machine": platform.node(),
-                 "date": time.strftime("%Y-%m-%d %H:%M")}
+                 "versions": dependency_versions(), "date": time.strftime("%Y-%m-%d %H:%M")}
     env = SimEnv(args.task, render=False)
     env.reset(0)
     home = env.task.home_posture()

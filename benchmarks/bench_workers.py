@@ -24,6 +24,8 @@ import platform
 import time
 from pathlib import Path
 
+from mavp.provenance import dependency_versions
+
 
 def _matmul_ms(repeats: int) -> float:
     import numpy as np
@@ -76,7 +78,8 @@ def main() -> None:
 
     from mavp.parallel import worker_pool
 
-    res: dict = {"schema": "mavp.bench/workers/1", "machine": platform.node(), "cpus": os.cpu_count(),
+    res: dict = {"schema": "mavp.bench/workers/1", "machine": platform.node(),
+                 "versions": dependency_versions(), "cpus": os.cpu_count(),
                  "date": time.strftime("%Y-%m-%d %H:%M"), "workers": args.workers}
     plain = _in_pool(lambda n: mp.get_context("spawn").Pool(n), args.workers, args.repeats)
     one = _in_pool(worker_pool, args.workers, args.repeats)

@@ -11,8 +11,8 @@ tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
 "$PY" -m venv "$tmp/venv"
 pip() { "$tmp/venv/bin/python" -m pip "$@" 2>&1 | grep -v "^WARNING: Location" || true; }
 pip install -q --upgrade pip
-pip install -q "${MAVP_TORCH:-torch==2.13.0}"
-pip install -q ".[dev]"
+echo "${MAVP_TORCH:-torch==2.13.0}" > "$tmp/torch-constraint.txt"  # not the newest: a CUDA build
+pip install -q -c "$tmp/torch-constraint.txt" ".[dev]"
 old=$(mktemp)
 [ -f "$LOCK" ] && grep -vE '^#' "$LOCK" > "$old" || true
 {

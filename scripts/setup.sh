@@ -38,8 +38,9 @@ pip() { "$VENV/bin/python" -m pip "$@" 2>&1 | grep -v "^WARNING: Location" || tr
 
 if [ "$latest" = 1 ]; then
   pip install -q --upgrade pip
-  pip install -q "${MAVP_TORCH:-torch==2.13.0}"
-  pip install -q --upgrade --upgrade-strategy eager -e ".[dev]"
+  # torch stays the one asked for: the newest allowed would be a multi-gigabyte CUDA build
+  echo "${MAVP_TORCH:-torch==2.13.0}" > "$VENV/torch-constraint.txt"
+  pip install -q -c "$VENV/torch-constraint.txt" --upgrade --upgrade-strategy eager -e ".[dev]"
 else
   locked=$LOCK
   if [ -n "${MAVP_TORCH:-}" ]; then  # the user's torch replaces the locked one

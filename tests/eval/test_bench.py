@@ -296,6 +296,9 @@ def test_tiny_bench_writes_tables_figures_and_manifest(tiny_q5_local):
     assert (out / "q5" / "feedback_ablation.png").stat().st_size > 1000
     m = json.loads((out / "manifest.json").read_text())
     assert m["profile"] == "tiny" and m["sim_params_sha256"].startswith("sha256:")
+    import mujoco
+    assert m["versions"]["mujoco"] == mujoco.__version__  # what the figures were measured with
+    assert {"opencv", "pycolmap", "torch", "numpy"} <= {k for k, v in m["versions"].items() if v}
     assert {e["stage"] for e in m["units"]} == {"record", "relabel", "train", "eval"}
     assert all(not e["cached"] for e in m["units"])
     assert json.loads((out / "q5" / "manifest.json").read_text())["experiment"] == "q5"

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import json
 import os
-import platform
 import re
 import subprocess
 import time
@@ -28,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from mavp.eval.units import Cache, RunLog, Unit, closure, run_local, run_ray
+from mavp.provenance import dependency_versions, machine_info
 
 EXPERIMENTS = ("q1", "q4", "q5", "q6", "q7", "q8")  # q1 covers Q1-Q3 (one table)
 ALIASES = {"q2": "q1", "q3": "q1"}
@@ -747,8 +747,7 @@ def run_bench(experiment: str, out: str | Path, profile: str | BenchProfile = "q
         results[q] = res
     manifest = {"schema": "mavp.bench/manifest/1", "experiment": experiment, "commit": _git_commit(),
                 "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-                "machine": {"node": platform.node(), "platform": platform.platform(),
-                            "python": platform.python_version(), "cpus": os.cpu_count()},
+                "machine": machine_info(), "versions": dependency_versions(),
                 "profile": p.name, "executor": executor, "sim_params_sha256": params_hash(_sim_params()),
                 "wall_s": time.time() - t0, "units": log.entries, "skipped": skipped}
     out.mkdir(parents=True, exist_ok=True)

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mavp.eval.stats import difference_interval
+from mavp.provenance import dependency_versions, machine_info
 
 TASK = "disassemble_and_deliver"
 
@@ -278,7 +279,7 @@ def _run(out: Path, schema: str, profile: str, settings: list[tuple[str, dict]],
     plot = _plot(out, comparisons)
     report = _report(out, title, comparisons, plot, note)
     result = {"schema": schema, "profile": profile, "comparisons": comparisons, "report": str(report),
-              "wall_s": time.time() - t0}
+              "wall_s": time.time() - t0, "machine": machine_info(), "versions": dependency_versions()}
     (out / "results.json").write_text(json.dumps(result, indent=2))
     return result
 
