@@ -17,7 +17,8 @@ task: drawer_packing              # task name of imported episodes (or pass --ta
 success: true                     # imported demonstrations count as successful
 
 # Cameras: images are taken nearest in time to each control step, then undistorted.
-# sensor_msgs/Image or sensor_msgs/CompressedImage; LeRobot: a video or image feature.
+# sensor_msgs/Image or sensor_msgs/CompressedImage; LeRobot: a video feature (images stored in
+# parquet are not read).
 cameras:
   head_left: {topic: /head/left/image_raw}
   head_right: {topic: /head/right/image_raw}
@@ -25,7 +26,9 @@ cameras:
   wrist_right: {topic: /wrist/right/image_raw}
 
 # observation.state: interpolated linearly to each control step. sensor_msgs/JointState
-# (by joint name; messages that lack the names are skipped) or Float64MultiArray (by index).
+# (by joint name; messages that lack the names are skipped and counted in the import report,
+# and a signal none of whose messages has them all is an error naming the missing joints)
+# or Float64MultiArray (by index).
 state:
   left_arm: {topic: /joint_states, names: [left_j1, left_j2, left_j3, left_j4, left_j5, left_j6, left_j7]}
   right_arm: {topic: /joint_states, names: [right_j1, right_j2, right_j3, right_j4, right_j5, right_j6, right_j7]}
@@ -36,7 +39,8 @@ state:
     closed: [0.04, 0.04]
   torso: {topic: /joint_states, names: [torso_lift, torso_yaw]}
 
-# The base's local odometry: nav_msgs/Odometry or geometry_msgs/PoseStamped (planar x, y, yaw),
+# The base's local odometry: nav_msgs/Odometry, geometry_msgs/PoseStamped or
+# geometry_msgs/PoseWithCovarianceStamped (robot_localization's output) (planar x, y, yaw),
 # interpolated along SE(2); stored relative to the episode's first pose. LeRobot: a feature
 # with names for x, y, yaw.
 odometry: {topic: /odom}

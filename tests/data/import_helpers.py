@@ -190,6 +190,12 @@ def _message(ts, msgtype: str, stamp: float | None, fields: dict, ros1: bool):
             twist=T["geometry_msgs/msg/Twist"](linear=V3(x=0.0, y=0.0, z=0.0), angular=V3(x=0.0, y=0.0, z=0.0)),
             covariance=np.zeros(36))
         return T[msgtype](header=header, child_frame_id="base_link", pose=pwc, twist=twist)
+    if msgtype == "geometry_msgs/msg/PoseWithCovarianceStamped":  # robot_localization's output
+        x, y, yaw = fields["pose"]
+        pose = T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=x, y=y, z=0.0),
+                                           orientation=Q(x=0.0, y=0.0, z=np.sin(yaw / 2), w=np.cos(yaw / 2)))
+        return T[msgtype](header=header, pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=pose,
+                                                                                        covariance=np.zeros(36)))
     raise ValueError(msgtype)
 
 

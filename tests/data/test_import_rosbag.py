@@ -10,7 +10,8 @@ import sys
 
 import numpy as np
 import pytest
-from import_helpers import STEPS, bag_messages, sim_episode, write_bag, write_robot_files
+import yaml
+from import_helpers import EXAMPLES, STEPS, bag_messages, sim_episode, write_bag, write_robot_files
 
 from mavp.data import Dataset, DatasetError, dataset_info
 from mavp.data import features as F
@@ -105,6 +106,47 @@ def test_missing_topic_and_malformed_bags(episode, robot_yaml, tmp_path):
         import_dataset(tmp_path / "good" / "metadata.yaml", robot_yaml, tmp_path / "out", progress=False)
     assert not (tmp_path / "out").exists()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out")]
+
+
+def test_joint_errors_name_the_episode_topic_and_joints(episode, tmp_path):
+    """A mistyped joint name, or gripper joints published on another topic than the config
+    says, is one error naming the episode, the signal, its topic and the joints it lacks (it
+    was a numpy reshape error)."""
+    robot = yaml.safe_load((EXAMPLES / "robot.yaml").read_text())
+    typo = write_robot_files(tmp_path / "typo", episode, {"state": {
+        **robot["state"], "torso": {"topic": "/joint_states", "names": ["torso_lift", "torso_yw"]}}})
+    bag = write_bag(tmp_path / "demo", bag_messages(episode, np.random.default_rng(7)))
+    with pytest.raises(DatasetError, match=r"episode .*demo: state.torso \(topic /joint_states\): joint\(s\) "
+                                           r"\['torso_yw'\] are in none of its \d+ messages; the topic carries \["):
+        import_dataset(bag, typo, tmp_path / "out", progress=False)
+    # The grippers' finger joints on their own topic, while the config expects /joint_states.
+    fingers = ("left_finger_a_joint", "left_finger_b_joint", "right_finger_a_joint", "right_finger_b_joint")
+    msgs = []
+    for topic, msgtype, stamp, rec, fields in bag_messages(episode, np.random.default_rng(8)):
+        if topic == "/joint_states":
+            keep = [i for i, n in enumerate(fields["name"]) if n not in fingers]
+            grip = [i for i, n in enumerate(fields["name"]) if n in fingers]
+            msgs.append((topic, msgtype, stamp, rec, {"name": [fields["name"][i] for i in keep],
+                                                      "position": np.asarray(fields["position"])[keep]}))
+            msgs.append(("/gripper_states", msgtype, stamp, rec, {"name": [fields["name"][i] for i in grip],
+                                                                  "position": np.asarray(fields["position"])[grip]}))
+        else:
+            msgs.append((topic, msgtype, stamp, rec, fields))
+    bag = write_bag(tmp_path / "split", msgs)
+    default = write_robot_files(tmp_path / "default", episode)
+    with pytest.raises(DatasetError, match=r"split: state.gripper \(topic /joint_states\): joint\(s\) "
+                                           r"\['left_finger_a_joint', 'right_finger_a_joint'\] are in none"):
+        import_dataset(bag, default, tmp_path / "out", progress=False)
+    assert not (tmp_path / "out").exists()
+
+
+def test_pose_with_covariance_odometry_is_accepted(episode, tmp_path):
+    """geometry_msgs/PoseWithCovarianceStamped (robot_localization's output) as the odometry."""
+    msgs = [(t, "geometry_msgs/msg/PoseWithCovarianceStamped", *rest) if t == "/odom" else (t, m, *rest)
+            for t, m, *rest in bag_messages(episode, np.random.default_rng(9))]
+    bag = write_bag(tmp_path / "pwc", msgs)
+    import_dataset(bag, write_robot_files(tmp_path / "robot", episode), tmp_path / "out", progress=False)
+    np.testing.assert_allclose(Dataset(tmp_path / "out").episode(0).frames[F.ODOM_POSE], episode["odom"], atol=5e-3)
 
 
 def _mavp(monkeypatch, capsys, *args) -> tuple[int, str, str]:

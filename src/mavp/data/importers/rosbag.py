@@ -3,8 +3,9 @@
 One bag is one episode. Supported message types: cameras ``sensor_msgs/msg/Image`` (rgb8, bgr8,
 rgba8, bgra8, mono8, bayer_*8) and ``sensor_msgs/msg/CompressedImage`` (JPEG, PNG); joint and
 gripper signals ``sensor_msgs/msg/JointState`` (components by joint name) or
-``std_msgs/msg/Float{32,64}MultiArray`` (components by index); odometry ``nav_msgs/msg/Odometry``
-or ``geometry_msgs/msg/PoseStamped`` (planar x, y, yaw of the pose); base velocity
+``std_msgs/msg/Float{32,64}MultiArray`` (components by index); odometry ``nav_msgs/msg/Odometry``,
+``geometry_msgs/msg/PoseStamped`` or ``geometry_msgs/msg/PoseWithCovarianceStamped`` (planar x, y, yaw
+of the pose); base velocity
 ``geometry_msgs/msg/Twist`` or ``TwistStamped`` (linear.x, linear.y, angular.z).
 
 Timestamps: the message header's stamp (``clock: header``, the default) where the message has
@@ -26,7 +27,8 @@ from mavp.data.importers.episode import RawEpisode, RawStream, pick_components
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 VECTOR_TYPES = ("sensor_msgs/msg/JointState", "std_msgs/msg/Float64MultiArray", "std_msgs/msg/Float32MultiArray")
-POSE_TYPES = ("nav_msgs/msg/Odometry", "geometry_msgs/msg/PoseStamped")
+POSE_TYPES = ("nav_msgs/msg/Odometry", "geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/PoseWithCovarianceStamped")
+_POSE_WITH_COVARIANCE = ("nav_msgs/msg/Odometry", "geometry_msgs/msg/PoseWithCovarianceStamped")  # msg.pose.pose
 TWIST_TYPES = ("geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped")
 _BAYER = {"bayer_rggb8": cv2.COLOR_BayerRG2RGB, "bayer_bggr8": cv2.COLOR_BayerBG2RGB,
           "bayer_gbrg8": cv2.COLOR_BayerGB2RGB, "bayer_grbg8": cv2.COLOR_BayerGR2RGB}
@@ -112,6 +114,8 @@ def read_bag(path: Path, config: RobotConfig, progress: Callable[[int], None] | 
         times: dict[str, list[float]] = {s.key: [] for s in config.signals()}
         values: dict[str, list[np.ndarray]] = {s.key: [] for s in config.signals()}
         picked: dict[tuple[str, tuple], list[int]] = {}
+        lacking = {s.key: 0 for s in config.signals()}        # messages without the signal's components
+        seen_names: dict[str, set[str]] = {}                  # JointState topic -> every joint name it carried
         conns = [c for c in reader.connections if c.topic in by_topic]
         count = 0
         for conn, recorded, rawdata in reader.messages(connections=conns):
@@ -121,9 +125,13 @@ def read_bag(path: Path, config: RobotConfig, progress: Callable[[int], None] | 
                 raise BagError(f"{path}: message {count} on {conn.topic} cannot be decoded "
                                f"({type(e).__name__}: {e})") from None
             t = _stamp(msg, recorded, config.clock)
+            if topics[conn.topic] == "sensor_msgs/msg/JointState":
+                seen_names.setdefault(conn.topic, set()).update(msg.name)
             for signal in by_topic[conn.topic]:
                 value = _values(path, msg, topics[conn.topic], signal, picked)
-                if value is not None:
+                if value is None:
+                    lacking[signal.key] += 1
+                else:
                     times[signal.key].append(t)
                     values[signal.key].append(value)
             count += 1
@@ -133,6 +141,10 @@ def read_bag(path: Path, config: RobotConfig, progress: Callable[[int], None] | 
             progress(count % 200)
     finally:
         reader.close()
+    for signal in config.signals():
+        if not times[signal.key]:
+            raise BagError(_no_samples(path, signal, topics[signal.source], lacking[signal.key],
+                                       seen_names.get(signal.source, set())))
     streams = {}
     for signal in config.signals():
         t = np.asarray(times[signal.key], np.float64)
@@ -146,8 +158,23 @@ def read_bag(path: Path, config: RobotConfig, progress: Callable[[int], None] | 
     def load_images(camera: str, indices: np.ndarray) -> np.ndarray:
         return _load_images(path, camera_topics[camera], np.asarray(indices))
 
+    skipped = {s.describe(): n for s in config.signals() if (n := lacking[s.key])}
     return RawEpisode(name=str(path), streams=streams, load_images=load_images, task=None,
-                      source={"bag": str(path), "messages": count})
+                      source={"bag": str(path), "messages": count,
+                              "messages_without_the_signal": skipped})
+
+
+def _no_samples(path: Path, signal: Signal, msgtype: str, lacking: int, seen: set[str]) -> str:
+    """Why a signal got no sample from its topic, naming the episode, topic and joints."""
+    where = f"episode {path}: {signal.describe()}"
+    if msgtype == "sensor_msgs/msg/JointState" and lacking:
+        missing = sorted(str(n) for n in signal.names if not isinstance(n, int) and n not in seen)
+        if missing:
+            return (f"{where}: joint(s) {missing} are in none of its {lacking} messages; "
+                    f"the topic carries {sorted(seen)}")
+        return (f"{where}: no single message of its {lacking} carries all of {list(signal.names)} "
+                f"(give each group of joints published together its own signal)")
+    return f"{where}: the topic has no message"
 
 
 def _values(path: Path, msg, msgtype: str, signal: Signal, picked: dict) -> np.ndarray | None:
@@ -156,7 +183,7 @@ def _values(path: Path, msg, msgtype: str, signal: Signal, picked: dict) -> np.n
     if signal.key.startswith("cameras."):
         return np.zeros(0)
     if msgtype in POSE_TYPES:
-        pose = msg.pose.pose if msgtype == "nav_msgs/msg/Odometry" else msg.pose
+        pose = msg.pose.pose if msgtype in _POSE_WITH_COVARIANCE else msg.pose
         return np.array([pose.position.x, pose.position.y, _yaw(pose.orientation)])
     if msgtype in TWIST_TYPES:
         tw = msg.twist if msgtype == "geometry_msgs/msg/TwistStamped" else msg
