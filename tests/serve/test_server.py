@@ -116,7 +116,7 @@ def test_loopback_is_the_default_and_remote_needs_a_flag():
     assert TransportConfig().host == "127.0.0.1"
     with pytest.raises(ValueError, match="--allow-remote"):
         TransportConfig(host="0.0.0.0")
-    assert TransportConfig(host="0.0.0.0", allow_remote=True).allow_remote
+    assert TransportConfig(host="0.0.0.0", allow_remote=True, token="a-long-token").allow_remote  # and a token
     with pytest.raises(ValueError, match="8 characters"):
         TransportConfig(token="short")
 

@@ -14,7 +14,10 @@ If the server answers an error, or no reply
 comes within ``reply_deadline_s``, the returned command stops the base (zero velocity) and holds
 the arms, torso and grippers at their last commanded targets (or the observed joints before the
 first command); ``reply.ok`` is False and ``reply.error`` says why. A late reply is discarded
-when it arrives, never executed. What this library cannot do is stop the robot when the robot
+when it arrives, never executed. The server closes a session that sends nothing for its
+``idle_timeout_s`` (a few seconds; ``metadata["idle_timeout_s"]``): between episodes either
+``ping()`` or just call ``reset()`` when the next one starts, which reconnects if the server
+closed the session meanwhile (``act`` never reconnects). What this library cannot do is stop the robot when the robot
 process itself dies or hangs: the base driver must have its own command timeout (most ROS base
 drivers stop after ~0.2-0.5 s without ``cmd_vel``), see ``docs/serving.md``.
 """
@@ -36,6 +39,7 @@ from mavp.serve.protocol import (
     pack,
     unpack,
 )
+from mavp.serve.redact import redacted_logger
 from mavp.serve.session import hold_command
 
 
@@ -68,25 +72,35 @@ class PolicyClient:
 
     def __init__(self, uri: str = "ws://127.0.0.1:8765", token: str | None = None, reply_deadline_s: float = 0.2,
                  connect_timeout_s: float = 10.0, privileged: bool | None = None, max_message_mb: float = 32.0):
-        from websockets.exceptions import InvalidStatus
-        from websockets.sync.client import connect
-
         if not reply_deadline_s > 0:
             raise ValueError(f"reply_deadline_s must be > 0, got {reply_deadline_s}")
-        self.reply_deadline_s = float(reply_deadline_s)
-        headers = {"Authorization": f"Bearer {token}"} if token is not None else None
+        self.uri, self.reply_deadline_s = uri, float(reply_deadline_s)
+        self._headers = {"Authorization": f"Bearer {token}"} if token is not None else None
+        self._connect_timeout_s, self._max_size = connect_timeout_s, int(max_message_mb * 2**20)
+        self._privileged = privileged
+        self.seq = 0
+        self.last_command: Command | None = None
+        self.notices: list[dict] = []  # ``stop`` notices and discarded late replies, newest last
+        self._connect()
+
+    def _connect(self) -> None:
+        from websockets.exceptions import InvalidStatus, WebSocketException
+        from websockets.sync.client import connect
+
+        uri, timeout = self.uri, self._connect_timeout_s
         try:
-            self.ws = connect(uri, additional_headers=headers, open_timeout=connect_timeout_s, compression=None,
-                              max_size=int(max_message_mb * 2**20), proxy=None)
+            self.ws = connect(uri, additional_headers=self._headers, open_timeout=timeout, compression=None,
+                              max_size=self._max_size, proxy=None,
+                              logger=redacted_logger("mavp.serve.client.websockets"))
         except InvalidStatus as exc:
             body = exc.response.body.decode(errors="replace").strip() if exc.response.body else ""
             raise ServeError(f"{uri} refused the connection: HTTP {exc.response.status_code} {body}") from None
-        except (OSError, TimeoutError) as exc:
-            raise ServeError(f"cannot connect to {uri}: {exc}") from None
-        first = self._recv(connect_timeout_s)
+        except (OSError, TimeoutError, WebSocketException) as exc:  # refused, reset or closed mid-handshake
+            raise ServeError(f"cannot connect to {uri}: {type(exc).__name__}: {exc}") from None
+        first = self._recv(timeout)
         if first is None:
             self.ws.close()
-            raise ServeError(f"{uri} sent no metadata within {connect_timeout_s} s")
+            raise ServeError(f"{uri} sent no metadata within {timeout} s")
         if first.get("type") == "error":
             self.ws.close()
             raise ServeError(f"{uri} refused the session: {first.get('message')}")
@@ -94,17 +108,19 @@ class PolicyClient:
             self.ws.close()
             raise ServeError(f"{uri} speaks {first.get('protocol')!r}, this client {PROTOCOL!r}")
         self.metadata: dict = first
+        privileged = self._privileged
         self.privileged = bool(first["observation"]["privileged"]) if privileged is None else privileged
-        self.seq = 0
-        self.last_command: Command | None = None
-        self.notices: list[dict] = []  # ``stop`` notices and discarded late replies, newest last
 
     # ------------------------------------------------------------------ transport
     def _recv(self, timeout: float | None) -> dict | None:
+        from websockets.exceptions import ConnectionClosed
+
         try:
             return unpack(self.ws.recv(timeout=timeout))
         except TimeoutError:
             return None
+        except ConnectionClosed as exc:
+            raise ServeError(f"the server closed the connection: {exc}") from None
 
     def _request(self, msg: dict, deadline: float) -> dict | None:
         """Send ``msg`` and wait until ``deadline`` (monotonic) for the reply with its seq;
@@ -136,7 +152,12 @@ class PolicyClient:
         msg = {"type": "reset", "protocol": PROTOCOL, "seq": self._next_seq()}
         if seed is not None:
             msg["seed"] = int(seed)
-        reply = self._request(msg, time.monotonic() + timeout_s)
+        try:
+            reply = self._request(msg, time.monotonic() + timeout_s)
+        except ServeError:  # the server closed the session (idle between episodes): a new one
+            self.ws.close()
+            self._connect()
+            reply = self._request(msg, time.monotonic() + timeout_s)
         if reply is None or reply.get("type") != "reset_done":
             raise ServeError(f"reset failed: {None if reply is None else reply.get('message', reply)}")
         self.last_command = None

@@ -102,12 +102,74 @@ def unpack(frame) -> dict:
 
 def check_protocol(msg: dict) -> str:
     """The message's type, after checking its protocol version."""
-    if msg.get("protocol") != PROTOCOL:
-        raise ProtocolError("bad_protocol", f"protocol {msg.get('protocol')!r} is not this server's {PROTOCOL!r}")
+    protocol = msg.get("protocol")
+    if not (isinstance(protocol, str) and protocol == PROTOCOL):
+        raise ProtocolError("bad_protocol", f"protocol {_short(protocol)} is not this server's {PROTOCOL!r}")
     kind = msg.get("type")
     if not isinstance(kind, str):
-        raise ProtocolError("bad_message", f"message 'type' must be a string, got {kind!r}")
+        raise ProtocolError("bad_message", f"message 'type' must be a string, got {_short(kind)}")
     return kind
+
+
+def _short(value) -> str:
+    """A value for an error line: arrays by dtype and shape, anything else cut to 60 characters."""
+    if isinstance(value, np.ndarray):
+        return f"an array {value.dtype} {list(value.shape)}"
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _keys(keys) -> list[str]:
+    """Map keys (str, or bytes from another client's msgpack) for an error line, in a stable order."""
+    return sorted(k if isinstance(k, str) else repr(k) for k in keys)
+
+
+def valid_seq(value) -> int | None:
+    """``value`` if it is a usable ``seq`` (an int >= 0, not a bool), else None."""
+    return value if isinstance(value, int) and not isinstance(value, bool) and value >= 0 else None
+
+
+def peek_seq(frame) -> int | None:
+    """The ``seq`` of a frame that failed to decode as a message (a bad array inside, say), if it
+    has a valid one: the error reply echoes it. Arrays are not decoded here."""
+    if isinstance(frame, str):
+        return None
+    try:
+        msg = msgpack.unpackb(frame, raw=False, strict_map_key=False)
+    except Exception:  # not msgpack at all: no seq to echo
+        return None
+    return valid_seq(msg.get("seq")) if isinstance(msg, dict) else None
+
+
+# ------------------------------------------------------------------------------ ping, reset
+REQUEST_KEYS = {"ping": ("type", "protocol", "seq"), "reset": ("type", "protocol", "seq")}
+REQUEST_OPTIONAL = {"ping": (), "reset": ("seed",)}
+SEED_MAX = 2**64 - 1  # what numpy and torch generators accept, and the largest msgpack int
+
+
+def _check_keys(msg: dict, kind: str, required, optional) -> int:
+    missing = [k for k in required if k not in msg]
+    if missing:
+        raise ProtocolError("missing_key", f"{kind} lacks {missing}")
+    unknown = _keys(set(msg) - set(required) - set(optional))
+    if unknown:
+        raise ProtocolError("unknown_key", f"{kind} has unknown keys {unknown} (allowed: {list(required + optional)})")
+    seq = valid_seq(msg["seq"])
+    if seq is None:
+        raise ProtocolError("bad_field", f"seq must be a non-negative int, got {_short(msg['seq'])}")
+    return seq
+
+
+def parse_request(msg: dict, kind: str) -> tuple[int, dict]:
+    """A decoded ``ping`` or ``reset`` -> (seq, its fields), or ``ProtocolError`` naming the fault."""
+    seq = _check_keys(msg, kind, REQUEST_KEYS[kind], REQUEST_OPTIONAL[kind])
+    fields = {}
+    if kind == "reset":
+        seed = msg.get("seed")
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= SEED_MAX):
+            raise ProtocolError("bad_field", f"reset seed must be an int in 0..2**64-1 or absent, got {_short(seed)}")
+        fields["seed"] = seed
+    return seq, fields
 
 
 # ------------------------------------------------------------------------------ observation
@@ -166,16 +228,7 @@ def _image(value, name: str, size: tuple[int, int] | None) -> np.ndarray:
 def parse_observation(msg: dict, spec: ObservationSpec) -> tuple[int, Observation]:
     """A decoded ``observation`` message -> (seq, Observation), or ``ProtocolError`` naming
     the first fault. Timestamps are checked against the session by the caller."""
-    missing = [k for k in OBSERVATION_REQUIRED if k not in msg]
-    if missing:
-        raise ProtocolError("missing_key", f"observation lacks {missing}")
-    unknown = sorted(set(msg) - set(OBSERVATION_REQUIRED) - set(OBSERVATION_OPTIONAL))
-    if unknown:
-        raise ProtocolError("unknown_key", f"observation has unknown keys {unknown} (allowed: "
-                                           f"{list(OBSERVATION_REQUIRED + OBSERVATION_OPTIONAL)})")
-    seq = msg["seq"]
-    if isinstance(seq, bool) or not isinstance(seq, int) or seq < 0:
-        raise ProtocolError("bad_field", f"seq must be a non-negative int, got {seq!r}")
+    seq = _check_keys(msg, "observation", OBSERVATION_REQUIRED, OBSERVATION_OPTIONAL)
     t = _number(msg["time"], "time")
     odom_time = msg.get("odom_time")
     odom_time = None if odom_time is None else _number(odom_time, "odom_time")
@@ -183,7 +236,7 @@ def parse_observation(msg: dict, spec: ObservationSpec) -> tuple[int, Observatio
     if not isinstance(images, dict):
         raise ProtocolError("bad_field", f"images must be a map camera -> (H, W, 3) uint8, got {type(images).__name__}")
     lacking = [c for c in spec.cameras if c not in images]
-    extra = sorted(set(images) - set(spec.cameras))
+    extra = _keys(set(images) - set(spec.cameras))
     if lacking or extra:
         raise ProtocolError("bad_cameras", f"images must hold exactly the cameras {list(spec.cameras)}; "
                                            f"missing {lacking}, unexpected {extra}")
@@ -191,13 +244,17 @@ def parse_observation(msg: dict, spec: ObservationSpec) -> tuple[int, Observatio
     state = _vector(msg["state"], STATE_DIM, "state")
     odom = _vector(msg["odom_pose"], 3, "odom_pose")
     privileged = {}
+    p = msg.get("privileged")
     if spec.privileged:
-        p = msg.get("privileged")
         if not isinstance(p, dict) or GT_BASE_POSE not in p:
             raise ProtocolError("missing_key", "this server uses simulator ground truth (--pose-source ground-truth): "
                                                f"send privileged.{GT_BASE_POSE}")
+        unknown = _keys(set(p) - set(PRIVILEGED_KEYS))
+        if unknown:
+            raise ProtocolError("unknown_key", f"privileged has unknown keys {unknown} (allowed: "
+                                               f"{list(PRIVILEGED_KEYS)})")
         privileged = {GT_BASE_POSE: _vector(p[GT_BASE_POSE], 3, f"privileged.{GT_BASE_POSE}")}
-    elif msg.get("privileged"):
+    elif p is not None and not (isinstance(p, dict) and not p):  # absent, null or {} is no ground truth
         raise ProtocolError("unknown_key", "privileged ground truth is accepted only by a server started with "
                                            "--pose-source ground-truth (simulation)")
     obs = Observation(time=t, images=images, state=state, odom_pose=odom, privileged=privileged, odom_time=odom_time)

@@ -14,7 +14,9 @@ needs on top of the in-process loop:
 - dry run: the loop runs as usual but the reply commands zero base velocity and holds the
   observed joints; what would have been commanded travels under ``would_command``.
 
-``step(msg, arrival)`` never raises on a bad message: it answers an ``error`` map.
+``handle(frame, arrival)`` answers one frame from the robot (``observation``, ``reset`` or
+``ping``); neither it nor ``step(msg, arrival)`` raises on a bad message: they answer an
+``error`` map, which echoes the request's ``seq`` whenever it had a valid one.
 """
 
 from __future__ import annotations
@@ -27,7 +29,19 @@ from mavp.control.runtime import PolicyRunner
 from mavp.data.features import STATE_DIM, STATE_SLICES
 from mavp.robot.interface import Command, Observation
 from mavp.serve.assemble import ServedPolicy, runner_rng
-from mavp.serve.protocol import PROTOCOL, ProtocolError, command_fields, error_message, parse_observation
+from mavp.serve.protocol import (
+    PROTOCOL,
+    SEED_MAX,
+    ProtocolError,
+    check_protocol,
+    command_fields,
+    error_message,
+    parse_observation,
+    parse_request,
+    peek_seq,
+    unpack,
+    valid_seq,
+)
 
 
 def hold_command(state: np.ndarray) -> Command:
@@ -63,6 +77,8 @@ class ServeSession:
         """Start a new episode: timestamps may start again from any value; ``seed`` reseeds the
         policy's sampler and the runner's generator (so an episode can be repeated exactly)."""
         if seed is not None:
+            if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or not 0 <= int(seed) <= SEED_MAX:
+                raise ValueError(f"a seed is an int in 0..2**64-1, got {seed!r}")  # before anything changes
             self.seed = int(seed)
             self.served.policy.reset(seed=self.seed)
             self.runner.rng = runner_rng(self.seed)
@@ -112,11 +128,34 @@ class ServeSession:
             return gap
         return None
 
+    # ------------------------------------------------------------------ one request
+    def handle(self, frame, arrival: float | None = None) -> dict:
+        """One frame from the robot -> its reply map (``command``, ``reset_done``, ``pong`` or ``error``)."""
+        arrival = time.monotonic() if arrival is None else arrival
+        seq = None
+        try:
+            msg = unpack(frame)
+            seq = valid_seq(msg.get("seq"))
+            kind = check_protocol(msg)
+            if kind == "observation":
+                return self.step(msg, arrival)
+            if kind not in ("reset", "ping"):
+                raise ProtocolError("unknown_type", f"unknown message type {kind[:40]!r} (observation, reset, ping)")
+            seq, fields = parse_request(msg, kind)
+        except ProtocolError as exc:
+            return error_message(exc.code, str(exc), peek_seq(frame) if seq is None else seq)
+        if kind == "ping":
+            return {"type": "pong", "protocol": PROTOCOL, "seq": seq}
+        try:
+            return self.reset(seed=fields["seed"]) | {"seq": seq}
+        except Exception as exc:  # reseeding the policy must not end the session either
+            return error_message("runtime_error", f"reset failed: {type(exc).__name__}: {exc}", seq)
+
     # ------------------------------------------------------------------ the step
     def step(self, msg: dict, arrival: float | None = None) -> dict:
         """A decoded observation message -> a ``command`` or ``error`` reply map."""
         arrival = time.monotonic() if arrival is None else arrival
-        seq = msg.get("seq") if isinstance(msg.get("seq"), int) else None
+        seq = valid_seq(msg.get("seq"))
         try:
             seq, obs = parse_observation(msg, self.served.spec)
             self._check_times(obs, arrival)
