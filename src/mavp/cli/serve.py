@@ -5,11 +5,13 @@ Registered on the top-level app by ``mavp.cli.main``; the protocol is in ``docs/
 
 from __future__ import annotations
 
+import json
 import logging
 import secrets
 from pathlib import Path
 
 import typer
+import yaml
 
 from mavp.cli.config import ConfigError, resolve, save_config
 
@@ -17,7 +19,8 @@ DEFAULTS = {"run": None, "map": None, "host": "127.0.0.1", "port": 8765, "token"
             "dry_run": False, "pose_source": "auto", "odometry": "base", "localisation": "ongoing",
             "localise_every": 10, "controller": "ff+fb", "replan_every": None, "temporal_ensemble": False,
             "control_hz": None, "observation_timeout": 0.5, "future_tolerance": 0.5, "seed": 0,
-            "check_image_sizes": True, "max_speed": 0.5, "max_yaw_rate": 1.0}
+            "check_image_sizes": True, "max_speed": 0.5, "max_yaw_rate": 1.0, "idle_timeout": 5.0,
+            "open_timeout": 3.0, "handshake_rate": 20.0}
 
 
 def serve_cmd(run: Path = typer.Argument(..., help="training run folder"),
@@ -49,6 +52,11 @@ def serve_cmd(run: Path = typer.Argument(..., help="training run folder"),
               max_speed: float = typer.Option(None, help="cap on the commanded base speed, m/s (default 0.5; start "
                                                          "lower on a robot)"),
               max_yaw_rate: float = typer.Option(None, help="cap on the commanded yaw rate, rad/s (default 1.0)"),
+              idle_timeout: float = typer.Option(None, help="seconds without any message before a session is "
+                                                            "closed, freeing the server for the next robot (5)"),
+              open_timeout: float = typer.Option(None, help="seconds a connection has to finish its handshake (3)"),
+              handshake_rate: float = typer.Option(None, help="connections let through per second after a burst of "
+                                                              "10; 0: no limit (20)"),
               seed: int = typer.Option(None, help="seed of the policy's sampler (DP / FM)"),
               check_image_sizes: bool = typer.Option(None, "--check-image-sizes/--any-image-size",
                                                      help="images must have the sizes of the run's dataset"),
@@ -57,15 +65,19 @@ def serve_cmd(run: Path = typer.Argument(..., help="training run folder"),
                                                                               "exit")):
     """Serve a trained policy to a robot: observations in, base-velocity and arm commands out."""
     cfg = resolve("serve", DEFAULTS,
-                  # the token is never printed or saved
-                  dict(run=str(run), map=map, host=host, port=port, token="***" if print_config and token else token,
-                       allow_remote=allow_remote,
+                  dict(run=str(run), map=map, host=host, port=port, token=token, allow_remote=allow_remote,
                        dry_run=dry_run, pose_source=pose_source, odometry=odometry, localisation=localisation,
                        localise_every=localise_every, controller=controller, replan_every=replan_every,
                        temporal_ensemble=temporal_ensemble, control_hz=control_hz,
                        observation_timeout=observation_timeout, future_tolerance=future_tolerance, seed=seed,
-                       check_image_sizes=check_image_sizes, max_speed=max_speed, max_yaw_rate=max_yaw_rate),
-                  config, print_config)
+                       check_image_sizes=check_image_sizes, max_speed=max_speed, max_yaw_rate=max_yaw_rate,
+                       idle_timeout=idle_timeout, open_timeout=open_timeout, handshake_rate=handshake_rate),
+                  config, False)
+    shown = {**cfg, "token": "***" if cfg["token"] is not None else None}  # the token is never printed or saved
+    if print_config:
+        typer.echo(yaml.safe_dump({"command": "serve", **json.loads(json.dumps(shown, default=str))},
+                                  sort_keys=False), nl=False)
+        raise typer.Exit(0)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s mavp serve: %(message)s")
     logging.getLogger("mavp.serve.websockets").setLevel(logging.WARNING)  # not every handshake
     from mavp.serve.assemble import ServeConfig, build_served_policy
@@ -74,7 +86,9 @@ def serve_cmd(run: Path = typer.Argument(..., help="training run folder"),
     if not Path(cfg["run"]).is_dir():
         raise ConfigError(f"{cfg['run']} is not a folder (a training run)")
     transport = TransportConfig(host=cfg["host"], port=int(cfg["port"]), token=cfg["token"],
-                                allow_remote=bool(cfg["allow_remote"]))
+                                allow_remote=bool(cfg["allow_remote"]), idle_timeout_s=float(cfg["idle_timeout"]),
+                                open_timeout_s=float(cfg["open_timeout"]),
+                                handshake_rate=float(cfg["handshake_rate"]))
     scfg = ServeConfig(pose_source=cfg["pose_source"], odometry=cfg["odometry"],
                        map=None if cfg["map"] is None else str(cfg["map"]),
                        localisation=cfg["localisation"], localise_every=int(cfg["localise_every"]),
@@ -88,12 +102,11 @@ def serve_cmd(run: Path = typer.Argument(..., help="training run folder"),
                        max_speed_xy=float(cfg["max_speed"]), max_yaw_rate=float(cfg["max_yaw_rate"]))
     served = build_served_policy(cfg["run"], scfg)
     server = PolicyServer(served, transport)
-    save_config(Path(cfg["run"]) / "serve_config.json", "serve", {**cfg, "token": "***" if cfg["token"] else None})
-    if not is_loopback(transport.host):
-        typer.echo(f"mavp serve: WARNING: serving on {transport.host}, beyond this machine; the connection is not "
-                   "encrypted (use a VPN or an SSH tunnel)" + ("" if transport.token else
-                                                               ", and no --token is set: anyone can command the robot"),
-                   err=True)
+    save_config(Path(cfg["run"]) / "serve_config.json", "serve", shown)
+    if not is_loopback(transport.host):  # TransportConfig refused it without a token
+        typer.echo(f"mavp serve: WARNING: serving on {transport.host}, beyond this machine; the token authenticates "
+                   "but the connection is not encrypted: anyone on the path can read the token and the commands "
+                   "(use a VPN or an SSH tunnel)", err=True)
     if scfg.pose_source == "ground-truth":
         typer.echo("mavp serve: WARNING: --pose-source ground-truth takes the base pose from the client "
                    "(simulation only; a robot has no ground truth)", err=True)
