@@ -150,7 +150,7 @@ class SuperPointExtractor:
             from lightglue import SuperPoint
 
             net = SuperPoint(max_num_keypoints=self.max_keypoints, weights=None)
-            net.load_state_dict(torch.load(self.weights, map_location="cpu"), strict=False)
+            net.load_state_dict(torch.load(self.weights, map_location="cpu", weights_only=True), strict=False)
             self._model = net.eval()
         return self._model
 

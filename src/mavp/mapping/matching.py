@@ -115,7 +115,7 @@ class LightGlueMatcher:
             from lightglue import LightGlue
 
             net = LightGlue(features=None, input_dim=f0.descriptors.shape[1])
-            net.load_state_dict(torch.load(self.weights, map_location="cpu"), strict=False)
+            net.load_state_dict(torch.load(self.weights, map_location="cpu", weights_only=True), strict=False)
             self._net = net.eval()
 
         def side(f, size):
