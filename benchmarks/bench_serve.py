@@ -180,7 +180,11 @@ def main() -> None:
             _drive(client, obs, int(args.warmup * args.hz), args.hz)  # the storm ramps up
             result["storm"] = _drive(client, obs, args.steps, args.hz)
             print("storm:", json.dumps(result["storm"]), flush=True)
-            counts = queue.get(timeout=seconds + 60)
+            stop = time.monotonic() + seconds + 60
+            while queue.empty() and time.monotonic() < stop:  # keep the session until the storm has ended
+                client.ping()
+                time.sleep(0.2)
+            counts = queue.get(timeout=10)
             storm.join(timeout=30)
             counts["attempts_per_s"] = counts["attempts"] / counts["seconds"]
             result["storm_connections"] = counts
