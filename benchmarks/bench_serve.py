@@ -17,6 +17,12 @@ Everything runs on 127.0.0.1; the storm stops by itself after its time (and afte
 ``--storm-attempts`` attempts per client). Timings are wall-clock on whatever else the machine
 is doing (the load average is recorded): compare the two phases of one run, not runs on
 different days.
+
+Measured 2026-12-21 back to back on one 2-core host shared with other work (load average 7-13),
+niced: before the gate (8343b9b) p50/p99 4.6/18.4 ms alone, 32.5/186.2 ms under the storm
+(116 connections/s); now 4.9/22.7 ms alone, 6.9/35.5 ms under it (20 connections/s, the
+default ``--handshake-rate``); now with ``--server-arg=--handshake-rate=0`` 21.6/155.9 ms
+(197 connections/s).
 """
 
 from __future__ import annotations
