@@ -74,10 +74,10 @@ def test_timeouts_default_to_a_few_seconds():
 
 
 def test_an_idle_client_is_closed_and_frees_the_session(run):
-    srv = _server(run, idle_timeout_s=1.0)
+    srv = _server(run, idle_timeout_s=1.5)
     try:
         idle = PolicyClient(srv.uri, reply_deadline_s=2.0)
-        assert idle.metadata["idle_timeout_s"] == 1.0
+        assert idle.metadata["idle_timeout_s"] == 1.5
         with pytest.raises(ServeError, match="another robot session"):
             PolicyClient(srv.uri)
         stop = time.monotonic() + 8.0  # bounded: the idle one is closed after ~1 s
