@@ -161,12 +161,15 @@ def record_unit(p: BenchProfile, task: str, episodes: int | None = None, seed: i
                            "progress": p.progress}, deps, label=f"{task} x{n} demos (seed {seed}){what}")
 
 
-def relabel_unit(p: BenchProfile, task: str, frame: str | None = None) -> Unit:
+def relabel_unit(p: BenchProfile, task: str, frame: str | None = None, sim_params: dict | None = None) -> Unit:
     """The demos with their map-frame base pose: the simulator's truth (``ground-truth``) or
-    map localisation in a map built from the first ``map_episodes`` of them (``map``)."""
-    rec = record_unit(p, task)
+    map localisation in a map built from the first ``map_episodes`` of them (``map``).
+    ``sim_params``: demos recorded with other simulator parameters (None: the default ones)."""
+    rec = record_unit(p, task, sim_params=sim_params)
     if (frame or p.map_frame) == "ground-truth":
         return Unit("relabel", {"source": "ground-truth"}, (rec,), label=f"{task} relabelled (true pose)")
+    if sim_params is not None:
+        raise ValueError("map relabelling takes the default simulator parameters (its map is the default record's)")
     m = map_unit(p, task, "full")
     # localise one frame in 5 (2 Hz at 10 Hz control); aligned odometry labels the frames between
     return Unit("relabel", {"source": "map", "every_n_frames": 5}, (rec, m), label=f"{task} relabelled (map)")
@@ -189,21 +192,24 @@ def map_unit(p: BenchProfile, task: str, variant: str, rec: Unit | None = None, 
     return Unit("map", cfg, (rec, full), label=f"{task} map ({variant})")
 
 
-def train_unit(p: BenchProfile, task: str, variant: str, policy: str = "act", frame: str | None = None) -> Unit:
+def train_unit(p: BenchProfile, task: str, variant: str, policy: str = "act", frame: str | None = None,
+               sim_params: dict | None = None) -> Unit:
     overrides = {"pose_noise_sigma": list(p.pose_noise_sigma)} if variant == "map-pose-aug" else {}
+    what = (" (map labels)" if frame == "map" else "") + (" (other sim params)" if sim_params is not None else "")
     return Unit("train", {"policy": policy, "variant": variant, "preset": p.preset, "steps": p.steps, "seed": 0,
-                          "overrides": overrides}, (relabel_unit(p, task, frame),),
-                label=f"{policy} {variant} on {task}" + (" (map labels)" if frame == "map" else ""))
+                          "overrides": overrides}, (relabel_unit(p, task, frame, sim_params),),
+                label=f"{policy} {variant} on {task}, {p.steps or 'preset'} steps{what}")
 
 
 def eval_unit(p: BenchProfile, task: str, variant: str, policy: str = "act", frame: str | None = None,
-              **settings) -> Unit:
+              sim_params: dict | None = None, **settings) -> Unit:
     cfg = {"task": task, "rollouts": p.rollouts, "seed": 1000, "controller": "ff+fb", "pose_noise": "none",
            "localisation": "ongoing", "temporal_ensemble": p.temporal_ensemble and policy == "act",
            "max_duration_s": p.max_duration_s, "workers": p.eval_workers, "progress": p.progress} | settings
     tag = ", ".join(f"{k}={v}" for k, v in settings.items())
-    return Unit("eval", cfg, (train_unit(p, task, variant, policy, frame),),
-                label=f"{policy} {variant} on {task}" + (f" ({tag})" if tag else ""))
+    # the rollouts run with the simulator parameters the demos were recorded with (EvalConfig.sim_params)
+    train = train_unit(p, task, variant, policy, frame, sim_params)
+    return Unit("eval", cfg, (train,), label=train.label + (f" ({tag})" if tag else ""))
 
 
 def q8_eval_unit(p: BenchProfile, task: str, mode: str) -> Unit:

@@ -1,0 +1,194 @@
+"""Learning curves of the policy (issue 28, item 1): success and validation loss against the
+training budget, for chosen variants and tasks, with and without the simulator's base error
+model, with the step at which each failed rollout stopped.
+
+    .venv/bin/python benchmarks/bench_learning_curves.py --out out/curves \
+        [--tasks disassemble_and_deliver,lidded_box_packing] [--variants velocity,map-pose-aug] \
+        [--steps 1500,3000,6000,12000] [--base-error on,off] [--profile quick] [--rollouts N] \
+        [--executor local|ray] [--dry-run]
+
+Every point is its own training (its own cosine schedule to that many steps), so a point answers
+"what does this budget buy", not "where was a longer run at that step". The points are units of
+``mavp bench`` (record -> relabel on the simulator's true pose -> train -> eval) in
+``OUT/cache``: point OUT at a bench's output folder and the units it holds (the quick profile's
+1500-step cells, the records) are reused; an interrupted run resumes. Writes
+``OUT/learning_curves.json`` (schema ``mavp.bench_learning_curves/1``) and
+``OUT/learning_curves.png``, and prints a table. The pose source of every point is the
+simulator's true base pose (``map_frame: ground-truth``), as in the quick bench's q1.
+
+Reading the curves: a floor that rises with steps is training budget; one that stays flat while
+the validation loss falls is capacity or the task (failures stopping at the same step say which
+step); the same curve with and without the base error says whether the error model is what
+costs success.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from mavp.eval.experiments import PROFILES, eval_unit
+from mavp.eval.units import Cache, closure, run_local, run_ray
+from mavp.provenance import dependency_versions, machine_info
+
+SCHEMA = "mavp.bench_learning_curves/1"
+
+
+def _sim_params(base_error: str) -> dict | None:
+    """None (the default parameters, so the bench's own units are reused) or without base error."""
+    if base_error == "on":
+        return None
+    from mavp.sim.params import load_sim_params, without_base_error
+
+    return without_base_error(load_sim_params())
+
+
+def points(profile: str, tasks, variants, steps, base_errors, rollouts: int | None):
+    """[(task, variant, steps, base_error, eval unit)] of every point asked for."""
+    p = PROFILES[profile]
+    if rollouts:
+        p = replace(p, rollouts=rollouts)
+    p = replace(p, tasks=tuple(dict.fromkeys(p.tasks + tuple(tasks))))
+    out = []
+    for task in tasks:
+        for variant in variants:
+            for n in steps:
+                for be in base_errors:
+                    q = replace(p, steps=n)
+                    out.append((task, variant, n, be, eval_unit(q, task, variant, sim_params=_sim_params(be))))
+    return out
+
+
+def _failed_at(rollouts: list[dict], step_names: list[str]) -> dict[str, int]:
+    """step name -> how many failed rollouts stopped before finishing it (their first undone step)."""
+    counts = {name: 0 for name in step_names}
+    for r in rollouts:
+        if r["success"]:
+            continue
+        done = list(r["steps_done"])
+        first = next((k for k, d in enumerate(done) if not d), len(done) - 1)
+        counts[step_names[first]] += 1
+    return counts
+
+
+def _val_curve(metrics: Path) -> list[dict]:
+    rows = [json.loads(line) for line in metrics.read_text().splitlines() if line.strip()]
+    return [{"step": r["step"], "val_l1": r["val_l1"]} for r in rows if "val_l1" in r]
+
+
+def summarise(cache: Cache, pts) -> list[dict]:
+    rows = []
+    for task, variant, n, be, u in pts:
+        res = json.loads((cache.path(u) / "eval.json").read_text())
+        train = u.deps[0]
+        rollouts = json.loads((cache.path(u) / "rollouts.json").read_text())["rollouts"]
+        names = list(res["per_step_success"])
+        curve = _val_curve(cache.path(train) / "run" / "metrics.jsonl")
+        wall = json.loads((cache.path(train) / "train_time.json").read_text())["wall_s"]
+        rows.append({"task": task, "variant": variant, "steps": n, "base_error": be,
+                     "n": res["rollouts"], "successes": res["successes"], "success_rate": res["success_rate"],
+                     "success_ci95": res["success_ci95"], "per_step_success": res["per_step_success"],
+                     "failed_at": _failed_at(rollouts, names), "position_rmse_cm": res.get("position_rmse_cm"),
+                     "val_l1_final": curve[-1]["val_l1"] if curve else None, "val_curve": curve,
+                     "train_wall_s": wall, "eval_unit": u.key})
+    return rows
+
+
+def plot(rows: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_s, ax_v) = plt.subplots(1, 2, figsize=(11, 4))
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r["task"], r["variant"], r["base_error"]), []).append(r)
+    for (task, variant, be), rs in sorted(groups.items()):
+        rs = sorted(rs, key=lambda r: r["steps"])
+        x = [r["steps"] for r in rs]
+        y = [100 * r["success_rate"] for r in rs]
+        lo = [100 * r["success_ci95"][0] for r in rs]
+        hi = [100 * r["success_ci95"][1] for r in rs]
+        style = "-" if be == "on" else "--"
+        label = f"{task} {variant} (base error {be})"
+        line, = ax_s.plot(x, y, style, marker="o", label=label)
+        ax_s.fill_between(x, lo, hi, color=line.get_color(), alpha=0.12)
+        longest = rs[-1]["val_curve"]
+        if longest:
+            ax_v.plot([c["step"] for c in longest], [c["val_l1"] for c in longest], style, color=line.get_color(),
+                      label=f"{label}, {rs[-1]['steps']}-step run")
+    ax_s.set(xscale="log", xlabel="training steps (one training per point)", ylabel="success % [95% Wilson]",
+             ylim=(-2, 102), title="success vs training budget")
+    ax_v.set(xlabel="step", ylabel="validation L1 (normalised)", yscale="log", title="validation loss")
+    for ax in (ax_s, ax_v):
+        ax.grid(alpha=0.3)
+    ax_s.legend(fontsize=7)
+    fig.suptitle("pose source: simulator true base pose; ACT cpu preset", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--out", type=Path, default=Path("out/learning_curves"))
+    ap.add_argument("--tasks", default="disassemble_and_deliver,lidded_box_packing")
+    ap.add_argument("--variants", default="velocity,map-pose-aug")
+    ap.add_argument("--steps", default="1500,3000,6000,12000")
+    ap.add_argument("--base-error", default="on,off", help="on, off or both (on,off)")
+    ap.add_argument("--profile", default="quick", choices=sorted(PROFILES))
+    ap.add_argument("--rollouts", type=int, default=None, help="rollouts per point (default: the profile's)")
+    ap.add_argument("--executor", default="local", choices=("local", "ray"))
+    ap.add_argument("--dry-run", action="store_true", help="list the units and which the cache holds; run nothing")
+    args = ap.parse_args()
+    split = lambda s: [x.strip() for x in s.split(",") if x.strip()]  # noqa: E731
+    base_errors = split(args.base_error)
+    bad = [b for b in base_errors if b not in ("on", "off")]
+    if bad:
+        ap.error(f"--base-error takes on and/or off, got {bad}")
+    try:
+        steps = [int(s) for s in split(args.steps)]
+    except ValueError:
+        ap.error(f"--steps takes comma-separated integers, got {args.steps!r}")
+    pts = points(args.profile, split(args.tasks), split(args.variants), steps, base_errors, args.rollouts)
+    cache = Cache(args.out / "cache")
+    units = closure([u for *_, u in pts])
+    todo = [u for u in units if not cache.done(u)]
+    print(f"{len(pts)} points, {len(units)} units, {len(todo)} to compute "
+          f"({sum(u.stage == 'train' for u in todo)} trainings)", flush=True)
+    if args.dry_run:
+        for u in units:
+            print(f"  {'cached ' if cache.done(u) else 'compute'} {u.stage:8s} {u.label or u.key}")
+        return
+    t0 = time.time()
+    log = (run_ray if args.executor == "ray" else run_local)([u for *_, u in pts], cache)
+    rows = summarise(cache, pts)
+    args.out.mkdir(parents=True, exist_ok=True)
+    result = {"schema": SCHEMA, "profile": args.profile, "map_frame": "ground-truth", "odometry": "wheel",
+              "policy": "act", "points": rows, "wall_s": time.time() - t0, "units": log.entries,
+              "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "machine": machine_info(),
+              "versions": dependency_versions()}
+    (args.out / "learning_curves.json").write_text(json.dumps(result, indent=1))
+    plot(rows, args.out / "learning_curves.png")
+    print("| task | variant | base error | steps | success | val L1 | failed at (step: rollouts) | train min |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in sorted(rows, key=lambda r: (r["task"], r["variant"], r["base_error"], r["steps"])):
+        lo, hi = r["success_ci95"]
+        fails = ", ".join(f"{k}: {v}" for k, v in r["failed_at"].items() if v) or "-"
+        val = "-" if r["val_l1_final"] is None else f"{r['val_l1_final']:.4f}"
+        print(f"| {r['task']} | {r['variant']} | {r['base_error']} | {r['steps']} | "
+              f"{r['successes']}/{r['n']} [{100 * lo:.0f}-{100 * hi:.0f}%] | {val} | {fails} | "
+              f"{r['train_wall_s'] / 60:.1f} |")
+    print(f"wrote {args.out / 'learning_curves.json'} and {args.out / 'learning_curves.png'} "
+          f"in {(time.time() - t0) / 60:.1f} min", flush=True)
+
+
+if __name__ == "__main__":
+    np.set_printoptions(precision=3)
+    main()
