@@ -48,7 +48,7 @@ def test_quick_runs_the_policy_tables_on_dd_and_tasks_adds_lbp_without_changing_
     both = with_tasks(quick, f"{dd}, {lbp}")
     assert both.tasks == quick.tasks  # the policy tasks' records and maps are keyed as before
     q1 = units_for("q1", both)
-    assert [u.config["task"] for u in q1 if u.stage == "eval"] == [dd] * 6 + [lbp] * 6
+    assert [u.config["task"] for u in q1 if u.stage == "eval"] == [dd] * 6 + [lbp] * 6 + [dd, lbp]  # + controls
     assert {u.key for u in units_for("q1", quick)} < {u.key for u in q1}
     assert {u.key for u in units_for("q8", quick)} == {u.key for u in units_for("q8", both)}
     # a task outside the profile's policy tasks becomes one (its record continues its map's)
@@ -61,6 +61,41 @@ def test_quick_runs_the_policy_tables_on_dd_and_tasks_adds_lbp_without_changing_
             with_tasks(quick, bad)
     with pytest.raises(ValueError, match="profile"):
         run_bench("q1", "/nonexistent", profile="quik")
+
+
+def test_quick_puts_the_map_in_the_loop_with_the_true_pose_as_a_control():
+    """The quick profile is the paper's method: map-frame variants train on map-localised labels
+    (map-pose-aug with Sigma from that localisation) and localise in the map at run time over
+    the head stereo VO; q1 adds map-pose-aug on the true pose as a control, the very cell of the
+    true-pose profile; variants that read no map-frame pose train once, on either profile."""
+    from dataclasses import replace
+
+    from mavp.eval.experiments import run_time_pose
+
+    quick = PROFILES["quick"]
+    gt = replace(quick, map_frame="ground-truth")
+    assert quick.map_frame == "map" and quick.odometry == "vo" and PROFILES["paper"].map_frame == "map"
+    q1 = [u for u in units_for("q1", quick) if u.stage == "eval"]
+    by_variant = {u.deps[0].config["variant"]: u for u in q1[:6]}
+    for v in ("map-pose", "map-pose-aug", "velocity-with-pose", "map-pose-no-input"):
+        u = by_variant[v]
+        assert (u.config["pose_source"], u.config["odometry"]) == ("map", "vo"), v
+        assert u.deps[0].deps[0].config["source"] == "map", v
+    assert by_variant["map-pose-aug"].deps[0].config["overrides"] == {}  # Sigma: the relabel's estimate
+    gt_keys = {u.key for u in units_for("q1", gt)}
+    for v in ("velocity", "odometry-pose"):
+        assert "pose_source" not in by_variant[v].config and by_variant[v].key in gt_keys, v
+    control = q1[6]
+    assert control.key in gt_keys and "pose_source" not in control.config
+    assert control.deps[0].config["overrides"] == {"pose_noise_sigma": list(quick.pose_noise_sigma)}
+    assert all(u.config["odometry"] == "vo" for u in units_for("q8", quick))
+    wheel = replace(quick, odometry="wheel")
+    assert run_time_pose(wheel, "map-pose-aug") == {"pose_source": "map", "odometry": "sim"}
+    assert run_time_pose(gt, "map-pose-aug") == {} and run_time_pose(quick, "velocity") == {}
+    with pytest.raises(ValueError, match="odometry"):
+        replace(quick, odometry="lidar")
+    with pytest.raises(ValueError, match="map_frame"):
+        replace(quick, map_frame="world")
 
 
 def test_q4_adds_held_noise_cells_without_touching_the_papers():
@@ -287,7 +322,7 @@ def tiny_q5_local(tmp_path_factory):
 def test_tiny_bench_writes_tables_figures_and_manifest(tiny_q5_local):
     out, res = tiny_q5_local
     r = json.loads((out / "q5" / "results.json").read_text())
-    assert r["schema"] == "mavp.bench/q5/1" and r["map_frame"] == "ground-truth"
+    assert r["schema"] == "mavp.bench/q5/1" and r["map_frame"] == "ground-truth" and r["odometry"] == "wheel"
     assert r["tasks"] == ["conveyor_picking"]
     for cell in r["cells"].values():
         assert {"n", "successes", "success_rate", "success_ci95", "paper_value"} <= set(cell)

@@ -18,6 +18,11 @@ def _make(name: str, doc: str):
                 executor: str = typer.Option(None, help="local | ray"),
                 tasks: str = typer.Option(None, help="comma-separated tasks for q1, q4, q7 and q8 (default: the "
                                                      "profile's; quick runs q1, q4, q7 on disassemble_and_deliver)"),
+                map_frame: str = typer.Option(None, help="map (the paper's method: map labels, map localisation over "
+                                                         "the odometry at run time; quick and paper) | ground-truth "
+                                                         "(the simulator's true pose; tiny)"),
+                odometry: str = typer.Option(None, help="Eq. 2-3's odometry on the map: vo (head stereo VO, default) "
+                                                        "| wheel"),
                 address: str = typer.Option(None, help="Ray cluster address (default: a local Ray instance)"),
                 cache: Path = typer.Option(None, help="unit cache shared between benches (default OUT/cache)"),
                 config: Path = typer.Option(None, "--config", help="YAML/JSON file with option values"),
@@ -27,18 +32,21 @@ def _make(name: str, doc: str):
                                              help="list the units the bench needs and which the cache holds; "
                                                   "run nothing")):
         cfg = resolve(f"bench {name}", {"out": f"out/bench/{name}", "profile": "quick", "executor": "local",
-                                         "tasks": None, "address": None, "cache": None},
-                      dict(out=out, profile=profile, executor=executor, tasks=tasks, address=address, cache=cache),
+                                         "tasks": None, "map_frame": None, "odometry": None, "address": None,
+                                         "cache": None},
+                      dict(out=out, profile=profile, executor=executor, tasks=tasks, map_frame=map_frame,
+                           odometry=odometry, address=address, cache=cache),
                       config, print_config)
         from mavp.eval.experiments import plan_bench, run_bench
 
         if dry_run:
             _print_plan(plan_bench(name, cfg["out"], profile=cfg["profile"], cache_dir=cfg["cache"],
-                                   tasks=cfg["tasks"]))
+                                   tasks=cfg["tasks"], map_frame=cfg["map_frame"], odometry=cfg["odometry"]))
             return
 
         results = run_bench(name, cfg["out"], profile=cfg["profile"], executor=cfg["executor"],
-                            address=cfg["address"], cache_dir=cfg["cache"], tasks=cfg["tasks"])
+                            address=cfg["address"], cache_dir=cfg["cache"], tasks=cfg["tasks"],
+                            map_frame=cfg["map_frame"], odometry=cfg["odometry"])
         for q in results:
             typer.echo((Path(cfg["out"]) / q / "table.md").read_text())
         typer.echo(f"every experiment in {cfg['out']}: {Path(cfg['out']) / 'report.md'}")

@@ -8,10 +8,14 @@ has ``n``, ``successes``, ``success_rate``, ``success_ci95`` and ``paper_value``
 ``DIR/manifest.json`` records commit, date, machine, profile, the simulator parameters' hash
 and the wall time of every unit.
 
-Map frame: the policies of q1, q4, q5 and q7 train and run on the simulator's TRUE base pose
-(``map_frame="ground-truth"``), and every table says so; q1's label-variation figure (Fig. 5)
-uses the demos relabelled in their map. q8 trains on map-localised labels and localises in the
-map at run time; q6 (mapping) needs no policy and uses the real map pipeline.
+Map frame: with ``map_frame="map"`` (the quick and paper profiles) every policy experiment is
+the paper's method: each task's demos are relabelled by localising them in a map of its first
+demos, map-pose-aug's pose noise Sigma is the relabel's estimate of the localisation noise, and at
+run time the head stereo pair localises in that map with the head stereo VO (``odometry="vo"``;
+``"wheel"``: the base odometry) under Eq. 2-3. q1 also runs map-pose-aug on the simulator's true
+pose as a labelled control (``control_ground_truth``). With ``map_frame="ground-truth"`` (the
+tiny profile) the policies train and run on the simulator's true base pose. Every results.json
+and table says which. q6 (mapping) needs no policy and uses the real map pipeline.
 """
 
 from __future__ import annotations
@@ -86,13 +90,22 @@ class BenchProfile:
     max_duration_s: float | None = None
     eval_workers: int = 0
     temporal_ensemble: bool = True
-    map_frame: str = "ground-truth"
-    pose_noise_sigma: tuple[float, float, float] = (0.01, 0.01, 0.0087)  # map-pose-aug: 1 cm, 0.5 deg
+    map_frame: str = "map"  # "map": the paper's method (module docstring); "ground-truth": the true pose
+    odometry: str = "vo"  # Eq. 2-3's local odometry at run time on the map: head stereo VO or "wheel"
+    # map-pose-aug's Sigma where there is no localisation to estimate it from (ground-truth frame)
+    pose_noise_sigma: tuple[float, float, float] = (0.01, 0.01, 0.0087)  # 1 cm, 0.5 deg
     families: tuple[str, ...] = ("act", "dp", "fm")
     q8_session_trials: int = 5  # the paper's sessions: trials without resetting odometry or alignment
     q8_rollouts: int | None = None  # trials per mode and task (None: rollouts)
     progress: bool = True
     extra: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if self.map_frame not in ("map", "ground-truth"):
+            raise ValueError(f"map_frame must be 'map' or 'ground-truth', got {self.map_frame!r}")
+        if self.odometry not in ("vo", "wheel"):
+            raise ValueError(f"odometry must be 'vo' (head stereo VO) or 'wheel' (base odometry), "
+                             f"got {self.odometry!r}")
 
 
 QUICK_TASKS = ("disassemble_and_deliver",)
@@ -112,7 +125,7 @@ PROFILES = {
                          q8_session_trials=2, q8_rollouts=2,
                          q6_tasks=("disassemble_and_deliver",), q7_tasks=("disassemble_and_deliver",),
                          map_episodes=2, q6_episodes=2, queries=4, max_duration_s=1.0, eval_workers=1,
-                         families=("act",),
+                         families=("act",), map_frame="ground-truth",
                          progress=False),
 }
 
@@ -194,8 +207,18 @@ def map_unit(p: BenchProfile, task: str, variant: str, rec: Unit | None = None, 
 
 def train_unit(p: BenchProfile, task: str, variant: str, policy: str = "act", frame: str | None = None,
                sim_params: dict | None = None) -> Unit:
-    overrides = {"pose_noise_sigma": list(p.pose_noise_sigma)} if variant == "map-pose-aug" else {}
-    what = (" (map labels)" if frame == "map" else "") + (" (other sim params)" if sim_params is not None else "")
+    """On map labels map-pose-aug takes Sigma from the relabel's estimate of the localisation
+    noise (``localisation_noise``); on the true pose, the profile's fixed ``pose_noise_sigma``.
+    A variant that reads no map-frame pose (velocity, odometry-pose) sees the same inputs and
+    labels in either relabel, so it trains once, on the true-pose relabel's unit."""
+    from mavp.policy.variants import get_variant
+
+    if get_variant(variant).pose_frame != "map":
+        frame = "ground-truth"
+    fixed_sigma = variant == "map-pose-aug" and (frame or p.map_frame) != "map"
+    overrides = {"pose_noise_sigma": list(p.pose_noise_sigma)} if fixed_sigma else {}
+    what = ((" (map labels)" if (frame or p.map_frame) == "map" else " (true-pose labels)")
+            + (" (other sim params)" if sim_params is not None else ""))
     return Unit("train", {"policy": policy, "variant": variant, "preset": p.preset, "steps": p.steps, "seed": 0,
                           "overrides": overrides}, (relabel_unit(p, task, frame, sim_params),),
                 label=f"{policy} {variant} on {task}, {p.steps or 'preset'} steps{what}")
@@ -206,10 +229,27 @@ def eval_unit(p: BenchProfile, task: str, variant: str, policy: str = "act", fra
     cfg = {"task": task, "rollouts": p.rollouts, "seed": 1000, "controller": "ff+fb", "pose_noise": "none",
            "localisation": "ongoing", "temporal_ensemble": p.temporal_ensemble and policy == "act",
            "max_duration_s": p.max_duration_s, "workers": p.eval_workers, "progress": p.progress} | settings
+    cfg = cfg | run_time_pose(p, variant, frame) | settings
     tag = ", ".join(f"{k}={v}" for k, v in settings.items())
     # the rollouts run with the simulator parameters the demos were recorded with (EvalConfig.sim_params)
     train = train_unit(p, task, variant, policy, frame, sim_params)
     return Unit("eval", cfg, (train,), label=train.label + (f" ({tag})" if tag else ""))
+
+
+def run_time_pose(p: BenchProfile, variant: str, frame: str | None = None) -> dict:
+    """The evaluation settings that give a policy trained on map labels its map-frame pose at run
+    time: localisation of the head stereo pair in the map, over the profile's odometry (Eq. 2-3).
+    Nothing for the true-pose frame, nor for a variant that needs no map-frame pose."""
+    from mavp.policy.variants import get_variant
+
+    if (frame or p.map_frame) != "map" or get_variant(variant).pose_frame != "map":
+        return {}
+    return {"pose_source": "map", "odometry": "vo" if p.odometry == "vo" else "sim"}
+
+
+def control_unit(p: BenchProfile, task: str, variant: str = "map-pose-aug") -> Unit:
+    """The same cell on the simulator's true pose (trained and run on it): q1's control."""
+    return eval_unit(replace(p, map_frame="ground-truth"), task, variant)
 
 
 def q8_eval_unit(p: BenchProfile, task: str, mode: str) -> Unit:
@@ -256,7 +296,9 @@ def units_for(q: str, p: BenchProfile) -> list[Unit]:
     q = ALIASES.get(q, q)
     if q == "q1":  # Table II's cells, and the demos relabelled in their map for Fig. 5
         tasks = experiment_tasks(p, q)
-        return [eval_unit(p, t, v) for t in tasks for v, _ in VARIANT_ROWS] + [relabel_unit(p, t, "map") for t in tasks]
+        control = [control_unit(p, t) for t in tasks] if p.map_frame == "map" else []
+        return ([eval_unit(p, t, v) for t in tasks for v, _ in VARIANT_ROWS] + control
+                + [relabel_unit(p, t, "map") for t in tasks])
     if q == "q4":  # the paper's table (noise drawn at every query), then the same levels held per rollout
         tasks = experiment_tasks(p, q)
         return [eval_unit(p, t, v, pose_noise=n) for t in tasks for v in ("map-pose", "map-pose-aug")
@@ -302,7 +344,14 @@ def _eval_result(cache: Cache, u: Unit) -> dict:
     return json.loads((cache.path(u) / "eval.json").read_text())
 
 
-_MAP_FRAME = {"ground-truth": "the simulator TRUE base pose", "map": "map localisation"}
+_ODOMETRY = {"vo": "the head stereo VO", "wheel": "the base (wheel) odometry"}
+
+
+def _pose_source(p: BenchProfile) -> str:
+    if p.map_frame == "ground-truth":
+        return "the simulator TRUE base pose (labels and run time)"
+    return (f"map localisation (labels: the demos localised in a map of the first {min(p.map_episodes, p.episodes)}; "
+            f"run time: the head stereo pair localised in that map, {_ODOMETRY[p.odometry]} between fixes)")
 
 
 def _header(q: str, p: BenchProfile, what: str) -> list[str]:
@@ -310,8 +359,26 @@ def _header(q: str, p: BenchProfile, what: str) -> list[str]:
             f"Profile `{p.name}`: {p.episodes} demos per task, ACT/DP/FM `{p.preset}` preset"
             f"{'' if p.steps is None else f', {p.steps} training steps'}, {p.rollouts} rollouts per cell from "
             f"held-out seeds 1000+. Cells: success rate [95% Wilson interval] (successes/rollouts). "
-            f"Map-frame pose: {_MAP_FRAME[p.map_frame]}.",
+            f"Map-frame pose: {_pose_source(p)}.",
             ""]
+
+
+def result_odometry(p: BenchProfile) -> str:
+    """results.json's ``odometry``: Eq. 2-3's local odometry on the map, the base odometry (that
+    the odometry-pose variant reads) on the true pose."""
+    return p.odometry if p.map_frame == "map" else "wheel"
+
+
+def pose_noise_record(cache: Cache, p: BenchProfile, tasks) -> dict:
+    """results.json's ``pose_noise``: where map-pose-aug's Sigma came from, and its value
+    (x m, y m, yaw rad) per task as the trained runs recorded it."""
+    per_task = {}
+    for t in tasks:
+        run = cache.path(train_unit(p, t, "map-pose-aug")) / "run" / "config.json"
+        noise = json.loads(run.read_text()).get("pose_noise") if run.is_file() else None
+        per_task[t] = None if noise is None else [noise["sigma_x_m"], noise["sigma_y_m"], noise["sigma_yaw_rad"]]
+    first = next((s for s in per_task.values() if s is not None), None)
+    return {"source": "localisation" if p.map_frame == "map" else "fixed", "sigma": first, "per_task": per_task}
 
 
 def table_q1(cache: Cache, p: BenchProfile, out: Path) -> dict:
@@ -326,6 +393,14 @@ def table_q1(cache: Cache, p: BenchProfile, out: Path) -> dict:
             c = _cell(_eval_result(cache, eval_unit(p, t, v)), PAPER["q1"].get(t, {}).get(v))
             cells.setdefault(t, {})[v] = c
             row += [_fmt(c), _paper(c["paper_value"])]
+        lines.append("| " + " | ".join(row) + " |")
+    control = {}
+    if p.map_frame == "map":  # the same cell trained and run on the simulator's true pose
+        row = ["map pose + aug., on the simulator's TRUE pose (control)"]
+        for t in tasks:
+            c = _cell(_eval_result(cache, control_unit(p, t)), None)
+            control[t] = {"map-pose-aug": c}
+            row += [_fmt(c), "-"]
         lines.append("| " + " | ".join(row) + " |")
     groups = {f"{v} ({t})": json.loads((cache.path(eval_unit(p, t, v)) / "rollouts.json").read_text())["rollouts"]
               for t in tasks[:1] for v in ("velocity", "map-pose-aug")}
@@ -362,7 +437,10 @@ def table_q1(cache: Cache, p: BenchProfile, out: Path) -> dict:
                      f"{_num(lv['stop_move_label_differs_fraction'], 2)} |")
     lines += [""] + [f"![label variation, {t} (Fig. 5)](label_variation/{t}/label_variation.png)" for t in tasks]
     lines.append("")
-    return {"cells": cells, "lines": lines, "extra": {"comparisons": comparisons, "label_variation": labels}}
+    extra = {"comparisons": comparisons, "label_variation": labels, "pose_noise": pose_noise_record(cache, p, tasks)}
+    if control:
+        extra["control_ground_truth"] = control
+    return {"cells": cells, "lines": lines, "extra": extra}
 
 
 # Q1-Q3's controlled comparisons (paper Sec. IV-B): (question, variant a, variant b), a - b
@@ -438,7 +516,8 @@ def table_q4(cache: Cache, p: BenchProfile, out: Path) -> dict:
             vals = [f"{rows[lv]['dp_cm_mean']:.2f} / {rows[lv]['dpsi_deg_mean']:.2f}" for lv in res["levels"]]
             lines.append(f"| {t} | {v} | " + " | ".join(vals) + " |")
     lines += ["", "![pose sensitivity](pose_sensitivity.png)", ""]
-    return {"cells": cells, "lines": lines, "extra": {"pose_sensitivity": sens}}
+    return {"cells": cells, "lines": lines,
+            "extra": {"pose_sensitivity": sens, "pose_noise": pose_noise_record(cache, p, experiment_tasks(p, "q4"))}}
 
 
 def table_q5(cache: Cache, p: BenchProfile, out: Path) -> dict:
@@ -670,10 +749,9 @@ def plot_session_drift(cells: dict, path: Path) -> bool:
     return True
 
 
-# What "map-frame pose" means in each experiment's results.json: the profile's (the simulator's
-# true pose in quick and paper), except where the experiment fixes it: q6 evaluates maps and runs
-# no policy; q8 relabels the demos by localising them in a map of the demos and localises in that
-# map at run time.
+# What "map-frame pose" means in each experiment's results.json: the profile's, except where the
+# experiment fixes it: q6 evaluates maps and runs no policy; q8 always relabels the demos by
+# localising them in a map of the demos and localises in that map at run time.
 _RESULT_MAP_FRAME = {"q6": "none", "q8": "map"}
 
 TABLES = {"q1": table_q1, "q4": table_q4, "q5": table_q5, "q6": table_q6, "q7": table_q7, "q8": table_q8}
@@ -690,13 +768,16 @@ def _git_commit() -> str | None:
         return os.environ.get("MAVP_GIT_COMMIT") or None
 
 
-def _bench_units(experiment: str, profile: str | BenchProfile, tasks) -> tuple[BenchProfile, dict, dict]:
-    """The profile, {q: the units it asks for}, and {q: why it is skipped} of a bench."""
+def _bench_units(experiment: str, profile: str | BenchProfile, tasks, map_frame: str | None = None,
+                 odometry: str | None = None) -> tuple[BenchProfile, dict, dict]:
+    """The profile (with ``tasks``, ``map_frame`` and ``odometry`` where given), {q: the units it
+    asks for}, and {q: why it is skipped} of a bench."""
     if isinstance(profile, str) and profile not in PROFILES:
         raise ValueError(f"unknown profile {profile!r}; one of {list(PROFILES)}")
     p = PROFILES[profile] if isinstance(profile, str) else profile
     if tasks:
         p = with_tasks(p, tasks)
+    p = replace(p, map_frame=map_frame or p.map_frame, odometry=odometry or p.odometry)
     qs = list(EXPERIMENTS) if experiment == "all" else [ALIASES.get(experiment, experiment)]
     units: dict[str, list[Unit]] = {}
     skipped: dict[str, str] = {}
@@ -711,11 +792,11 @@ def _bench_units(experiment: str, profile: str | BenchProfile, tasks) -> tuple[B
 
 
 def plan_bench(experiment: str, out: str | Path, profile: str | BenchProfile = "quick",
-               cache_dir: str | Path | None = None, tasks: tuple[str, ...] | list[str] | str | None = None
-               ) -> list[dict]:
+               cache_dir: str | Path | None = None, tasks: tuple[str, ...] | list[str] | str | None = None,
+               map_frame: str | None = None, odometry: str | None = None) -> list[dict]:
     """What ``run_bench`` with the same arguments would do, running nothing: every unit it needs,
     dependencies first, each with its stage, label, cache key and whether the cache holds it."""
-    _, units, _ = _bench_units(experiment, profile, tasks)
+    _, units, _ = _bench_units(experiment, profile, tasks, map_frame, odometry)
     cache = Cache(cache_dir or Path(out) / "cache")
     return [{"stage": u.stage, "label": u.label, "key": u.key, "cached": cache.done(u)}
             for u in closure(u for us in units.values() for u in us)]
@@ -723,12 +804,14 @@ def plan_bench(experiment: str, out: str | Path, profile: str | BenchProfile = "
 
 def run_bench(experiment: str, out: str | Path, profile: str | BenchProfile = "quick", executor: str = "local",
               address: str | None = None, cache_dir: str | Path | None = None,
-              tasks: tuple[str, ...] | list[str] | str | None = None) -> dict:
+              tasks: tuple[str, ...] | list[str] | str | None = None, map_frame: str | None = None,
+              odometry: str | None = None) -> dict:
     """Run ``experiment`` (q1..q8, or ``all``) into ``out``; returns {q: results}. ``tasks``
-    (a list, or comma-separated) replaces the profile's tasks of q1, q4, q7 and q8."""
+    (a list, or comma-separated) replaces the profile's tasks of q1, q4, q7 and q8; ``map_frame``
+    ("map" | "ground-truth") and ``odometry`` ("vo" | "wheel") the profile's."""
     from mavp.sim.params import params_hash
 
-    p, units, skipped = _bench_units(experiment, profile, tasks)
+    p, units, skipped = _bench_units(experiment, profile, tasks, map_frame, odometry)
     out = Path(out)
     cache = Cache(cache_dir or out / "cache")
     t0 = time.time()
@@ -745,6 +828,7 @@ def run_bench(experiment: str, out: str | Path, profile: str | BenchProfile = "q
         qdir.mkdir(parents=True, exist_ok=True)
         table = TABLES[q](cache, p, qdir)
         res = {"schema": f"mavp.bench/{q}/1", "profile": p.name, "map_frame": _RESULT_MAP_FRAME.get(q, p.map_frame),
+               "odometry": {"q6": "none", "q8": p.odometry}.get(q, result_odometry(p)),
                "tasks": list(experiment_tasks(p, q)),
                "cells": table["cells"],
                **table.get("extra", {})}

@@ -155,17 +155,20 @@ def _train(job) -> float:
 
 def _eval(run: Path, rollouts: int, out: Path, pose_source: str = "ground-truth",
           max_duration_s: float | None = None) -> dict:
+    """On the map the head stereo pair localises in it, with the head stereo VO between fixes."""
     from mavp.eval.rollout import EvalConfig, evaluate
 
+    odometry = "vo" if pose_source == "map" else "sim"
     done = out / "eval.json"
     if done.exists():
         res = json.loads(done.read_text())
-        if res.get("rollouts") == rollouts:
+        if res.get("rollouts") == rollouts and res.get("odometry", "sim") == odometry:
             return res
-    where = " localising in the map" if pose_source == "map" else ""
+    where = " localising in the map (head stereo VO between fixes)" if pose_source == "map" else ""
     _log(f"evaluating {run.name}: {rollouts} rollouts from seeds 1000+{where}")
     return evaluate(EvalConfig(run=str(run), task=TASK, rollouts=rollouts, temporal_ensemble=True,
-                               pose_source=pose_source, max_duration_s=max_duration_s), out_dir=out)
+                               pose_source=pose_source, odometry=odometry, max_duration_s=max_duration_s),
+                    out_dir=out)
 
 
 def _train_all(data: Path, out: Path, name: str, profile: Profile) -> dict[str, float]:
