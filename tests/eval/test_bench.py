@@ -402,3 +402,26 @@ def test_dry_run_lists_the_units_and_what_the_cache_holds_and_runs_nothing(tmp_p
     assert lines[-1] == "5 units: 1 cached, 4 to compute (1 relabel, 1 train, 2 eval)"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cache"]  # no table, manifest or report
     assert sorted(p.name for p in (tmp_path / "cache").iterdir()) == ["record"]
+
+
+def test_policy_tables_say_when_their_map_is_incomplete(tmp_path):
+    """A policy experiment on the map names each task's map quality in its table and results,
+    and an incomplete map is a warning, not a key to look up."""
+    from mavp.eval.experiments import map_lines, map_unit, policy_maps
+
+    quick = PROFILES["quick"]
+    cache = U.Cache(tmp_path)
+    meta = cache.path(map_unit(quick, "disassemble_and_deliver", "full")) / "map" / "meta.json"
+    meta.parent.mkdir(parents=True)
+    meta.write_text(json.dumps({"quality": {"complete": False, "registered_images": 340, "selected_images": 342,
+                                            "points": 7058}}))
+    maps = policy_maps(cache, quick, "q1")
+    assert maps == {"disassemble_and_deliver": {"complete": False, "registered_images": 340,
+                                                "selected_images": 342, "points": 7058}}
+    text = "\n".join(map_lines(maps))
+    assert "340/342 images registered" in text and "**INCOMPLETE**" in text and "**Warning:**" in text
+    assert policy_maps(cache, quick, "q6") == {}  # q6 reports its maps itself
+    from dataclasses import replace
+
+    assert policy_maps(cache, replace(quick, map_frame="ground-truth"), "q1") == {}
+    assert policy_maps(cache, replace(quick, map_frame="ground-truth"), "q8") != {}  # q8 is always on the map

@@ -754,6 +754,32 @@ def plot_session_drift(cells: dict, path: Path) -> bool:
 # localising them in a map of the demos and localises in that map at run time.
 _RESULT_MAP_FRAME = {"q6": "none", "q8": "map"}
 
+def policy_maps(cache: Cache, p: BenchProfile, q: str) -> dict:
+    """{task: the quality of the map its policies' labels (and run-time localisation) came from}
+    for a policy experiment on the map; {} where it uses none."""
+    if q == "q6" or (q != "q8" and p.map_frame != "map"):
+        return {}
+    out = {}
+    for t in experiment_tasks(p, q):
+        meta = cache.path(map_unit(p, t, "full")) / "map" / "meta.json"
+        if meta.is_file():
+            qual = json.loads(meta.read_text())["quality"]
+            out[t] = {"complete": bool(qual["complete"]), "registered_images": qual["registered_images"],
+                      "selected_images": qual["selected_images"], "points": qual["points"]}
+    return out
+
+
+def map_lines(maps: dict) -> list[str]:
+    """The table's note on its maps; an incomplete one is said in capitals, not left to a key."""
+    lines = ["Maps the labels and run-time localisation came from: " + "; ".join(
+        f"{t} {m['registered_images']}/{m['selected_images']} images registered, {m['points']} points, "
+        + ("complete" if m["complete"] else "**INCOMPLETE**") for t, m in maps.items()) + "."]
+    bad = [t for t, m in maps.items() if not m["complete"]]
+    if bad:
+        lines.append(f"**Warning:** the map of {', '.join(bad)} is incomplete; its cells ran on it all the same.")
+    return lines + [""]
+
+
 TABLES = {"q1": table_q1, "q4": table_q4, "q5": table_q5, "q6": table_q6, "q7": table_q7, "q8": table_q8}
 
 
@@ -827,6 +853,10 @@ def run_bench(experiment: str, out: str | Path, profile: str | BenchProfile = "q
         qdir = out / q
         qdir.mkdir(parents=True, exist_ok=True)
         table = TABLES[q](cache, p, qdir)
+        maps = policy_maps(cache, p, q)
+        if maps:
+            table = table | {"lines": table["lines"] + map_lines(maps),
+                             "extra": table.get("extra", {}) | {"maps": maps}}
         res = {"schema": f"mavp.bench/{q}/1", "profile": p.name, "map_frame": _RESULT_MAP_FRAME.get(q, p.map_frame),
                "odometry": {"q6": "none", "q8": p.odometry}.get(q, result_odometry(p)),
                "tasks": list(experiment_tasks(p, q)),

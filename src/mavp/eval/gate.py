@@ -116,6 +116,9 @@ def _map_dataset(out: Path, name: str, raw: Path, profile: Profile) -> Path:
     q = load_map(map_dir).quality
     _log(f"map: {q['registered_images']}/{q['selected_images']} images registered, {q['points']} points, "
          f"{'complete' if q['complete'] else 'INCOMPLETE'}")
+    if not q["complete"]:
+        _log("WARNING: the map is INCOMPLETE; relabelling, training and the rollouts go on with it, and the "
+             "report says so")
     if not (labelled / "meta" / "info.json").exists():
         _log(f"relabelling {raw} by localising one frame in {profile.relabel_every} in the map")
         t0 = time.time()

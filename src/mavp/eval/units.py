@@ -150,6 +150,12 @@ def _map(cfg: dict, deps: list[Path], out: Path, threads: int) -> None:
         shutil.copytree(deps[1] / "map", out / "map")
     build_map(deps[0], out / "map", variant=cfg.get("variant", "full"), config=config,
               progress=cfg.get("progress", True))
+    from mavp.mapping import load_map
+
+    q = load_map(out / "map").quality
+    if not q["complete"]:
+        _log(f"WARNING: the {cfg.get('variant', 'full')} map in {out} is INCOMPLETE ({q['registered_images']}/"
+             f"{q['selected_images']} images registered); what uses it goes on, and its table says so")
 
 
 def _train(cfg: dict, deps: list[Path], out: Path, threads: int) -> None:
