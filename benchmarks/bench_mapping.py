@@ -13,6 +13,13 @@ run: arm-mask IoU and dynamic-mask recall / precision against re-rendered simula
 segmentation (SIMULATION ONLY). The variants share the stages they do not change: each
 starts from a copy of the full map's folder and reruns only what its settings invalidate.
 Writes OUT/results.json (schema mavp.bench_mapping/1) and OUT/<variant>/ (the map folders).
+
+A peer in the same run (``--peer colmap``, the default; ``--peer none`` skips it): COLMAP's
+stock pipeline on the same reference images (``full``'s ``images/``, one camera per folder,
+SIMPLE_RADIAL intrinsics estimated, no masks, no rig): pycolmap feature extraction, exhaustive
+matching and incremental mapping, with the same thread count. Its largest model's cameras are
+measured against the truth like the maps' (its scale is arbitrary: compare the Sim(3) errors),
+and its wall time, registered images and errors are reported beside ``full``'s and as ratios.
 """
 
 from __future__ import annotations
@@ -45,6 +52,8 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1, help="COLMAP threads")
     ap.add_argument("--out", default="out/bench_mapping")
     ap.add_argument("--no-mask-eval", action="store_true")
+    ap.add_argument("--peer", default="colmap", choices=("colmap", "none"),
+                    help="also reconstruct the same images with COLMAP's stock pipeline")
     args = ap.parse_args()
 
     dataset = Dataset(args.data)
@@ -95,6 +104,8 @@ def main() -> None:
               "versions": dependency_versions(), "machine": {"platform": platform.platform(),
                                                       "cpus": os.cpu_count()},
               "variants": results}
+    if args.peer == "colmap":
+        report["peer"] = colmap_stock(out, dataset, args.threads, results["full"])
     if not args.no_mask_eval:
         t0 = time.perf_counter()
         report["masks"] = evaluate_masks(out / "full", dataset)  # SIMULATION ONLY
@@ -106,6 +117,69 @@ def main() -> None:
     for name, row in results.items():
         print(f"{name:14s} rel. cost cpu {row['relative_cost_cpu']:.2f} "
               f"wall {row['relative_cost_wall']:.2f}")
+
+
+def colmap_stock(out: Path, dataset, threads: int, full: dict) -> dict:
+    """COLMAP's stock pipeline on ``out/full/images`` (see the module docstring), against the
+    truth and against ``full``'s row."""
+    import numpy as np
+    import pycolmap
+
+    work = out / "colmap_stock"
+    if work.exists():
+        shutil.rmtree(work)
+    (work / "sparse").mkdir(parents=True)
+    images = out / "full" / "images"
+    db = work / "database.db"
+    extraction = pycolmap.FeatureExtractionOptions()
+    extraction.num_threads = threads
+    matching = pycolmap.FeatureMatchingOptions()
+    matching.num_threads = threads
+    mapping = pycolmap.IncrementalPipelineOptions()
+    mapping.num_threads = threads
+    timings = {}
+    t0 = time.perf_counter()
+    pycolmap.extract_features(db, images, camera_mode=pycolmap.CameraMode.PER_FOLDER,
+                              extraction_options=extraction, device=pycolmap.Device.cpu)
+    timings["features"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    pycolmap.match_exhaustive(db, matching_options=matching, device=pycolmap.Device.cpu)
+    timings["matching"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    models = pycolmap.incremental_mapping(db, images, work / "sparse", options=mapping)
+    timings["reconstruction"] = time.perf_counter() - t0
+    timings["total"] = sum(timings.values())
+    n_images = sum(1 for p in images.rglob("*") if p.is_file())
+    row = {"pipeline": "pycolmap extract_features (per folder) + match_exhaustive + incremental_mapping",
+           "models": len(models), "selected_images": n_images,
+           "timings_s": {k: round(v, 1) for k, v in timings.items()}}
+    if not models:
+        row |= {"registered_images": 0, "complete": False}
+    else:
+        best = max(models.values(), key=lambda r: r.num_reg_images())
+        world_from_cam = {}
+        for img in best.images.values():
+            if img.has_pose:
+                cam_from_world = np.eye(4)
+                cam_from_world[:3] = img.cam_from_world().matrix()
+                world_from_cam[img.name] = np.linalg.inv(cam_from_world)
+        row |= {"registered_images": len(world_from_cam), "complete": len(world_from_cam) == n_images,
+                "points": best.num_points3D(),
+                "reference_poses": evaluate_reference_poses(load_map(out / "full"), dataset, world_from_cam)}
+    ref, mine = row.get("reference_poses") or {}, full.get("reference_poses") or {}
+    ratio = (lambda a, b: None if a is None or not b else a / b)  # noqa: E731
+    row["vs_full"] = {
+        "wall_time": ratio(timings["total"], full["build_wall_s"]),
+        "registered_images": ratio(row["registered_images"], full["registered_images"]),
+        "median_position_error_sim3": ratio(ref.get("median_position_error_sim3_cm"),
+                                            mine.get("median_position_error_sim3_cm")),
+        "median_rotation_error": ratio(ref.get("median_rotation_error_deg"), mine.get("median_rotation_error_deg")),
+    }
+    print(f"colmap stock   registered={row['registered_images']}/{n_images} models={len(models)} "
+          f"pos(sim3)={ref.get('median_position_error_sim3_cm', float('nan')):.2f}cm "
+          f"rot={ref.get('median_rotation_error_deg', float('nan')):.3f}deg build={timings['total']:.0f}s; "
+          f"against full: {json.dumps(row['vs_full'])}", flush=True)
+    return row
 
 
 def _cost(row) -> dict[str, float]:

@@ -8,6 +8,7 @@ per-pixel segmentation (``sim_segmentation``): the one place in ``mavp.mapping``
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -39,21 +40,24 @@ def ground_truth_world_from_cam(dataset, ref: dict[str, Any], gt_cache: dict) ->
     return transform_from_pose2d(pose) @ np.asarray(ref["base_from_cam"])
 
 
-def evaluate_reference_poses(map_, dataset) -> dict[str, Any]:
+def evaluate_reference_poses(map_, dataset, world_from_cam: Mapping[str, np.ndarray] | None = None
+                             ) -> dict[str, Any]:
     """SIMULATION ONLY. Reference-camera pose errors of a loaded map against ground truth.
 
     The registered reference cameras' centres are aligned to the true ones by Sim(3) (scale
     error = |s - 1|, s the metres of truth per map metre) and by SE(3) (position errors, the
     map's own metric scale kept); rotation errors after the best rotation of the camera
     orientations (and, for comparison, after the position fit's rotation). ``map_``: a
-    ``Map`` (``load_map``) or its path. Returns JSON-ready figures (cm, deg, percent)."""
+    ``Map`` (``load_map``) or its path. ``world_from_cam``: image name -> (4, 4) camera pose
+    of another reconstruction of the map's reference images (e.g. COLMAP's stock pipeline), to
+    measure in place of the map's own. Returns JSON-ready figures (cm, deg, percent)."""
     from mavp.mapping.mapfile import Map, load_map
 
     m = map_ if isinstance(map_, Map) else load_map(map_)
     gt_cache: dict = {}
     est, true = [], []
     for ref in m.references["images"]:
-        map_from_cam = m.map_from_cam(ref["name"])
+        map_from_cam = m.map_from_cam(ref["name"]) if world_from_cam is None else world_from_cam.get(ref["name"])
         if map_from_cam is None:
             continue
         est.append(map_from_cam)
