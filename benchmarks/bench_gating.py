@@ -44,7 +44,7 @@ from mavp.localisation.evaluate import (  # noqa: E402
     world_cameras,
 )
 from mavp.mapping import load_map  # noqa: E402
-from mavp.mapping.kinematics import RobotModel  # noqa: E402
+from mavp.robot.kinematics import RobotModel  # noqa: E402
 
 OPEN = {"min_inliers": 6, "min_inlier_ratio": 0.0, "max_reprojection_error_px": 1e9, "max_position_sigma_cm": None,
         "consistency_cm": 1e9, "consistency_deg": 360.0}

@@ -34,8 +34,8 @@ from mavp.data import Dataset  # noqa: E402
 from mavp.localisation import Localiser, LocaliserConfig, evaluate_localisation  # noqa: E402
 from mavp.localisation.evaluate import _query_frames, held_out_episodes, sample_queries  # noqa: E402
 from mavp.mapping import load_map  # noqa: E402
-from mavp.mapping.kinematics import RobotModel  # noqa: E402
 from mavp.odometry import evaluate_odometry  # noqa: E402
+from mavp.robot.kinematics import RobotModel  # noqa: E402
 
 
 def main() -> None:

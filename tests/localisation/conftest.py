@@ -50,6 +50,6 @@ def loc_map(loc_dataset, tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="session")
 def robot(loc_dataset):
-    from mavp.mapping.kinematics import RobotModel
+    from mavp.robot.kinematics import RobotModel
 
     return RobotModel.from_dataset(loc_dataset)

@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from mavp.geometry import invert, make_transform
-from mavp.mapping.arm_masks import ArmMaskProjector
 from mavp.mapping.dynamic_masks import (
     DynamicMaskUnavailable,
     FrameView,
@@ -19,7 +18,8 @@ from mavp.mapping.dynamic_masks import (
     StereoFlowSettings,
     make_masker,
 )
-from mavp.mapping.kinematics import RobotModel
+from mavp.robot.kinematics import RobotModel
+from mavp.robot.projection import ArmMaskProjector
 
 T0, GAP, SIZE, STEP, DISPARITY = 20, 2, 36, 8, 16
 TOP, LEFT = 150, 150

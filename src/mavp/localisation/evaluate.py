@@ -205,7 +205,7 @@ def evaluate_localisation(map_, query_data, queries: int = 100, seed: int = 0,
     ``mavp.map_eval/1`` JSON object (CONTRACT.md). Errors (cm, deg) only on simulated data.
     ``wrong_scene``: a dataset recorded in another scene; its acceptance rate is reported (and,
     when it shares the simulator's world, the errors of what was accepted)."""
-    from mavp.mapping.kinematics import RobotModel
+    from mavp.robot.kinematics import RobotModel
 
     m = map_ if isinstance(map_, Map) else load_map(map_)
     ds = query_data if isinstance(query_data, Dataset) else Dataset(query_data)

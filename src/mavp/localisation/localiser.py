@@ -153,7 +153,7 @@ class Localiser:
     """Localises head stereo pairs in one map folder.
 
     ``map_``: a map folder or a loaded ``Map``; ``robot``: the robot model
-    (``mavp.mapping.kinematics.RobotModel``) that masks the robot out of the query images, or
+    (``mavp.robot.kinematics.RobotModel``) that masks the robot out of the query images, or
     None (then ``localise`` takes no joint state and masks nothing)."""
 
     def __init__(self, map_: str | Path | Map, config: LocaliserConfig | None = None, robot=None):
@@ -181,7 +181,7 @@ class Localiser:
         self.robot = robot
         self._projector = None
         if robot is not None:
-            from mavp.mapping.arm_masks import ArmMaskProjector
+            from mavp.robot.projection import ArmMaskProjector
 
             self._projector = ArmMaskProjector(robot)
         self._masker = None

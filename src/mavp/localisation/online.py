@@ -69,7 +69,7 @@ class HeadVO:
     (``motion_prior=False``: purely visual)."""
 
     def __init__(self, odometry, robot, cameras: tuple[str, str], motion_prior: bool = True):
-        from mavp.mapping.arm_masks import ArmMaskProjector
+        from mavp.robot.projection import ArmMaskProjector
 
         self.odometry = odometry
         self.cameras = tuple(cameras)
@@ -260,7 +260,7 @@ def run_dataset_path(run_config: dict) -> str | None:
 def robot_model_for_run(run_config: dict):
     """The ``RobotModel`` (kinematics, cameras) of the run's dataset; a clear error without one."""
     from mavp.data import Dataset
-    from mavp.mapping.kinematics import RobotModel
+    from mavp.robot.kinematics import RobotModel
 
     path = run_dataset_path(run_config)
     if not path or not Path(path).is_dir():

@@ -91,7 +91,7 @@ def localise_episode(localiser, dataset: Dataset, episode: int, robot, config: R
     """Localise every n-th frame of one episode and align its odometry to the map."""
     from mavp.localisation.alignment import align_episode
     from mavp.localisation.evaluate import earlier_with_vo, episode_vo
-    from mavp.mapping.sampling import stereo_cameras
+    from mavp.robot.cameras import stereo_cameras
 
     left, right = stereo_cameras(dataset.calibration)
     ep = dataset.episode(episode)
@@ -153,8 +153,8 @@ class _Relabeller:
 
     def __init__(self, root: str, map_dir: str, config: RelabelConfig, loaded=None):
         from mavp.localisation.localiser import Localiser
-        from mavp.mapping.kinematics import RobotModel
         from mavp.mapping.mapfile import load_map
+        from mavp.robot.kinematics import RobotModel
 
         self.dataset = Dataset(root)
         self.map = loaded if loaded is not None else load_map(map_dir)

@@ -19,8 +19,8 @@ import numpy as np
 
 from mavp.data import Dataset
 from mavp.data import features as F
-from mavp.mapping.arm_masks import ArmMaskProjector
-from mavp.mapping.kinematics import RobotModel
+from mavp.robot.kinematics import RobotModel
+from mavp.robot.projection import ArmMaskProjector
 
 SCHEMA = "mavp.calib_check/1"
 _MIN_WIDTH = 320  # small images are enlarged (nearest neighbour) so the outline stays visible

@@ -42,10 +42,10 @@ import numpy as np
 from mavp.data import features as F
 from mavp.geometry import invert, skew, transform_from_pose2d
 from mavp.mapping.config import EGO_MOTIONS  # how the camera's own motion is found (build_dynamic_masks)
-from mavp.mapping.kinematics import RobotModel
 from mavp.mapping.layout import MapLayout, read_mask, write_mask
 from mavp.mapping.progress import progress
 from mavp.odometry.episode import track_episode
+from mavp.robot.kinematics import RobotModel
 
 # Part of the dynamic-mask stage's settings, so that a map folder built by an earlier method
 # rebuilds its masks. 2: odometry overrules an ego-motion it rules out (a carried object);
@@ -431,7 +431,7 @@ class _EpisodeMasks:
         return {k: v for k, v in self.__dict__.items() if k != "_projector"} | {"_projector": None}
 
     def __call__(self, item) -> None:
-        from mavp.mapping.arm_masks import ArmMaskProjector
+        from mavp.robot.projection import ArmMaskProjector
 
         ep, sequences = item
         if self._projector is None:

@@ -219,10 +219,10 @@ def evaluate_masks(map_, dataset, window_frames: int | None = None,
     (they are masked by A); ``combined``: A or D against the same truth, the mask that the
     features actually avoid. Both over the map's reference images (or the first
     ``max_images``)."""
-    from mavp.mapping.arm_masks import ArmMaskProjector
-    from mavp.mapping.kinematics import RobotModel
     from mavp.mapping.layout import read_mask
     from mavp.mapping.mapfile import Map, load_map
+    from mavp.robot.kinematics import RobotModel
+    from mavp.robot.projection import ArmMaskProjector
 
     m = map_ if isinstance(map_, Map) else load_map(map_)
     cfg = m.meta["build_config"]

@@ -63,7 +63,8 @@ def _build_map(data, out: str | Path, variant: str, config: MapConfig | None,
         retrieval,
         sampling,
     )
-    from mavp.mapping.kinematics import RobotModel
+    from mavp.robot.cameras import stereo_cameras
+    from mavp.robot.kinematics import RobotModel
 
     t_start = time.perf_counter()
     config = config or MapConfig()
@@ -73,7 +74,7 @@ def _build_map(data, out: str | Path, variant: str, config: MapConfig | None,
     layout.root.mkdir(parents=True, exist_ok=True)
     model = RobotModel.from_dataset(dataset)
     episodes = _episodes(dataset, config)
-    left, right = sampling.stereo_cameras(dataset.calibration)
+    left, right = stereo_cameras(dataset.calibration)
     if model.camera(left).parent_link != model.camera(right).parent_link:
         raise ValueError(f"the stereo cameras {left!r} and {right!r} hang on different links; "
                          "a fixed stereo rig needs one parent link")

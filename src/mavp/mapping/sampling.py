@@ -15,9 +15,10 @@ import numpy as np
 
 from mavp.data import features as F
 from mavp.geometry import invert, transform_from_pose2d
-from mavp.mapping.kinematics import RobotModel
 from mavp.mapping.layout import STEREO_ROLES, MapLayout, image_name, write_image, write_json
 from mavp.mapping.progress import progress
+from mavp.robot.cameras import stereo_cameras
+from mavp.robot.kinematics import RobotModel
 
 SCHEMA = "mavp.map_references/1"
 
@@ -48,12 +49,6 @@ def densify_frames(frames: np.ndarray, odom_from_cam: np.ndarray,
             else:
                 out.append(c)
     return np.unique(out)
-
-
-def stereo_cameras(calibration: dict) -> tuple[str, str]:
-    stereo = calibration.get("stereo") or {}
-    left, right = stereo.get("left", F.HEAD_LEFT), stereo.get("right", F.HEAD_RIGHT)
-    return left, right
 
 
 def dataset_fingerprint(dataset, episodes) -> str:

@@ -42,10 +42,10 @@ def track_episode(dataset: Dataset, episode: int, frames: int | None = None, bac
                   start: np.ndarray | None = None) -> EpisodeTrack:
     """Track the first ``frames`` frames (None: all) of ``episode``, starting at ``start``
     (odom_from_cam (4, 4) of frame 0; default: the base odometry's pose of the camera)."""
-    from mavp.mapping.arm_masks import ArmMaskProjector
-    from mavp.mapping.kinematics import RobotModel
-    from mavp.mapping.sampling import stereo_cameras
     from mavp.odometry import make_odometry
+    from mavp.robot.cameras import stereo_cameras
+    from mavp.robot.kinematics import RobotModel
+    from mavp.robot.projection import ArmMaskProjector
 
     robot = RobotModel.from_dataset(dataset)
     left, right = stereo_cameras(dataset.calibration)

@@ -23,9 +23,9 @@ from mavp.geometry import pose_error, transform_from_pose2d
 def evaluate_odometry(dataset, episode: int, frames: int | None = None, backend: str = "stereo-klt",
                       config=None, mask_robot: bool = True, motion_prior: bool = True) -> dict[str, Any]:
     """Run ``backend`` over the first ``frames`` frames (None: all) of ``episode``."""
-    from mavp.mapping.kinematics import RobotModel
-    from mavp.mapping.sampling import stereo_cameras
     from mavp.odometry.episode import track_episode
+    from mavp.robot.cameras import stereo_cameras
+    from mavp.robot.kinematics import RobotModel
 
     ds = dataset if isinstance(dataset, Dataset) else Dataset(dataset)
     gt = ds.ground_truth(episode)
