@@ -11,7 +11,7 @@ import pytest
 import yaml
 
 from mavp.robot.calibration import CalibrationError, Rectifier, load_calibration
-from mavp.robot.description import RobotDescription
+from mavp.sim.description import RobotDescription
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "robot"
 

@@ -19,10 +19,10 @@ import mujoco  # noqa: E402
 
 from mavp.data import features as F  # noqa: E402
 from mavp.geometry import wrap_angle  # noqa: E402
-from mavp.robot.description import FINGER_TRAVEL, RobotDescription  # noqa: E402
 from mavp.robot.interface import Command, Observation  # noqa: E402
 from mavp.sim.base_model import BaseExecution, OdometryModel  # noqa: E402
 from mavp.sim.cameras import CameraRig  # noqa: E402
+from mavp.sim.description import FINGER_TRAVEL, RobotDescription  # noqa: E402
 from mavp.sim.params import load_sim_params  # noqa: E402
 from mavp.sim.scene import SceneBuilder, grasp_welds  # noqa: E402
 

@@ -37,7 +37,7 @@ def calibration_dict(env) -> dict:
         cams[name] = {"width": spec.width, "height": spec.height, "model": "PINHOLE",
                       "fx": fx, "fy": fy, "cx": cx, "cy": cy, "parent_link": spec.link,
                       "link_from_cam": spec.link_from_cam().tolist()}
-    from mavp.robot.description import STEREO_BASELINE
+    from mavp.sim.description import STEREO_BASELINE
 
     return {"schema": "mavp.calibration/1", "cameras": cams,
             "stereo": {"left": F.HEAD_LEFT, "right": F.HEAD_RIGHT, "baseline_m": STEREO_BASELINE},

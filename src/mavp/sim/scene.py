@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import mujoco
 
-from mavp.robot.description import FINGER_TRAVEL, RobotDescription, _fmt
+from mavp.sim.description import FINGER_TRAVEL, RobotDescription, _fmt
 from mavp.sim.textures import procedural_texture, stripe_texture
 
 # geom groups: 0 static scene, 1 robot, 2 dynamic objects (visible); 4 invisible helpers

@@ -10,7 +10,7 @@ import pytest
 import yourdfpy
 
 from mavp.data import features as F
-from mavp.robot.description import RobotDescription
+from mavp.sim.description import RobotDescription
 from mavp.sim.env import SimEnv
 
 
