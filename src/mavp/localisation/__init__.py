@@ -6,9 +6,10 @@
     align_episode(times, odom_from_cam, base_from_cam, fixes) -> EpisodeAlignment
     relabel_with_map(data, map_dir, out, RelabelConfig()) -> Path        the relabelled dataset
 
-Modules: ``pnp`` (PnP + RANSAC), ``localiser`` (retrieval, matching, gating), ``alignment``
-(Eqs. 2 and 3, smoothing, gating), ``evaluate`` (held-out queries), ``relabel``. Heavy
-imports (OpenCV, pycolmap through the map) happen when a name is first used.
+Modules: ``localiser`` (retrieval, matching, PnP + RANSAC from ``mavp.geometry.pnp``, gating),
+``alignment`` (Eqs. 2 and 3, smoothing, gating), ``evaluate`` (held-out queries), ``relabel``,
+``online`` (the run-time pose sources). Heavy imports (OpenCV, pycolmap through the map) happen
+when a name is first used.
 """
 
 from mavp.localisation.config import LOCALISATION_MODES, AlignmentConfig, LocaliserConfig
@@ -16,8 +17,7 @@ from mavp.localisation.config import LOCALISATION_MODES, AlignmentConfig, Locali
 _LAZY = {
     "Localiser": "mavp.localisation.localiser", "LocalisationResult": "mavp.localisation.localiser",
     "ViewResult": "mavp.localisation.localiser", "EarlierFrame": "mavp.localisation.localiser",
-    "solve_pnp": "mavp.localisation.pnp",
-    "PnPResult": "mavp.localisation.pnp", "MapOdomAligner": "mavp.localisation.alignment",
+    "MapOdomAligner": "mavp.localisation.alignment",
     "align_episode": "mavp.localisation.alignment", "alignment_from_fix": "mavp.localisation.alignment",
     "base_pose_in_map": "mavp.localisation.alignment", "evaluate_localisation": "mavp.localisation.evaluate",
     "relabel_with_map": "mavp.localisation.relabel", "relabel_ground_truth": "mavp.localisation.relabel",

@@ -33,8 +33,8 @@ import numpy as np
 
 import mavp.mapping  # noqa: F401  (imports cv2 before pycolmap)
 from mavp.geometry import interpolate_transform, invert, pose_error, transform_from_pose2d
+from mavp.geometry.pnp import PnPResult, solve_pnp
 from mavp.localisation.config import LocaliserConfig
-from mavp.localisation.pnp import PnPResult, solve_pnp
 from mavp.mapping.features import Features, make_extractor
 from mavp.mapping.mapfile import Map, MapError, load_map
 from mavp.mapping.matching import make_matcher

@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 
 from mavp.geometry import invert, pose_error
-from mavp.localisation.pnp import solve_pnp
+from mavp.geometry.pnp import solve_pnp
 from mavp.odometry.base import OdometryResult
 
 

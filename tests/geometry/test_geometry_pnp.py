@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from mavp.geometry import make_transform, pose_error, so3_exp
-from mavp.localisation.pnp import solve_pnp
+from mavp.geometry.pnp import solve_pnp
 
 K = np.array([[200.0, 0.0, 160.0], [0.0, 200.0, 120.0], [0.0, 0.0, 1.0]])
 
