@@ -7,9 +7,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mavp.control.runtime import POSE_NOISE_LEVELS, PolicyRunner, PoseSource, RuntimeConfig
+from mavp.control.runtime import POSE_NOISE_LEVELS, PolicyRunner, RuntimeConfig
 from mavp.policy.variants import get_variant
-from mavp.robot.interface import Observation
+from mavp.robot.interface import Observation, PoseSource
 
 
 class ChunkTable:
@@ -230,3 +230,12 @@ def test_feedforward_follows_ensembled_targets():
     speeds = [runner.act(_obs())[0].base_velocity[0] for _ in range(6)]
     assert speeds[0] == 0.0  # nothing to differentiate yet
     assert speeds[-1] == pytest.approx(0.2, abs=1e-6)  # 2 cm per 0.1 s step, reached within the accel limit
+
+
+def test_pose_sources_have_the_protocols_members():
+    """The runtime, eval and serve call these on any source instead of probing for them."""
+    from mavp.control.runtime import GroundTruthPose, OdometryPose
+
+    for source in (GroundTruthPose(), OdometryPose(), FixedPose([0, 0, 0])):
+        assert source.cameras == () and source.keep_session is False and source.take_stats() is None
+    assert (GroundTruthPose().frame, OdometryPose().frame) == ("map", "odom")

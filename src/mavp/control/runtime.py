@@ -2,7 +2,7 @@
 
 One loop runs a loaded policy on anything that implements ``mavp.robot.interface.Robot``.
 Per control step it reads an observation, obtains the base pose estimate from a
-``PoseSource`` (simulator ground truth for the early gate, odometry for the odometry-pose
+``PoseSource`` (``mavp.robot.interface``: simulator ground truth for the early gate, odometry for the odometry-pose
 baseline, map localisation fused with odometry later), queries the policy when the current
 chunk is used up, and turns the active action into a ``Command``: velocity variants send the
 predicted base velocity directly, pose variants go through the feedforward + feedback
@@ -25,7 +25,7 @@ import numpy as np
 from mavp.control.base_controller import BaseController, BaseControllerConfig
 from mavp.data.features import GT_BASE_POSE, STATE_SLICES
 from mavp.geometry import se2_difference, wrap_angle
-from mavp.robot.interface import Command, Observation
+from mavp.robot.interface import Command, Observation, PoseSource
 
 # Q4 pose-input noise levels (paper Sec. IV-C): (sigma_xy m, sigma_yaw rad)
 POSE_NOISE_LEVELS = {
@@ -74,18 +74,6 @@ class RuntimeConfig:
         if self.pose_noise_model not in POSE_NOISE_MODELS:
             raise ValueError(f"pose_noise_model must be one of {list(POSE_NOISE_MODELS)}, "
                              f"got {self.pose_noise_model!r}")
-
-
-class PoseSource:
-    """Where the runtime's base-pose estimate comes from. ``pose(obs)`` -> (3,) or None."""
-
-    frame = "map"
-
-    def reset(self, obs: Observation) -> None:
-        pass
-
-    def pose(self, obs: Observation) -> np.ndarray | None:
-        raise NotImplementedError
 
 
 class GroundTruthPose(PoseSource):

@@ -135,7 +135,7 @@ def _make_setup(cfg: EvalConfig) -> tuple:
         source = VisualOdometryPose(head_vo(robot), robot)
     else:
         source = OdometryPose() if frame == "odom" else GroundTruthPose()
-    cameras += [c for c in getattr(source, "cameras", ()) if c not in cameras]
+    cameras += [c for c in source.cameras if c not in cameras]
     env = SimEnv(cfg.task, params=params, render=True, cameras=cameras)
     replan = cfg.replan_every or (int(policy.action_steps) if policy.policy in ("dp", "fm") else 10)
     rcfg = RuntimeConfig(replan_every=1 if cfg.temporal_ensemble else replan,
@@ -171,13 +171,13 @@ def _worker(args) -> list[dict]:
             # the next trial of the session: drive back under the session's own estimate, reset the scene
             back = drive_back(env, source, *area.pick(seed))
             back.pop("obs")
-            if hasattr(source, "take_stats"):
-                back["localisation"] = source.take_stats()
+            stats = source.take_stats()
+            if stats is not None:
+                back["localisation"] = stats
             obs = env.reset_scene(seed)
         else:
             obs = env.reset(seed)
-        if hasattr(source, "keep_session"):
-            source.keep_session = back is not None  # a new session starts a new alignment
+        source.keep_session = back is not None  # a new session starts a new alignment
         gt = [obs.privileged[F.GT_BASE_POSE].copy()]
         tiles, third, label = [], None, f"{policy.variant} seed {seed}"
         if cfg.video_dir and seed - cfg.seed < cfg.video:
@@ -226,7 +226,7 @@ def _worker(args) -> list[dict]:
             "latency_ms": runner.latencies_ms,
             "watchdog_stops": sum(e.watchdog is not None for e in log),
             "wall_s": t_wall,
-            "localisation": source.take_stats() if hasattr(source, "take_stats") else None,
+            "localisation": source.take_stats(),
             "session": pos // cfg.session_trials if sessions else None,
             "trial_in_session": pos % cfg.session_trials if sessions else None,
             "return": back,

@@ -112,11 +112,11 @@ def map_from_world_planar(source) -> np.ndarray | None:
     ``MapLocalisedPose`` (fitted on the map's reference images against the mapping demos'
     ground truth), to measure the pose estimate against the truth; None where unavailable."""
     from mavp.localisation.evaluate import fit_world_from_map
+    from mavp.localisation.online import MapLocalisedPose
 
-    loc = getattr(source, "localiser", None)
-    if loc is None:
+    if not isinstance(source, MapLocalisedPose):
         return None
-    fit = fit_world_from_map(loc.map)
+    fit = fit_world_from_map(source.localiser.map)
     if fit is None:
         return None
     world_from_map, rot = fit

@@ -1,4 +1,4 @@
-"""Map localisation at run time: a ``PoseSource`` for ``mavp.control.runtime`` (Sec. III-B).
+"""Map localisation at run time: a ``PoseSource`` (``mavp.robot.interface``) for the runtime loop (Sec. III-B).
 
 Every control step the runtime reads odometry — the robot's base odometry in its episode-local
 ``odom`` frame, carried to the head camera with the kinematics (the torso moves the head), or a
@@ -29,10 +29,9 @@ from pathlib import Path
 
 import numpy as np
 
-from mavp.control.runtime import PoseSource
 from mavp.geometry import invert
 from mavp.geometry.planar import pose2d_from_transform, transform_from_pose2d
-from mavp.robot.interface import Observation
+from mavp.robot.interface import Observation, PoseSource
 
 
 @dataclass

@@ -1,8 +1,10 @@
-"""The robot interface that the simulator and a real robot implement.
+"""The robot interface that the simulator and a real robot implement, and the pose sources
+that the runtime loop reads.
 
-The runtime loop (``mavp.control``) only sees these types: it reads an ``Observation`` and
-sends a ``Command`` at the control rate. Everything simulator-specific (ground truth) lives in
-``Observation.privileged``, which no deployment-side component reads.
+The runtime loop (``mavp.control``) only sees these types: it reads an ``Observation``, asks a
+``PoseSource`` for the base pose, and sends a ``Command`` at the control rate. Everything
+simulator-specific (ground truth) lives in ``Observation.privileged``, which no
+deployment-side component reads.
 """
 
 from __future__ import annotations
@@ -66,3 +68,31 @@ class Robot(Protocol):
     def apply(self, command: Command) -> None:
         """Send one command and advance one control period."""
         ...
+
+
+class PoseSource(Protocol):
+    """Where the runtime loop's base-pose estimate comes from: the simulator's true pose (the
+    early gate), the odometry, or map localisation (``mavp.localisation.online``).
+
+    ``frame``: the frame of ``pose()``, "map" or "odom"; ``cameras``: the images the source
+    reads from ``Observation.images`` (the runtime asks the robot for them); ``keep_session``:
+    set by the runtime before each ``reset``: True when the next trial continues a session
+    (Q8), so ``reset`` keeps what the source estimated; a source without such state ignores it.
+    A class that subclasses ``PoseSource`` gets the defaults written here."""
+
+    frame: str = "map"
+    cameras: tuple[str, ...] = ()
+    keep_session: bool = False
+
+    def reset(self, obs: Observation) -> None:
+        """A new trial starts with ``obs``."""
+
+    def pose(self, obs: Observation) -> np.ndarray | None:
+        """(3,) base pose (x, y, yaw) in ``frame``, metres and radians; None when there is no
+        usable estimate (the runtime's watchdog then stops the base)."""
+        ...
+
+    def take_stats(self) -> dict | None:
+        """What the source counted since the last call (localisation queries, acceptances,
+        latencies: ``OnlineStats.to_dict``), then cleared; None for a source that counts nothing."""
+        return None

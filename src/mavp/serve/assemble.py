@@ -137,7 +137,7 @@ def build_served_policy(run: str | Path, cfg: ServeConfig) -> ServedPolicy:
         source = GroundTruthPose()
     else:
         source = OdometryPose()
-    cameras += [c for c in getattr(source, "cameras", ()) if c not in cameras]
+    cameras += [c for c in source.cameras if c not in cameras]
     hz = float(cfg.control_hz or policy.config.get("fps") or 10.0)
     replan = cfg.replan_every or (int(policy.action_steps) if policy.policy in ("dp", "fm") else 10)
     runtime = RuntimeConfig(replan_every=1 if cfg.temporal_ensemble else replan,

@@ -56,8 +56,7 @@ class ServeSession:
         self.last_arrival: float | None = None
         self.anchor: tuple[float, float] | None = None  # (robot time, server time) of the first observation
         self.timed_out = False
-        if hasattr(self.served.source, "take_stats"):
-            self.served.source.take_stats()  # localisation totals per episode; keeps a long session's memory flat
+        self.served.source.take_stats()  # localisation totals per episode; keeps a long session's memory flat
 
     def reset(self, seed: int | None = None) -> dict:
         """Start a new episode: timestamps may start again from any value; ``seed`` reseeds the
