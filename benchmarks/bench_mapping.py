@@ -29,8 +29,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("GLOG_minloglevel", "2")
 
 from mavp.data import Dataset  # noqa: E402
+from mavp.eval.segmentation import evaluate_masks  # noqa: E402
 from mavp.mapping import VARIANTS, MapConfig, build_map, evaluate_reference_poses, load_map  # noqa: E402
-from mavp.mapping.evaluate import evaluate_masks  # noqa: E402
 
 COST_STAGES = ("matching", "reconstruction")
 

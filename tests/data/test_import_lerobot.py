@@ -176,7 +176,7 @@ def test_lerobot_errors_name_the_feature_and_leave_nothing(source, tmp_path):
 
 
 def test_calib_check_draws_the_robot_over_imported_images(source, tmp_path):
-    from mavp.mapping.calib_check import calib_check
+    from mavp.robot.calib_check import calib_check
 
     root, _, config = source
     import_dataset(root, config, tmp_path / "data", progress=False)

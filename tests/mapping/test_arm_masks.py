@@ -7,9 +7,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mavp.mapping.evaluate import SEG_ROBOT, SimSegmenter, mask_iou
+from mavp.eval.segmentation import SEG_ROBOT, SimSegmenter
 from mavp.robot.kinematics import RobotModel
-from mavp.robot.projection import ArmMaskProjector
+from mavp.robot.projection import ArmMaskProjector, mask_iou
 
 
 def test_projected_robot_matches_sim_segmentation(dataset):

@@ -64,7 +64,8 @@ def register(app: typer.Typer, dataset_app: typer.Typer) -> None:
                         frames: int = typer.Option(4, help="frames drawn per episode"),
                         as_json: bool = typer.Option(False, "--json", help="print the mavp.calib_check/1 report")):
         """Draw the robot model (joint states + calibration + URDF) over the recorded head images."""
-        from mavp.mapping.calib_check import calib_check
+        from mavp.eval.segmentation import SimSegmenter
+        from mavp.robot.calib_check import calib_check
 
         chosen = None
         if episodes:
@@ -73,7 +74,7 @@ def register(app: typer.Typer, dataset_app: typer.Typer) -> None:
             except ValueError:
                 raise ConfigError(f"--episodes {episodes!r}: give comma-separated integers") from None
         out_dir = out or Path(str(data).rstrip("/") + "_calib_check")
-        report = calib_check(data, out_dir, episodes=chosen, frames=frames)
+        report = calib_check(data, out_dir, episodes=chosen, frames=frames, segmenter=SimSegmenter)
         if as_json:
             typer.echo(json.dumps({k: v for k, v in report.items() if k != "per_image"}, indent=2))
             return

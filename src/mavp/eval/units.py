@@ -178,8 +178,8 @@ def _map_eval(cfg: dict, deps: list[Path], out: Path, threads: int) -> None:
                                 wrong_scene=wrong)
     if cfg.get("reference_poses") or cfg.get("masks"):
         from mavp.data import Dataset
+        from mavp.eval.segmentation import evaluate_masks
         from mavp.mapping import evaluate_reference_poses, load_map
-        from mavp.mapping.evaluate import evaluate_masks
 
         demos = Dataset(deps[-1])
         m = load_map(deps[0] / "map")

@@ -8,8 +8,9 @@
 Stages, one module each: ``sampling`` -> ``arm_masks`` (A) -> ``dynamic_masks`` (D) ->
 ``masks`` (M, Eq. 1) -> ``features`` -> ``retrieval`` + ``pairs`` -> ``matching`` +
 ``reconstruction`` (COLMAP) -> ``map_frame``. ``VARIANTS`` are the rows of Table IV.
-Heavy dependencies (pycolmap, torch for learned features, mujoco for evaluation) are imported
-where they are used.
+Heavy dependencies (pycolmap, torch for learned features) are imported where they are used.
+Nothing here imports the simulator: the mask metrics against its segmentation are
+``mavp.eval.segmentation``.
 """
 
 import sys

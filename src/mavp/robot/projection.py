@@ -112,4 +112,10 @@ def dilate(mask: np.ndarray, px: int) -> np.ndarray:
     return cv2.dilate(mask.astype(np.uint8), k)
 
 
-__all__ = ["NEAR_PLANE_M", "ArmMaskProjector", "dilate", "primitive_vertices", "rasterise_convex"]
+def mask_iou(pred: np.ndarray, truth: np.ndarray) -> float:
+    """Intersection over union of two (H, W) bool masks (1.0 when both are empty)."""
+    union = np.logical_or(pred, truth).sum()
+    return float(np.logical_and(pred, truth).sum() / union) if union else 1.0
+
+
+__all__ = ["NEAR_PLANE_M", "ArmMaskProjector", "dilate", "mask_iou", "primitive_vertices", "rasterise_convex"]

@@ -1,18 +1,20 @@
 """``mavp calib check``: the robot model drawn over recorded images, to see at once whether the
 calibration and the kinematics agree.
 
-For a few frames of each episode the robot's visual primitives are projected (``arm_masks``,
+For a few frames of each episode the robot's visual primitives are projected (``projection``,
 from the recorded joint state, the URDF and the calibration, exactly as the mapping stage masks
 the arm) and drawn over the head images: the projected robot tinted green with a red outline.
-On simulated data (episodes with ground truth) the simulator's own robot segmentation is drawn
-as a blue outline and the IoU of projection and segmentation is reported (SIMULATION ONLY).
+On simulated data (episodes with ground truth) the simulator's own robot segmentation, given by
+the caller (``mavp.eval.segmentation.SimSegmenter``), is drawn as a blue outline and the IoU of
+projection and segmentation is reported (SIMULATION ONLY).
 """
 
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import cv2
 import numpy as np
@@ -20,10 +22,20 @@ import numpy as np
 from mavp.data import Dataset
 from mavp.data import features as F
 from mavp.robot.kinematics import RobotModel
-from mavp.robot.projection import ArmMaskProjector
+from mavp.robot.projection import ArmMaskProjector, mask_iou
 
 SCHEMA = "mavp.calib_check/1"
 _MIN_WIDTH = 320  # small images are enlarged (nearest neighbour) so the outline stays visible
+
+
+class RobotSegmenter(Protocol):
+    """SIMULATION ONLY: where a camera saw the robot in a recorded frame, by the simulator."""
+
+    def robot_mask(self, episode: int, frame: int, camera: str) -> np.ndarray:
+        """(H, W) bool, True on the robot's pixels."""
+        ...
+
+    def close(self) -> None: ...
 
 
 def overlay(image: np.ndarray, mask: np.ndarray, truth: np.ndarray | None = None) -> np.ndarray:
@@ -47,10 +59,12 @@ def overlay(image: np.ndarray, mask: np.ndarray, truth: np.ndarray | None = None
 
 
 def calib_check(data: str | Path, out: str | Path, episodes: list[int] | None = None, frames: int = 4,
-                cameras: tuple[str, ...] = (F.HEAD_LEFT, F.HEAD_RIGHT), ground_truth: bool = True) -> dict[str, Any]:
+                cameras: tuple[str, ...] = (F.HEAD_LEFT, F.HEAD_RIGHT),
+                segmenter: Callable[[Dataset], RobotSegmenter] | None = None) -> dict[str, Any]:
     """Write OUT/episode_XXXXXX.png (rows: cameras, columns: frames) and OUT/calib_check.json;
-    returns the report. ``ground_truth``: compare with the simulator's segmentation where the
-    dataset has it."""
+    returns the report. ``segmenter``: SIMULATION ONLY, made from the dataset where it was
+    simulated and has ground truth (``mavp.eval.segmentation.SimSegmenter``), to compare with the
+    simulator's segmentation; None: no comparison."""
     ds = Dataset(data)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -60,11 +74,9 @@ def calib_check(data: str | Path, out: str | Path, episodes: list[int] | None = 
     if missing:
         raise ValueError(f"{ds.root}: no camera {missing} (cameras: {ds.cameras})")
     chosen = ds.episode_indices if episodes is None else episodes
-    segmenter = None
-    if ground_truth and any(ds.has_ground_truth(e) for e in chosen) and ds.mavp_meta("sim") is not None:
-        from mavp.mapping.evaluate import SimSegmenter
-
-        segmenter = SimSegmenter(ds)
+    truth_of = None
+    if segmenter is not None and any(ds.has_ground_truth(e) for e in chosen) and ds.mavp_meta("sim") is not None:
+        truth_of = segmenter(ds)
     per_image, pngs = [], []
     try:
         for e in chosen:
@@ -79,10 +91,8 @@ def calib_check(data: str | Path, out: str | Path, episodes: list[int] | None = 
                     entry: dict[str, Any] = {"episode": e, "frame": t, "camera": cam,
                                              "robot_fraction": round(float(mask.mean()), 4)}
                     truth = None
-                    if segmenter is not None and ds.has_ground_truth(e):
-                        from mavp.mapping.evaluate import SEG_ROBOT, mask_iou
-
-                        truth = segmenter.labels(e, t, cam, window_frames=0) == SEG_ROBOT
+                    if truth_of is not None and ds.has_ground_truth(e):
+                        truth = truth_of.robot_mask(e, t, cam)
                         entry["iou"] = round(mask_iou(mask, truth), 4)
                     per_image.append(entry)
                     tiles.append(overlay(image, mask, truth))
@@ -91,8 +101,8 @@ def calib_check(data: str | Path, out: str | Path, episodes: list[int] | None = 
             cv2.imwrite(str(png), cv2.cvtColor(np.concatenate(rows, axis=0), cv2.COLOR_RGB2BGR))
             pngs.append(str(png))
     finally:
-        if segmenter is not None:
-            segmenter.close()
+        if truth_of is not None:
+            truth_of.close()
     ious = [p["iou"] for p in per_image if "iou" in p]
     report = {"schema": SCHEMA, "data": str(ds.root), "out": str(out), "cameras": list(cameras),
               "images": pngs, "frames_checked": len(per_image),
