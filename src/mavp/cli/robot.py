@@ -33,7 +33,7 @@ def register(app: typer.Typer, dataset_app: typer.Typer) -> None:
         """Convert recorded robot data into a mavp dataset, synchronised to the control rate."""
         if config is None:
             raise ConfigError("--config ROBOT.yaml is required (see examples/robot/robot.yaml)")
-        from mavp.data.importers import import_dataset, load_robot_config
+        from mavp.importers import import_dataset, load_robot_config
 
         robot = load_robot_config(config)
         if print_config:

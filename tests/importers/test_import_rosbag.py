@@ -14,7 +14,7 @@ from import_helpers import STEPS, bag_messages, sim_episode, write_bag, write_ro
 
 from mavp.data import Dataset, DatasetError, dataset_info
 from mavp.data import features as F
-from mavp.data.importers import SyncError, import_dataset
+from mavp.importers import SyncError, import_dataset
 
 
 def psnr(a, b) -> float:

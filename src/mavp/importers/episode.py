@@ -15,8 +15,9 @@ from typing import Any
 import numpy as np
 
 from mavp.data import features as F
-from mavp.data.importers.config import RobotConfig, RobotConfigError, Signal
-from mavp.data.importers.sync import (
+from mavp.geometry import se2_relative
+from mavp.importers.config import RobotConfig, RobotConfigError, Signal
+from mavp.importers.sync import (
     SyncError,
     check_gap,
     check_stream_times,
@@ -28,7 +29,6 @@ from mavp.data.importers.sync import (
     order,
     stream_report,
 )
-from mavp.geometry import se2_relative
 from mavp.robot.calibration import Rectifier
 
 

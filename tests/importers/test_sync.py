@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mavp.data.importers.sync import (
+from mavp.importers.sync import (
     SyncError,
     check_gap,
     control_grid,

@@ -18,10 +18,10 @@ from typing import Any
 
 from mavp.data import features as F
 from mavp.data.errors import DatasetError
-from mavp.data.importers.config import RobotConfig, load_robot_config
-from mavp.data.importers.episode import RawEpisode, synchronise
-from mavp.data.importers.sync import SyncError
 from mavp.data.writer import DatasetWriter
+from mavp.importers.config import RobotConfig, load_robot_config
+from mavp.importers.episode import RawEpisode, synchronise
+from mavp.importers.sync import SyncError
 from mavp.robot.calibration import CalibrationError, Rectifier, load_calibration
 
 SCHEMA = "mavp.import/1"
@@ -106,11 +106,11 @@ def import_dataset(source: str | Path, config: str | Path | RobotConfig, out: st
 
 def _episodes(kind: str, source: Path, cfg: RobotConfig) -> Iterator[RawEpisode]:
     if kind == "lerobot":
-        from mavp.data.importers.lerobot import LeRobotSource
+        from mavp.importers.lerobot import LeRobotSource
 
         lr = LeRobotSource(source, cfg)  # validated before anything is written
         return lr.episodes()
-    from mavp.data.importers.rosbag import find_bags, read_bag
+    from mavp.importers.rosbag import find_bags, read_bag
 
     bags = find_bags(source)
     if not bags:

@@ -23,8 +23,8 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from mavp.data.errors import DatasetError
-from mavp.data.importers.config import RobotConfig, Signal
-from mavp.data.importers.episode import RawEpisode, RawStream, pick_components
+from mavp.importers.config import RobotConfig, Signal
+from mavp.importers.episode import RawEpisode, RawStream, pick_components
 
 DEFAULT_NAMES = {"odometry": ["x", "y", "yaw"], "base_velocity": ["vx", "vy", "wz"]}
 

@@ -17,7 +17,7 @@ from import_helpers import sim_episode, write_robot_files
 
 from mavp.data import Dataset, DatasetError, dataset_info
 from mavp.data import features as F
-from mavp.data.importers import import_dataset
+from mavp.importers import import_dataset
 
 FPS = 10
 CAMS = {F.HEAD_LEFT: "observation.images.cam_head_l", F.HEAD_RIGHT: "observation.images.cam_head_r",

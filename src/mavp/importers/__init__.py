@@ -5,8 +5,8 @@
 them onto the dataset's features, and ``importer.import_dataset`` writes the dataset.
 """
 
-from mavp.data.importers.config import RobotConfig, RobotConfigError, Signal, load_robot_config
-from mavp.data.importers.importer import import_dataset
-from mavp.data.importers.sync import SyncError
+from mavp.importers.config import RobotConfig, RobotConfigError, Signal, load_robot_config
+from mavp.importers.importer import import_dataset
+from mavp.importers.sync import SyncError
 
 __all__ = ["RobotConfig", "RobotConfigError", "Signal", "SyncError", "import_dataset", "load_robot_config"]

@@ -21,8 +21,8 @@ import cv2
 import numpy as np
 
 from mavp.data.errors import DatasetError
-from mavp.data.importers.config import RobotConfig, Signal
-from mavp.data.importers.episode import RawEpisode, RawStream, pick_components
+from mavp.importers.config import RobotConfig, Signal
+from mavp.importers.episode import RawEpisode, RawStream, pick_components
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 VECTOR_TYPES = ("sensor_msgs/msg/JointState", "std_msgs/msg/Float64MultiArray", "std_msgs/msg/Float32MultiArray")
