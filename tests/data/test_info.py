@@ -1,4 +1,4 @@
-"""`dataset_info` matches CONTRACT.md's mavp.dataset_info/1, also mid-recording."""
+"""`dataset_info` matches docs/contract.md's mavp.dataset_info/1, also mid-recording."""
 
 from __future__ import annotations
 

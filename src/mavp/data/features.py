@@ -1,4 +1,4 @@
-"""Dataset feature keys and vector layouts (CONTRACT.md). One place that names them.
+"""Dataset feature keys and vector layouts (docs/contract.md). One place that names them.
 
 Every per-frame vector is float32. Poses are (x, y, yaw) in metres and radians, yaw wrapped
 to (-pi, pi]. Velocities are body-frame (vx, vy, wz) in m/s and rad/s.
@@ -18,7 +18,7 @@ def image_key(camera: str) -> str:
     return f"observation.images.{camera}"
 
 
-# observation.state layout: arm joints, grippers, torso (CONTRACT.md order).
+# observation.state layout: arm joints, grippers, torso (docs/contract.md order).
 ARM_JOINTS = 7
 STATE_NAMES = (
     [f"left_arm_j{i}" for i in range(1, ARM_JOINTS + 1)]

@@ -1,4 +1,4 @@
-"""`mavp dataset info`: a summary of a dataset (CONTRACT.md `mavp.dataset_info/1`).
+"""`mavp dataset info`: a summary of a dataset (docs/contract.md, `mavp.dataset_info/1`).
 
 Works on a dataset being recorded or whose recorder was killed: episodes are those
 committed whose files read; what a recorder left half-done is listed under "incomplete".

@@ -1,8 +1,8 @@
 """Closed-loop policy evaluation in the simulator (``mavp eval``).
 
 Rollouts start from held-out seeds (default 1000, 1001, ...; demonstrations are recorded from
-seed 0 up), run in worker processes on both cores, and report the CONTRACT's ``mavp.eval/1``
-JSON: success with a Wilson 95% interval, per-step success, time-weighted tracking RMSE between
+seed 0 up), run in worker processes on both cores, and report the ``mavp.eval/1``
+JSON (docs/contract.md): success with a Wilson 95% interval, per-step success, time-weighted tracking RMSE between
 the pose estimate and the active base target, localisation counts and timing.
 """
 

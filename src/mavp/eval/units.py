@@ -9,7 +9,7 @@ that file is written last, so an interrupted unit is resumed (recording and trai
 where they stopped) or redone (the other stages) on the next run.
 
 Executors: ``local`` runs the units in dependency order on this machine (trainings two at a
-time with one torch thread each, the 2-core rule of FINDINGS.md); ``ray`` runs each unit as a
+time with one torch thread each, the 2-core rule of docs/platform_notes.md); ``ray`` runs each unit as a
 Ray task (a local Ray instance, or a cluster by address) once its dependencies are done, as many
 at once as there are CPUs, longest remaining chain first. Both produce the same files.
 """

@@ -3,7 +3,7 @@
 ``mavp.geometry.pnp`` (a camera's absolute pose from 2D-3D correspondences, for localisation and
 visual odometry alike) uses OpenCV and is imported by name, not from here.
 
-Conventions (ARCHITECTURE.md): transforms are 4x4 float64 named `a_from_b`, composed right to
+Conventions (docs/architecture.md): transforms are 4x4 float64 named `a_from_b`, composed right to
 left; metres, radians, seconds; planar poses are (x, y, yaw) with yaw in (-pi, pi];
 quaternions are (w, x, y, z) as in MuJoCo.
 """

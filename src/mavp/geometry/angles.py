@@ -1,4 +1,4 @@
-"""Angle wrapping. Yaw is always wrapped to (-pi, pi] (ARCHITECTURE.md, frames and conventions)."""
+"""Angle wrapping. Yaw is always wrapped to (-pi, pi] (docs/architecture.md, "Frames and conventions")."""
 
 from __future__ import annotations
 

@@ -202,7 +202,7 @@ def evaluate_localisation(map_, query_data, queries: int = 100, seed: int = 0,
                           config: LocaliserConfig | None = None, wrong_scene=None,
                           wrong_scene_queries: int | None = None, progress: bool = False) -> dict[str, Any]:
     """Localise ``queries`` held-out stereo pairs of ``query_data`` in ``map_``; returns the
-    ``mavp.map_eval/1`` JSON object (CONTRACT.md). Errors (cm, deg) only on simulated data.
+    ``mavp.map_eval/1`` JSON object (docs/contract.md). Errors (cm, deg) only on simulated data.
     ``wrong_scene``: a dataset recorded in another scene; its acceptance rate is reported (and,
     when it shares the simulator's world, the errors of what was accepted)."""
     from mavp.robot.kinematics import RobotModel

@@ -2,7 +2,7 @@
 
 ```
 MAP/
-  meta.json                  format, build config, quality, timings, checksums (CONTRACT.md)
+  meta.json                  format, build config, quality, timings, checksums (docs/contract.md)
   references.json            the sampled reference images: episode, frame, state, base_from_cam
   images/{left,right}/*.png  reference images (the COLMAP image folder)
   masks/arm/...              A: 255 where the projected robot covers the pixel

@@ -1,4 +1,4 @@
-"""Stage 8: the gravity-aligned map frame (ARCHITECTURE.md, "Frames and conventions").
+"""Stage 8: the gravity-aligned map frame (docs/architecture.md, "Frames and conventions").
 
 Every reference base pose sits on the floor, so the base origins, placed in COLMAP's frame
 through the registered cameras (colmap_from_base = colmap_from_cam @ cam_from_base), span the

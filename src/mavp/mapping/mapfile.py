@@ -1,4 +1,4 @@
-"""The map folder's ``meta.json`` (CONTRACT.md, "Map folder") and ``load_map``.
+"""The map folder's ``meta.json`` (docs/contract.md, "Map folder") and ``load_map``.
 
 ``load_map`` checks the format and version, then the sha256 of every file named in
 ``checksums``; any problem raises ``MapError`` whose message names the file and says what to

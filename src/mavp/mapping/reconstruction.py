@@ -396,7 +396,7 @@ def reconstruct(layout: MapLayout, settings: ReconstructionSettings,
     opts.num_threads = settings.num_threads
     opts.random_seed = settings.seed
     # Fixed calibration: intrinsics and the stereo rig stay as calibrated, so the map's
-    # scale is the baseline's (FINDINGS.md: scale error <= 0.13 %).
+    # scale is the baseline's (docs/platform_notes.md, "pycolmap").
     opts.ba_refine_focal_length = False
     opts.ba_refine_principal_point = False
     opts.ba_refine_extra_params = False
@@ -505,7 +505,7 @@ def quality_report(rec, selected: int, components: list[int], thresholds: dict[s
                    moving_landmarks_removed: int | None = None,
                    odometry: dict[str, Any] | None = None,
                    odometry_outliers: dict[str, list[str]] | None = None) -> dict[str, Any]:
-    """The map's quality block (CONTRACT.md): complete = one connected model that registers
+    """The map's quality block (docs/contract.md): complete = one connected model that registers
     every selected image and passes every check. ``floor``: the map-frame fit's residuals
     (``map_frame.fit_map_frame``); every base pose lies on the floor, so a distorted map shows
     there without any ground truth. ``weak_images``: images dropped as weakly linked;
