@@ -24,6 +24,8 @@ import platform
 import time
 from pathlib import Path
 
+from mavp.parallel import default_workers  # no numpy: the workers' BLAS starts after the pool sets it
+
 
 def _matmul_ms(repeats: int) -> float:
     import numpy as np
@@ -68,7 +70,7 @@ def _render_ms(samples: int, frames: int) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    ap.add_argument("--workers", type=int, default=default_workers())
     ap.add_argument("--repeats", type=int, default=200)
     ap.add_argument("--frames", type=int, default=100)
     ap.add_argument("--out", default="out/bench_workers.json")

@@ -28,3 +28,9 @@ def test_the_environment_is_restored_after_an_error(monkeypatch):
     except RuntimeError:
         pass
     assert "MKL_NUM_THREADS" not in os.environ
+
+
+def test_default_workers_is_one_per_core_at_most_two():
+    from mavp.parallel import default_workers
+
+    assert default_workers() == min(2, os.cpu_count() or 1)

@@ -2,10 +2,10 @@
 
 Every process pool in mavp (recording, dynamic masks, relabelling, rollouts, trainings) runs one
 worker per core. NumPy's OpenBLAS starts a thread per core in each process by default, and its
-threads busy-wait, so two workers on two cores ran four threads: a (1000, 128) x (128, 3000)
-float32 matmul (the size of a descriptor match) took 23.6 ms in each of two processes against
-11 ms with one BLAS thread each (2026-12-17, 2-core EPYC). The children read the thread counts
-from the environment once, at start-up, so the pool sets them while it spawns its workers.
+threads busy-wait, so two workers on two cores would run four threads and each would do its
+matrix products at half speed (docs/platform_notes.md, "Cores and threads"). The children read
+the thread counts from the environment once, at start-up, so the pool sets them while it spawns
+its workers.
 """
 
 from __future__ import annotations
@@ -17,6 +17,13 @@ from contextlib import contextmanager
 
 # read by OpenBLAS (OPENBLAS_NUM_THREADS, else OMP_NUM_THREADS), MKL and OpenMP at start-up
 _ONE_THREAD = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def default_workers() -> int:
+    """Worker processes for a pool whose caller does not say: one per core, at most two. Every
+    pool was sized and measured with two (two-core machines; each worker holds its own
+    simulator, renderer, localiser or policy); pass a number to use more."""
+    return min(2, os.cpu_count() or 1)
 
 
 @contextmanager

@@ -99,11 +99,11 @@ QUICK_TASKS = ("disassemble_and_deliver",)
 Q5_TASK = "conveyor_picking"  # Q5 (Fig. 9) is the feedback ablation on the conveyor
 
 PROFILES = {
-    # Sized so that each experiment fits its 90 minutes on the 2-core AVX2 host that trains in
-    # fp32 (9-17 min per 1500-step ACT training): q1, q4 and q7 take disassemble_and_deliver
-    # only (q1 on both tasks took 114 min there, and at 1500 steps no lidded_box_packing cell
-    # picks the can; ``--tasks`` adds it back); q6's other four tasks take 4 demos per map (with 6,
-    # q6 took 137 min at map version 5, two broken ablation maps in re-seat tries, capped since).
+    # Sized so that each experiment fits its 90 minutes on a 2-core host that trains in fp32:
+    # q1, q4 and q7 take disassemble_and_deliver only (both tasks do not fit, and at 1500 steps
+    # no lidded_box_packing cell picks the can; ``--tasks`` adds it back); q6's other four tasks
+    # take 4 demos per map. The wall times behind this: docs/results.md, "Quick-profile
+    # experiments".
     "quick": BenchProfile("quick", episodes=20, steps=1500, rollouts=10, q6_episodes=4, q1_tasks=QUICK_TASKS,
                           q4_tasks=QUICK_TASKS, q7_tasks=QUICK_TASKS),
     "paper": BenchProfile("paper", episodes=50, steps=None, rollouts=50, preset="paper", q7_tasks=ALL_TASKS,

@@ -10,12 +10,12 @@ complete, so an interrupted run resumes.
 from __future__ import annotations
 
 import json
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 from mavp.eval.stats import difference_interval
+from mavp.parallel import default_workers
 
 TASK = "disassemble_and_deliver"
 
@@ -41,11 +41,10 @@ GATE_PROFILES = {
     "quick": Profile(episodes=20, steps=2400, rollouts=30, control_experiment=True),
     "tiny": Profile(episodes=2, steps=20, rollouts=2, control_experiment=False),
 }
-# Sized for 2-core machines without bf16 in hardware (fp32 training): 1500 steps (in a
-# 2400-step demo map-pose-aug's validation L1 was 0.114 at step 1500 and 0.111 at the end; the
-# quick q1 profile's map-pose-aug succeeded 8-9/10 at 1500), 12 rollouts per variant, and
-# rollouts end at 35 s where the task allows 45 (the demo's successes took 20-24 s; a failed
-# rollout would otherwise run the full 45).
+# Sized for 2-core machines without bf16 in hardware (fp32 training): 1500 steps (map-pose-aug
+# has nearly converged by then), 12 rollouts per variant, and rollouts end at 35 s where the
+# task allows 45 (the demo's successes end well before; a failed rollout would otherwise run
+# the full 45). The figures: docs/results.md, "Early gate, `mavp demo` and the components".
 _DEMO = dict(episodes=20, steps=1500, rollouts=12, control_experiment=False, variants=("velocity", "map-pose-aug"),
              overrides=(("pose_noise_sigma", (0.01, 0.01, 0.0087)),), max_duration_s=35.0)
 DEMO_PROFILES = {
@@ -121,7 +120,7 @@ def _map_dataset(out: Path, name: str, raw: Path, profile: Profile) -> Path:
         if labelled.exists():
             shutil.rmtree(labelled)
         relabel_with_map(raw, map_dir, labelled, config=RelabelConfig(every_n_frames=profile.relabel_every),
-                         workers=min(2, os.cpu_count() or 1))
+                         workers=default_workers())
         _log(f"relabelled in {(time.time() - t0) / 60:.1f} min")
     return labelled
 
@@ -171,11 +170,11 @@ def _train_all(data: Path, out: Path, name: str, profile: Profile) -> dict[str, 
     """Train every variant; two at a time with one torch thread each (2-core machines: two
     single-threaded trainings beat one two-threaded one, and never oversubscribe).
 
-    Tried and dropped (2026-12-17, 2-core EPYC): training ``velocity``, which reads no map
-    pose, on the recorded demos while the map is built and the demos relabelled. Both of
-    those stages keep two cores busy (the map took 6.6 min beside the training, 3.9 alone;
-    relabelling 5.1 against 3.1), and the map-pose training then ran on its own with one
-    core idle: the demo took longer, not shorter."""
+    Not done: training ``velocity``, which reads no map pose, on the recorded demos while the
+    map is built and the demos relabelled. Both of those stages keep two cores busy, so they
+    slow down beside a training, and the map-pose training then runs on its own with one core
+    idle: the demo takes longer, not shorter (docs/results.md, "Early gate, `mavp demo` and the
+    components")."""
     from mavp.parallel import worker_pool
 
     jobs = [(data, out / f"run_{name}_{v}", v, profile, 1) for v in profile.variants]

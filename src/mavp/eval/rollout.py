@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from mavp.eval.stats import wilson_interval
+from mavp.parallel import default_workers
 
 SCHEMA = "mavp.eval/1"
 
@@ -38,7 +39,7 @@ class EvalConfig:
     localise_every: int = 10  # control steps between map queries (pose_source="map")
     replan_every: int | None = None  # None: ACT 10, DP / FM their action_steps (24 in the paper)
     temporal_ensemble: bool = False
-    workers: int = 0  # 0: min(2, cpus)
+    workers: int = 0  # 0: mavp.parallel.default_workers()
     max_duration_s: float | None = None
     sim_params: dict | None = None  # None: the simulator parameters of the run's dataset
     video: int = 0  # write an mp4 of the first N rollouts (third person, head, wrists) into OUT/videos
@@ -86,7 +87,7 @@ def _dataset_sim_params(run_config: dict) -> dict | None:
 
 
 # A worker process's policy, pose source and simulator, kept for the next batch of the same
-# evaluation (loading them took ~5 s per batch with a map localiser). One evaluation at a time.
+# evaluation (loading them costs seconds per batch with a map localiser). One evaluation at a time.
 _SETUP: dict = {}
 
 
@@ -275,7 +276,7 @@ def evaluate(cfg: EvalConfig, out_dir: str | Path | None = None, progress: bool 
         resolve_map(cfg, policy.config)
     steps = _task_steps(cfg.task)
     seeds = [cfg.seed + i for i in range(cfg.rollouts)]
-    workers = cfg.workers or min(2, os.cpu_count() or 1)
+    workers = cfg.workers or default_workers()
     # a few seeds per task: progress shows, and each worker process loads the policy once per batch
     per = max(1, math.ceil(len(seeds) / (4 * workers)))
     if cfg.session_trials > 1:  # a batch holds whole sessions: one worker runs a session's trials in order

@@ -9,19 +9,13 @@ is what ``config.json`` stores.
 ``paper``: the paper's training setup (Sec. IV): ACT with batch 32, lr 3e-5, chunk 30, 30k
 steps, mixed precision; d = 512 and 4 encoder / 7 decoder layers as in ACT.
 
-``cpu``: sized by measurement (benchmarks/bench_policy.py, 2-core Xeon, torch 2.13) to train
-on ~20 demos x ~300 frames in about ten minutes: d = 128, 2 + 2 layers (+ 2 CVAE encoder
-layers), 3 cameras at 64 x 48, 1.65 M parameters, chunk 30 as in the paper. A batch-32 step
-took 0.21 s in fp32 and 0.17 s with bf16 autocast at 2 threads (about 0.3 s at 1 thread on
-a loaded machine), so 3000 steps (~16 epochs of 6000 frames) take ~8.5 min. bf16 gave the
-same validation L1 as fp32 (0.6101 vs 0.6103 after 300 steps on synthetic data), hence bf16
-where the CPU computes it (``autocast: auto``, ``resolve_autocast``); an AVX2-only AMD EPYC
-emulates it, and there fp32 trains at about 63 samples/s (bf16: 5.7). torch's dropout masks
-(one Bernoulli draw per element) took 14% of that fp32 step; ``dropout.FastDropout`` draws them
-four to a 64-bit number: 60-63 samples/s against 53-59 at one thread on the same machine.
-On simulated drawer demos (18 train episodes) lr 1e-4 brought validation L1 from
-0.25 at step 250 to a plateau of ~0.155 by step 1250 of a 1500-step cosine run; lr 3e-4 fit
-the training set faster but validated no better.
+``cpu``: sized to train on ~20 demos x ~300 frames in about ten minutes on two CPU cores:
+d = 128, 2 + 2 layers (+ 2 CVAE encoder layers), 3 cameras at 64 x 48, 1.65 M parameters,
+chunk 30 as in the paper; lr 1e-4 (a higher rate fit the training set faster but validated no
+better). bf16 autocast where the CPU computes it (``autocast: auto``, ``resolve_autocast``): it
+validated as well as fp32 and trains faster there, while a CPU that only emulates bf16 trains
+far slower than in fp32. ``dropout.FastDropout`` draws its masks four to a 64-bit number:
+torch's one draw per element was a visible part of the fp32 step.
 
 DP / FM (``dp``, ``fm``: the same DiT, see ``generative.GenerativeConfig``):
 ``paper``: the paper's DP / FM setup (Sec. IV): batch 64, lr 2e-5, 2 observation steps,
@@ -31,11 +25,14 @@ observation step: a second step doubles the image-encoder cost of every training
 every chunk, and the eval loop queries the policy only every ``replan_every`` frames, so a
 second observation would come from the previous query, not the previous frame
 (``LoadedPolicy.observe`` keeps the history right where the caller feeds it every
-frame). d = 128, 4 blocks, 10 sampling steps; figures in benchmarks/bench_policy.py. ``paper`` keeps the published
-objectives (epsilon for DP, velocity for FM); ``cpu`` has both predict the clean chunk
-("sample"): on a tiny overfitting task epsilon-DP fell only 6x in 400 steps with garbage
-samples (DDIM's first step divides by sqrt(abar) ~ 0), sample-DP 53x; FM velocity 5.6x,
-sample 32x in 250 steps. Short CPU budgets favour the target that is easy everywhere.
+frame). d = 128, 4 blocks, 10 sampling steps, fp32 (``FAMILY_TRAIN``). ``paper`` keeps the
+published objectives (epsilon for DP, velocity for FM); ``cpu`` has both predict the clean chunk
+("sample"), which learns far faster in a short CPU budget: the target is easy at every noise
+level, while DDIM's first step from an epsilon prediction divides by sqrt(abar) ~ 0.
+
+The measurements behind these choices (step times and throughput per host, the validation
+losses that chose the learning rate, bf16 and the prediction target) are in docs/results.md,
+"How the policy presets were sized"; benchmarks/bench_policy.py measures the step times again.
 """
 
 from __future__ import annotations
@@ -96,9 +93,8 @@ AUTOCAST = ("none", "bf16", "auto")
 def resolve_autocast(mode: str, device: str) -> str:
     """"bf16" or "none" for ``TrainConfig.autocast`` on ``device`` ("cpu", "cuda", "cuda:1").
     "auto" takes bf16 only where the hardware computes it: a CUDA GPU that supports it, a CPU
-    with AVX512-BF16 or AMX. Elsewhere PyTorch emulates bf16 on the CPU, which is far slower
-    than fp32: on an AVX2-only AMD EPYC (2026-12-17) the ``cpu`` ACT preset trained at 5.7
-    samples/s under bf16 autocast, against about 140 on the Xeons it was sized on."""
+    with AVX512-BF16 or AMX. Elsewhere PyTorch emulates bf16 on the CPU, which trains far slower
+    than fp32 (docs/platform_notes.md, "Cores and threads")."""
     import torch
 
     if mode != "auto":
@@ -149,8 +145,8 @@ PRESETS: dict[str, dict[str, dict]] = {
     },
 }
 # Train fields of one family that differ from its preset's ``train`` section.
-# cpu DP / FM train in fp32: bf16 autocast gave them no speed (1 thread, batch 32: DP 127 vs
-# 126 samples/s, FM 125 vs 115), so there is no reason to risk the precision.
+# cpu DP / FM train in fp32: bf16 autocast gave them no speed, so there is no reason to risk
+# the precision.
 FAMILY_TRAIN: dict[str, dict[str, dict]] = {
     "cpu": {"dp": {"autocast": "none"}, "fm": {"autocast": "none"}},
     "paper": {"dp": {"batch_size": 64, "lr": 2e-5}, "fm": {"batch_size": 64, "lr": 2e-5}},

@@ -16,6 +16,7 @@ import numpy as np
 
 from mavp.data import features as F
 from mavp.data.staging import StagedEpisode, stage_episode
+from mavp.parallel import default_workers
 
 _WORKER_ENV = {}
 
@@ -129,7 +130,7 @@ def record_dataset(task: str, episodes: int, out: str | Path, seed: int = 0, par
     try:
         done = writer.num_episodes
         jobs = [RecordJob(task, seed + k, str(writer.staging_dir), params) for k in range(done, episodes)]
-        workers = workers or min(2, os.cpu_count() or 1)
+        workers = workers or default_workers()
         bar = tqdm(total=episodes, initial=done, desc=f"record {task}", unit="ep", disable=not progress)
         ok = 0
         if workers <= 1 or len(jobs) <= 1:
