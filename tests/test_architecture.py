@@ -19,10 +19,10 @@ ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / "src" / "mavp"
 DOC = ROOT / "docs" / "architecture.md"
 
-# The top-level modules that stand beside the packages: the version (``mavp/__init__.py``, drawn
-# as ``mavp``) and the worker pools (``mavp/parallel.py``) import nothing of mavp, and any package
-# may import them; ``python -m mavp`` (``mavp/__main__.py``) runs the command line.
-FOUNDATION = {"mavp", "parallel"}
+# ``python -m mavp`` (``mavp/__main__.py``) runs the command line. The other top-level modules
+# (``mavp/__init__.py``, the version, named ``mavp``; ``mavp/parallel.py``, the worker pools; any
+# ``mavp/<name>.py``) stand beside the packages: any package may import them, and they import
+# nothing of the packages (``foundation()``).
 ENTRY = {"__main__": {"cli"}}
 
 # (package, packages it must never import): the layering that the issue of the move set down
@@ -126,10 +126,17 @@ def reach(edges, start: str) -> set[str]:
     return seen
 
 
+@cache
+def foundation() -> frozenset[str]:
+    """The top-level modules beside the packages (``mavp``, ``parallel``, ...), ``__main__`` aside."""
+    top = {package_of(m) for m, p in modules().items() if p.parent == SRC and p.name != "__init__.py"}
+    return frozenset(top - set(ENTRY) | {"mavp"})
+
+
 def allowed(package: str) -> set[str]:
-    if package in FOUNDATION:
-        return set()
-    return reach(drawn_edges(), package) | FOUNDATION | ENTRY.get(package, set())
+    if package in foundation():
+        return set(foundation()) - {package}
+    return reach(drawn_edges(), package) | foundation() | ENTRY.get(package, set())
 
 
 def cycles(edges) -> list[list[str]]:
@@ -163,7 +170,7 @@ def packages() -> set[str]:
 
 def test_the_drawing_names_every_package_and_only_packages():
     drawn = {n for edge in drawn_edges() for n in edge}
-    missing = packages() - drawn - FOUNDATION - set(ENTRY)
+    missing = packages() - drawn - foundation() - set(ENTRY)
     assert not missing, f"packages without a place in {DOC.name}'s drawing: {sorted(missing)}"
     unknown = drawn - packages()
     assert not unknown, f"{DOC.name} draws packages that do not exist under src/mavp: {sorted(unknown)}"
