@@ -7,7 +7,7 @@ import shutil
 from pathlib import Path
 
 import pytest
-from dataset_helpers import write_dataset
+from tests.helpers.dataset import write_dataset
 
 from mavp.data import Dataset, DatasetError, dataset_info
 from mavp.data.layout import read_parquet

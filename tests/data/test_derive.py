@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from dataset_helpers import CAMERAS, T, write_dataset
+from tests.helpers.dataset import CAMERAS, T, write_dataset
 
 from mavp.data import Dataset, InvalidEpisodeError, dataset_info, derive_dataset
 from mavp.data.features import BASE_POSE_MAP, POSE_NAMES, VECTOR_FEATURES

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from dataset_helpers import CAMERAS, T, make_episode, open_writer, write_dataset
+from tests.helpers.dataset import CAMERAS, T, make_episode, open_writer, write_dataset
 
 from mavp.data import dataset_info, format_dataset_info, stage_episode
 from mavp.data.layout import video_relpath

@@ -6,7 +6,7 @@ import multiprocessing as mp
 
 import numpy as np
 import pytest
-from dataset_helpers import make_episode, open_writer, record_then_die, stage_in_worker
+from tests.helpers.dataset import make_episode, open_writer, record_then_die, stage_in_worker
 
 from mavp.data import Dataset, DatasetError, dataset_info
 from mavp.data.layout import find_leftovers, staged_dirs

@@ -8,7 +8,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from dataset_helpers import CALIBRATION, CAMERAS, FPS, T, psnr, write_dataset
+from tests.helpers.dataset import CALIBRATION, CAMERAS, FPS, T, psnr, write_dataset
 
 from mavp.data import Dataset, compute_stats, merge_stats
 from mavp.data.features import VECTOR_FEATURES

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from dataset_helpers import make_episode, open_writer
+from tests.helpers.dataset import make_episode, open_writer
 
 from mavp.data import DatasetWriter, InvalidEpisodeError, VideoConfig
 from mavp.data.layout import staged_dirs

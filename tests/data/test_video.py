@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from dataset_helpers import psnr, textured_images
+from tests.helpers.dataset import psnr, textured_images
 
 from mavp.data import Dataset, DatasetWriter, VideoConfig
 from mavp.data.features import VECTOR_FEATURES

@@ -13,7 +13,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 import yaml
-from import_helpers import sim_episode, write_robot_files
+from tests.helpers.importers import sim_episode, write_robot_files
 
 from mavp.data import Dataset, DatasetError, dataset_info
 from mavp.data import features as F

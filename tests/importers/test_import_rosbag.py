@@ -10,7 +10,7 @@ import sys
 
 import numpy as np
 import pytest
-from import_helpers import STEPS, bag_messages, sim_episode, write_bag, write_robot_files
+from tests.helpers.importers import STEPS, bag_messages, sim_episode, write_bag, write_robot_files
 
 from mavp.data import Dataset, DatasetError, dataset_info
 from mavp.data import features as F

@@ -7,7 +7,7 @@ import json
 
 import numpy as np
 import pytest
-from loc_data import MAP_EPISODES, QUERY_EPISODE, TASK
+from tests.helpers.localisation import MAP_EPISODES, QUERY_EPISODE, TASK
 
 from mavp.localisation import Localiser, LocaliserConfig, evaluate_localisation
 

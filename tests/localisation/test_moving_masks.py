@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from loc_data import QUERY_EPISODE
+from tests.helpers.localisation import QUERY_EPISODE
 
 from mavp.data import features as F
 from mavp.localisation import EarlierFrame, Localiser, LocaliserConfig, evaluate_localisation

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from loc_data import QUERY_EPISODE, TASK
+from tests.helpers.localisation import QUERY_EPISODE, TASK
 
 from mavp.data import features as F
 from mavp.geometry import pose2d_from_transform, transform_from_pose2d, wrap_angle

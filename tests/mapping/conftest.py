@@ -13,7 +13,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("GLOG_minloglevel", "2")
 import cv2  # noqa: E402,F401  (before pycolmap: see mavp/mapping/__init__.py)
 import pytest  # noqa: E402
-from mapping_data import EPISODES, GATE, TASK, small_config  # noqa: E402
+from tests.helpers.mapping import EPISODES, GATE, TASK, small_config  # noqa: E402
 
 from mavp.data import Dataset  # noqa: E402
 from mavp.mapping import build_map  # noqa: E402

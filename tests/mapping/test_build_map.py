@@ -9,7 +9,7 @@ import time
 
 import numpy as np
 import pytest
-from mapping_data import small_config
+from tests.helpers.mapping import small_config
 
 from mavp.geometry import umeyama
 from mavp.mapping import MapError, build_map, evaluate_reference_poses, load_map, show_map

@@ -14,13 +14,13 @@ from safetensors.torch import load_file
 from mavp.policy.checkpoint import latest_checkpoint
 from mavp.policy.runtime import load_policy
 
-HERE = Path(__file__).parent
+ROOT = Path(__file__).resolve().parents[2]  # the repository: the script imports tests.helpers
 
 SCRIPT = textwrap.dedent("""
     import sys
 
     import torch
-    from policy_data import TINY_DIT, make_episodes
+    from tests.helpers.policy import TINY_DIT, make_episodes
 
     from mavp.policy.train import train_policy
 
@@ -39,7 +39,7 @@ def test_torchrun_with_two_gloo_processes_trains_and_resumes(tmp_path):
     script.write_text(SCRIPT)
     run = tmp_path / "run"
     env = {**os.environ, "OMP_NUM_THREADS": "1",
-           "PYTHONPATH": os.pathsep.join([str(HERE), os.environ.get("PYTHONPATH", "")])}
+           "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node",
            "2", str(script), str(run), "2,4"]
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)

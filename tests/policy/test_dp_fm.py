@@ -7,8 +7,8 @@ import pickle
 import numpy as np
 import pytest
 import torch
-from policy_data import TINY_DIT, make_episodes
 from safetensors.torch import load_file
+from tests.helpers.policy import TINY_DIT, make_episodes
 
 from mavp.data import features as F
 from mavp.policy.checkpoint import latest_checkpoint

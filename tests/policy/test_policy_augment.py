@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 import torch
-from policy_data import make_episodes
+from tests.helpers.policy import make_episodes
 
 from mavp.data import features as F
 from mavp.geometry import wrap_angle

@@ -1,5 +1,5 @@
 import pytest
-from policy_data import TINY, make_episodes
+from tests.helpers.policy import TINY, make_episodes
 
 from mavp.policy.presets import PRESETS, resolve
 from mavp.policy.runtime import load_policy

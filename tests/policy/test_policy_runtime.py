@@ -2,7 +2,7 @@ import cv2
 import numpy as np
 import pytest
 import torch
-from policy_data import TINY, make_episodes
+from tests.helpers.policy import TINY, make_episodes
 
 from mavp.data import features as F
 from mavp.policy.runtime import load_policy

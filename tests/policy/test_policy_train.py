@@ -4,8 +4,8 @@ import pickle
 import numpy as np
 import pytest
 import torch
-from policy_data import TINY, make_episodes
 from safetensors.torch import load_file
+from tests.helpers.policy import TINY, make_episodes
 
 from mavp.data import features as F
 from mavp.policy import train as train_mod

@@ -2,7 +2,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from policy_data import make_episodes
+from tests.helpers.policy import make_episodes
 
 from mavp.data import features as F
 from mavp.policy.variants import (

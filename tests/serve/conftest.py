@@ -8,7 +8,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import pytest  # noqa: E402
 import torch  # noqa: E402
-from serve_data import tiny_run  # noqa: E402
+from tests.helpers.serve import tiny_run  # noqa: E402
 
 
 @pytest.fixture(autouse=True)

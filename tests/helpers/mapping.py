@@ -1,4 +1,4 @@
-"""Settings shared by the mapping tests (imported by name, like tests/policy/policy_data.py)."""
+"""Settings shared by the mapping tests."""
 
 from __future__ import annotations
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from loc_data import QUERY_EPISODE
+from tests.helpers.localisation import QUERY_EPISODE
 
 from mavp.odometry import OdometryUnavailable, evaluate_odometry, make_odometry
 from mavp.odometry.stereo_vo import StereoVOConfig
