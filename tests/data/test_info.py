@@ -1,10 +1,10 @@
-"""`dataset_info` matches CONTRACT.md's mavp.dataset_info/1, also mid-recording."""
+"""`dataset_info` matches docs/contract.md's mavp.dataset_info/1, also mid-recording."""
 
 from __future__ import annotations
 
 import json
 
-from dataset_helpers import CAMERAS, T, make_episode, open_writer, write_dataset
+from tests.helpers.dataset import CAMERAS, T, make_episode, open_writer, write_dataset
 
 from mavp.data import dataset_info, format_dataset_info, stage_episode
 from mavp.data.layout import video_relpath

@@ -1,8 +1,8 @@
 """Closed-loop policy evaluation in the simulator (``mavp eval``).
 
 Rollouts start from held-out seeds (default 1000, 1001, ...; demonstrations are recorded from
-seed 0 up), run in worker processes on both cores, and report the CONTRACT's ``mavp.eval/1``
-JSON: success with a Wilson 95% interval, per-step success, time-weighted tracking RMSE between
+seed 0 up), run in worker processes on both cores, and report the ``mavp.eval/1``
+JSON (docs/contract.md): success with a Wilson 95% interval, per-step success, time-weighted tracking RMSE between
 the pose estimate and the active base target, localisation counts and timing.
 """
 
@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from mavp.eval.stats import wilson_interval
+from mavp.parallel import default_workers
 
 SCHEMA = "mavp.eval/1"
 
@@ -38,7 +39,7 @@ class EvalConfig:
     localise_every: int = 10  # control steps between map queries (pose_source="map")
     replan_every: int | None = None  # None: ACT 10, DP / FM their action_steps (24 in the paper)
     temporal_ensemble: bool = False
-    workers: int = 0  # 0: min(2, cpus)
+    workers: int = 0  # 0: mavp.parallel.default_workers()
     max_duration_s: float | None = None
     sim_params: dict | None = None  # None: the simulator parameters of the run's dataset
     video: int = 0  # write an mp4 of the first N rollouts (third person, head, wrists) into OUT/videos
@@ -86,7 +87,7 @@ def _dataset_sim_params(run_config: dict) -> dict | None:
 
 
 # A worker process's policy, pose source and simulator, kept for the next batch of the same
-# evaluation (loading them took ~5 s per batch with a map localiser). One evaluation at a time.
+# evaluation (loading them costs seconds per batch with a map localiser). One evaluation at a time.
 _SETUP: dict = {}
 
 
@@ -135,7 +136,7 @@ def _make_setup(cfg: EvalConfig) -> tuple:
         source = VisualOdometryPose(head_vo(robot), robot)
     else:
         source = OdometryPose() if frame == "odom" else GroundTruthPose()
-    cameras += [c for c in getattr(source, "cameras", ()) if c not in cameras]
+    cameras += [c for c in source.cameras if c not in cameras]
     env = SimEnv(cfg.task, params=params, render=True, cameras=cameras)
     replan = cfg.replan_every or (int(policy.action_steps) if policy.policy in ("dp", "fm") else 10)
     rcfg = RuntimeConfig(replan_every=1 if cfg.temporal_ensemble else replan,
@@ -171,13 +172,13 @@ def _worker(args) -> list[dict]:
             # the next trial of the session: drive back under the session's own estimate, reset the scene
             back = drive_back(env, source, *area.pick(seed))
             back.pop("obs")
-            if hasattr(source, "take_stats"):
-                back["localisation"] = source.take_stats()
+            stats = source.take_stats()
+            if stats is not None:
+                back["localisation"] = stats
             obs = env.reset_scene(seed)
         else:
             obs = env.reset(seed)
-        if hasattr(source, "keep_session"):
-            source.keep_session = back is not None  # a new session starts a new alignment
+        source.keep_session = back is not None  # a new session starts a new alignment
         gt = [obs.privileged[F.GT_BASE_POSE].copy()]
         tiles, third, label = [], None, f"{policy.variant} seed {seed}"
         if cfg.video_dir and seed - cfg.seed < cfg.video:
@@ -226,7 +227,7 @@ def _worker(args) -> list[dict]:
             "latency_ms": runner.latencies_ms,
             "watchdog_stops": sum(e.watchdog is not None for e in log),
             "wall_s": t_wall,
-            "localisation": source.take_stats() if hasattr(source, "take_stats") else None,
+            "localisation": source.take_stats(),
             "session": pos // cfg.session_trials if sessions else None,
             "trial_in_session": pos % cfg.session_trials if sessions else None,
             "return": back,
@@ -275,7 +276,7 @@ def evaluate(cfg: EvalConfig, out_dir: str | Path | None = None, progress: bool 
         resolve_map(cfg, policy.config)
     steps = _task_steps(cfg.task)
     seeds = [cfg.seed + i for i in range(cfg.rollouts)]
-    workers = cfg.workers or min(2, os.cpu_count() or 1)
+    workers = cfg.workers or default_workers()
     # a few seeds per task: progress shows, and each worker process loads the policy once per batch
     per = max(1, math.ceil(len(seeds) / (4 * workers)))
     if cfg.session_trials > 1:  # a batch holds whole sessions: one worker runs a session's trials in order

@@ -9,7 +9,7 @@ that file is written last, so an interrupted unit is resumed (recording and trai
 where they stopped) or redone (the other stages) on the next run.
 
 Executors: ``local`` runs the units in dependency order on this machine (trainings two at a
-time with one torch thread each, the 2-core rule of FINDINGS.md); ``ray`` runs each unit as a
+time with one torch thread each, the 2-core rule of docs/platform_notes.md); ``ray`` runs each unit as a
 Ray task (a local Ray instance, or a cluster by address) once its dependencies are done, as many
 at once as there are CPUs, longest remaining chain first. Both produce the same files.
 """
@@ -143,8 +143,8 @@ def _map(cfg: dict, deps: list[Path], out: Path, threads: int) -> None:
         shutil.rmtree(out)
     from mavp.mapping.config import MapConfig
 
-    # COLMAP on the unit's own CPU: with -1 (all cores) beside another unit, the mapper spent
-    # 40-60% more CPU seconds on the reconstruction (conveyor_picking: 136 s against 86-97 s)
+    # COLMAP on the unit's own CPU: with -1 (all cores) beside another unit, the mapper spends
+    # more CPU seconds on the reconstruction, not fewer (docs/mapping_history.md, "Map stage version 4")
     config = MapConfig(episodes=tuple(cfg["episodes"]) if cfg.get("episodes") else None, num_threads=threads)
     if len(deps) > 1:  # an ablation variant: start from the full map's folder (its stages are reused)
         shutil.copytree(deps[1] / "map", out / "map")
@@ -184,8 +184,8 @@ def _map_eval(cfg: dict, deps: list[Path], out: Path, threads: int) -> None:
                                 wrong_scene=wrong)
     if cfg.get("reference_poses") or cfg.get("masks"):
         from mavp.data import Dataset
+        from mavp.eval.segmentation import evaluate_masks
         from mavp.mapping import evaluate_reference_poses, load_map
-        from mavp.mapping.evaluate import evaluate_masks
 
         demos = Dataset(deps[-1])
         m = load_map(deps[0] / "map")

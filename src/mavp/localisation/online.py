@@ -1,4 +1,4 @@
-"""Map localisation at run time: a ``PoseSource`` for ``mavp.control.runtime`` (Sec. III-B).
+"""Map localisation at run time: a ``PoseSource`` (``mavp.robot.interface``) for the runtime loop (Sec. III-B).
 
 Every control step the runtime reads odometry — the robot's base odometry in its episode-local
 ``odom`` frame, carried to the head camera with the kinematics (the torso moves the head), or a
@@ -29,10 +29,9 @@ from pathlib import Path
 
 import numpy as np
 
-from mavp.control.runtime import PoseSource
 from mavp.geometry import invert
 from mavp.geometry.planar import pose2d_from_transform, transform_from_pose2d
-from mavp.robot.interface import Observation
+from mavp.robot.interface import Observation, PoseSource
 
 
 @dataclass
@@ -69,7 +68,7 @@ class HeadVO:
     (``motion_prior=False``: purely visual)."""
 
     def __init__(self, odometry, robot, cameras: tuple[str, str], motion_prior: bool = True):
-        from mavp.mapping.arm_masks import ArmMaskProjector
+        from mavp.robot.projection import ArmMaskProjector
 
         self.odometry = odometry
         self.cameras = tuple(cameras)
@@ -260,7 +259,7 @@ def run_dataset_path(run_config: dict) -> str | None:
 def robot_model_for_run(run_config: dict):
     """The ``RobotModel`` (kinematics, cameras) of the run's dataset; a clear error without one."""
     from mavp.data import Dataset
-    from mavp.mapping.kinematics import RobotModel
+    from mavp.robot.kinematics import RobotModel
 
     path = run_dataset_path(run_config)
     if not path or not Path(path).is_dir():

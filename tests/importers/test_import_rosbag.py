@@ -11,11 +11,12 @@ import sys
 import numpy as np
 import pytest
 import yaml
-from import_helpers import EXAMPLES, STEPS, bag_messages, sim_episode, write_bag, write_robot_files
+
+from tests.helpers.importers import EXAMPLES, STEPS, bag_messages, sim_episode, write_bag, write_robot_files
 
 from mavp.data import Dataset, DatasetError, dataset_info
 from mavp.data import features as F
-from mavp.data.importers import SyncError, import_dataset
+from mavp.importers import SyncError, import_dataset
 
 
 def psnr(a, b) -> float:

@@ -13,11 +13,11 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 import yaml
-from import_helpers import sim_episode, write_robot_files
+from tests.helpers.importers import sim_episode, write_robot_files
 
 from mavp.data import Dataset, DatasetError, dataset_info
 from mavp.data import features as F
-from mavp.data.importers import import_dataset
+from mavp.importers import import_dataset
 
 FPS = 10
 CAMS = {F.HEAD_LEFT: "observation.images.cam_head_l", F.HEAD_RIGHT: "observation.images.cam_head_r",
@@ -176,7 +176,7 @@ def test_lerobot_errors_name_the_feature_and_leave_nothing(source, tmp_path):
 
 
 def test_calib_check_draws_the_robot_over_imported_images(source, tmp_path):
-    from mavp.mapping.calib_check import calib_check
+    from mavp.robot.calib_check import calib_check
 
     root, _, config = source
     import_dataset(root, config, tmp_path / "data", progress=False)
