@@ -35,8 +35,8 @@ from mavp.localisation import Localiser, LocaliserConfig, evaluate_localisation 
 from mavp.localisation.evaluate import _query_frames, held_out_episodes, sample_queries  # noqa: E402
 from mavp.mapping import load_map  # noqa: E402
 from mavp.odometry import evaluate_odometry  # noqa: E402
-from mavp.robot.kinematics import RobotModel  # noqa: E402
 from mavp.provenance import dependency_versions  # noqa: E402
+from mavp.robot.kinematics import RobotModel  # noqa: E402
 
 
 def main() -> None:

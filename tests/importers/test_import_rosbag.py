@@ -11,7 +11,6 @@ import sys
 import numpy as np
 import pytest
 import yaml
-
 from tests.helpers.importers import EXAMPLES, STEPS, bag_messages, sim_episode, write_bag, write_robot_files
 
 from mavp.data import Dataset, DatasetError, dataset_info
