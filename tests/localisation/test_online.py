@@ -232,3 +232,45 @@ def test_moving_masks_get_the_vo_poses_of_the_steps_before(env, loc_map, robot):
     assert any(j < lose_at <= k for k, _, _ in seen for j in (k - 3, k - 1))  # a query saw the loss
     assert any(k < lose_at and len(b) == 2 for k, _, b in seen)
     assert source.stats.vo_lost == 1
+
+
+def _blind(obs):
+    """The observation with both head images black: the stereo VO has nothing to track."""
+    from dataclasses import replace
+
+    images = dict(obs.images)
+    for cam in ("head_left", "head_right"):
+        images[cam] = np.zeros_like(images[cam])
+    return replace(obs, images=images)
+
+
+def _next(env):
+    """The next step's observation with the base still."""
+    home = env.task.home_posture()
+    env.apply(Command(np.zeros(3), home["torso"], home["arm"], np.zeros(2)))
+    return env.observe()
+
+
+@pytest.mark.parametrize("mode", ["initial", "ongoing"])
+def test_a_tracking_reset_ends_an_initial_alignment_session(env, loc_map, robot, mode):
+    """As in the paper's Q8: under the initial alignment a loss of the head VO's tracking leaves
+    an alignment nothing can correct, so the session ends: no pose from then on, through a
+    ``reset`` that keeps the session, until a new session. Ongoing localisation goes on."""
+    loc = Localiser(loc_map, LocaliserConfig(), robot=robot)
+    source = MapLocalisedPose(loc, robot, AlignmentConfig(mode=mode), every_n_steps=5, odometry=_vo(robot))
+    trace = _drive(env, source, 20)
+    assert trace[-1][0] is not None and source.session_ended is None
+    lost = source.stats.vo_lost
+    pose = source.pose(_blind(env.observe()))
+    assert source.stats.vo_lost == lost + 1  # the blind frame lost the VO's tracking
+    if mode == "ongoing":
+        assert source.session_ended is None
+        return
+    assert pose is None and "tracking" in source.session_ended
+    assert source.pose(_next(env)) is None  # tracking is back, the alignment is not
+    source.keep_session = True
+    source.reset(_next(env))
+    assert source.session_ended is not None and source.pose(_next(env)) is None
+    source.keep_session = False  # a new session: a new alignment
+    source.reset(_next(env))
+    assert source.session_ended is None

@@ -168,7 +168,13 @@ def _worker(args) -> list[dict]:
         rng = np.random.default_rng(np.random.SeedSequence([seed, 2]))
         runner = PolicyRunner(policy, source, rcfg, rng)
         back, pos = None, seed - cfg.seed
-        if sessions and pos % cfg.session_trials and trial:
+        continues = sessions and pos % cfg.session_trials and trial
+        if continues and source.session_ended is not None:
+            # the session ended in an earlier trial (a local-tracking reset on the initial alignment):
+            # its remaining trials fail without running, as in the paper's protocol
+            out.append(_not_run(seed, env, pos, cfg.session_trials, source.session_ended))
+            continue
+        if continues:
             # the next trial of the session: drive back under the session's own estimate, reset the scene
             back = drive_back(env, source, *area.pick(seed))
             back.pop("obs")
@@ -199,7 +205,7 @@ def _worker(args) -> list[dict]:
                 tiles.append(compose_tile(env, o, third, label))
             if rec is not None:
                 rec.observe(o, true_pose_in_map(truth_frame, gt[-1]))
-            return bool(o.privileged[F.GT_STEPS_DONE].all())
+            return bool(o.privileged[F.GT_STEPS_DONE].all()) or source.session_ended is not None
 
         t_wall = time.perf_counter()
         log = run_episode(env, runner, obs, max_steps, stop=stop)
@@ -231,10 +237,20 @@ def _worker(args) -> list[dict]:
             "session": pos // cfg.session_trials if sessions else None,
             "trial_in_session": pos % cfg.session_trials if sessions else None,
             "return": back,
+            "session_ended": source.session_ended,
             "estimate_error_cm": {"p50": 100 * float(np.median(est_err)), "max": 100 * float(np.max(est_err))}
             if est_err else None,
         })
     return out
+
+
+def _not_run(seed: int, env, pos: int, trials: int, why: str) -> dict:
+    """The record of a session's trial that did not run because the session had ended: a failure."""
+    return {"seed": int(seed), "success": False, "steps_done": [False] * len(env.steps_done), "steps": 0,
+            "duration_s": 0.0, "trajectory": [], "targets": [], "pos_sq": None, "yaw_sq": None, "n_tracked": 0,
+            "control_hz": env.control_hz, "latency_ms": [], "watchdog_stops": 0, "wall_s": 0.0,
+            "localisation": None, "session": pos // trials, "trial_in_session": pos % trials, "return": None,
+            "session_ended": why, "not_run": True, "estimate_error_cm": None}
 
 
 def check_sources(cfg: EvalConfig, policy) -> None:
@@ -374,6 +390,9 @@ def _session_summary(cfg: EvalConfig, records: list[dict]) -> dict | None:
             "estimate_error_cm_p50_by_trial": [_median([x["estimate_error_cm"]["p50"] for x in by_pos[k]
                                                         if x.get("estimate_error_cm")]) for k in sorted(by_pos)],
             "returns": len(backs), "returns_reached": int(sum(b["reached"] for b in backs)),
+            # sessions a local-tracking reset ended (initial alignment), and the trials that then did not run
+            "ended_early": len({r["session"] for r in records if r.get("session_ended")}),
+            "trials_not_run": int(sum(bool(r.get("not_run")) for r in records)),
             "return_duration_s_p50": _median([b["duration_s"] for b in backs])}
 
 
@@ -404,6 +423,8 @@ def plot_trajectories(groups: dict[str, list[dict]], path: str | Path, task: str
     for ax, (name, records) in zip(axes[0], groups.items(), strict=True):
         for r in records:
             tr = np.asarray(r["trajectory"])
+            if not len(tr):  # a trial that did not run (its session had ended)
+                continue
             colour = "tab:green" if r["success"] else "tab:red"
             ax.plot(tr[:, 0], tr[:, 1], color=colour, lw=0.9, alpha=0.7)
             ax.plot(tr[0, 0], tr[0, 1], "o", color="k", ms=2)

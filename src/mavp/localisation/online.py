@@ -13,7 +13,9 @@ The odometry is the robot's base odometry (``Observation.odom_pose``) carried to
 camera, or — with ``odometry=`` a ``mavp.odometry`` stereo VO — the head stereo pair tracked
 every step with the robot masked out; the VO's ``odom`` frame starts at the base frame of the
 first step (z up). Lost tracking is counted (``vo_lost``), not hidden; the VO restarts from its
-last pose, and in ``initial`` mode nothing corrects what the loss cost.
+last pose. In ``initial`` mode nothing could correct what the loss cost, so, as in the paper, a
+local-tracking reset ends the session: from that step on ``pose()`` returns None and
+``session_ended`` says why, until a new session starts.
 
 Before the first accepted localisation there is no map-frame pose: ``pose()`` returns None and
 the runtime's watchdog keeps the base still (the arms hold) while the next queries run. A
@@ -169,6 +171,7 @@ class MapLocalisedPose(PoseSource):
         self._offsets = localiser.config.earlier_offsets()
         self._history: deque = deque(maxlen=max(self._offsets, default=0))  # (EarlierFrame, VO stretch)
         self._vo_stretch = 0  # counts the VO's losses: frames of one stretch were tracked one from the other
+        self.session_ended: str | None = None
 
     def take_stats(self) -> dict:
         """The query counts and latencies since the last call (e.g. one rollout), then clear them."""
@@ -177,6 +180,7 @@ class MapLocalisedPose(PoseSource):
 
     def reset(self, obs: Observation) -> None:
         if not self.keep_session:
+            self.session_ended = None
             self.aligner.reset()
             if self._vo is not None:
                 self._vo.reset()
@@ -236,6 +240,11 @@ class MapLocalisedPose(PoseSource):
             lost = self.stats.vo_lost
             odom_from_cam = self._vo.odom_from_cam(obs, base_from_cam, self.stats)
             self._vo_stretch += self.stats.vo_lost != lost
+            if self.stats.vo_lost != lost and self.aligner.config.mode == "initial" and self.aligner.aligned:
+                self.session_ended = ("the head VO lost tracking: a local-tracking reset ends a session "
+                                      "on its initial alignment")
+        if self.session_ended is not None:
+            return None
         vo_from_cam = None if self._vo is None else odom_from_cam
         initial_done = self.aligner.config.mode == "initial" and self.aligner.aligned
         loc = None

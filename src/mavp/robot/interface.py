@@ -78,11 +78,14 @@ class PoseSource(Protocol):
     reads from ``Observation.images`` (the runtime asks the robot for them); ``keep_session``:
     set by the runtime before each ``reset``: True when the next trial continues a session
     (Q8), so ``reset`` keeps what the source estimated; a source without such state ignores it.
+    ``session_ended``: why the source can give no estimate for the rest of the session (e.g. a
+    local-tracking reset under an initial-only alignment), or None; a new session clears it.
     A class that subclasses ``PoseSource`` gets the defaults written here."""
 
     frame: str = "map"
     cameras: tuple[str, ...] = ()
     keep_session: bool = False
+    session_ended: str | None = None
 
     def reset(self, obs: Observation) -> None:
         """A new trial starts with ``obs``."""
