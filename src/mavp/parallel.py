@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import signal
 import time
 from contextlib import contextmanager
 
@@ -34,6 +35,12 @@ def one_thread_children():
                 os.environ[k] = v
 
 
+def _start_worker(initializer, initargs: tuple) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if initializer is not None:
+        initializer(*initargs)
+
+
 @contextmanager
 def worker_pool(processes: int, initializer=None, initargs: tuple = (), exit_timeout_s: float = 60.0):
     """``with worker_pool(n) as pool``: a ``spawn`` pool of ``n`` workers with one BLAS / OpenMP
@@ -42,9 +49,12 @@ def worker_pool(processes: int, initializer=None, initargs: tuple = (), exit_tim
     On leaving the block normally the workers finish and exit on their own (up to
     ``exit_timeout_s``); ``multiprocessing.Pool``'s own exit sends them SIGTERM, and a worker
     that had loaded pycolmap then printed glog's "*** Aborted ... SIGTERM" stack trace. On an
-    error they are terminated at once."""
+    error they are terminated at once. Workers ignore SIGINT: Ctrl-C reaches the whole process
+    group, and only the parent acts on it (it terminates the pool), so no worker prints a
+    KeyboardInterrupt traceback."""
     with one_thread_children():
-        pool = mp.get_context("spawn").Pool(processes, initializer=initializer, initargs=initargs)
+        pool = mp.get_context("spawn").Pool(processes, initializer=_start_worker,
+                                            initargs=(initializer, tuple(initargs)))
     try:
         yield pool
     except BaseException:

@@ -1,4 +1,9 @@
-"""The ``mavp`` command. Every command takes ``--config FILE`` and ``--print-config``."""
+"""The ``mavp`` command. Every command takes ``--config FILE`` and ``--print-config``.
+
+A bad option, config value or output path is one line, ``mavp: error: ...``, naming it, before
+any work starts (exit 2); so is any other error, without a traceback unless ``--debug``
+(anywhere on the command line, or MAVP_DEBUG=1). Ctrl-C keeps the finished work (exit 130).
+"""
 
 from __future__ import annotations
 
@@ -10,7 +15,7 @@ from pathlib import Path
 
 import typer
 
-from mavp.cli.config import ConfigError, resolve, save_config
+from mavp.cli.config import ConfigError, resolve, save_config, section
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="MAVP: map-aware visuomotor policies for mobile manipulation.")
@@ -25,6 +30,15 @@ app.add_typer(bench_app, name="bench")
 
 ConfigOpt = typer.Option(None, "--config", help="YAML/JSON file with option values")
 PrintOpt = typer.Option(False, "--print-config", help="print the resolved configuration and exit")
+SkipUnreadableOpt = typer.Option(None, "--skip-unreadable",
+                                 help="leave out episodes whose files are missing or damaged (listed on stderr) "
+                                      "instead of refusing")
+
+
+@app.callback()
+def _global_options(debug: bool = typer.Option(False, "--debug", help="show the traceback of an error (also "
+                                                                      "accepted after the command)")):
+    """MAVP: map-aware visuomotor policies for mobile manipulation."""
 
 
 def _emit(result: dict, as_json: bool, human: str | None = None) -> None:
@@ -52,6 +66,8 @@ def sim_record(task: str = typer.Option(None, help="task name"),
                        base_error=base_error, sim_params=sim_params), config, print_config)
     if cfg["out"] is None:
         raise ConfigError("--out DATA is required")
+    if int(cfg["episodes"]) < 1:
+        raise ConfigError(f"--episodes must be >= 1, got {cfg['episodes']}")
     from mavp.sim.params import load_sim_params, without_base_error
     from mavp.sim.record import record_dataset
 
@@ -110,17 +126,21 @@ def dataset_info_cmd(data: Path = typer.Argument(..., help="dataset folder"),
 def map_build(data: Path = typer.Argument(..., help="recorded dataset"),
               out: Path = typer.Option(None, help="map folder to write"),
               variant: str = typer.Option(None, help="full | no-arm-mask | temporal-only | no-temporal | nn-matching"),
+              skip_unreadable: bool = SkipUnreadableOpt,
               config: Path = ConfigOpt, print_config: bool = PrintOpt):
     """Build the shared static map of a task's scene from its demonstrations. Map settings go
     under `map:` in --config (the fields of mavp.mapping.MapConfig)."""
-    cfg = resolve("map build", {"data": None, "out": None, "variant": "full", "map": {}},
-                  dict(data=str(data), out=out, variant=variant), config, print_config)
+    cfg = resolve("map build", {"data": None, "out": None, "variant": "full", "skip_unreadable": False, "map": {}},
+                  dict(data=str(data), out=out, variant=variant, skip_unreadable=skip_unreadable), config,
+                  print_config)
     if cfg["out"] is None:
         raise ConfigError("--out MAP is required")
     import mavp.mapping as mapping
 
-    map_cfg = mapping.MapConfig(**(cfg["map"] or {}))
-    path = mapping.build_map(cfg["data"], cfg["out"], variant=cfg["variant"], config=map_cfg)
+    map_cfg = section(cfg, "map", mapping.MapConfig, config)
+    mapping.get_variant(cfg["variant"])
+    path = mapping.build_map(cfg["data"], cfg["out"], variant=cfg["variant"], config=map_cfg,
+                             skip_unreadable=bool(cfg["skip_unreadable"]))
     save_config(Path(path) / "build_command.json", "map build", cfg)
     q = mapping.load_map(path).meta["quality"]
     typer.echo(f"map written to {path}: complete={q['complete']}, {q['registered_images']}/{q['selected_images']} "
@@ -168,17 +188,22 @@ def map_evaluate(map_dir: Path = typer.Argument(..., help="map folder"),
                   dict(map_dir=str(map_dir), query_data=str(query_data), queries=queries, seed=seed, out=out,
                        wrong_scene=wrong_scene, threads=threads, json=as_json, moving_masks=moving_masks), config,
                   print_config)
-    localiser = dict(cfg["localiser"] or {})
-    if cfg["moving_masks"] is not None:
-        localiser["moving_masks"] = cfg["moving_masks"]
+    from mavp.localisation import LocaliserConfig, evaluate_localisation
+
+    localiser = section(cfg, "localiser", LocaliserConfig, config,
+                        extra={} if cfg["moving_masks"] is None else {"moving_masks": cfg["moving_masks"]})
+    if int(cfg["queries"]) < 1:
+        raise ConfigError(f"--queries must be >= 1, got {cfg['queries']}")
+    if cfg["out"] is not None:
+        from mavp.io_safety import claim_output_dir, has_any
+
+        claim_output_dir(cfg["out"], lambda p: has_any(p, ("map_eval.json", "map_evaluate_config.json")),
+                         "map evaluation (map_eval.json, map_evaluate_config.json)")
     import cv2
 
     cv2.setNumThreads(int(cfg["threads"]))
-    from mavp.localisation import LocaliserConfig, evaluate_localisation
-
     result = evaluate_localisation(cfg["map_dir"], cfg["query_data"], int(cfg["queries"]), int(cfg["seed"]),
-                                   LocaliserConfig(**localiser), wrong_scene=cfg["wrong_scene"],
-                                   progress=not cfg["json"])
+                                   localiser, wrong_scene=cfg["wrong_scene"], progress=not cfg["json"])
     if cfg["out"] is not None:
         out_dir = Path(cfg["out"])
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -212,14 +237,16 @@ def relabel(data: Path = typer.Argument(..., help="recorded dataset"),
             threads: int = typer.Option(None, help="OpenCV threads (default 1)"),
             workers: int = typer.Option(None, help="processes, one episode each at a time (default 1)"),
             diagnostics: Path = typer.Option(None, help="folder for the label-variation diagnostic (Fig. 5)"),
+            skip_unreadable: bool = SkipUnreadableOpt,
             config: Path = ConfigOpt, print_config: bool = PrintOpt):
     """Give every demonstration frame its map-frame base pose: localise in MAP, align odometry
     (Eq. 2, smoothed), base pose by Eq. 3; estimate the localisation noise Sigma. Settings go
     under `localiser:` and `alignment:` in --config."""
     cfg = resolve("relabel", {"data": None, "out": None, "map": None, "ground_truth": False, "every": 1,
-                              "threads": 1, "workers": 1, "diagnostics": None, "localiser": {}, "alignment": {}},
+                              "threads": 1, "workers": 1, "diagnostics": None, "skip_unreadable": False,
+                              "localiser": {}, "alignment": {}},
                   dict(data=str(data), out=out, map=map, ground_truth=ground_truth, every=every, threads=threads,
-                       workers=workers, diagnostics=diagnostics),
+                       workers=workers, diagnostics=diagnostics, skip_unreadable=skip_unreadable),
                   config, print_config)
     if cfg["out"] is None:
         raise ConfigError("--out DATA_MAP is required")
@@ -227,21 +254,28 @@ def relabel(data: Path = typer.Argument(..., help="recorded dataset"),
         raise ConfigError("pass either --map MAP or --ground-truth, not both")
     if cfg["map"] is None and not cfg["ground_truth"]:
         raise ConfigError("pass --map MAP or, on simulated data, --ground-truth")
+    from mavp.localisation import AlignmentConfig, LocaliserConfig
+    from mavp.localisation.relabel import RelabelConfig
+
+    if int(cfg["every"]) < 1 or int(cfg["workers"]) < 1:
+        raise ConfigError(f"--every and --workers must be >= 1, got {cfg['every']} and {cfg['workers']}")
+    rc = RelabelConfig(every_n_frames=int(cfg["every"]), localiser=section(cfg, "localiser", LocaliserConfig, config),
+                       alignment=section(cfg, "alignment", AlignmentConfig, config))
+    skip = bool(cfg["skip_unreadable"])
     if cfg["ground_truth"]:
         from mavp.localisation.relabel import relabel_ground_truth
 
-        path = relabel_ground_truth(cfg["data"], cfg["out"])
+        path = relabel_ground_truth(cfg["data"], cfg["out"], skip_unreadable=skip)
         save_config(Path(path) / "meta" / "mavp" / "relabel_config.json", "relabel", cfg)
         typer.echo(f"relabelled dataset written to {path} (map pose = simulator ground truth)")
         return
     import cv2
 
     cv2.setNumThreads(int(cfg["threads"]))
-    from mavp.localisation.relabel import RelabelConfig, relabel_with_map
+    from mavp.localisation.relabel import relabel_with_map
 
-    rc = RelabelConfig(every_n_frames=int(cfg["every"]), localiser=cfg["localiser"] or {},
-                       alignment=cfg["alignment"] or {})
-    path = relabel_with_map(cfg["data"], cfg["map"], cfg["out"], rc, progress=True, workers=int(cfg["workers"]))
+    path = relabel_with_map(cfg["data"], cfg["map"], cfg["out"], rc, progress=True, workers=int(cfg["workers"]),
+                            skip_unreadable=skip)
     save_config(Path(path) / "meta" / "mavp" / "relabel_config.json", "relabel", cfg)
     from mavp.data import Dataset
 
@@ -271,18 +305,31 @@ def train(data: Path = typer.Argument(..., help="relabelled dataset"),
           variant: str = typer.Option(None, help="one of the six variants"),
           out: Path = typer.Option(None, help="run folder"), preset: str = typer.Option(None, help="cpu | paper"),
           steps: int = typer.Option(None), seed: int = typer.Option(None),
+          skip_unreadable: bool = SkipUnreadableOpt,
           config: Path = ConfigOpt, print_config: bool = PrintOpt):
-    """Train (or resume) a policy on a relabelled dataset."""
+    """Train (or resume) a policy on a relabelled dataset. Hyper-parameters go under `overrides:`
+    in --config ({lr: 3.0e-4, act.d_model: 64, ...})."""
     cfg = resolve("train", {"data": None, "policy": "act", "variant": "map-pose-aug", "out": None, "preset": "cpu",
-                            "steps": None, "seed": 0, "overrides": {}},
-                  dict(data=str(data), policy=policy, variant=variant, out=out, preset=preset, steps=steps, seed=seed),
-                  config, print_config)
+                            "steps": None, "seed": 0, "skip_unreadable": False, "overrides": {}},
+                  dict(data=str(data), policy=policy, variant=variant, out=out, preset=preset, steps=steps, seed=seed,
+                       skip_unreadable=skip_unreadable),
+                  config, print_config, types={"steps": int})
     if cfg["out"] is None:
         raise ConfigError("--out RUN is required")
+    if cfg["steps"] is not None and int(cfg["steps"]) < 1:
+        raise ConfigError(f"--steps must be >= 1, got {cfg['steps']}")
+    from mavp.policy.presets import resolve as resolve_hyper
     from mavp.policy.train import train_policy
+    from mavp.policy.variants import get_variant
 
+    try:  # every override named and typed, before any work
+        resolve_hyper(cfg["policy"], cfg["preset"], cfg["steps"], cfg["overrides"])
+        get_variant(cfg["variant"])
+    except ValueError as e:
+        raise ConfigError(f"{config}: overrides: {e}" if config and cfg["overrides"] else str(e)) from None
     run = train_policy(cfg["data"], cfg["out"], policy=cfg["policy"], variant=cfg["variant"], preset=cfg["preset"],
-                       steps=cfg["steps"], seed=int(cfg["seed"]), overrides=cfg["overrides"] or None)
+                       steps=cfg["steps"], seed=int(cfg["seed"]), overrides=cfg["overrides"] or None,
+                       skip_unreadable=bool(cfg["skip_unreadable"]))
     save_config(Path(run) / "train_command.json", "train", cfg)
     typer.echo(f"run written to {run}")
 
@@ -321,8 +368,11 @@ def eval_cmd(run: Path = typer.Argument(..., help="training run folder"),
                        odometry=odometry, pose_source=pose_source,
                        localise_every=localise_every, video=video, workers=workers, session_trials=session_trials,
                        rerun=rerun),
-                  config, print_config)
-    from mavp.eval.rollout import EvalConfig, evaluate
+                  config, print_config, types={"replan_every": int})
+    from mavp.eval.rollout import EvalConfig, claim_eval_dir, evaluate
+
+    out_dir = cfg["out"] or Path(cfg["run"]) / f"eval_{cfg['task']}"
+    claim_eval_dir(out_dir)  # before anything is read or run
 
     source = cfg["pose_source"]
     if source is None:
@@ -340,7 +390,6 @@ def eval_cmd(run: Path = typer.Argument(..., help="training run folder"),
                       replan_every=None if cfg["replan_every"] is None else int(cfg["replan_every"]),
                       temporal_ensemble=bool(cfg["temporal_ensemble"]), session_trials=int(cfg["session_trials"]),
                       rerun=int(cfg["rerun"]))
-    out_dir = cfg["out"] or Path(cfg["run"]) / f"eval_{cfg['task']}"
     result = evaluate(ecfg, out_dir=out_dir, progress=not as_json)
     save_config(Path(out_dir) / "eval_config.json", "eval", cfg)
     lo, hi = result["success_ci95"]
@@ -387,19 +436,45 @@ def demo(out: Path = typer.Option(None, help="output folder"),
     typer.echo(Path(result["report"]).read_text())
 
 
+INTERRUPTED = "mavp: interrupted; finished work is kept (rerun the same command to resume)"
+
+
 def main() -> None:
     os.environ.setdefault("MUJOCO_GL", "egl")
+    args = sys.argv[1:]
+    debug = "--debug" in args or os.environ.get("MAVP_DEBUG", "") not in ("", "0")
+    args = [a for a in args if a != "--debug"]
     from mavp.data import DatasetError
     from mavp.mapping import MapError
 
     try:
-        app()
-    except (ConfigError, DatasetError, MapError, FileNotFoundError, ValueError) as exc:
+        # not standalone: typer would turn Ctrl-C into a silent exit 130 and print errors its own way
+        code = app(args=args, prog_name="mavp", standalone_mode=False)
+    except typer.Abort:
+        code = 130
+    except KeyboardInterrupt:
+        code = 130
+    except (ConfigError, DatasetError, MapError, OSError, ValueError) as exc:
+        if debug:
+            raise
         typer.echo(f"mavp: error: {exc}", err=True)
         sys.exit(2)
-    except KeyboardInterrupt:
-        typer.echo("mavp: interrupted; finished work is kept (rerun to resume)", err=True)
-        sys.exit(130)
+    except Exception as exc:
+        if _is_usage_error(exc):
+            exc.show()
+            sys.exit(getattr(exc, "exit_code", 2))
+        if debug:
+            raise
+        typer.echo(f"mavp: error: {type(exc).__name__}: {exc} (rerun with --debug for the traceback)", err=True)
+        sys.exit(1)
+    if code == 130:  # typer answers Ctrl-C (KeyboardInterrupt) with exit code 130
+        typer.echo(INTERRUPTED, err=True)
+    sys.exit(code if isinstance(code, int) else 0)
+
+
+def _is_usage_error(exc: Exception) -> bool:
+    """A bad command line (typer's own click exceptions: unknown option, missing argument, ...)."""
+    return hasattr(exc, "show") and hasattr(exc, "exit_code") and type(exc).__module__.startswith(("typer", "click"))
 
 
 if __name__ == "__main__":

@@ -6,7 +6,7 @@ Reading: `Dataset`. Summary: `dataset_info`. Relabelling: `derive_dataset`.
 
 from mavp.data.derive import derive_dataset
 from mavp.data.errors import DatasetError, InvalidEpisodeError
-from mavp.data.reader import Dataset, Episode
+from mavp.data.reader import Dataset, Episode, readable_episodes
 from mavp.data.staging import StagedEpisode, discard_staged, stage_episode
 from mavp.data.stats import compute_stats, merge_stats
 from mavp.data.summary import dataset_info, format_dataset_info
@@ -30,5 +30,6 @@ __all__ = [
     "discard_staged",
     "format_dataset_info",
     "merge_stats",
+    "readable_episodes",
     "stage_episode",
 ]

@@ -74,6 +74,16 @@ def episode_of_relpath(relpath: str) -> int | None:
     return int(match.group(1)) if match else None
 
 
+def is_dataset_folder(root: str | Path) -> bool:
+    """Whether ``root`` holds a mavp dataset (meta/info.json and meta/mavp/), or only what a
+    writer killed before its first commit left (the staging folder): the markers by which the
+    writing commands recognise a dataset of their own (``mavp.io_safety``)."""
+    root = Path(root)
+    if (root / INFO_PATH).is_file() and (root / MAVP_DIR).is_dir():
+        return True
+    return root.is_dir() and {p.name for p in root.iterdir()} == {STAGING_DIR}
+
+
 def check_meta_name(name: str, what: str) -> str:
     """A file name under meta/mavp/: one path component, not the ground-truth folder."""
     if not name or "/" in name or "\\" in name or name.startswith(".") or name == "ground_truth":

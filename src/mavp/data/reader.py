@@ -277,3 +277,27 @@ class Dataset:
                 problems[name] = (f"{path}: {actual} bytes, {size} were written "
                                   "(truncated or modified)")
         return problems
+
+
+def readable_episodes(dataset, skip_unreadable: bool = False, stage: str = "this stage",
+                      log=None) -> list[int]:
+    """The dataset's readable episodes for a stage that reads all of them. An unreadable
+    episode (missing or truncated files) is never left out silently: without
+    ``skip_unreadable`` it is a DatasetError listing them; with it, ``log`` (default: the
+    ``mavp`` logger's warning) is told which were skipped and why."""
+    unreadable = dict(getattr(dataset, "unreadable", {}) or {})
+    if not unreadable:
+        return list(dataset.episode_indices)
+    listed = "; ".join(f"episode {i}: {why}" for i, why in sorted(unreadable.items()))
+    if not skip_unreadable:
+        raise DatasetError(f"{getattr(dataset, 'root', 'dataset')}: {len(unreadable)} unreadable "
+                           f"episode(s) ({listed}); {stage} does not leave them out silently: "
+                           "repair or re-record them, or pass --skip-unreadable "
+                           "(skip_unreadable=True) to go on without them")
+    if log is None:
+        import logging
+
+        log = logging.getLogger("mavp").warning
+    log(f"{stage}: skipping {len(unreadable)} unreadable episode(s) of "
+        f"{getattr(dataset, 'root', 'the dataset')} ({listed})")
+    return list(dataset.episode_indices)

@@ -715,15 +715,25 @@ def plan_bench(experiment: str, out: str | Path, profile: str | BenchProfile = "
             for u in closure(u for us in units.values() for u in us)]
 
 
+def is_bench_folder(out: str | Path) -> bool:
+    """Whether ``out`` holds a bench's output: its manifest, its unit cache or an experiment's results."""
+    from mavp.io_safety import json_field
+
+    out = Path(out)
+    return (json_field(out / "manifest.json", "schema") == "mavp.bench/manifest/1" or (out / "cache").is_dir()
+            or any((out / q / "results.json").is_file() for q in EXPERIMENTS))
+
+
 def run_bench(experiment: str, out: str | Path, profile: str | BenchProfile = "quick", executor: str = "local",
               address: str | None = None, cache_dir: str | Path | None = None,
               tasks: tuple[str, ...] | list[str] | str | None = None) -> dict:
     """Run ``experiment`` (q1..q8, or ``all``) into ``out``; returns {q: results}. ``tasks``
     (a list, or comma-separated) replaces the profile's tasks of q1, q4, q7 and q8."""
+    from mavp.io_safety import claim_output_dir
     from mavp.sim.params import params_hash
 
+    out = claim_output_dir(out, is_bench_folder, "bench output (manifest.json, cache/ or <q>/results.json)")
     p, units, skipped = _bench_units(experiment, profile, tasks)
-    out = Path(out)
     cache = Cache(cache_dir or out / "cache")
     t0 = time.time()
     wanted = [u for us in units.values() for u in us]

@@ -270,8 +270,19 @@ def _report(out: Path, title: str, comparisons: list[dict], plot: Path, note: st
     return path
 
 
+def _owns(out: Path, names: list[str]) -> bool:
+    """Whether ``out`` holds a gate's or demo's output: its results, or a setting's folders."""
+    prefixes = tuple(names) + ("run_", "eval_")
+    return (out / "results.json").is_file() or any(p.name.startswith(prefixes) for p in out.iterdir())
+
+
 def _run(out: Path, schema: str, profile: str, settings: list[tuple[str, dict]], prof: Profile, title: str,
          note: str) -> dict:
+    from mavp.io_safety import claim_output_dir
+
+    names = [name for name, _ in settings]
+    claim_output_dir(out, lambda p: _owns(p, names), f"{schema} output (results.json, or {', '.join(names)}, run_*, "
+                                                     "eval_* folders)")
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     comparisons = [compare(out, name, params, prof) for name, params in settings]

@@ -247,13 +247,33 @@ def check_sources(cfg: EvalConfig, policy) -> None:
                          f"map-frame start poses); {policy.variant} has no map-frame pose")
 
 
+EVAL_MARKERS = ("eval.json", "rollouts.json", "eval_config.json")
+
+
+def is_eval_folder(out: str | Path) -> bool:
+    """Whether ``out`` holds an evaluation's output (its markers: ``EVAL_MARKERS``)."""
+    from mavp.io_safety import has_any
+
+    return has_any(Path(out), EVAL_MARKERS)
+
+
+def claim_eval_dir(out_dir: str | Path) -> Path:
+    """Before any rollout: ``out_dir`` is writable and new, empty or an evaluation's folder."""
+    from mavp.io_safety import claim_output_dir
+
+    return claim_output_dir(out_dir, is_eval_folder, f"evaluation ({', '.join(EVAL_MARKERS)})")
+
+
 def evaluate(cfg: EvalConfig, out_dir: str | Path | None = None, progress: bool = True) -> dict:
     """Run ``cfg.rollouts`` rollouts; returns the ``mavp.eval/1`` dict (and writes
-    ``eval.json``, ``rollouts.json`` and ``trajectories.png`` into ``out_dir``)."""
+    ``eval.json``, ``rollouts.json`` and ``trajectories.png`` into ``out_dir``: new, empty or
+    an earlier evaluation's folder, checked before any rollout)."""
     from tqdm import tqdm
 
     from mavp.policy.runtime import load_policy
 
+    if out_dir is not None:
+        claim_eval_dir(out_dir)
     policy = load_policy(cfg.run)  # fail early, in this process, on a bad run folder
     if cfg.video:
         if out_dir is None:

@@ -33,10 +33,20 @@ MAP_SOURCE = "map-localisation"
 NOISE_SCHEMA = "mavp.localisation_noise/1"
 
 
-def relabel_ground_truth(data: str | Path, out: str | Path) -> Path:
+def _check_out(out: str | Path) -> None:
+    from mavp.io_safety import require_new_dir
+
+    require_new_dir(out, "relabelling writes a new dataset: choose a new folder (or delete this one)")
+
+
+def relabel_ground_truth(data: str | Path, out: str | Path, skip_unreadable: bool = False) -> Path:
+    from mavp.data import readable_episodes
+
+    _check_out(out)
     src = Dataset(data)
     new = {}
-    for i in src.episode_indices:
+    episodes = readable_episodes(src, skip_unreadable, "relabel")
+    for i in episodes:
         gt = src.ground_truth(i)
         if gt is None or F.GT_BASE_POSE not in gt:
             raise DatasetError(f"{src.root}: episode {i} has no simulator ground truth "
@@ -45,7 +55,8 @@ def relabel_ground_truth(data: str | Path, out: str | Path) -> Path:
     meta = {"map": {"source": GROUND_TRUTH_SOURCE, "path": None, "sha256": None},
             "localisation_noise": None}
     meta = {k: v for k, v in meta.items() if v is not None}
-    return derive_dataset(src, out, new, {F.BASE_POSE_MAP: (3, F.POSE_NAMES)}, mavp_meta=meta)
+    return derive_dataset(src, out, new, {F.BASE_POSE_MAP: (3, F.POSE_NAMES)}, mavp_meta=meta,
+                          episodes=episodes)
 
 
 @dataclass(frozen=True)
@@ -60,14 +71,15 @@ class RelabelConfig:
     min_noise_samples: int = 10
 
     def __post_init__(self):
+        from mavp.fields import build_config
         from mavp.localisation.config import AlignmentConfig, LocaliserConfig
 
         if not (isinstance(self.every_n_frames, int) and self.every_n_frames >= 1):
             raise ValueError(f"RelabelConfig: every_n_frames must be an int >= 1, got {self.every_n_frames!r}")
         if self.localiser is None or isinstance(self.localiser, dict):
-            object.__setattr__(self, "localiser", LocaliserConfig(**(self.localiser or {})))
+            object.__setattr__(self, "localiser", build_config(LocaliserConfig, self.localiser, "localiser"))
         if self.alignment is None or isinstance(self.alignment, dict):
-            object.__setattr__(self, "alignment", AlignmentConfig(**(self.alignment or {})))
+            object.__setattr__(self, "alignment", build_config(AlignmentConfig, self.alignment, "alignment"))
 
     def to_dict(self) -> dict[str, Any]:
         return {"every_n_frames": self.every_n_frames, "localiser": self.localiser.to_dict(),
@@ -183,19 +195,22 @@ def _relabel_in_worker(episode: int) -> tuple[int, EpisodeLabels]:
 
 def relabel_with_map(data: str | Path | Dataset, map_dir: str | Path, out: str | Path,
                      config: RelabelConfig | None = None,
-                     progress: bool = False, workers: int = 1) -> Path:
+                     progress: bool = False, workers: int = 1, skip_unreadable: bool = False) -> Path:
     """Write ``out``: ``data`` with ``observation.base_pose_map`` from map localisation and
     aligned odometry, plus map.json, localisation_noise.json and relabel_report.json.
-    ``workers`` > 1: that many processes, one episode each at a time (the same labels)."""
+    ``workers`` > 1: that many processes, one episode each at a time (the same labels).
+    An unreadable episode is an error unless ``skip_unreadable``."""
+    from mavp.data import readable_episodes
     from mavp.mapping.layout import sha256_file
     from mavp.mapping.mapfile import load_map
 
     config = config or RelabelConfig()
     if not (isinstance(workers, int) and workers >= 1):
         raise ValueError(f"workers must be an int >= 1, got {workers!r}")
+    _check_out(out)
     src = data if isinstance(data, Dataset) else Dataset(data)
     m = load_map(map_dir)
-    episodes = list(src.episode_indices)
+    episodes = readable_episodes(src, skip_unreadable, "relabel")
     workers = min(workers, len(episodes))
     labels: dict[int, EpisodeLabels] = {}
     if workers <= 1:
@@ -221,7 +236,8 @@ def relabel_with_map(data: str | Path | Dataset, map_dir: str | Path, out: str |
             "relabel_report": {"schema": "mavp.relabel_report/1", "config": config.to_dict(), "episodes": report}}
     if noise is not None:
         meta["localisation_noise"] = noise
-    return derive_dataset(src, out, new, {F.BASE_POSE_MAP: (3, F.POSE_NAMES)}, mavp_meta=meta)
+    return derive_dataset(src, out, new, {F.BASE_POSE_MAP: (3, F.POSE_NAMES)}, mavp_meta=meta,
+                          episodes=episodes)
 
 
 __all__ = ["GROUND_TRUTH_SOURCE", "MAP_SOURCE", "EpisodeLabels", "RelabelConfig", "estimate_noise",

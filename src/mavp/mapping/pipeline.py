@@ -30,18 +30,30 @@ def _dataset(data):
 
 
 def build_map(data, out: str | Path, variant: str = "full", config: MapConfig | None = None,
-              progress: bool = True, colmap_log: bool = False) -> Path:
+              progress: bool = True, colmap_log: bool = False, skip_unreadable: bool = False) -> Path:
     """Build the map of dataset ``data`` (a path or ``mavp.data.Dataset``) into folder ``out``.
 
     ``variant``: one of ``mavp.mapping.VARIANTS`` (the paper's Table IV rows). ``progress``:
     tqdm bars on stderr; ``colmap_log``: let COLMAP log its INFO lines (off: errors only).
     Returns the map folder; ``load_map(out)`` opens it. The map is written even when it is
     incomplete (``meta.json`` quality.complete tells); errors in the inputs raise ValueError.
+    ``out`` must be new, empty, or a map folder (``is_map_folder``): a rerun resumes it. With the
+    default episodes, an unreadable episode is an error unless ``skip_unreadable``.
     """
+    from mavp.io_safety import claim_output_dir
     from mavp.mapping.reconstruction import colmap_log_level
 
+    claim_output_dir(out, is_map_folder, f"map (meta.json of format {FORMAT!r}, or stage markers in stages/)")
     with colmap_log_level(quiet=not colmap_log):
-        return _build_map(data, out, variant, config, progress)
+        return _build_map(data, out, variant, config, progress, skip_unreadable)
+
+
+def is_map_folder(root: str | Path) -> bool:
+    """Whether ``root`` holds a map, finished (meta.json of the map format) or not (stage markers)."""
+    from mavp.io_safety import json_field
+
+    layout = MapLayout(root)
+    return json_field(layout.meta_path, "format") == FORMAT or any(layout.stage_dir.glob("*.json"))
 
 
 def _processes(num_threads: int) -> int:
@@ -50,7 +62,7 @@ def _processes(num_threads: int) -> int:
 
 
 def _build_map(data, out: str | Path, variant: str, config: MapConfig | None,
-               progress: bool) -> Path:
+               progress: bool, skip_unreadable: bool = False) -> Path:
     from mavp.mapping import (
         arm_masks,
         dynamic_masks,
@@ -69,10 +81,10 @@ def _build_map(data, out: str | Path, variant: str, config: MapConfig | None,
     config = config or MapConfig()
     var = get_variant(variant)
     dataset = _dataset(data)
+    episodes = _episodes(dataset, config, skip_unreadable)
     layout = MapLayout(out)
     layout.root.mkdir(parents=True, exist_ok=True)
     model = RobotModel.from_dataset(dataset)
-    episodes = _episodes(dataset, config)
     left, right = sampling.stereo_cameras(dataset.calibration)
     if model.camera(left).parent_link != model.camera(right).parent_link:
         raise ValueError(f"the stereo cameras {left!r} and {right!r} hang on different links; "
@@ -245,9 +257,12 @@ def _build_map(data, out: str | Path, variant: str, config: MapConfig | None,
     return layout.root
 
 
-def _episodes(dataset, config: MapConfig) -> list[int]:
+def _episodes(dataset, config: MapConfig, skip_unreadable: bool = False) -> list[int]:
+    from mavp.data import readable_episodes
+
     available = dataset.episode_indices
     if config.episodes is None:
+        available = readable_episodes(dataset, skip_unreadable, "map build")
         if not available:
             raise ValueError(f"{dataset.root}: no readable episodes to build a map from")
         return list(available)

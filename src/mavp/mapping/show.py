@@ -18,10 +18,16 @@ import numpy as np
 from mavp.mapping.layout import read_image, read_mask
 from mavp.mapping.mapfile import Map, load_map
 
+SHOW_FILES = ("topdown.png", "masks.png", "map.rrd")
+
 
 def show_map(map_: Map | str | Path, out_dir: str | Path, mask_images: int = 8,
              rerun: bool = True) -> list[Path]:
-    """Write the pictures into ``out_dir``; returns the files written."""
+    """Write the pictures into ``out_dir`` (new, empty, or an earlier ``show_map``'s folder:
+    ``SHOW_FILES``); returns the files written."""
+    from mavp.io_safety import claim_output_dir, has_any
+
+    claim_output_dir(out_dir, lambda p: has_any(p, SHOW_FILES), f"map pictures ({', '.join(SHOW_FILES)})")
     m = map_ if isinstance(map_, Map) else load_map(map_)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

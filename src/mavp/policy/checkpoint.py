@@ -10,7 +10,8 @@ A checkpoint is a folder ``RUN/checkpoints/step_XXXXXXX/``::
                            optimizer's non-tensor structure (param groups, scalar state)
 
 It is written under a temporary name and renamed, so a killed run leaves either the whole
-checkpoint or none of it.
+checkpoint or none of it. A damaged file (truncated weights, a broken state.json) is a
+``CheckpointError`` naming it.
 """
 
 from __future__ import annotations
@@ -25,6 +26,26 @@ from safetensors.torch import load_file, save_file
 
 CHECKPOINT_SCHEMA = "mavp.policy_checkpoint/1"
 CHECKPOINTS = "checkpoints"
+# what every reader of state.json uses
+STATE_KEYS = ("step", "config", "normalizer", "rng", "optimizer")
+
+
+class CheckpointError(ValueError):
+    """A checkpoint (or run) file that is missing, damaged or not of this format."""
+
+
+def _damaged(path: Path, why: str) -> CheckpointError:
+    return CheckpointError(f"{path}: {why}; the checkpoint is damaged: restore it, or delete "
+                           f"{path.parent} to resume from the one before it")
+
+
+def _load_tensors(path: Path) -> dict[str, torch.Tensor]:
+    try:
+        return load_file(path)
+    except FileNotFoundError:
+        raise _damaged(path, "file is missing") from None
+    except Exception as e:  # safetensors' SafetensorError, OSError, a bad header
+        raise _damaged(path, f"not a readable safetensors file ({type(e).__name__}: {e})") from None
 
 
 def flatten_optimizer(state_dict: dict) -> tuple[dict[str, torch.Tensor], dict]:
@@ -104,28 +125,49 @@ def latest_checkpoint(run_dir: Path) -> Path | None:
 
 
 def read_state(ckpt: Path) -> dict:
-    state = json.loads((Path(ckpt) / "state.json").read_text())
-    if state.get("schema") != CHECKPOINT_SCHEMA:
-        raise ValueError(f"{ckpt}: not a mavp policy checkpoint "
-                         f"(schema {state.get('schema')!r})")
+    path = Path(ckpt) / "state.json"
+    try:
+        state = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise _damaged(path, "file is missing") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise _damaged(path, f"not readable JSON ({e})") from None
+    if not isinstance(state, dict) or state.get("schema") != CHECKPOINT_SCHEMA:
+        schema = state.get("schema") if isinstance(state, dict) else None
+        raise CheckpointError(f"{ckpt}: not a mavp policy checkpoint (schema {schema!r})")
+    missing = [k for k in STATE_KEYS if k not in state]
+    if missing:
+        raise _damaged(path, f"keys {missing} are missing")
     return state
 
 
 def load_model(ckpt: Path, model: torch.nn.Module) -> None:
-    weights = load_file(Path(ckpt) / "model.safetensors")
-    model.load_state_dict(weights, strict=True)
+    path = Path(ckpt) / "model.safetensors"
+    load_into(model, _load_tensors(path), path)
+
+
+def load_into(model: torch.nn.Module, weights: dict[str, torch.Tensor], path: Path) -> None:
+    try:
+        model.load_state_dict(weights, strict=True)
+    except RuntimeError as e:  # missing / unexpected keys, wrong shapes
+        first = str(e).strip().splitlines()[0]
+        raise _damaged(path, f"does not fit the run's model ({first})") from None
 
 
 def load_weights(ckpt: Path, name: str) -> dict[str, torch.Tensor] | None:
     """Tensors of ``<name>.safetensors`` (e.g. "ema"), or None if the checkpoint has none."""
     path = Path(ckpt) / f"{name}.safetensors"
-    return load_file(path) if path.is_file() else None
+    return _load_tensors(path) if path.is_file() else None
 
 
 def load_optimizer(ckpt: Path, optimizer: torch.optim.Optimizer, state: dict) -> None:
-    tensors = load_file(Path(ckpt) / "optimizer.safetensors")
-    optimizer.load_state_dict(unflatten_optimizer(tensors, state["optimizer"]))
+    path = Path(ckpt) / "optimizer.safetensors"
+    tensors = _load_tensors(path)
+    try:
+        optimizer.load_state_dict(unflatten_optimizer(tensors, state["optimizer"]))
+    except (KeyError, ValueError, TypeError) as e:
+        raise _damaged(path, f"does not fit the optimizer ({type(e).__name__}: {e})") from None
 
 
 def load_rng(ckpt: Path) -> dict[str, torch.Tensor]:
-    return load_file(Path(ckpt) / "rng.safetensors")
+    return _load_tensors(Path(ckpt) / "rng.safetensors")

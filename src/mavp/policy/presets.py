@@ -181,12 +181,16 @@ def resolve(policy: str, preset: str, steps: int | None = None,
 
 
 def build(section: str, values: dict):
-    """The frozen config object of one section from its JSON dict."""
+    """The frozen config object of one section from its JSON dict (keys and types checked:
+    ``mavp.fields``)."""
+    from mavp.fields import check_fields
+
     cls = SECTION_TYPES[section]
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(values) - set(fields))
     if unknown:
         raise ValueError(f"unknown {section} fields {unknown}; known: {sorted(fields)}")
+    check_fields(cls, values, section)
     return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
 
 

@@ -173,11 +173,15 @@ def load_policy(run_dir, checkpoint: str | Path | None = None,
         raise FileNotFoundError(f"{run_dir} has no finished checkpoint yet")
     state = ckpt_io.read_state(ckpt)
     config = state["config"]
-    spec = VariantSpec(**config["variant_spec"])
-    model = build_policy(config["policy"], config["hyper"], spec)
+    try:
+        spec = VariantSpec(**config["variant_spec"])
+        model = build_policy(config["policy"], config["hyper"], spec)
+    except (KeyError, TypeError, ValueError) as e:
+        raise ckpt_io.CheckpointError(f"{Path(ckpt) / 'state.json'}: its run config is damaged "
+                                      f"({type(e).__name__}: {e})") from None
     ema = ckpt_io.load_weights(ckpt, "ema") if use_ema else None
     if ema is not None:
-        model.load_state_dict(ema, strict=True)
+        ckpt_io.load_into(model, ema, Path(ckpt) / "ema.safetensors")
     else:
         ckpt_io.load_model(ckpt, model)
     return LoadedPolicy(model, Normalizer.from_json(state["normalizer"]), config, spec,

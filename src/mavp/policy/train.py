@@ -43,19 +43,24 @@ _RESUMABLE = {"steps", "progress", "num_threads", "log_every"}
 
 def train_policy(dataset_path_or_arrays, out_dir, policy: str = "act",
                  variant: str = "map-pose", preset: str = "cpu", steps: int | None = None,
-                 seed: int = 0, overrides: dict | None = None) -> Path:
+                 seed: int = 0, overrides: dict | None = None, skip_unreadable: bool = False) -> Path:
     """Train (or resume) a policy; returns the run folder.
 
     dataset_path_or_arrays: a dataset folder (``mavp.data.Dataset``), a Dataset-like object,
     or a sequence of ``EpisodeArrays``. policy: "act" | "dp" | "fm". overrides: ``{"lr": 3e-4,
-    "act.d_model": 64, "pose_input": "none", ...}`` (see ``presets.resolve``).
+    "act.d_model": 64, "pose_input": "none", ...}`` (see ``presets.resolve``). ``out_dir`` must
+    be new, empty or a run folder (``is_run_folder``); one without a finished checkpoint starts
+    over. An unreadable episode is an error unless ``skip_unreadable``.
     """
-    out = Path(out_dir)
+    from mavp.io_safety import claim_output_dir
+
+    out = claim_output_dir(out_dir, is_run_folder, f"training run (config.json of schema {CONFIG_SCHEMA!r})")
     ds, dataset_ref = _open_dataset(dataset_path_or_arrays)
     call = _plain({"policy": policy, "variant": variant, "preset": preset, "seed": seed,
                    "dataset": dataset_ref, "overrides": overrides or {}})
-    old = (json.loads((out / "config.json").read_text())
-           if (out / "config.json").is_file() else None)
+    old = _read_run_config(out)
+    if old is not None and ckpt_io.latest_checkpoint(out) is None:
+        old = None  # nothing trained yet (e.g. a start that failed): start over with this call
     if old is not None:
         # A run continues as recorded, even if a preset's defaults have changed since.
         _check_same_call(old.get("call") or _legacy_call(old), call, out)
@@ -82,7 +87,7 @@ def train_policy(dataset_path_or_arrays, out_dir, policy: str = "act",
         train_eps, val_eps = old["episodes"]["train"], old["episodes"]["val"]
         skipped = old["episodes"]["skipped_failed"]
     else:
-        train_eps, val_eps, skipped = _split_episodes(ds, tcfg, seed)
+        train_eps, val_eps, skipped = _split_episodes(ds, tcfg, seed, skip_unreadable)
     noise = None
     if spec.pose_noise:
         sigma = tcfg.pose_noise_sigma
@@ -319,8 +324,11 @@ def _open_dataset(src):
     return src, str(getattr(src, "root", "<in-memory>"))
 
 
-def _split_episodes(ds, tcfg, seed: int) -> tuple[list[int], list[int], list[int]]:
-    indices = list(ds.episode_indices)
+def _split_episodes(ds, tcfg, seed: int, skip_unreadable: bool = False
+                    ) -> tuple[list[int], list[int], list[int]]:
+    from mavp.data.reader import readable_episodes
+
+    indices = readable_episodes(ds, skip_unreadable, "train")
     skipped = [] if tcfg.include_failed else [i for i in indices if not ds.episode(i).success]
     usable = [i for i in indices if i not in skipped]
     if not usable:
@@ -332,6 +340,27 @@ def _split_episodes(ds, tcfg, seed: int) -> tuple[list[int], list[int], list[int
     order = np.random.default_rng(seed).permutation(len(usable))
     val = sorted(usable[j] for j in order[:n_val])
     return [i for i in usable if i not in val], val, skipped
+
+
+def is_run_folder(out: str | Path) -> bool:
+    """Whether ``out`` holds a training run: its config.json (written first) of this schema."""
+    from mavp.io_safety import json_field
+
+    return json_field(Path(out) / "config.json", "schema") == CONFIG_SCHEMA
+
+
+def _read_run_config(out: Path) -> dict | None:
+    path = out / "config.json"
+    if not path.is_file():
+        return None
+    try:
+        config = json.loads(path.read_text())
+        if not isinstance(config, dict) or not isinstance(config.get("hyper"), dict):
+            raise ValueError("no 'hyper' section")
+    except (OSError, ValueError) as e:
+        raise ckpt_io.CheckpointError(f"{path}: not a readable run config ({e}); restore it, or train "
+                                      "into a new folder") from None
+    return config
 
 
 def _check_same_call(old: dict, new: dict, out: Path) -> None:

@@ -105,17 +105,51 @@ def _init_worker() -> None:
     os.environ.setdefault("MUJOCO_GL", "egl")
 
 
+def check_record_target(out: str | Path, task: str, seed: int, sim_params_hash: str, resume: bool) -> None:
+    """Before any work: ``out`` is writable and new, empty, or (with ``resume``) a recording of
+    the same task, seed and simulator parameters; else an error naming the folder or field."""
+    from mavp.data import DatasetError
+    from mavp.data.layout import INFO_PATH, MAVP_DIR, is_dataset_folder
+    from mavp.io_safety import OutputError, claim_output_dir, is_empty_dir
+
+    out = claim_output_dir(out, is_dataset_folder, "mavp dataset (meta/info.json and meta/mavp/)")
+    if is_empty_dir(out):
+        return
+    if not resume:
+        raise OutputError(f"{out}: already holds a dataset; continue it with --resume (resume=True), "
+                          "or choose a new folder")
+    if not (out / INFO_PATH).is_file():
+        return  # killed before its first commit: nothing recorded to compare with
+    sim_path = out / MAVP_DIR / "sim.json"
+    try:
+        recorded = json.loads(sim_path.read_text())
+    except (OSError, ValueError):
+        raise DatasetError(f"{sim_path}: missing or unreadable; {out} is not a simulated recording "
+                           "that --resume can continue") from None
+    given = {"task": task, "seed": seed, "params_hash": sim_params_hash}
+    option = {"task": "--task", "seed": "--seed", "params_hash": "--sim-params / --no-base-error"}
+    for key, value in given.items():
+        if recorded.get(key) != value:
+            raise DatasetError(f"{out}: cannot resume, the recording has {key} {recorded.get(key)!r} "
+                               f"({sim_path}) and this call gives {value!r}; resume with the same "
+                               f"{option[key]}, or record into a new folder")
+
+
 def record_dataset(task: str, episodes: int, out: str | Path, seed: int = 0, params: dict | None = None,
                    workers: int | None = None, resume: bool = False, progress: bool = True) -> Path:
     """Record ``episodes`` demonstrations of ``task`` into the dataset folder ``out``. Episode
-    k uses seed ``seed + k``. With ``resume``, continues after the episodes already there."""
+    k uses seed ``seed + k``. With ``resume``, continues after the episodes already there: only
+    a recording of the same task, seed and simulator parameters (``meta/mavp/sim.json``)."""
     from tqdm import tqdm
 
     from mavp.data import DatasetWriter
     from mavp.sim.env import SimEnv
     from mavp.sim.params import load_sim_params, params_hash
 
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
     params = params if params is not None else load_sim_params()
+    check_record_target(out, task, seed, params_hash(params), resume)
     probe = SimEnv(task, params=params, render=False)
     cameras = {name: (spec.height, spec.width) for name, spec in probe.camera_specs.items()}
     sim_meta = {"schema": "mavp.sim/1", "task": task, "params": params, "params_hash": params_hash(params),

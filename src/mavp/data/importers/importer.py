@@ -56,6 +56,11 @@ def import_dataset(source: str | Path, config: str | Path | RobotConfig, out: st
         raise DatasetError(f"{source}: no such file or folder")
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise DatasetError(f"{out}: exists and is not empty; choose a new folder")
+    from mavp.io_safety import check_writable
+
+    check_writable(out)
+    if out.exists():
+        check_writable(out.parent)  # the import is written beside OUT, then renamed
     kind = source_kind(source)
     episodes = _episodes(kind, source, cfg)
     rectifier = Rectifier(calibration)

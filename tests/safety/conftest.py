@@ -1,0 +1,41 @@
+"""Fixtures of the issue-30 tests: a synthetic dataset, a tiny run, one simulated recording."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("GLOG_minloglevel", "2")
+import cv2  # noqa: E402,F401  (before pycolmap: see mavp/mapping/__init__.py)
+import pytest  # noqa: E402
+import torch  # noqa: E402
+from safety_data import tiny_run, write_dataset  # noqa: E402
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="session")
+def synthetic(tmp_path_factory):
+    """Three synthetic episodes (read only: copy it to damage it)."""
+    return write_dataset(tmp_path_factory.mktemp("synthetic") / "data")
+
+
+@pytest.fixture(scope="session")
+def run(synthetic, tmp_path_factory):
+    """A run trained for two steps on ``synthetic`` (read only)."""
+    return tiny_run(synthetic, tmp_path_factory.mktemp("run") / "run")
+
+
+@pytest.fixture(scope="session")
+def recording(tmp_path_factory):
+    """One simulated demonstration (about 20 s; read only: copy it to extend it)."""
+    from mavp.sim.record import record_dataset
+
+    return record_dataset("disassemble_and_deliver", 1, tmp_path_factory.mktemp("rec") / "data", seed=0, workers=1,
+                          progress=False)
