@@ -106,7 +106,12 @@ def test_ctrl_c_says_finished_work_is_kept(synthetic, monkeypatch, capsys):
     monkeypatch.setattr(mavp.data, "dataset_info", interrupted)
     code, _, err = run_mavp(monkeypatch, capsys, "dataset", "info", synthetic)
     assert code == 130
-    assert "mavp: interrupted; finished work is kept" in err and "Traceback" not in err
+    assert "mavp: interrupted; finished work is kept (rerun the same command" in err and "Traceback" not in err
+    import mavp.sim.record
+
+    monkeypatch.setattr(mavp.sim.record, "record_dataset", interrupted)
+    code, _, err = run_mavp(monkeypatch, capsys, "sim", "record", "--out", synthetic.parent / "rec")
+    assert code == 130 and "finished work is kept (rerun with --resume to continue)" in err
 
 
 def test_pool_workers_print_no_traceback_on_ctrl_c(tmp_path):

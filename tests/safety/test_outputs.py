@@ -179,6 +179,8 @@ def test_bench_refuses_a_foreign_out_before_any_unit(tmp_path, monkeypatch, caps
     ["map", "show", "{map}", "--out", "{out}"],
     ["bench", "q5", "--profile", "tiny", "--out", "{out}"],
     ["dataset", "import", "{data}", "--config", "{robot}", "--out", "{out}"],
+    ["calib", "check", "{data}", "--out", "{out}"],
+    ["sim", "render", "--out", "{out}/demo.png"],
 ], ids=lambda a: " ".join(a[:2]).replace(" {data}", "").replace(" {run}", "").replace(" {map}", ""))
 @pytest.mark.parametrize("where", ["proc", "under-a-file"])
 def test_an_unwritable_out_is_one_line_before_any_work(args, where, synthetic, tmp_path, monkeypatch, capsys):

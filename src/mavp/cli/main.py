@@ -90,6 +90,11 @@ def sim_render(task: str = typer.Option(None), out: Path = typer.Option(None, he
                   dict(task=task, out=out, seed=seed), config, print_config)
     if cfg["out"] is None:
         raise ConfigError("--out FILE.mp4|FILE.png is required")
+    from mavp.io_safety import check_writable
+
+    if Path(cfg["out"]).is_dir():
+        raise ConfigError(f"--out {cfg['out']}: is a folder; give a file name FILE.mp4 or FILE.png")
+    check_writable(Path(cfg["out"]).parent)
     from mavp.sim.render import render_demonstration
 
     typer.echo(json.dumps(render_demonstration(cfg["task"], cfg["out"], seed=int(cfg["seed"]))))
@@ -436,7 +441,7 @@ def demo(out: Path = typer.Option(None, help="output folder"),
     typer.echo(Path(result["report"]).read_text())
 
 
-INTERRUPTED = "mavp: interrupted; finished work is kept (rerun the same command to resume)"
+INTERRUPTED = "mavp: interrupted; finished work is kept"
 
 
 def main() -> None:
@@ -450,9 +455,7 @@ def main() -> None:
     try:
         # not standalone: typer would turn Ctrl-C into a silent exit 130 and print errors its own way
         code = app(args=args, prog_name="mavp", standalone_mode=False)
-    except typer.Abort:
-        code = 130
-    except KeyboardInterrupt:
+    except (typer.Abort, KeyboardInterrupt):
         code = 130
     except (ConfigError, DatasetError, MapError, OSError, ValueError) as exc:
         if debug:
@@ -468,7 +471,9 @@ def main() -> None:
         typer.echo(f"mavp: error: {type(exc).__name__}: {exc} (rerun with --debug for the traceback)", err=True)
         sys.exit(1)
     if code == 130:  # typer answers Ctrl-C (KeyboardInterrupt) with exit code 130
-        typer.echo(INTERRUPTED, err=True)
+        how = ("rerun with --resume to continue" if args[:2] == ["sim", "record"] and "--resume" not in args
+               else "rerun the same command to continue")
+        typer.echo(f"\n{INTERRUPTED} ({how})", err=True)  # the newline ends the terminal's ^C or a progress bar
     sys.exit(code if isinstance(code, int) else 0)
 
 

@@ -50,9 +50,11 @@ def calib_check(data: str | Path, out: str | Path, episodes: list[int] | None = 
                 cameras: tuple[str, ...] = (F.HEAD_LEFT, F.HEAD_RIGHT), ground_truth: bool = True) -> dict[str, Any]:
     """Write OUT/episode_XXXXXX.png (rows: cameras, columns: frames) and OUT/calib_check.json;
     returns the report. ``ground_truth``: compare with the simulator's segmentation where the
-    dataset has it."""
+    dataset has it. ``out`` must be new, empty, or an earlier check's folder (calib_check.json)."""
+    from mavp.io_safety import claim_output_dir
+
+    out = claim_output_dir(out, lambda p: (p / "calib_check.json").is_file(), "calibration check (calib_check.json)")
     ds = Dataset(data)
-    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     model = RobotModel.from_dataset(ds)
     projector = ArmMaskProjector(model)
