@@ -150,3 +150,26 @@ def test_pool_workers_print_no_traceback_on_ctrl_c(tmp_path):
             os.killpg(proc.pid, signal.SIGKILL)
     assert "parent interrupted" in err
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+
+
+@pytest.mark.parametrize("args, expected", [
+    (["eval", "{run}", "--rollouts", "1", "--pose-noise", "bogus"], "pose_noise must be one of"),
+    (["eval", "{run}", "--rollouts", "1", "--pose-noise-model", "bogus"], "pose_noise_model must be one of"),
+    (["eval", "{run}", "--rollouts", "1", "--workers", "-1"], "workers must be >= 0"),
+    (["sim", "record", "--out", "{out}", "--workers", "-3"], "--workers must be >= 0"),
+    (["relabel", "{data}", "--ground-truth", "--out", "{out}", "--every", "0"], "--every and --workers must be >= 1"),
+    (["train", "{data}", "--out", "{out}", "--steps", "0"], "--steps must be >= 1"),
+    (["map", "evaluate", "{data}", "{data}", "--queries", "0"], "--queries must be >= 1"),
+])
+def test_a_bad_argument_is_one_line_before_any_work(args, expected, run, synthetic, tmp_path, monkeypatch, capsys):
+    import mavp.eval.rollout as rollout
+
+    def must_not_run(*a, **k):
+        raise AssertionError("work started before the arguments were checked")
+
+    monkeypatch.setattr(rollout, "_worker", must_not_run)
+    monkeypatch.setattr("mavp.sim.env.SimEnv", must_not_run)
+    fill = {"run": str(run), "data": str(synthetic), "out": str(tmp_path / "out")}
+    code, _, err = run_mavp(monkeypatch, capsys, *[a.format(**fill) for a in args])
+    one_line_error(code, err, expected)
+    assert not (tmp_path / "out").exists()

@@ -68,6 +68,8 @@ def sim_record(task: str = typer.Option(None, help="task name"),
         raise ConfigError("--out DATA is required")
     if int(cfg["episodes"]) < 1:
         raise ConfigError(f"--episodes must be >= 1, got {cfg['episodes']}")
+    if int(cfg["workers"]) < 0:
+        raise ConfigError(f"--workers must be >= 0 (0: the default, 2), got {cfg['workers']}")
     from mavp.sim.params import load_sim_params, without_base_error
     from mavp.sim.record import record_dataset
 

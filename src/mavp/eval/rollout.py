@@ -48,8 +48,17 @@ class EvalConfig:
     session_trials: int = 1  # >1: sessions of this many trials without resetting the robot (Q8; eval.session)
 
     def __post_init__(self):
+        from mavp.control.runtime import POSE_NOISE_LEVELS, POSE_NOISE_MODELS
+
         if self.rollouts < 1:
             raise ValueError(f"rollouts must be >= 1, got {self.rollouts}")
+        if self.workers < 0:
+            raise ValueError(f"workers must be >= 0 (0: min(2, cpus)), got {self.workers}")
+        if self.pose_noise not in POSE_NOISE_LEVELS:  # before any worker starts
+            raise ValueError(f"pose_noise must be one of {list(POSE_NOISE_LEVELS)}, got {self.pose_noise!r}")
+        if self.pose_noise_model not in POSE_NOISE_MODELS:
+            raise ValueError(f"pose_noise_model must be one of {list(POSE_NOISE_MODELS)}, "
+                             f"got {self.pose_noise_model!r}")
         if self.controller not in ("ff", "ff+fb"):
             raise ValueError(f"controller must be 'ff' or 'ff+fb', got {self.controller!r}")
         if self.pose_source not in ("ground-truth", "map"):
