@@ -49,8 +49,17 @@ class EvalConfig:
     session_trials: int = 1  # >1: sessions of this many trials without resetting the robot (Q8; eval.session)
 
     def __post_init__(self):
+        from mavp.control.runtime import POSE_NOISE_LEVELS, POSE_NOISE_MODELS
+
         if self.rollouts < 1:
             raise ValueError(f"rollouts must be >= 1, got {self.rollouts}")
+        if self.workers < 0:
+            raise ValueError(f"workers must be >= 0 (0: min(2, cpus)), got {self.workers}")
+        if self.pose_noise not in POSE_NOISE_LEVELS:  # before any worker starts
+            raise ValueError(f"pose_noise must be one of {list(POSE_NOISE_LEVELS)}, got {self.pose_noise!r}")
+        if self.pose_noise_model not in POSE_NOISE_MODELS:
+            raise ValueError(f"pose_noise_model must be one of {list(POSE_NOISE_MODELS)}, "
+                             f"got {self.pose_noise_model!r}")
         if self.controller not in ("ff", "ff+fb"):
             raise ValueError(f"controller must be 'ff' or 'ff+fb', got {self.controller!r}")
         if self.pose_source not in ("ground-truth", "map"):
@@ -264,13 +273,33 @@ def check_sources(cfg: EvalConfig, policy) -> None:
                          f"map-frame start poses); {policy.variant} has no map-frame pose")
 
 
+EVAL_MARKERS = ("eval.json", "rollouts.json", "eval_config.json")
+
+
+def is_eval_folder(out: str | Path) -> bool:
+    """Whether ``out`` holds an evaluation's output (its markers: ``EVAL_MARKERS``)."""
+    from mavp.io_safety import has_any
+
+    return has_any(Path(out), EVAL_MARKERS)
+
+
+def claim_eval_dir(out_dir: str | Path) -> Path:
+    """Before any rollout: ``out_dir`` is writable and new, empty or an evaluation's folder."""
+    from mavp.io_safety import claim_output_dir
+
+    return claim_output_dir(out_dir, is_eval_folder, f"evaluation ({', '.join(EVAL_MARKERS)})")
+
+
 def evaluate(cfg: EvalConfig, out_dir: str | Path | None = None, progress: bool = True) -> dict:
     """Run ``cfg.rollouts`` rollouts; returns the ``mavp.eval/1`` dict (and writes
-    ``eval.json``, ``rollouts.json`` and ``trajectories.png`` into ``out_dir``)."""
+    ``eval.json``, ``rollouts.json`` and ``trajectories.png`` into ``out_dir``: new, empty or
+    an earlier evaluation's folder, checked before any rollout)."""
     from tqdm import tqdm
 
     from mavp.policy.runtime import load_policy
 
+    if out_dir is not None:
+        claim_eval_dir(out_dir)
     policy = load_policy(cfg.run)  # fail early, in this process, on a bad run folder
     if cfg.video:
         if out_dir is None:

@@ -64,9 +64,12 @@ def calib_check(data: str | Path, out: str | Path, episodes: list[int] | None = 
     """Write OUT/episode_XXXXXX.png (rows: cameras, columns: frames) and OUT/calib_check.json;
     returns the report. ``segmenter``: SIMULATION ONLY, made from the dataset where it was
     simulated and has ground truth (``mavp.eval.segmentation.SimSegmenter``), to compare with the
-    simulator's segmentation; None: no comparison."""
+    simulator's segmentation; None: no comparison. ``out`` must be new, empty, or an earlier
+    check's folder (calib_check.json)."""
+    from mavp.io_safety import claim_output_dir
+
+    out = claim_output_dir(out, lambda p: (p / "calib_check.json").is_file(), "calibration check (calib_check.json)")
     ds = Dataset(data)
-    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     model = RobotModel.from_dataset(ds)
     projector = ArmMaskProjector(model)
