@@ -1,4 +1,4 @@
-"""Every request is validated as docs/serving.md says, every error echoes a valid ``seq``, and no
+"""Every request is validated as docs/guide/serving.md says, every error echoes a valid ``seq``, and no
 value in any field makes the request handler raise (which would end the session)."""
 
 from __future__ import annotations

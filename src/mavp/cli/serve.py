@@ -1,6 +1,6 @@
 """``mavp serve RUN``: the runtime loop behind a websocket, for a robot process to drive.
 
-Registered on the top-level app by ``mavp.cli.main``; the protocol is in ``docs/serving.md``.
+Registered on the top-level app by ``mavp.cli.main``; the protocol is in ``docs/guide/serving.md``.
 """
 
 from __future__ import annotations

@@ -115,7 +115,7 @@ PROFILES = {
     # Sized so that each experiment fits its 90 minutes on a 2-core host that trains in fp32:
     # q1, q4 and q7 take disassemble_and_deliver only (both tasks do not fit, and at 1500 steps
     # no lidded_box_packing cell picks the can; ``--tasks`` adds it back); q6's other four tasks
-    # take 4 demos per map. The wall times behind this: docs/results.md, "Quick-profile
+    # take 4 demos per map. The wall times behind this: docs/results/results.md, "Quick-profile
     # experiments".
     "quick": BenchProfile("quick", episodes=20, steps=1500, rollouts=10, q6_episodes=4, q1_tasks=QUICK_TASKS,
                           q4_tasks=QUICK_TASKS, q7_tasks=QUICK_TASKS),

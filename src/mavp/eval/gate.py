@@ -45,7 +45,7 @@ GATE_PROFILES = {
 # Sized for 2-core machines without bf16 in hardware (fp32 training): 1500 steps (map-pose-aug
 # has nearly converged by then), 12 rollouts per variant, and rollouts end at 35 s where the
 # task allows 45 (the demo's successes end well before; a failed rollout would otherwise run
-# the full 45). The figures: docs/results.md, "Early gate, `mavp demo` and the components".
+# the full 45). The figures: docs/results/results.md, "Early gate, `mavp demo` and the components".
 _DEMO = dict(episodes=20, steps=1500, rollouts=12, control_experiment=False, variants=("velocity", "map-pose-aug"),
              overrides=(("pose_noise_sigma", (0.01, 0.01, 0.0087)),), max_duration_s=35.0)
 DEMO_PROFILES = {
@@ -180,7 +180,7 @@ def _train_all(data: Path, out: Path, name: str, profile: Profile) -> dict[str, 
     Not done: training ``velocity``, which reads no map pose, on the recorded demos while the
     map is built and the demos relabelled. Both of those stages keep two cores busy, so they
     slow down beside a training, and the map-pose training then runs on its own with one core
-    idle: the demo takes longer, not shorter (docs/results.md, "Early gate, `mavp demo` and the
+    idle: the demo takes longer, not shorter (docs/results/results.md, "Early gate, `mavp demo` and the
     components")."""
     from mavp.parallel import worker_pool
 

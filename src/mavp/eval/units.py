@@ -144,7 +144,7 @@ def _map(cfg: dict, deps: list[Path], out: Path, threads: int) -> None:
     from mavp.mapping.config import MapConfig
 
     # COLMAP on the unit's own CPU: with -1 (all cores) beside another unit, the mapper spends
-    # more CPU seconds on the reconstruction, not fewer (docs/mapping_history.md, "Map stage version 4")
+    # more CPU seconds on the reconstruction, not fewer (docs/results/mapping_history.md, "Map stage version 4")
     config = MapConfig(episodes=tuple(cfg["episodes"]) if cfg.get("episodes") else None, num_threads=threads)
     if len(deps) > 1:  # an ablation variant: start from the full map's folder (its stages are reused)
         shutil.copytree(deps[1] / "map", out / "map")

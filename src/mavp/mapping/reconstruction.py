@@ -291,7 +291,7 @@ def repair_odometry_outliers(rec, refs: dict[str, Any], tolerance_cm: float | No
     try costs a global bundle adjustment, so every outlier is deregistered without one after
     ``num_reg_frames // 10`` tries (at least 2), or after ``MAX_FAILED_RESEATS`` tries that did
     not hold: then the model is wrong, not one of its frames, and more tries would only spend
-    bundle adjustments (docs/mapping_history.md, "Map stage version 6"). Returns (the repaired
+    bundle adjustments (docs/results/mapping_history.md, "Map stage version 6"). Returns (the repaired
     model: ``rec`` itself or a copy of it, {"reseated": image names moved and kept, "removed":
     image names deregistered}); ``tolerance_cm`` None: no check, ``rec`` unchanged."""
     import copy
@@ -435,7 +435,7 @@ def reconstruct(layout: MapLayout, settings: ReconstructionSettings,
             settings.max_moving_view_fraction)
         if moving:
             # The mapper's bundle adjustments ran with those points; without them the frames
-            # that leaned on them move back (docs/mapping_history.md: the conveyor's belt).
+            # that leaned on them move back (docs/results/mapping_history.md: the conveyor's belt).
             t0 = time.perf_counter()
             rebundle_filtered = rebundle(ranked[0], settings.num_threads)
             rebundle_s = round(time.perf_counter() - t0, 2)

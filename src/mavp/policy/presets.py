@@ -31,7 +31,7 @@ published objectives (epsilon for DP, velocity for FM); ``cpu`` has both predict
 level, while DDIM's first step from an epsilon prediction divides by sqrt(abar) ~ 0.
 
 The measurements behind these choices (step times and throughput per host, the validation
-losses that chose the learning rate, bf16 and the prediction target) are in docs/results.md,
+losses that chose the learning rate, bf16 and the prediction target) are in docs/results/results.md,
 "How the policy presets were sized"; benchmarks/bench_policy.py measures the step times again.
 """
 

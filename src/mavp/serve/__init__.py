@@ -4,5 +4,5 @@
 policy, pose source and runtime config of a run; ``session``: one robot's session (timestamps,
 observation gaps, dry run) around a ``PolicyRunner``; ``server``: the websocket transport
 (loopback by default, optional token); ``client``: the robot-side library. The protocol is
-documented in ``docs/serving.md``.
+documented in ``docs/guide/serving.md``.
 """

@@ -19,7 +19,7 @@ when it arrives, never executed. The server closes a session that sends nothing 
 ``ping()`` or just call ``reset()`` when the next one starts, which reconnects if the server
 closed the session meanwhile (``act`` never reconnects). What this library cannot do is stop the robot when the robot
 process itself dies or hangs: the base driver must have its own command timeout (most ROS base
-drivers stop after ~0.2-0.5 s without ``cmd_vel``), see ``docs/serving.md``.
+drivers stop after ~0.2-0.5 s without ``cmd_vel``), see ``docs/guide/serving.md``.
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ Conventions follow openpi's websocket policy server (binary msgpack frames, nump
 ``{"__ndarray__": True, "dtype", "shape", "data"}`` maps, a metadata message on connect) and
 LeRobot's async inference (every observation carries its capture time and a step number).
 Nothing is pickled: an array's dtype comes from a short whitelist and its bytes are checked
-against its shape before ``numpy.frombuffer`` sees them. ``docs/serving.md`` is the reference
+against its shape before ``numpy.frombuffer`` sees them. ``docs/guide/serving.md`` is the reference
 for every message; this module holds the encoding and the checks of a decoded observation.
 """
 

@@ -38,7 +38,7 @@ cameras:
   head_size: [320, 240]     # W, H of the head stereo pair (mapping, localisation, odometry)
   wrist_size: [128, 96]     # W, H of the wrist cameras
   msaa_samples: 0           # multisample anti-aliasing: off, since MuJoCo's default 4 nearly doubles the
-  #                           cost of a head frame on Mesa llvmpipe, and 1 or 2 cost as much as 4 (docs/results.md)
+  #                           cost of a head frame on Mesa llvmpipe, and 1 or 2 cost as much as 4 (docs/results/results.md)
   noise_sigma: 2.0          # grey levels, Gaussian sensor noise
   exposure_sigma: 0.06      # per-episode exposure gain, 1 + N(0, s)
   light_sigma: 0.15         # per-episode scene light intensity, 1 + N(0, s)
