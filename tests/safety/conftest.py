@@ -8,16 +8,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("GLOG_minloglevel", "2")
 import cv2  # noqa: E402,F401  (before pycolmap: see mavp/mapping/__init__.py)
 import pytest  # noqa: E402
-import torch  # noqa: E402
-from safety_data import tiny_run, write_dataset  # noqa: E402
-
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+from tests.helpers.safety import tiny_run, write_dataset  # noqa: E402
+from tests.helpers.torch_threads import one_torch_thread  # noqa: E402,F401  (autouse)
 
 
 @pytest.fixture(scope="session")

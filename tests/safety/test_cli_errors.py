@@ -11,7 +11,7 @@ import sys
 import textwrap
 
 import pytest
-from safety_data import one_line_error, run_mavp
+from tests.helpers.safety import one_line_error, run_mavp
 
 CASES = [  # (command, config file text, what the one line must name)
     (["map", "build", "{data}", "--out", "{out}"], "map: {bogus: 1}", ["map: unknown MapConfig field(s) bogus",

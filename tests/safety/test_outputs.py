@@ -8,7 +8,7 @@ import shutil
 from pathlib import Path
 
 import pytest
-from safety_data import TINY, one_line_error, run_mavp, tiny_run
+from tests.helpers.safety import TINY, one_line_error, run_mavp, tiny_run
 
 UNWRITABLE = Path("/proc/mavp-issue-30/out")  # /proc takes no new files, even from root
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import shutil
 
 import pytest
-from safety_data import one_line_error, run_mavp
+from tests.helpers.safety import one_line_error, run_mavp
 
 from mavp.data import Dataset
 

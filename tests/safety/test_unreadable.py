@@ -7,7 +7,7 @@ import logging
 import shutil
 
 import pytest
-from safety_data import one_line_error, run_mavp, tiny_run, truncate_episode
+from tests.helpers.safety import one_line_error, run_mavp, tiny_run, truncate_episode
 
 from mavp.data import Dataset, DatasetError
 
@@ -39,7 +39,7 @@ def test_train_refuses_then_skips_with_a_warning(damaged, tmp_path, caplog):
     with pytest.raises(DatasetError, match="train does not leave them out silently"):
         tiny_run(damaged, tmp_path / "a")
     assert not (tmp_path / "a").exists()
-    from safety_data import TINY
+    from tests.helpers.safety import TINY
 
     from mavp.policy.train import train_policy
 

@@ -9,14 +9,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import pytest  # noqa: E402
 import torch  # noqa: E402
 from tests.helpers.serve import tiny_run  # noqa: E402
-
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+from tests.helpers.torch_threads import one_torch_thread  # noqa: E402,F401  (autouse)
 
 
 @pytest.fixture(scope="session")
