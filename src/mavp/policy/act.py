@@ -18,7 +18,7 @@ import torch
 from torch import nn
 
 from mavp.policy.dropout import fast_dropout
-from mavp.policy.encoder import ObservationEncoder
+from mavp.policy.encoder import ObservationEncoder, visual_input
 
 
 @dataclass(frozen=True)
@@ -55,8 +55,9 @@ def _encoder(cfg: ACTConfig, n_layers: int) -> nn.TransformerEncoder:
 
 
 class ACT(nn.Module):
-    """batch: ``images`` (B, N_cam, 3, H, W) float [0, 1], ``state`` (B, S), ``pose`` (B, P)
-    when the variant has a pose input, ``action`` (B, H, Da) and ``action_pad`` (B, H) bool
+    """batch: ``images`` (B, N_cam, 3, H, W) float [0, 1] (or, with a frozen encoder,
+    ``features`` (B, N_cam, C, h, w)), ``state`` (B, S), ``pose`` (B, P) when the variant has
+    a pose input, ``action`` (B, H, Da) and ``action_pad`` (B, H) bool
     for training."""
 
     def __init__(self, cfg: ACTConfig, encoder: ObservationEncoder, state_dim: int,
@@ -93,7 +94,7 @@ class ACT(nn.Module):
 
     def decode_chunk(self, batch: dict, z: torch.Tensor) -> torch.Tensor:
         """z (B, latent_dim) -> normalised chunk (B, H, Da)."""
-        obs = self.encoder(batch["images"], batch["state"], batch.get("pose"))
+        obs = self.encoder(visual_input(batch), batch["state"], batch.get("pose"))
         z_tok = self.latent_proj(z)[:, None] + self.latent_pos
         memory = self.obs_encoder(torch.cat([z_tok, obs], dim=1))
         q = self.queries.expand(z.shape[0], -1, -1)

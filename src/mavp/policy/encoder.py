@@ -10,6 +10,13 @@ It turns one observation into a sequence of d-dimensional tokens::
 Tokens carry learned position embeddings (camera x location for image tokens), so the
 transformer that reads them needs none of its own. The CNN is written here (no torchvision
 on these machines, no pretrained weights): stride-2 3x3 convolutions with GroupNorm + ReLU.
+
+With ``EncoderConfig.frozen`` (a frozen encoder file, ``policy/frozen.py``) there is no CNN
+to train: the policy reads the encoder's features, cached once per frame for training and
+computed from live images by the runtime, and only a LayerNorm + linear map of them to
+d-dimensional tokens is learned::
+
+    features (B, N_cam, C, h, w) float32  ->  N_cam * h * w spatial tokens
 """
 
 from __future__ import annotations
@@ -19,6 +26,8 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from mavp.policy.frozen import mavp_cnn
+
 
 @dataclass(frozen=True)
 class EncoderConfig:
@@ -27,10 +36,16 @@ class EncoderConfig:
     channels: tuple[int, ...] = (32, 64, 128, 128)  # one stride-2 conv per entry
     groups: int = 8
     share_backbone: bool = True                     # one CNN + camera embedding vs one each
+    # A frozen encoder file (policy/frozen.py): its features replace the CNN, and then
+    # image_size / channels / groups / share_backbone are unused (the file has its own).
+    frozen: str | None = None
 
     def __post_init__(self):
         if not self.cameras:
             raise ValueError("EncoderConfig.cameras is empty; name at least one camera")
+        if self.frozen is not None and not (isinstance(self.frozen, str) and self.frozen):
+            raise ValueError(f"EncoderConfig.frozen must be a path to a frozen encoder file "
+                             f"or None, got {self.frozen!r}")
         w, h = self.image_size
         f = 2 ** len(self.channels)
         if w % f or h % f:
@@ -52,26 +67,35 @@ class EncoderConfig:
         return h * w
 
 
-def _cnn(channels: tuple[int, ...], groups: int) -> nn.Sequential:
-    layers, c_in = [], 3
-    for c in channels:
-        layers += [nn.Conv2d(c_in, c, 3, stride=2, padding=1, bias=False),
-                   nn.GroupNorm(groups, c), nn.ReLU(inplace=True)]
-        c_in = c
-    return nn.Sequential(*layers)
+_cnn = mavp_cnn  # the from-scratch CNN is the "mavp-cnn" architecture of frozen encoders
 
 
 class ObservationEncoder(nn.Module):
-    """(images, state, pose) -> tokens (B, N_tokens, d_model); see the module docstring."""
+    """(images, state, pose) -> tokens (B, N_tokens, d_model); see the module docstring.
 
-    def __init__(self, cfg: EncoderConfig, d_model: int, state_dim: int, pose_dim: int):
+    ``feature_shape`` (C, h, w): the frozen encoder's features per image, for a config with
+    ``frozen`` set; ``forward`` then takes features (B, N_cam, C, h, w) in place of images."""
+
+    def __init__(self, cfg: EncoderConfig, d_model: int, state_dim: int, pose_dim: int,
+                 feature_shape: tuple[int, int, int] | None = None):
         super().__init__()
         self.cfg, self.d_model, self.pose_dim = cfg, d_model, pose_dim
-        n_cnn = 1 if cfg.share_backbone else len(cfg.cameras)
-        self.backbones = nn.ModuleList(_cnn(cfg.channels, cfg.groups) for _ in range(n_cnn))
-        self.image_proj = nn.Conv2d(cfg.channels[-1], d_model, 1)
+        if (cfg.frozen is None) != (feature_shape is None):
+            raise ValueError("a frozen encoder config needs feature_shape (C, h, w), and "
+                             "feature_shape needs EncoderConfig.frozen")
+        self.feature_shape = tuple(feature_shape) if feature_shape is not None else None
+        if self.feature_shape is None:
+            n_cnn = 1 if cfg.share_backbone else len(cfg.cameras)
+            self.backbones = nn.ModuleList(_cnn(cfg.channels, cfg.groups) for _ in range(n_cnn))
+            self.image_proj = nn.Conv2d(cfg.channels[-1], d_model, 1)
+            self._tokens_per_camera = cfg.tokens_per_camera
+        else:
+            c, fh, fw = self.feature_shape
+            self.feature_norm = nn.LayerNorm(c)
+            self.image_proj = nn.Linear(c, d_model)
+            self._tokens_per_camera = fh * fw
         self.image_pos = nn.Parameter(
-            torch.randn(len(cfg.cameras) * cfg.tokens_per_camera, d_model) * 0.02)
+            torch.randn(len(cfg.cameras) * self._tokens_per_camera, d_model) * 0.02)
         self.state_proj = _mlp(state_dim, d_model)
         self.pose_proj = _mlp(pose_dim, d_model) if pose_dim else None
         self.low_dim_pos = nn.Parameter(torch.randn(1 + (pose_dim > 0), d_model) * 0.02)
@@ -80,13 +104,22 @@ class ObservationEncoder(nn.Module):
 
     @property
     def num_tokens(self) -> int:
-        return 1 + (self.pose_dim > 0) + len(self.cfg.cameras) * self.cfg.tokens_per_camera
+        return 1 + (self.pose_dim > 0) + len(self.cfg.cameras) * self._tokens_per_camera
 
     def image_tokens(self, images: torch.Tensor) -> torch.Tensor:
-        """images (B, N_cam, 3, H, W) float in [0, 1] -> (B, N_cam * h * w, d)."""
+        """images (B, N_cam, 3, H, W) float in [0, 1] -> (B, N_cam * h * w, d); with a
+        frozen encoder: features (B, N_cam, C, h, w) -> (B, N_cam * h * w, d)."""
         b, n = images.shape[:2]
         if n != len(self.cfg.cameras):
             raise ValueError(f"expected {len(self.cfg.cameras)} cameras, got {n}")
+        if self.feature_shape is not None:
+            if tuple(images.shape[2:]) != self.feature_shape:
+                raise ValueError(f"expected frozen-encoder features (B, {n}, "
+                                 f"{', '.join(map(str, self.feature_shape))}), got "
+                                 f"{tuple(images.shape)}")
+            feats = images.flatten(3).transpose(-1, -2)                 # (B, N, h*w, C)
+            tokens = self.image_proj(self.feature_norm(feats)).flatten(1, 2)
+            return tokens + self.image_pos
         x = (images - self.pixel_mean.unsqueeze(1)) / 0.25
         if len(self.backbones) == 1:
             feats = self.backbones[0](x.flatten(0, 1))
@@ -99,7 +132,8 @@ class ObservationEncoder(nn.Module):
 
     def forward(self, images: torch.Tensor, state: torch.Tensor,
                 pose: torch.Tensor | None = None) -> torch.Tensor:
-        """images (B, N_cam, 3, H, W) float [0, 1]; state (B, S); pose (B, P) or None."""
+        """images (B, N_cam, 3, H, W) float [0, 1] (or frozen features (B, N_cam, C, h, w));
+        state (B, S); pose (B, P) or None."""
         low = [self.state_proj(state)]
         if self.pose_proj is not None:
             if pose is None:
@@ -111,6 +145,11 @@ class ObservationEncoder(nn.Module):
 
 def _mlp(d_in: int, d_out: int) -> nn.Sequential:
     return nn.Sequential(nn.Linear(d_in, d_out), nn.ReLU(inplace=True), nn.Linear(d_out, d_out))
+
+
+def visual_input(batch: dict) -> torch.Tensor:
+    """A model batch's visual input: ``features`` (frozen encoder) or ``images``."""
+    return batch["features"] if "features" in batch else batch["images"]
 
 
 def images_to_float(images_u8: torch.Tensor) -> torch.Tensor:

@@ -46,12 +46,14 @@ def uses_ema(policy: str, hyper: dict) -> bool:
     return bool(hyper[policy].get("use_ema", False))
 
 
-def build_policy(policy: str, hyper: dict, spec: VariantSpec) -> nn.Module:
+def build_policy(policy: str, hyper: dict, spec: VariantSpec,
+                 feature_shape: tuple[int, int, int] | None = None) -> nn.Module:
+    """``feature_shape`` (C, h, w): a frozen encoder's features (``encoder.frozen`` set)."""
     if policy not in FAMILIES:
         raise ValueError(f"unknown policy family {policy!r}; choose one of {FAMILIES}")
     cfg = build(policy, hyper[policy])
     encoder = ObservationEncoder(build("encoder", hyper["encoder"]), cfg.d_model, STATE_DIM,
-                                 POSE_INPUT_DIM if spec.has_pose_input else 0)
+                                 POSE_INPUT_DIM if spec.has_pose_input else 0, feature_shape)
     if policy == "act":
         return ACT(cfg, encoder, STATE_DIM, action_dim(spec))
     base_dims = 3 + len(spec.action_angle_dims)  # (vx, vy, wz) or (x, y, cos, sin)

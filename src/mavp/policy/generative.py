@@ -5,7 +5,8 @@ The families (``diffusion.DiffusionPolicy``, ``flow.FlowMatchingPolicy``) add on
 objective (``compute_loss``) and sampler (``predict``). Batches, all normalised::
 
     images (B, N_cam, 3, H, W) float [0, 1]      with n_obs_steps == 1, or
-           (B, To, N_cam, 3, H, W)              with To = n_obs_steps (oldest first)
+           (B, To, N_cam, 3, H, W)              with To = n_obs_steps (oldest first);
+           with a frozen encoder ``features`` (B, [To,] N_cam, C, h, w) in their place
     state  (B, S) or (B, To, S);  pose (B, P) or (B, To, P) for pose-input variants
     action (B, H, Da), action_pad (B, H) bool (optional; True = past the episode end)
 """
@@ -18,7 +19,7 @@ import torch
 from torch import nn
 
 from mavp.policy.dit import DiT
-from mavp.policy.encoder import ObservationEncoder
+from mavp.policy.encoder import ObservationEncoder, visual_input
 
 
 @dataclass(frozen=True)
@@ -66,14 +67,15 @@ class DiTPolicy(nn.Module):
 
     def observation_memory(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
         """-> (memory (B, To * N_tok, d), observation summary (B, d)) for the DiT."""
-        images, state, pose = batch["images"], batch["state"], batch.get("pose")
+        images, state, pose = visual_input(batch), batch["state"], batch.get("pose")
         to = self.cfg.n_obs_steps
         if images.ndim == 5:          # one observation step, the ACT layout
             images, state = images[:, None], state[:, None]
             pose = pose[:, None] if pose is not None else None
         if images.ndim != 6 or images.shape[1] != to or state.shape[1] != to:
             raise ValueError(f"this policy reads n_obs_steps={to} observation steps: images "
-                             f"(B, {to}, N_cam, 3, H, W), state (B, {to}, S); got images "
+                             f"(B, {to}, N_cam, 3, H, W) or features (B, {to}, N_cam, C, h, "
+                             f"w), state (B, {to}, S); got images "
                              f"{tuple(images.shape)}, state {tuple(state.shape)}")
         b = images.shape[0]
         tokens = self.encoder(images.flatten(0, 1), state.flatten(0, 1),

@@ -75,6 +75,11 @@ class TrainConfig:
     pose_noise_sigma: tuple[float, float, float] | None = None  # (m, m, rad); else dataset's
     min_std: float = 1e-2
     progress: bool = True
+    # With a frozen encoder (encoder.frozen): where features are cached (None: RUN/features),
+    # and how many shifted copies of each image (by up to image_shift_px) are cached and
+    # drawn from; 0: none, the features of the images as recorded only.
+    feature_cache: str | None = None
+    feature_shift_views: int = 0
 
     def __post_init__(self):
         if self.schedule not in ("cosine", "constant"):
@@ -86,6 +91,10 @@ class TrainConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if not 0 <= self.val_fraction < 1:
             raise ValueError(f"val_fraction must be in [0, 1), got {self.val_fraction}")
+        if self.feature_shift_views < 0 or (self.feature_shift_views
+                                            and self.image_shift_px < 1):
+            raise ValueError(f"feature_shift_views must be >= 0 and needs image_shift_px >= 1,"
+                             f" got {self.feature_shift_views}, {self.image_shift_px}")
         if self.pose_noise_sigma is not None and len(self.pose_noise_sigma) != 3:
             raise ValueError("pose_noise_sigma must be (sigma_x_m, sigma_y_m, sigma_yaw_rad)")
 

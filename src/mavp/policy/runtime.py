@@ -13,7 +13,9 @@ DP / FM sample their chunks from noise drawn from the policy's ``torch.Generator
 ``load_policy(..., seed=)``), so a loaded policy repeats its outputs call for call; weights
 are the EMA ones where the run kept an EMA. A policy with ``n_obs_steps`` > 1 keeps the last
 observations it was given: call ``observe(obs)`` on frames where you do not ``predict``, so
-that its history holds consecutive frames as in training.
+that its history holds consecutive frames as in training. A run trained on a frozen encoder
+carries its copy (``frozen_encoder.safetensors``, checked against the sha256 in config.json);
+the policy computes that encoder's features from the live images, as training cached them.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from mavp.policy import checkpoint as ckpt_io
 from mavp.policy.encoder import images_to_float
 from mavp.policy.ensemble import TemporalEnsembler
 from mavp.policy.families import action_steps, build_policy, chunk_size, obs_steps
+from mavp.policy.frozen import FrozenEncoder, load_run_encoder
 from mavp.policy.normalize import Normalizer, wrap_angle
 from mavp.policy.variants import ACTION_PARTS, BASE_SLICE, VariantSpec, targets_from_relative
 
@@ -44,13 +47,15 @@ class LoadedPolicy:
 
     def __init__(self, model: torch.nn.Module, normalizer: Normalizer, config: dict,
                  spec: VariantSpec, step: int, temporal_ensemble_m: float | None = None,
-                 seed: int = 0):
+                 seed: int = 0, frozen: FrozenEncoder | None = None):
         self.model, self.normalizer, self.config = model.eval(), normalizer, config
         self.spec, self.variant, self.step_trained = spec, config["variant"], step
         self.policy = config["policy"]
         enc = config["hyper"]["encoder"]
         self.cameras: tuple[str, ...] = tuple(enc["cameras"])
-        self.image_size: tuple[int, int] = tuple(enc["image_size"])  # (W, H)
+        self.frozen = frozen
+        self.image_size: tuple[int, int] = (frozen.image_size if frozen is not None   # (W, H)
+                                            else tuple(enc["image_size"]))
         self.chunk_size = chunk_size(self.policy, config["hyper"])
         self.n_obs_steps = obs_steps(self.policy, config["hyper"])
         self.action_steps = action_steps(self.policy, config["hyper"])
@@ -113,7 +118,8 @@ class LoadedPolicy:
 
     def prepare(self, obs: dict) -> dict[str, torch.Tensor]:
         """Validate obs and turn it into the normalised batch of one frame (B = 1): images
-        (1, N_cam, 3, H, W), state (1, 18), pose (1, 4) for pose-input variants."""
+        (1, N_cam, 3, H, W) (frozen encoder: features (1, N_cam, C, h, w)), state (1, 18),
+        pose (1, 4) for pose-input variants."""
         if not isinstance(obs, dict):
             raise TypeError(f"obs must be a dict with images/state/base_pose, got {type(obs)}")
         images = obs.get("images")
@@ -134,8 +140,11 @@ class LoadedPolicy:
                 img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
             frames.append(img)
         state = _vector(obs.get("state"), STATE_DIM, "state")
-        batch = {"images": images_to_float(torch.from_numpy(np.stack(frames))[None]),
-                 "state": torch.from_numpy(self.normalizer.encode("state", state[None]))}
+        if self.frozen is not None:
+            batch = {"features": self.frozen.features(np.stack(frames))[None]}
+        else:
+            batch = {"images": images_to_float(torch.from_numpy(np.stack(frames))[None])}
+        batch["state"] = torch.from_numpy(self.normalizer.encode("state", state[None]))
         if self.spec.has_pose_input:
             pose = obs.get("base_pose")
             if pose is None:
@@ -174,11 +183,15 @@ def load_policy(run_dir, checkpoint: str | Path | None = None,
     state = ckpt_io.read_state(ckpt)
     config = state["config"]
     spec = VariantSpec(**config["variant_spec"])
-    model = build_policy(config["policy"], config["hyper"], spec)
+    frozen = None
+    if config.get("frozen_encoder"):
+        frozen = load_run_encoder(run_dir, config["frozen_encoder"])
+    model = build_policy(config["policy"], config["hyper"], spec,
+                         frozen.feature_shape if frozen is not None else None)
     ema = ckpt_io.load_weights(ckpt, "ema") if use_ema else None
     if ema is not None:
         model.load_state_dict(ema, strict=True)
     else:
         ckpt_io.load_model(ckpt, model)
     return LoadedPolicy(model, Normalizer.from_json(state["normalizer"]), config, spec,
-                        int(state["step"]), temporal_ensemble_m, seed)
+                        int(state["step"]), temporal_ensemble_m, seed, frozen)

@@ -3,9 +3,11 @@
 ``EpisodeArrays`` / ``ArrayDataset`` give the part of ``mavp.data.Dataset``'s API that
 training reads, over arrays already in memory (tests, notebooks, converted real data).
 ``FrameTable`` decodes every image of the chosen episodes once (uint8, at the policy's
-size) and assembles batches: a sample is one frame t of one episode with its observation (or
-the To observations t - To + 1 .. t, repeating the first frame before the episode start) and
-the chunk of H action labels that starts at t (``variants.per_frame_actions``).
+size; or, with a frozen encoder, turns them into the encoder's features, cached on disk by
+``frozen.FeatureCache``, and keeps only those) and assembles batches: a sample is one frame
+t of one episode with its observation (or the To observations t - To + 1 .. t, repeating the
+first frame before the episode start) and the chunk of H action labels that starts at t
+(``variants.per_frame_actions``).
 """
 
 from __future__ import annotations
@@ -19,7 +21,8 @@ import torch
 from tqdm.auto import tqdm
 
 from mavp.data import features as F
-from mavp.policy.augment import PoseNoise
+from mavp.policy.augment import PoseNoise, random_shift
+from mavp.policy.frozen import FeatureCache, FrozenEncoder
 from mavp.policy.normalize import FeatureStats, Normalizer
 from mavp.policy.variants import (
     BASE_SLICE,
@@ -81,20 +84,43 @@ class FrameTable:
 
     images (N, N_cam, H, W, 3) uint8; state (N, 18); pose (N, 3) or None; actions (N, 21)
     physical; ``episode_start`` / ``episode_length`` (N,) locate each frame's episode.
+
+    With ``frozen`` (a ``FrozenEncoder``): images is None and features (V, N, N_cam, C, h, w)
+    float32 holds the encoder's features of every image (at the encoder's ``image_size``,
+    ``image_size`` is then unused), through ``cache``. View 0 is the image as recorded; views
+    1 .. ``shifted_views`` are the same images shifted by up to ``shift_px`` pixels (one
+    offset per frame and camera, from ``shift_seed``), the cached form of random-shift
+    augmentation.
     """
 
     def __init__(self, ds, episodes: Sequence[int], spec: VariantSpec,
-                 cameras: Sequence[str], image_size: tuple[int, int], progress: bool = True):
+                 cameras: Sequence[str], image_size: tuple[int, int], progress: bool = True,
+                 frozen: FrozenEncoder | None = None, cache: FeatureCache | None = None,
+                 shifted_views: int = 0, shift_px: int = 0, shift_seed: int = 0):
+        if frozen is not None:
+            image_size = frozen.image_size
+        elif shifted_views:
+            raise ValueError("shifted_views needs a frozen encoder (features are cached)")
+        if shifted_views < 0 or (shifted_views and shift_px < 1):
+            raise ValueError(f"shifted_views must be >= 0 and need shift_px >= 1, got "
+                             f"{shifted_views}, {shift_px}")
         w, h = image_size
         eps = [ds.episode(i) for i in episodes]
         lengths = [int(ep.length) for ep in eps]
         n = sum(lengths)
         self.episodes, self.spec = list(episodes), spec
-        self.images = np.empty((n, len(cameras), h, w, 3), dtype=np.uint8)
+        self.images, self.features = None, None
+        if frozen is None:
+            self.images = np.empty((n, len(cameras), h, w, 3), dtype=np.uint8)
+        else:
+            cache = cache if cache is not None else FeatureCache(None)
+            self.features = torch.empty((1 + shifted_views, n, len(cameras),
+                                         *frozen.feature_shape), dtype=torch.float32)
         states, poses, actions, start, length = [], [], [], [], []
         o = 0
-        bar = tqdm(total=len(eps) * len(cameras), desc="decoding images", unit="video",
-                   disable=not progress, leave=False)
+        bar = tqdm(total=len(eps) * len(cameras),
+                   desc="decoding images" if frozen is None else "frozen features",
+                   unit="video", disable=not progress, leave=False)
         for i, ep, t_len in zip(episodes, eps, lengths, strict=True):
             check_frames(ep.frames, spec, where=f" (episode {i})")
             states.append(np.asarray(ep.frames[F.STATE], dtype=np.float32))
@@ -106,7 +132,15 @@ class FrameTable:
                 if frames.shape != (t_len, h, w, 3):
                     raise ValueError(f"episode {i} camera {cam}: images {frames.shape}, "
                                      f"expected {(t_len, h, w, 3)}")
-                self.images[o:o + t_len, c] = frames
+                if frozen is None:
+                    self.images[o:o + t_len, c] = frames
+                else:
+                    self.features[0, o:o + t_len, c] = cache.features(frozen, frames)
+                    for v in range(1, shifted_views + 1):
+                        gen = torch.Generator().manual_seed(
+                            int(np.random.SeedSequence([shift_seed, i, c, v]).generate_state(1)[0]))
+                        self.features[v, o:o + t_len, c] = cache.features(
+                            frozen, shift_uint8(frames, shift_px, gen))
                 bar.update()
             start.append(np.full(t_len, o))
             length.append(np.full(t_len, t_len))
@@ -124,6 +158,11 @@ class FrameTable:
 
     def __len__(self) -> int:
         return len(self.state)
+
+    @property
+    def views(self) -> int:
+        """Feature views per frame (1 + shifted views); 1 without a frozen encoder."""
+        return 1 if self.features is None else len(self.features)
 
     def label_chunks(self, frames: np.ndarray, horizon: int,
                      pose: np.ndarray | None = None) -> np.ndarray:
@@ -171,7 +210,8 @@ class BatchMaker:
     ``pose_noise`` (training only) perturbs the physical pose input before it is encoded;
     with several observation steps each step's pose gets its own draw (localisation noise
     at deployment is drawn per query too). ``n_obs_steps`` = 1 gives images (B, N_cam, H, W,
-    3) uint8, state (B, S), pose (B, 4); To > 1 gives (B, To, ...) of each, oldest first.
+    3) uint8 (with a frozen encoder: features (B, N_cam, C, h, w) float32), state (B, S), pose
+    (B, 4); To > 1 gives (B, To, ...) of each, oldest first.
     """
 
     def __init__(self, table: FrameTable, normalizer: Normalizer, horizon: int,
@@ -188,9 +228,18 @@ class BatchMaker:
     def __call__(self, frames: np.ndarray, rng: np.random.Generator | None = None) -> dict:
         rows, pad = self.table.chunk_rows(frames, self.horizon)
         obs = frames if self.n_obs_steps == 1 else self.table.obs_rows(frames, self.n_obs_steps)
-        batch = {"images": torch.from_numpy(self.table.images[obs]),
-                 "state": torch.from_numpy(self.state[obs]),
-                 "action_pad": torch.from_numpy(pad)}
+        if self.table.features is None:
+            batch = {"images": torch.from_numpy(self.table.images[obs])}
+        elif self.table.views == 1 or rng is None:  # frozen features, as recorded
+            batch = {"features": self.table.features[0][torch.from_numpy(obs)]}
+        else:  # a random cached view of each image (training)
+            n_cam = self.table.features.shape[2]
+            view = torch.from_numpy(rng.integers(0, self.table.views, (*obs.shape, n_cam)))
+            cam = torch.arange(n_cam).expand_as(view)
+            frame = torch.from_numpy(obs)[..., None].expand_as(view)
+            batch = {"features": self.table.features[view, frame, cam]}
+        batch |= {"state": torch.from_numpy(self.state[obs]),
+                  "action_pad": torch.from_numpy(pad)}
         pose = None
         if self.table.pose is not None:
             pose = self.table.pose[obs]
@@ -204,3 +253,11 @@ class BatchMaker:
         else:
             batch["action"] = torch.from_numpy(self.actions[rows])
         return batch
+
+
+def shift_uint8(images: np.ndarray, pad: int, generator: torch.Generator) -> np.ndarray:
+    """(T, H, W, 3) uint8 -> the same images, each shifted by up to ``pad`` pixels
+    (``augment.random_shift``: edge-replicate padding and a random crop; exact in uint8)."""
+    x = torch.from_numpy(np.ascontiguousarray(images)).permute(0, 3, 1, 2).float()
+    out = random_shift(x, pad, generator)
+    return out.permute(0, 2, 3, 1).round().clamp(0, 255).to(torch.uint8).numpy()

@@ -8,6 +8,12 @@ recorded one extends a finished run. Everything random comes from ``seed``: on t
 runs with the same inputs give bit-identical weights (and EMA weights, for DP / FM), with or
 without an interruption. Under torchrun (``distributed.py``) the same call trains with one
 process per rank; rank 0 writes the run folder.
+
+With a frozen encoder (``overrides={"encoder.frozen": "encoder.safetensors"}``, see
+``frozen.py`` and ``pretrain.py``) the file is copied into the run (``frozen_encoder.safetensors``,
+its sha256 in config.json's ``frozen_encoder``), the features of every frame are computed once
+(cached under ``train.feature_cache``, default ``RUN/features/<encoder key>/``; how long that
+took in ``RUN/features.json``) and each step trains only the policy on them.
 """
 
 from __future__ import annotations
@@ -15,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import shutil
 import time
 from collections.abc import Sequence
 from contextlib import nullcontext
@@ -31,6 +38,14 @@ from mavp.policy.augment import PoseNoise, random_shift
 from mavp.policy.ema import EMA
 from mavp.policy.encoder import images_to_float
 from mavp.policy.families import build_policy, chunk_size, obs_steps, uses_ema
+from mavp.policy.frozen import (
+    FROZEN_FILE,
+    FeatureCache,
+    FrozenEncoder,
+    frozen_record,
+    load_frozen_encoder,
+    load_run_encoder,
+)
 from mavp.policy.normalize import Normalizer
 from mavp.policy.presets import build, resolve, resolve_autocast
 from mavp.policy.samples import ArrayDataset, BatchMaker, EpisodeArrays, FrameTable
@@ -38,7 +53,7 @@ from mavp.policy.variants import ACTION_PARTS, get_variant
 
 CONFIG_SCHEMA = "mavp.train_config/1"
 # Fields that may differ when a run is continued: they change how, not what, is trained.
-_RESUMABLE = {"steps", "progress", "num_threads", "log_every"}
+_RESUMABLE = {"steps", "progress", "num_threads", "log_every", "feature_cache"}
 
 
 def train_policy(dataset_path_or_arrays, out_dir, policy: str = "act",
@@ -104,6 +119,14 @@ def train_policy(dataset_path_or_arrays, out_dir, policy: str = "act",
     }
     if old is not None:
         config["map"] = old.get("map")
+    frozen = None
+    if enc.frozen is not None:
+        if old is not None and old.get("frozen_encoder"):
+            config["frozen_encoder"] = old["frozen_encoder"]
+            frozen = load_run_encoder(out, old["frozen_encoder"])
+        else:
+            frozen = load_frozen_encoder(enc.frozen)
+            config["frozen_encoder"] = frozen_record(frozen)
 
     last = ckpt_io.latest_checkpoint(out)
     state = ckpt_io.read_state(last) if last is not None else None
@@ -111,23 +134,43 @@ def train_policy(dataset_path_or_arrays, out_dir, policy: str = "act",
         return out
     ctx = distributed.setup(tcfg.device)  # every rank has read the folder before rank 0 writes
     _train(out, ds, config, tcfg, enc, spec, policy, hyper, train_eps, val_eps, noise, state,
-           last, seed, ctx)
+           last, seed, ctx, frozen)
     distributed.barrier(ctx)              # no rank returns before the checkpoint is written
     return out
 
 
 def _train(out, ds, config, tcfg, enc, spec, policy, hyper, train_eps, val_eps, noise, state,
-           last, seed, ctx) -> None:
+           last, seed, ctx, frozen: FrozenEncoder | None = None) -> None:
     # what train.autocast ("auto": bf16 where the hardware has it) came to on this machine
     config["autocast"] = resolve_autocast(tcfg.autocast, tcfg.device)
     if ctx.is_main:
         out.mkdir(parents=True, exist_ok=True)
+        if frozen is not None and not (out / FROZEN_FILE).is_file():
+            tmp = out / (FROZEN_FILE + ".tmp")
+            shutil.copyfile(frozen.source, tmp)
+            tmp.replace(out / FROZEN_FILE)
         (out / "config.json").write_text(json.dumps(config, indent=1))
 
     progress = tcfg.progress and ctx.is_main
-    table = FrameTable(ds, train_eps, spec, enc.cameras, enc.image_size, progress)
-    val_table = (FrameTable(ds, val_eps, spec, enc.cameras, enc.image_size, progress)
+    t0 = time.perf_counter()
+    cache = None
+    extra = {}
+    if frozen is not None:
+        cache = FeatureCache(tcfg.feature_cache if tcfg.feature_cache is not None
+                             else out / "features")
+        extra = {"frozen": frozen, "cache": cache, "shift_px": tcfg.image_shift_px,
+                 "shift_seed": seed}
+    table = FrameTable(ds, train_eps, spec, enc.cameras, enc.image_size, progress,
+                       shifted_views=tcfg.feature_shift_views if frozen is not None else 0,
+                       **extra)
+    val_table = (FrameTable(ds, val_eps, spec, enc.cameras, enc.image_size, progress, **extra)
                  if val_eps else None)
+    if frozen is not None and ctx.is_main:
+        (out / "features.json").write_text(json.dumps({
+            "encoder_key": frozen.key, "encoder_sha256": frozen.sha256,
+            "cache": str(cache.root), "hits": cache.hits, "misses": cache.misses,
+            "views": table.views, "frames": len(table) + (len(val_table) if val_table else 0),
+            "wall_s": time.perf_counter() - t0}, indent=1))
     horizon = chunk_size(policy, hyper)
     norm = (Normalizer.from_json(state["normalizer"]) if state is not None
             else table.compute_stats(tcfg.min_std, horizon))
@@ -143,7 +186,7 @@ def _train(out, ds, config, tcfg, enc, spec, policy, hyper, train_eps, val_eps, 
     try:
         with torch.random.fork_rng(devices=[]):
             _loop(out, config, tcfg, spec, policy, hyper, norm, make_batch, val_batch, state,
-                  last, seed, ctx)
+                  last, seed, ctx, frozen.feature_shape if frozen is not None else None)
     finally:
         torch.set_num_threads(threads)
 
@@ -153,10 +196,10 @@ def _latent_key(rank: int) -> str:
 
 
 def _loop(out, config, tcfg, spec, policy, hyper, norm, make_batch, val_batch, state, last,
-          seed, ctx):
+          seed, ctx, feature_shape=None):
     torch.manual_seed(seed)  # model init and dropout; fork_rng restores the caller's state
     device = ctx.device(tcfg.device)
-    model = build_policy(policy, hyper, spec).to(device)
+    model = build_policy(policy, hyper, spec, feature_shape).to(device)
     ema = None
     if uses_ema(policy, hyper):
         ema = EMA(model, hyper[policy]["ema_power"], hyper[policy]["ema_max_decay"])
@@ -218,7 +261,7 @@ def _loop(out, config, tcfg, spec, policy, hyper, norm, make_batch, val_batch, s
                 g["lr"] = lr
             frames = np_rng.integers(0, n_frames, tcfg.batch_size)
             batch = _to_model(make_batch(frames, np_rng), device, tcfg.mask_padded_steps)
-            if tcfg.image_shift_px > 0:
+            if tcfg.image_shift_px > 0 and "images" in batch:
                 shifted = random_shift(batch["images"].flatten(0, -4), tcfg.image_shift_px,
                                        gens["shift"])
                 batch["images"] = shifted.unflatten(0, batch["images"].shape[:-3])
@@ -292,7 +335,8 @@ def evaluate(model, make_batch: BatchMaker, frames: np.ndarray, device, norm: No
 
 def _to_model(batch: dict, device, keep_pad: bool) -> dict:
     out = {k: v.to(device) for k, v in batch.items() if k != "action_pad" or keep_pad}
-    out["images"] = images_to_float(out["images"])
+    if "images" in out:
+        out["images"] = images_to_float(out["images"])
     return out
 
 
