@@ -209,3 +209,33 @@ def test_a_wrong_encoder_file_is_one_clear_error(encoder_file, episodes, tmp_pat
     (run / FROZEN_FILE).write_bytes(bytes(data))
     with pytest.raises(ValueError, match="the file was changed or replaced"):
         load_policy(run)
+
+
+def test_the_cli_pretrains_an_encoder_and_trains_on_it(episodes, tmp_path):
+    from typer.testing import CliRunner
+
+    from mavp.cli.main import app
+    from mavp.data import DatasetWriter
+    from mavp.data.features import VECTOR_FEATURES
+
+    data = tmp_path / "data"
+    with DatasetWriter(data, 10.0, {c: (36, 48) for c in TINY["cameras"]},
+                       VECTOR_FEATURES) as writer:
+        for ep in episodes:
+            writer.add_episode({k: ep.frames[k] for k in VECTOR_FEATURES},
+                               np.arange(ep.length) / 10.0, ep.images, "synthetic", True)
+    enc = tmp_path / "enc.safetensors"
+    res = CliRunner().invoke(app, ["policy", "pretrain", str(data), "--out", str(enc),
+                                   "--image-size", "32x24", "--channels", "8,16,16",
+                                   "--mask-patch", "8", "--steps", "5", "--threads", "1"])
+    assert res.exit_code == 0, res.output
+    assert "encoder written to" in res.output and enc.is_file()
+    cfg = tmp_path / "train.yaml"
+    model = {k: v for k, v in TINY.items() if k not in ("image_size", "channels")}
+    cfg.write_text(json.dumps({"overrides": model}))
+    res = CliRunner().invoke(app, ["train", str(data), "--variant", "velocity", "--out",
+                                   str(tmp_path / "run"), "--steps", "2", "--encoder", str(enc),
+                                   "--config", str(cfg)])
+    assert res.exit_code == 0, res.output
+    rec = json.loads((tmp_path / "run" / "config.json").read_text())["frozen_encoder"]
+    assert rec["sha256"] == load_frozen_encoder(enc).sha256

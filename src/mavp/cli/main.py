@@ -18,7 +18,9 @@ sim_app = typer.Typer(no_args_is_help=True, help="The MuJoCo simulation: record 
 dataset_app = typer.Typer(no_args_is_help=True, help="Inspect episode datasets.")
 bench_app = typer.Typer(no_args_is_help=True, help="The paper's experiments.")
 map_app = typer.Typer(no_args_is_help=True, help="Build and inspect shared static maps (Sec. III-A).")
+policy_app = typer.Typer(no_args_is_help=True, help="Policy tools: pretrain a frozen image encoder.")
 app.add_typer(map_app, name="map")
+app.add_typer(policy_app, name="policy")
 app.add_typer(sim_app, name="sim")
 app.add_typer(dataset_app, name="dataset")
 app.add_typer(bench_app, name="bench")
@@ -271,20 +273,70 @@ def train(data: Path = typer.Argument(..., help="relabelled dataset"),
           variant: str = typer.Option(None, help="one of the six variants"),
           out: Path = typer.Option(None, help="run folder"), preset: str = typer.Option(None, help="cpu | paper"),
           steps: int = typer.Option(None), seed: int = typer.Option(None),
+          encoder: Path = typer.Option(None, help="frozen encoder file (`mavp policy pretrain`, or your "
+                                                  "own weights): train on its cached features"),
           config: Path = ConfigOpt, print_config: bool = PrintOpt):
     """Train (or resume) a policy on a relabelled dataset."""
     cfg = resolve("train", {"data": None, "policy": "act", "variant": "map-pose-aug", "out": None, "preset": "cpu",
-                            "steps": None, "seed": 0, "overrides": {}},
-                  dict(data=str(data), policy=policy, variant=variant, out=out, preset=preset, steps=steps, seed=seed),
+                            "steps": None, "seed": 0, "overrides": {}, "encoder": None},
+                  dict(data=str(data), policy=policy, variant=variant, out=out, preset=preset, steps=steps, seed=seed,
+                       encoder=str(encoder) if encoder is not None else None),
                   config, print_config)
     if cfg["out"] is None:
         raise ConfigError("--out RUN is required")
     from mavp.policy.train import train_policy
 
+    overrides = dict(cfg["overrides"] or {})
+    if cfg["encoder"] is not None:
+        overrides["encoder.frozen"] = str(cfg["encoder"])
     run = train_policy(cfg["data"], cfg["out"], policy=cfg["policy"], variant=cfg["variant"], preset=cfg["preset"],
-                       steps=cfg["steps"], seed=int(cfg["seed"]), overrides=cfg["overrides"] or None)
+                       steps=cfg["steps"], seed=int(cfg["seed"]), overrides=overrides or None)
     save_config(Path(run) / "train_command.json", "train", cfg)
     typer.echo(f"run written to {run}")
+
+
+@policy_app.command("pretrain")
+def policy_pretrain(data: list[Path] = typer.Argument(..., help="dataset folder(s): all their episodes and cameras"),
+                    out: Path = typer.Option(None, help="encoder file to write (.safetensors; a .json beside it)"),
+                    image_size: str = typer.Option(None, help="W x H the encoder reads, e.g. 128x96"),
+                    channels: str = typer.Option(None, help="conv widths, a stride-2 layer each: 16,32,64,128,128"),
+                    objective: str = typer.Option(None, help="masked | denoise"),
+                    mask_patch: int = typer.Option(None, help="masked patches' side, px (divides W and H)"),
+                    steps: int = typer.Option(None), max_images: int = typer.Option(None),
+                    seed: int = typer.Option(None),
+                    threads: int = typer.Option(None, help="torch threads (0: torch's)"),
+                    config: Path = ConfigOpt, print_config: bool = PrintOpt):
+    """Pretrain a frozen image encoder on demonstration frames (masked-image modelling); `mavp train --encoder`."""
+    from mavp.policy.pretrain import PretrainConfig, pretrain_encoder
+
+    defaults = PretrainConfig()
+    cfg = resolve("policy pretrain", {"data": None, "out": None,
+                                      "image_size": "x".join(map(str, defaults.image_size)),
+                                      "channels": ",".join(map(str, defaults.channels)),
+                                      "objective": defaults.objective, "mask_patch": defaults.mask_patch,
+                                      "steps": defaults.steps,
+                                      "max_images": defaults.max_images, "seed": 0, "threads": 0},
+                  dict(data=[str(d) for d in data], out=out, image_size=image_size, channels=channels,
+                       objective=objective, mask_patch=mask_patch, steps=steps, max_images=max_images, seed=seed,
+                       threads=threads),
+                  config, print_config)
+    if cfg["out"] is None:
+        raise ConfigError("--out ENCODER.safetensors is required")
+    try:
+        size = tuple(int(v) for v in str(cfg["image_size"]).lower().split("x"))
+        chans = tuple(int(v) for v in str(cfg["channels"]).split(","))
+    except ValueError:
+        raise ConfigError(f"--image-size must be WxH and --channels comma-separated integers, got "
+                          f"{cfg['image_size']!r}, {cfg['channels']!r}") from None
+    pcfg = PretrainConfig(image_size=size, channels=chans, objective=cfg["objective"],
+                          mask_patch=int(cfg["mask_patch"]), steps=int(cfg["steps"]),
+                          max_images=int(cfg["max_images"]), seed=int(cfg["seed"]), num_threads=int(cfg["threads"]))
+    path = pretrain_encoder(cfg["data"], cfg["out"], pcfg)
+    info = json.loads(Path(path).with_suffix(".json").read_text())
+    val = [r["val_loss"] for r in info["history"] if "val_loss" in r]
+    typer.echo(f"encoder written to {path} (sha256 {info['sha256'][:16]}..., {info['images']['train']} images, "
+               + (f"val loss {val[0]:.3f} -> {val[-1]:.3f}, " if val else "")
+               + f"{info['wall_s']['total'] / 60:.1f} min)")
 
 
 # ------------------------------------------------------------------------------ eval
