@@ -239,3 +239,29 @@ def test_the_cli_pretrains_an_encoder_and_trains_on_it(episodes, tmp_path):
     assert res.exit_code == 0, res.output
     rec = json.loads((tmp_path / "run" / "config.json").read_text())["frozen_encoder"]
     assert rec["sha256"] == load_frozen_encoder(enc).sha256
+
+
+def test_an_encoder_unit_is_cached_and_feeds_train_units(episodes, tmp_path):
+    from mavp.data import DatasetWriter
+    from mavp.data.features import VECTOR_FEATURES
+    from mavp.eval.units import Cache, Unit, run_unit
+
+    cache = Cache(tmp_path / "cache")
+    rec = Unit("record", {"task": "synthetic", "episodes": 3})
+    with DatasetWriter(cache.path(rec), 10.0, {c: (36, 48) for c in TINY["cameras"]},
+                       VECTOR_FEATURES) as writer:
+        for ep in episodes:
+            writer.add_episode({k: ep.frames[k] for k in VECTOR_FEATURES},
+                               np.arange(ep.length) / 10.0, ep.images, "synthetic", True)
+    (cache.path(rec) / "unit.json").write_text("{}")
+    enc = Unit("encoder", {**{k: list(v) if isinstance(v, tuple) else v
+                              for k, v in TINY_PRETRAIN.items()}, "steps": 5}, (rec,))
+    assert run_unit(enc, cache)[0] is False and run_unit(enc, cache)[0] is True
+    model = {k: v for k, v in TINY.items() if k not in ("image_size", "channels")}
+    train = Unit("train", {"policy": "act", "variant": "velocity", "steps": 2, "encoder": True,
+                           "overrides": model}, (rec, enc))
+    run_unit(train, cache)
+    rec_cfg = json.loads((cache.path(train) / "run" / "config.json").read_text())
+    assert rec_cfg["frozen_encoder"]["sha256"] == json.loads(
+        (cache.path(enc) / "encoder.json").read_text())["sha256"]
+    assert (cache.path(enc) / "features").is_dir()           # shared by every training

@@ -35,6 +35,7 @@ STAGE_VERSIONS = {
     #                5: frames the wheel odometry contradicts are re-seated or dropped; verification seeded
     #                6: no re-seat tried after 3 that failed (a broken model's outliers are dropped)
     "train": 2,    # 2: dropout masks from FastDropout (the same law, another random stream)
+    "encoder": 1,  # a frozen image encoder pretrained on the demos (policy/pretrain.py)
     "eval": 3,     # 2: integral base feedback, watchdogs; 3: feedforward under temporal ensembling
     "map_eval": 2,  # 2: as relabel's 2
 }
@@ -152,10 +153,23 @@ def _map(cfg: dict, deps: list[Path], out: Path, threads: int) -> None:
               progress=cfg.get("progress", True))
 
 
+def _encoder(cfg: dict, deps: list[Path], out: Path, threads: int) -> None:
+    """Pretrain a frozen image encoder on the frames of every dependency (demo datasets);
+    config: ``PretrainConfig`` fields. Writes ``encoder.safetensors`` (+ .json)."""
+    from mavp.policy.pretrain import PretrainConfig, pretrain_encoder
+
+    fields = {k: tuple(v) if isinstance(v, list) else v for k, v in cfg.items() if k not in NOT_KEYED}
+    pretrain_encoder(list(deps), out / "encoder.safetensors",
+                     PretrainConfig(**fields, num_threads=threads, progress=bool(cfg.get("progress", True))))
+
+
 def _train(cfg: dict, deps: list[Path], out: Path, threads: int) -> None:
     from mavp.policy.train import train_policy
 
     overrides = dict(cfg.get("overrides") or {}) | {"num_threads": threads, "progress": False}
+    if cfg.get("encoder"):  # the last dependency is an encoder unit: train on its cached features
+        overrides |= {"encoder.frozen": str(deps[-1] / "encoder.safetensors"),
+                      "feature_cache": str(deps[-1] / "features")}
     t0 = time.time()
     train_policy(deps[0], out / "run", policy=cfg["policy"], variant=cfg["variant"], preset=cfg.get("preset", "cpu"),
                  steps=cfg.get("steps"), seed=cfg.get("seed", 0), overrides=overrides)
@@ -194,6 +208,7 @@ def _map_eval(cfg: dict, deps: list[Path], out: Path, threads: int) -> None:
 
 STAGES: dict[str, Callable[[dict, list[Path], Path, int], None]] = {
     "record": _record, "relabel": _relabel, "map": _map, "train": _train, "eval": _eval, "map_eval": _map_eval,
+    "encoder": _encoder,
 }
 
 
@@ -255,6 +270,8 @@ def estimated_seconds(unit: Unit) -> float:
         return 0.3 * int(c.get("queries", 100)) * (2 if c.get("wrong_scene") else 1)
     if unit.stage == "train":
         return 0.3 * int(c.get("steps") or 20000)
+    if unit.stage == "encoder":
+        return 0.8 * int(c.get("steps") or 1500)
     if unit.stage == "eval":
         return 20.0 * int(c.get("rollouts", 10))
     return 60.0
