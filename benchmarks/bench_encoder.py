@@ -16,6 +16,9 @@ and the same episodes, differing only in how images become tokens:
   augmentation; only the LayerNorm + linear map of features to tokens is learned.
 - ``frozen-shift``: as frozen, plus 3 cached copies of every image shifted by up to 4 px
   (128x96; 2 px at 64x48), one drawn per sample and camera.
+- ``frozen-pool``: as frozen, each camera's features average-pooled to 1 x 2 tokens (6 image
+  tokens instead of 36): a cheaper transformer, not the same model any more.
+- ``frozen-small``: as frozen-pool with d = 64, ff 256 (0.36 M parameters instead of 1.4 M).
 
 Throughput comes from ``train_policy``'s own metrics (the whole step: batch assembly,
 forward, backward, AdamW), the first logging window dropped as warm-up, the recipes run
@@ -54,6 +57,9 @@ except ImportError:  # a branch without mavp.provenance
     dependency_versions = machine_info = None
 
 
+RECIPES = ("scratch", "frozen", "frozen-shift", "frozen-pool", "frozen-small")
+
+
 def recipe_overrides(name: str, encoder: Path | None, feature_cache: Path, image_size) -> dict:
     if name == "scratch":
         return {}
@@ -65,7 +71,12 @@ def recipe_overrides(name: str, encoder: Path | None, feature_cache: Path, image
     if name == "frozen-shift":
         return over | {"image_shift_px": 4 if image_size[0] >= 128 else 2,
                        "feature_shift_views": 3}
-    raise ValueError(f"unknown recipe {name!r}; choose from scratch, frozen, frozen-shift")
+    if name == "frozen-pool":
+        return over | {"image_shift_px": 0, "feature_pool": [1, 2]}
+    if name == "frozen-small":
+        return over | {"image_shift_px": 0, "feature_pool": [1, 2], "act.d_model": 64,
+                       "act.ff_dim": 256}
+    raise ValueError(f"unknown recipe {name!r}; choose from {RECIPES}")
 
 
 def _rows(run: Path) -> list[dict]:
@@ -126,7 +137,7 @@ def equal_wall(data, work: Path, recipes: dict, rates: dict, args) -> dict:
         t0 = time.perf_counter()
         train_policy(data, run, policy=args.policy, variant=args.variant, steps=steps, seed=0,
                      overrides=over | {"num_threads": args.threads, "progress": False,
-                                       "eval_every": max(1, steps // 6), "log_every": 25,
+                                       "eval_every": max(1, steps // 10), "log_every": 25,
                                        "checkpoint_every": steps})
         rows = _rows(run)
         val = [{"step": r["step"], "val_l1": r["val_l1"]} for r in rows if "val_l1" in r]
@@ -135,6 +146,14 @@ def equal_wall(data, work: Path, recipes: dict, rates: dict, args) -> dict:
                      "run": str(run)}
         print(f"equal wall {name}: {steps} steps, {out[name]['wall_s']:.0f} s, val_l1 "
               f"{out[name]['val_l1']}", flush=True)
+    # how soon (in estimated seconds at the measured rate) each recipe first validates as well
+    # as scratch does at the end of its budget
+    if "scratch" in out and out["scratch"]["val_l1"] is not None:
+        goal = out["scratch"]["val_l1"]
+        for name, r in out.items():
+            hit = next((v["step"] for v in r["curve"] if v["val_l1"] <= goal), None)
+            r["seconds_to_scratch_final_val_l1"] = (hit * batch / rates[name]
+                                                    if hit is not None else None)
     return out
 
 

@@ -265,3 +265,18 @@ def test_an_encoder_unit_is_cached_and_feeds_train_units(episodes, tmp_path):
     assert rec_cfg["frozen_encoder"]["sha256"] == json.loads(
         (cache.path(enc) / "encoder.json").read_text())["sha256"]
     assert (cache.path(enc) / "features").is_dir()           # shared by every training
+
+
+def test_pooled_frozen_features_make_fewer_tokens(encoder_file, episodes, tmp_path):
+    run = train_policy(episodes, tmp_path / "run", variant="map-pose", steps=2,
+                       overrides={**_frozen(encoder_file), "feature_pool": [1, 2]})
+    policy = load_policy(run)
+    assert policy.model.encoder.num_tokens == 2 + 3 * 2
+    ep = episodes[0]
+    out = policy.predict({"images": {c: ep.images[c][4] for c in policy.cameras},
+                          "state": ep.frames[F.STATE][4],
+                          "base_pose": ep.frames[F.BASE_POSE_MAP][4]})
+    assert np.isfinite(out["arm"]).all()
+    with pytest.raises(ValueError, match="feature_pool must be .* and needs frozen"):
+        train_policy(episodes, tmp_path / "bad", steps=1, overrides={**SHORT,
+                                                                     "feature_pool": [1, 2]})

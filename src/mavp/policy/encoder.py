@@ -24,6 +24,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
+import torch.nn.functional as nnf
 from torch import nn
 
 from mavp.policy.frozen import mavp_cnn
@@ -39,6 +40,9 @@ class EncoderConfig:
     # A frozen encoder file (policy/frozen.py): its features replace the CNN, and then
     # image_size / channels / groups / share_backbone are unused (the file has its own).
     frozen: str | None = None
+    # With frozen: average-pool each camera's (h, w) feature map to feature_pool = (h', w')
+    # before it becomes tokens (fewer tokens, a cheaper transformer); None keeps (h, w).
+    feature_pool: tuple[int, int] | None = None
 
     def __post_init__(self):
         if not self.cameras:
@@ -46,6 +50,10 @@ class EncoderConfig:
         if self.frozen is not None and not (isinstance(self.frozen, str) and self.frozen):
             raise ValueError(f"EncoderConfig.frozen must be a path to a frozen encoder file "
                              f"or None, got {self.frozen!r}")
+        if self.feature_pool is not None and (self.frozen is None or len(self.feature_pool) != 2
+                                              or min(self.feature_pool) < 1):
+            raise ValueError(f"feature_pool must be (h, w) >= 1 and needs frozen, got "
+                             f"{self.feature_pool}")
         w, h = self.image_size
         f = 2 ** len(self.channels)
         if w % f or h % f:
@@ -91,6 +99,11 @@ class ObservationEncoder(nn.Module):
             self._tokens_per_camera = cfg.tokens_per_camera
         else:
             c, fh, fw = self.feature_shape
+            if cfg.feature_pool is not None:
+                fh, fw = cfg.feature_pool
+                if fh > self.feature_shape[1] or fw > self.feature_shape[2]:
+                    raise ValueError(f"feature_pool {cfg.feature_pool} is larger than the "
+                                     f"features' (h, w) {self.feature_shape[1:]}")
             self.feature_norm = nn.LayerNorm(c)
             self.image_proj = nn.Linear(c, d_model)
             self._tokens_per_camera = fh * fw
@@ -117,6 +130,9 @@ class ObservationEncoder(nn.Module):
                 raise ValueError(f"expected frozen-encoder features (B, {n}, "
                                  f"{', '.join(map(str, self.feature_shape))}), got "
                                  f"{tuple(images.shape)}")
+            if self.cfg.feature_pool is not None:
+                images = nnf.adaptive_avg_pool2d(images.flatten(0, 1), self.cfg.feature_pool)
+                images = images.unflatten(0, (b, n))
             feats = images.flatten(3).transpose(-1, -2)                 # (B, N, h*w, C)
             tokens = self.image_proj(self.feature_norm(feats)).flatten(1, 2)
             return tokens + self.image_pos
