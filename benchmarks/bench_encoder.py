@@ -5,7 +5,7 @@
         [--encoder enc.safetensors | --pretrain-steps 1500 --image-size 128x96]
         [--policy act] [--variant velocity] [--steps 60] [--repeats 3] [--threads 1]
         [--equal-wall-s 0] [--recipes scratch,frozen] [--work out/bench_encoder]
-        [--out out/bench_encoder.json]
+        [--out out/bench_encoder.json] [--figure fig.png] [--from-json A.json ... --figure F]
 
 Recipes, the same policy (the ``cpu`` preset: d = 128, 2 + 2 layers, chunk 30, batch 32)
 and the same episodes, differing only in how images become tokens:
@@ -157,6 +157,37 @@ def equal_wall(data, work: Path, recipes: dict, rates: dict, args) -> dict:
     return out
 
 
+def plot(results: list[dict], path: Path) -> None:
+    """Validation L1 against estimated training seconds (steps x batch / the recipe's measured
+    samples/s) of every equal-wall run in ``results`` (bench JSONs), one line per recipe/run."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for k, res in enumerate(results):
+        rates = res["throughput"]["median_samples_per_s"]
+        batch = 32
+        for name, r in res.get("equal_wall", {}).items():
+            xs = [c["step"] * batch / rates[name] for c in r["curve"]]
+            ys = [c["val_l1"] for c in r["curve"]]
+            label = f"{name} ({rates[name]:.0f} samples/s)" + (f" [run {k + 1}]"
+                                                               if len(results) > 1 else "")
+            ax.plot(xs, ys, marker="o", ms=3, label=label,
+                    ls="--" if name == "scratch" else "-")
+    ax.set_xlabel("training seconds at the measured rate (1 thread, shared host)")
+    ax.set_ylabel("validation L1 (normalised actions)")
+    ax.set_ylim(top=0.3)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("ACT velocity on D&D demos: from-scratch CNN vs frozen pretrained encoder")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    print(f"wrote {path}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", nargs="+", required=True, help="dataset(s) the policy trains on "
@@ -176,7 +207,13 @@ def main() -> None:
     ap.add_argument("--equal-wall-s", type=float, default=0.0)
     ap.add_argument("--work", type=Path, default=Path("out/bench_encoder"))
     ap.add_argument("--out", type=Path, default=Path("out/bench_encoder.json"))
+    ap.add_argument("--figure", type=Path, default=None, help="plot the equal-wall curves here")
+    ap.add_argument("--from-json", nargs="*", type=Path, default=None,
+                    help="measure nothing: plot --figure from these bench JSONs")
     args = ap.parse_args()
+    if args.from_json:
+        plot([json.loads(p.read_text()) for p in args.from_json], args.figure)
+        return
     torch.set_num_threads(args.threads)
     args.work.mkdir(parents=True, exist_ok=True)
     size = tuple(int(v) for v in args.image_size.split("x"))
@@ -247,6 +284,8 @@ def main() -> None:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1))
     print(f"wrote {args.out}")
+    if args.figure is not None and "equal_wall" in result:
+        plot([result], args.figure)
 
 
 if __name__ == "__main__":
