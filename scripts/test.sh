@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
-# Sets up the project (scripts/setup.sh) and runs the whole test suite.
+# Sets up the project (scripts/setup.sh) and runs the whole test suite: both tiers, the fast and
+# the slow one (tests/conftest.py), as CI does.
 #   bash scripts/test.sh [PYTEST ARGS]            with the locked dependency set (.venv)
 #   bash scripts/test.sh --latest [PYTEST ARGS]   with the newest allowed versions (.venv-latest)
+#   bash scripts/test.sh -m "not slow"            the fast tier alone (a few minutes)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV=.venv

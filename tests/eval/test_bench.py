@@ -238,6 +238,7 @@ def test_the_longest_chain_starts_first():
     assert U.critical_path_s(todo, done={u.key for u in todo})[records[0].key] == 0.0
 
 
+@pytest.mark.slow
 def test_a_record_continues_from_a_copy_of_its_first_episodes(tmp_path):
     """A record whose dependency is a shorter record of the same demos starts from a copy of it
     (episode k keeps seed k) and records only the rest; the shorter record is left as it was."""

@@ -85,6 +85,7 @@ def test_print_config_and_bad_config(tiny, tmp_path):
     assert "unknown option" in str(result.exception)
 
 
+@pytest.mark.slow
 def test_demo_runs_end_to_end_on_the_tiny_profile(tmp_path):
     """`mavp demo` (the README's main job) on its tiny profile: every stage runs (demos, the shared
     map, relabelling by localising in it, training, map-localised rollouts) and the report,

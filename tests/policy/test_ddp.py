@@ -8,6 +8,7 @@ import textwrap
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 from safetensors.torch import load_file
 
@@ -34,6 +35,7 @@ SCRIPT = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 def test_torchrun_with_two_gloo_processes_trains_and_resumes(tmp_path):
     script = tmp_path / "train_ddp.py"
     script.write_text(SCRIPT)

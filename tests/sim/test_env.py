@@ -48,6 +48,7 @@ def test_doing_nothing_completes_no_step(envs, task):
     assert not env.success
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("task", TASKS)
 def test_scripted_demonstrations_succeed(envs, task):
     env = envs[task]
@@ -84,6 +85,7 @@ def test_grasp_needs_the_gripper_at_the_object(envs):
     assert env.held["right"] == "peg"
 
 
+@pytest.mark.slow
 def test_same_seed_same_episode(envs):
     env = envs["disassemble_and_deliver"]
     runs = []

@@ -26,6 +26,7 @@ def env():
     e.close()
 
 
+@pytest.mark.slow
 def test_open_loop_velocity_replay_drifts(env):
     """Replaying a demo's velocity commands from the same start on a base with new errors
     ends, in the median, >= 2 tau from where the demo ended."""
@@ -70,6 +71,7 @@ def _replay_with_offset(env, snap, cmds, offset_m, offset_deg, rng):
     return bool(env.steps_done[0])
 
 
+@pytest.mark.slow
 def test_manipulation_needs_the_base_in_place(env):
     rng = np.random.default_rng(0)
     near, far, n = 0, 0, 0
