@@ -27,7 +27,7 @@ ENTRY = {"__main__": {"cli"}}
 
 # (package, packages it must never import): the layering that the issue of the move set down
 # and docs/architecture.md explains.
-NO_SIM = ("mapping", "localisation", "odometry", "policy", "control", "data", "robot", "geometry")
+NO_SIM = ("deploy", "mapping", "localisation", "odometry", "policy", "control", "data", "robot", "geometry")
 RULES = [(p, {"sim"}) for p in NO_SIM] + [
     ("localisation", {"control"}),                    # a pose source is the robot's interface, not the loop's
     ("policy", {"mapping", "localisation", "odometry"}),  # a policy sees a pose, never a map

@@ -90,7 +90,7 @@ def test_quick_puts_the_map_in_the_loop_with_the_true_pose_as_a_control():
     assert control.deps[0].config["overrides"] == {"pose_noise_sigma": list(quick.pose_noise_sigma)}
     assert all(u.config["odometry"] == "vo" for u in units_for("q8", quick))
     wheel = replace(quick, odometry="wheel")
-    assert run_time_pose(wheel, "map-pose-aug") == {"pose_source": "map", "odometry": "sim"}
+    assert run_time_pose(wheel, "map-pose-aug") == {"pose_source": "map", "odometry": "wheel"}
     assert run_time_pose(gt, "map-pose-aug") == {} and run_time_pose(quick, "velocity") == {}
     with pytest.raises(ValueError, match="odometry"):
         replace(quick, odometry="lidar")

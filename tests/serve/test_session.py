@@ -3,11 +3,16 @@ arrival times given explicitly so that nothing depends on this machine's speed."
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
+from mavp.control.runtime import GroundTruthPose
+from mavp.deploy.assemble import RuntimeOptions, choose_pose_source
+from mavp.localisation.online import OnlineStats
 from mavp.robot.interface import Observation
-from mavp.serve.assemble import ServeConfig, build_served_policy, choose_pose_source
+from mavp.serve.assemble import ServeConfig, build_served_policy
 from mavp.serve.protocol import observation_message, pack, unpack
 from mavp.serve.session import ServeSession
 
@@ -74,14 +79,56 @@ def test_dry_run_commands_zero_base_and_reports_what_it_would_do(run):
 
 def test_the_pose_source_must_fit_the_variant(run):
     served = build_served_policy(run, ServeConfig(pose_source="ground-truth"))
-    assert choose_pose_source(served.policy.spec, "auto") == "map"
+    assert choose_pose_source(served.policy.spec, RuntimeOptions(pose_source="auto")) == "map"
     with pytest.raises(ValueError, match="needs a map-frame base pose"):
-        choose_pose_source(served.policy.spec, "odometry")
+        choose_pose_source(served.policy.spec, RuntimeOptions(pose_source="odometry"))
     with pytest.raises(ValueError, match="dataset"):  # trained in memory: no calibration to localise with
         build_served_policy(run, ServeConfig(pose_source="map"))
     with pytest.raises(ValueError, match="dataset"):
         build_served_policy(run, ServeConfig(pose_source="map", odometry="vo"))
     with pytest.raises(ValueError, match="replaces the odometry"):  # nothing for VO to feed
         build_served_policy(run, ServeConfig(pose_source="ground-truth", odometry="vo"))
-    with pytest.raises(ValueError, match="odometry must be"):
+    with pytest.raises(ValueError, match="odometry must be 'wheel'"):
         ServeConfig(odometry="wheels")
+    for old in ("base", "sim"):  # the spellings before "wheel" was the one
+        with pytest.raises(ValueError, match=f"'{old}' is now spelled 'wheel'"):
+            ServeConfig(odometry=old)
+
+
+class _CountingSource(GroundTruthPose):
+    """The true pose, with the counters of a map localiser that queries every other step: the
+    first query accepted, the next rejected for too few inliers."""
+
+    def __init__(self):
+        self.stats = OnlineStats()
+        self.steps = 0
+
+    def pose(self, obs):
+        if self.steps % 2 == 0:
+            self.stats.queries += 1
+            self.stats.latency_ms.append(float(self.steps))
+            if self.stats.queries == 1:
+                self.stats.accepted += 1
+            else:
+                self.stats.rejected += 1
+                self.stats.reasons["inliers"] = self.stats.reasons.get("inliers", 0) + 1
+        self.steps += 1
+        return super().pose(obs)
+
+    def localisation_counts(self):
+        return self.stats.counts(aligned=self.stats.accepted > 0)
+
+
+def test_each_reply_says_what_the_localisation_did_that_step(run):
+    served = build_served_policy(run, ServeConfig(pose_source="ground-truth"))
+    s, rng = ServeSession(replace(served, source=_CountingSource())), np.random.default_rng(2)
+    replies = [s.step(_msg(0.1 * k, k, rng), arrival=10.0 + 0.1 * k) for k in range(3)]
+    assert [r["localisation"]["queried"] for r in replies] == [True, False, True]
+    assert [r["localisation"]["accepted"] for r in replies] == [True, None, False]
+    assert [r["localisation"]["reason"] for r in replies] == [None, None, "inliers"]
+    assert all(r["localisation"]["aligned"] for r in replies)
+    assert replies[-1]["localisation"] == {"queried": True, "accepted": False, "reason": "inliers",
+                                                 "aligned": True, "queries": 2, "accepted_total": 1,
+                                                 "rejected_total": 1}
+    assert [r["timing"]["localisation_ms"] for r in replies] == [0.0, None, 2.0]
+    assert _session(run).step(_msg(0.0, 0, rng), arrival=10.0)["localisation"] is None  # the true pose counts nothing

@@ -16,7 +16,7 @@ import yaml
 from mavp.cli.config import ConfigError, resolve, save_config
 
 DEFAULTS = {"run": None, "map": None, "host": "127.0.0.1", "port": 8765, "token": None, "allow_remote": False,
-            "dry_run": False, "pose_source": "auto", "odometry": "base", "localisation": "ongoing",
+            "dry_run": False, "pose_source": "auto", "odometry": "wheel", "localisation": "ongoing",
             "localise_every": 10, "controller": "ff+fb", "replan_every": None, "temporal_ensemble": False,
             "control_hz": None, "observation_timeout": 0.5, "future_tolerance": 0.5, "seed": 0,
             "check_image_sizes": True, "max_speed": 0.5, "max_yaw_rate": 1.0, "idle_timeout": 5.0,
@@ -36,7 +36,7 @@ def serve_cmd(run: Path = typer.Argument(..., help="training run folder"),
                                            help="run the loop but command zero base velocity and hold the observed "
                                                 "joints; the reply's would_command holds the real command"),
               pose_source: str = typer.Option(None, help="auto | map | odometry | ground-truth (simulation only)"),
-              odometry: str = typer.Option(None, help="base (the observation's odom_pose) | vo (stereo VO of the "
+              odometry: str = typer.Option(None, help="wheel (the observation's odom_pose) | vo (stereo VO of the "
                                                       "head pair, on the server)"),
               localisation: str = typer.Option(None, help="ongoing | initial"),
               localise_every: int = typer.Option(None, help="control steps between map queries"),

@@ -103,9 +103,9 @@ class BenchProfile:
     def __post_init__(self):
         if self.map_frame not in ("map", "ground-truth"):
             raise ValueError(f"map_frame must be 'map' or 'ground-truth', got {self.map_frame!r}")
-        if self.odometry not in ("vo", "wheel"):
-            raise ValueError(f"odometry must be 'vo' (head stereo VO) or 'wheel' (base odometry), "
-                             f"got {self.odometry!r}")
+        from mavp.localisation.online import check_odometry
+
+        check_odometry(self.odometry)
 
 
 QUICK_TASKS = ("disassemble_and_deliver",)
@@ -244,7 +244,7 @@ def run_time_pose(p: BenchProfile, variant: str, frame: str | None = None) -> di
 
     if (frame or p.map_frame) != "map" or get_variant(variant).pose_frame != "map":
         return {}
-    return {"pose_source": "map", "odometry": "vo" if p.odometry == "vo" else "sim"}
+    return {"pose_source": "map", "odometry": p.odometry}
 
 
 def control_unit(p: BenchProfile, task: str, variant: str = "map-pose-aug") -> Unit:

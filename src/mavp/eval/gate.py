@@ -160,11 +160,14 @@ def _eval(run: Path, rollouts: int, out: Path, pose_source: str = "ground-truth"
     """On the map the head stereo pair localises in it, with the head stereo VO between fixes."""
     from mavp.eval.rollout import EvalConfig, evaluate
 
-    odometry = "vo" if pose_source == "map" else "sim"
+    odometry = "vo" if pose_source == "map" else "wheel"
     done = out / "eval.json"
     if done.exists():
         res = json.loads(done.read_text())
-        if res.get("rollouts") == rollouts and res.get("odometry", "sim") == odometry:
+        done_odometry = res.get("odometry", "wheel")
+        if done_odometry == "sim":  # an eval.json from before "wheel" was the base odometry's one spelling
+            done_odometry = "wheel"
+        if res.get("rollouts") == rollouts and done_odometry == odometry:
             return res
     where = " localising in the map (head stereo VO between fixes)" if pose_source == "map" else ""
     _log(f"evaluating {run.name}: {rollouts} rollouts from seeds 1000+{where}")

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mavp.deploy.assemble import RuntimeOptions
 from mavp.eval.stats import wilson_interval
 from mavp.parallel import default_workers
 
@@ -25,18 +26,24 @@ SCHEMA = "mavp.eval/1"
 
 @dataclass(frozen=True)
 class EvalConfig:
+    """A simulated evaluation: the run, the task and its rollouts, and how the run is run, in
+    the options and spellings of ``mavp.deploy.assemble.RuntimeOptions`` (the same as ``mavp
+    serve``). ``pose_source`` is where a map-frame variant's pose comes from: "ground-truth"
+    (the simulator's, simulation only) or "map"; a variant without a map-frame pose reads its
+    own (the odometry)."""
+
     run: str
     task: str
     rollouts: int = 20
     seed: int = 1000
-    controller: str = "ff+fb"
-    pose_noise: str = "none"
-    pose_noise_model: str = "fresh"  # "held": one pose-input offset per rollout (see control.runtime)
-    localisation: str = "ongoing"
-    odometry: str = "sim"
+    controller: str = RuntimeOptions.controller
+    pose_noise: str = RuntimeOptions.pose_noise
+    pose_noise_model: str = RuntimeOptions.pose_noise_model  # "held": one pose-input offset per rollout
+    localisation: str = RuntimeOptions.localisation
+    odometry: str = RuntimeOptions.odometry
     pose_source: str = "ground-truth"  # map-frame pose: "ground-truth" (simulation only) or "map"
     map: str | None = None  # map folder for pose_source="map" (default: the run's config map.path)
-    localise_every: int = 10  # control steps between map queries (pose_source="map")
+    localise_every: int = RuntimeOptions.localise_every  # control steps between map queries (pose_source="map")
     replan_every: int | None = None  # None: ACT 10, DP / FM their action_steps (24 in the paper)
     temporal_ensemble: bool = False
     workers: int = 0  # 0: mavp.parallel.default_workers()
@@ -51,19 +58,19 @@ class EvalConfig:
     def __post_init__(self):
         if self.rollouts < 1:
             raise ValueError(f"rollouts must be >= 1, got {self.rollouts}")
-        if self.controller not in ("ff", "ff+fb"):
-            raise ValueError(f"controller must be 'ff' or 'ff+fb', got {self.controller!r}")
         if self.pose_source not in ("ground-truth", "map"):
             raise ValueError(f"pose_source must be 'ground-truth' or 'map', got {self.pose_source!r}")
-        if self.localisation not in ("ongoing", "initial"):
-            raise ValueError(f"localisation must be 'ongoing' or 'initial', got {self.localisation!r}")
-        if self.localise_every < 1:
-            raise ValueError(f"localise_every must be >= 1, got {self.localise_every}")
-        if self.odometry not in ("sim", "vo"):
-            raise ValueError(f"odometry must be 'sim' (the robot's base odometry) or 'vo' (stereo visual odometry "
-                             f"of the head pair), got {self.odometry!r}")
         if self.session_trials < 1:
             raise ValueError(f"session_trials must be >= 1, got {self.session_trials}")
+        self.runtime_options(None)  # the options the runtime shares with mavp serve: checked there
+
+    def runtime_options(self, frame: str | None) -> RuntimeOptions:
+        """The runtime's options for a variant whose pose is in ``frame`` (``VariantSpec.pose_frame``)."""
+        return RuntimeOptions(pose_source=self.pose_source if frame == "map" else "auto", odometry=self.odometry,
+                              map=self.map, localisation=self.localisation, localise_every=self.localise_every,
+                              controller=self.controller, replan_every=self.replan_every,
+                              temporal_ensemble=self.temporal_ensemble, pose_noise=self.pose_noise,
+                              pose_noise_model=self.pose_noise_model)
 
 
 def resolve_map(cfg: EvalConfig, run_config: dict) -> str:
@@ -97,52 +104,32 @@ def _release_setup() -> None:
         _SETUP.clear()
 
 
-def _setup(cfg: EvalConfig) -> tuple:
-    key = repr(cfg)
+def _setup(cfg: EvalConfig, options: RuntimeOptions) -> tuple:
+    key = repr((cfg, options))
     if _SETUP.get("key") != key:
         _release_setup()
-        _SETUP["value"] = _make_setup(cfg)
+        _SETUP["value"] = _make_setup(cfg, options)
         _SETUP["key"] = key
     return _SETUP["value"]
 
 
-def _make_setup(cfg: EvalConfig) -> tuple:
-    from mavp.control.base_controller import BaseControllerConfig
-    from mavp.control.runtime import GroundTruthPose, OdometryPose, RuntimeConfig
+def _make_setup(cfg: EvalConfig, options: RuntimeOptions) -> tuple:
     from mavp.data import features as F
+    from mavp.deploy.assemble import assemble
     from mavp.eval.session import StartArea, map_from_world_planar
-    from mavp.localisation.online import (
-        VisualOdometryPose,
-        head_vo,
-        map_pose_source,
-        robot_model_for_run,
-        run_dataset_path,
-    )
-    from mavp.policy import load_policy
+    from mavp.localisation.online import run_dataset_path
     from mavp.sim.env import SimEnv
     from mavp.sim.params import load_sim_params
 
-    policy = load_policy(cfg.run, temporal_ensemble_m=0.01 if cfg.temporal_ensemble else None)
+    rt = assemble(cfg.run, options)
+    policy, source = rt.policy, rt.source
     params = cfg.sim_params or _dataset_sim_params(policy.config) or load_sim_params()
-    frame = policy.spec.pose_frame
     cameras = list(policy.cameras)
     if cfg.video:
         cameras += [c for c in (F.HEAD_LEFT, F.WRIST_LEFT, F.WRIST_RIGHT) if c not in cameras]
-    if frame == "map" and cfg.pose_source == "map":
-        source = map_pose_source(resolve_map(cfg, policy.config), robot_model_for_run(policy.config),
-                                 cfg.localisation, cfg.localise_every, "vo" if cfg.odometry == "vo" else "base")
-    elif frame == "odom" and cfg.odometry == "vo":
-        robot = robot_model_for_run(policy.config)
-        source = VisualOdometryPose(head_vo(robot), robot)
-    else:
-        source = OdometryPose() if frame == "odom" else GroundTruthPose()
     cameras += [c for c in source.cameras if c not in cameras]
     env = SimEnv(cfg.task, params=params, render=True, cameras=cameras)
-    replan = cfg.replan_every or (int(policy.action_steps) if policy.policy in ("dp", "fm") else 10)
-    rcfg = RuntimeConfig(replan_every=1 if cfg.temporal_ensemble else replan,
-                         temporal_ensemble=cfg.temporal_ensemble, pose_noise=cfg.pose_noise,
-                         pose_noise_model=cfg.pose_noise_model,
-                         controller=BaseControllerConfig(mode=cfg.controller, dt=env.dt))
+    rcfg = rt.config(env.dt)
     max_steps = int((cfg.max_duration_s or env.task.max_duration_s) * env.control_hz)
     sessions = cfg.session_trials > 1
     if sessions:
@@ -152,7 +139,7 @@ def _make_setup(cfg: EvalConfig) -> tuple:
 
 
 def _worker(args) -> list[dict]:
-    cfg, seeds = args
+    cfg, options, seeds = args
     os.environ.setdefault("MUJOCO_GL", "egl")
     import torch
 
@@ -162,7 +149,7 @@ def _worker(args) -> list[dict]:
     from mavp.eval.session import drive_back, true_pose_in_map
     from mavp.sim.render import compose_tile, write_mp4
 
-    policy, source, rcfg, env, max_steps, sessions, area, truth_frame = _setup(cfg)
+    policy, source, rcfg, env, max_steps, sessions, area, truth_frame = _setup(cfg, options)
     out = []
     for trial, seed in enumerate(seeds):
         rng = np.random.default_rng(np.random.SeedSequence([seed, 2]))
@@ -237,15 +224,18 @@ def _worker(args) -> list[dict]:
     return out
 
 
-def check_sources(cfg: EvalConfig, policy) -> None:
-    """Clear errors, before any worker starts, for settings the variant cannot use."""
+def check_sources(cfg: EvalConfig, policy) -> RuntimeOptions:
+    """The runtime options the rollouts of ``policy`` run with; clear errors, before any worker
+    starts, for settings the variant cannot use."""
+    from mavp.deploy.assemble import choose_pose_source
+
     frame = policy.spec.pose_frame
-    if cfg.odometry == "vo" and not (frame == "odom" or (frame == "map" and cfg.pose_source == "map")):
-        raise ValueError(f"odometry 'vo' replaces the odometry under a pose estimate: evaluate {policy.variant} with "
-                         "pose_source 'map' (map localisation fused with VO), or an odometry-pose variant")
+    options = cfg.runtime_options(frame)
+    choose_pose_source(policy.spec, options)
     if cfg.session_trials > 1 and frame != "map":
         raise ValueError(f"sessions of trials need a map-frame variant (the base drives back to the demos' "
                          f"map-frame start poses); {policy.variant} has no map-frame pose")
+    return options
 
 
 def evaluate(cfg: EvalConfig, out_dir: str | Path | None = None, progress: bool = True) -> dict:
@@ -271,7 +261,7 @@ def evaluate(cfg: EvalConfig, out_dir: str | Path | None = None, progress: bool 
             raise ValueError("a rerun recording needs an output folder")
         check_available()
         cfg = replace(cfg, rerun_dir=str(Path(out_dir) / "rerun"))
-    check_sources(cfg, policy)
+    options = check_sources(cfg, policy)
     if cfg.pose_source == "map":
         resolve_map(cfg, policy.config)
     steps = _task_steps(cfg.task)
@@ -281,14 +271,14 @@ def evaluate(cfg: EvalConfig, out_dir: str | Path | None = None, progress: bool 
     per = max(1, math.ceil(len(seeds) / (4 * workers)))
     if cfg.session_trials > 1:  # a batch holds whole sessions: one worker runs a session's trials in order
         per = cfg.session_trials * max(1, math.ceil(per / cfg.session_trials))
-    batches = [(cfg, seeds[i:i + per]) for i in range(0, len(seeds), per)]
+    batches = [(cfg, options, seeds[i:i + per]) for i in range(0, len(seeds), per)]
     records: list[dict] = []
     bar = tqdm(total=len(seeds), desc=f"eval {Path(cfg.run).name} on {cfg.task}", unit="rollout", disable=not progress)
     if workers <= 1:
         try:
             for b in batches:
                 records += _worker(b)
-                bar.update(len(b[1]))
+                bar.update(len(b[2]))
                 bar.set_postfix(success=f"{sum(r['success'] for r in records)}/{len(records)}")
         finally:
             _release_setup()

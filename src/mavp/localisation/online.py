@@ -31,7 +31,21 @@ import numpy as np
 
 from mavp.geometry import invert
 from mavp.geometry.planar import pose2d_from_transform, transform_from_pose2d
-from mavp.robot.interface import Observation, PoseSource
+from mavp.robot.interface import LocalisationCounts, Observation, PoseSource
+
+# The odometry under a run-time pose estimate: the robot's base (wheel) odometry
+# (``Observation.odom_pose``) or the head stereo pair's visual odometry, run here.
+ODOMETRY = ("wheel", "vo")
+_OLD_ODOMETRY = ("sim", "base")  # earlier spellings of "wheel" (mavp eval, mavp serve)
+
+
+def check_odometry(value: str) -> str:
+    """``value`` when it is one of ``ODOMETRY``; else a ValueError naming the valid values."""
+    if value in ODOMETRY:
+        return value
+    renamed = f" ({value!r} is now spelled 'wheel')" if value in _OLD_ODOMETRY else ""
+    raise ValueError(f"odometry must be 'wheel' (the robot's base odometry) or 'vo' (stereo visual odometry of the "
+                     f"head pair), got {value!r}{renamed}")
 
 
 @dataclass
@@ -51,6 +65,13 @@ class OnlineStats:
                 "latency_ms_p50": float(np.percentile(lat, 50)) if lat.size else None,
                 "latency_ms_p95": float(np.percentile(lat, 95)) if lat.size else None,
                 "reasons": dict(self.reasons)}
+
+    def counts(self, aligned: bool) -> LocalisationCounts:
+        """A snapshot of the counters, for a ``PoseSource.localisation_counts``."""
+        return LocalisationCounts(queries=self.queries, accepted=self.accepted, rejected=self.rejected,
+                                  reasons=dict(self.reasons), latencies=len(self.latency_ms),
+                                  latest_latency_ms=self.latency_ms[-1] if self.latency_ms else None,
+                                  aligned=bool(aligned))
 
 
 def _check_images(obs: Observation, cameras: tuple[str, ...], what: str) -> None:
@@ -122,6 +143,10 @@ class VisualOdometryPose(PoseSource):
         out, self.stats = self.stats.to_dict(), OnlineStats()
         return out
 
+    def localisation_counts(self) -> LocalisationCounts:
+        """No map queries (VO frames only, in ``take_stats``); never aligned to a map."""
+        return self.stats.counts(aligned=False)
+
     def reset(self, obs: Observation) -> None:
         self._vo.reset()
 
@@ -174,6 +199,9 @@ class MapLocalisedPose(PoseSource):
         """The query counts and latencies since the last call (e.g. one rollout), then clear them."""
         out, self.stats = self.stats.to_dict(), OnlineStats()
         return out
+
+    def localisation_counts(self) -> LocalisationCounts:
+        return self.stats.counts(aligned=self.aligner.aligned)
 
     def reset(self, obs: Observation) -> None:
         if not self.keep_session:
@@ -298,14 +326,13 @@ def resolve_run_map(run_config: dict, override: str | None = None, run: str = "t
 
 
 def map_pose_source(map_path: str, robot, mode: str = "ongoing", every_n_steps: int = 10,
-                    odometry: str = "base", localiser=None) -> MapLocalisedPose:
+                    odometry: str = "wheel", localiser=None) -> MapLocalisedPose:
     """``MapLocalisedPose`` in ``map_path`` for ``robot``: alignment ``mode`` ongoing | initial,
-    ``odometry`` base (the robot's odom pose) | vo (the head stereo VO); ``localiser``: a
-    ``LocaliserConfig`` (None: the defaults)."""
+    ``odometry`` one of ``ODOMETRY``: wheel (the robot's odom pose) | vo (the head stereo VO);
+    ``localiser``: a ``LocaliserConfig`` (None: the defaults)."""
     from mavp.localisation import Localiser
     from mavp.localisation.config import AlignmentConfig
 
-    if odometry not in ("base", "vo"):
-        raise ValueError(f"odometry must be 'base' or 'vo', got {odometry!r}")
+    check_odometry(odometry)
     return MapLocalisedPose(Localiser(map_path, localiser, robot=robot), robot, AlignmentConfig(mode=mode),
                             every_n_steps=every_n_steps, odometry=head_vo(robot) if odometry == "vo" else None)

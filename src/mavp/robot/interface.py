@@ -70,6 +70,23 @@ class Robot(Protocol):
         ...
 
 
+@dataclass(frozen=True)
+class LocalisationCounts:
+    """A snapshot of a map-localising pose source's counters since its last ``take_stats``:
+    map ``queries``, ``accepted`` and ``rejected`` ones, the rejections by ``reasons`` (first
+    word of the reason -> count), how many query latencies were measured (``latencies``) and the
+    latest (``latest_latency_ms``, ms), and whether the odometry is ``aligned`` to the map now.
+    Two snapshots around a step say what that step did."""
+
+    queries: int
+    accepted: int
+    rejected: int
+    reasons: dict[str, int]
+    latencies: int
+    latest_latency_ms: float | None
+    aligned: bool
+
+
 class PoseSource(Protocol):
     """Where the runtime loop's base-pose estimate comes from: the simulator's true pose (the
     early gate), the odometry, or map localisation (``mavp.localisation.online``).
@@ -95,4 +112,8 @@ class PoseSource(Protocol):
     def take_stats(self) -> dict | None:
         """What the source counted since the last call (localisation queries, acceptances,
         latencies: ``OnlineStats.to_dict``), then cleared; None for a source that counts nothing."""
+        return None
+
+    def localisation_counts(self) -> LocalisationCounts | None:
+        """Its counters now, without clearing them; None for a source that counts nothing."""
         return None

@@ -27,7 +27,7 @@ import numpy as np
 
 from mavp.control.runtime import PolicyRunner
 from mavp.data.features import STATE_DIM, STATE_SLICES
-from mavp.robot.interface import Command, Observation
+from mavp.robot.interface import Command, LocalisationCounts, Observation
 from mavp.serve.assemble import ServedPolicy, runner_rng
 from mavp.serve.protocol import (
     PROTOCOL,
@@ -162,8 +162,7 @@ class ServeSession:
             return error_message(exc.code, str(exc), seq)
         gap = self._gap(obs, arrival)
         source = self.served.source
-        stats = getattr(source, "stats", None)
-        before = None if stats is None else (stats.queries, stats.accepted, dict(stats.reasons), len(stats.latency_ms))
+        before = source.localisation_counts()
         n_policy = len(self.runner.latencies_ms)
         try:
             if not self.started or gap is not None:
@@ -180,6 +179,7 @@ class ServeSession:
         except Exception as exc:  # a fault in localisation or the policy must not end the session
             return error_message("runtime_error", f"the runtime loop failed on this observation: "
                                                   f"{type(exc).__name__}: {exc}", seq)
+        after = source.localisation_counts()
         self.started, self.timed_out = True, False
         self.last_time, self.last_arrival = obs.time, arrival
         self.steps += 1
@@ -187,29 +187,29 @@ class ServeSession:
                  "step": self.steps - 1, "dry_run": self.cfg.dry_run, "watchdog": watchdog,
                  "pose": pose, "target": target, "pose_frame": source.frame,
                  "policy_queried": len(self.runner.latencies_ms) > n_policy,
-                 "localisation": self._localisation(before)}
+                 "localisation": self._localisation(before, after)}
         if self.cfg.dry_run:
             reply["would_command"] = command_fields(cmd)
             reply.update(command_fields(hold_command(obs.state)))
         else:
             reply.update(command_fields(cmd))
         policy_ms = self.runner.latencies_ms[-1] if reply["policy_queried"] else None
-        loc_ms = (stats.latency_ms[-1] if stats is not None and len(stats.latency_ms) > before[3] else None)
+        loc_ms = after.latest_latency_ms if after is not None and after.latencies > before.latencies else None
         reply["timing"] = {"server_ms": 1e3 * (time.monotonic() - arrival), "policy_ms": policy_ms,
                            "localisation_ms": loc_ms,
                            "clock_lead_s": (obs.time - self.anchor[0]) - (arrival - self.anchor[1])}
         return reply
 
-    def _localisation(self, before) -> dict | None:
-        stats = getattr(self.served.source, "stats", None)
-        if stats is None or before is None:
+    @staticmethod
+    def _localisation(before: LocalisationCounts | None, after: LocalisationCounts | None) -> dict | None:
+        """What the pose source's map localisation did this step, from its counts around it."""
+        if before is None or after is None:
             return None
-        queried = stats.queries > before[0]
-        accepted = stats.accepted > before[1] if queried else None
+        queried = after.queries > before.queries
+        accepted = after.accepted > before.accepted if queried else None
         reason = None
         if queried and not accepted:
-            grown = [k for k, v in stats.reasons.items() if v > before[2].get(k, 0)]
+            grown = [k for k, v in after.reasons.items() if v > before.reasons.get(k, 0)]
             reason = grown[0] if grown else "rejected"
-        return {"queried": queried, "accepted": accepted, "reason": reason,
-                "aligned": bool(getattr(getattr(self.served.source, "aligner", None), "aligned", False)),
-                "queries": stats.queries, "accepted_total": stats.accepted, "rejected_total": stats.rejected}
+        return {"queried": queried, "accepted": accepted, "reason": reason, "aligned": after.aligned,
+                "queries": after.queries, "accepted_total": after.accepted, "rejected_total": after.rejected}
