@@ -63,7 +63,7 @@ def collect(loc: Localiser, ds: Dataset, picks, fit, robot) -> list[dict]:
     """One row per stereo query: both views' gate figures, the disagreement and the error."""
     left_cam = _stereo(ds)[0]
     rows = []
-    for e, f, L, R, state, gt, odom, earlier in _query_frames(ds, picks, loc.config):
+    for e, f, L, R, state, gt, odom, earlier in _query_frames(ds, picks, loc):
         res = loc.localise(L, R, state, odom, earlier)
         row = {"episode": e, "frame": f, "left": _view(res.left), "right": _view(res.right),
                "consistency_cm": None if res.consistency_m is None else res.consistency_m * 100,

@@ -57,7 +57,7 @@ def main() -> None:
     cfg = LocaliserConfig(moving_masks=args.moving_masks)
     loc = Localiser(m, cfg, robot=RobotModel.from_dataset(ds))
     picks = sample_queries(ds, held, args.queries, args.seed)
-    frames = list(_query_frames(ds, picks, cfg))  # decode first: only localisation is timed
+    frames = list(_query_frames(ds, picks, loc))  # decode first: only localisation is timed
     lat, stages = [], {"moving_masks": [], "features": [], "matching": [], "pnp": []}
     cpu0 = time.process_time()
     for _, _, L, R, state, _, odom, earlier in frames:

@@ -34,14 +34,17 @@ def test_auto_turns_moving_masks_on_for_a_map_that_removed_moving_landmarks(loc_
     m = load_map(loc_map)
     kept = m.meta["quality"]["points"]
     m.meta["quality"]["moving_landmarks_removed"] = 0
-    assert Localiser(m, LocaliserConfig(), robot=robot).config.moving_masks == "off"
+    off = Localiser(m, LocaliserConfig(), robot=robot)
+    assert off.moving_masks_mode == "off" and off.earlier_offsets() == () and off.earlier_frames(10) == []
+    assert off.config == LocaliserConfig()  # the config as given: "auto" is resolved beside it
     m.meta["quality"]["moving_landmarks_removed"] = kept // 4  # 20% of the landmarks went
     loc = Localiser(m, LocaliserConfig(), robot=robot)
     assert loc.moving_landmark_fraction == pytest.approx((kept // 4) / (kept + kept // 4))
-    assert loc.config.moving_masks == "stereo-flow" and loc.config.earlier_frames(10) == [7, 9]
-    assert Localiser(m, LocaliserConfig(moving_auto_fraction=0.5), robot=robot).config.moving_masks == "off"
-    assert Localiser(m, LocaliserConfig(moving_masks="off"), robot=robot).config.moving_masks == "off"
-    assert Localiser(m, LocaliserConfig()).config.moving_masks == "off"  # no robot model: no masks
+    assert loc.moving_masks_mode == "stereo-flow" and loc.earlier_frames(10) == [7, 9]
+    assert loc.config.moving_masks == "auto" and loc.earlier_offsets() == (3, 1)
+    assert Localiser(m, LocaliserConfig(moving_auto_fraction=0.5), robot=robot).moving_masks_mode == "off"
+    assert Localiser(m, LocaliserConfig(moving_masks="off"), robot=robot).moving_masks_mode == "off"
+    assert Localiser(m, LocaliserConfig()).moving_masks_mode == "off"  # no robot model: no masks
     with pytest.raises(ValueError, match="moving_auto_fraction"):
         LocaliserConfig(moving_auto_fraction=1.0)
 

@@ -288,6 +288,23 @@ def train(data: Path = typer.Argument(..., help="relabelled dataset"),
 
 
 # ------------------------------------------------------------------------------ eval
+# mavp eval's options in --print-config's order; their defaults are EvalConfig's
+_EVAL_OPTIONS = ("run", "task", "rollouts", "seed", "out", "map", "pose_noise", "pose_noise_model", "controller",
+                 "localisation", "odometry", "pose_source", "localise_every", "video", "workers", "replan_every",
+                 "temporal_ensemble", "session_trials", "rerun")
+
+
+def _eval_defaults() -> dict:
+    """The defaults of ``mavp eval``: ``EvalConfig``'s fields; ``out`` (default RUN/eval_TASK) and
+    ``pose_source`` (default: map for a run trained on map labels) are resolved by the command."""
+    from dataclasses import MISSING, fields
+
+    from mavp.eval.rollout import EvalConfig
+
+    config = {f.name: None if f.default is MISSING else f.default for f in fields(EvalConfig)}
+    return {name: config.get(name) for name in _EVAL_OPTIONS} | {"run": None, "out": None, "pose_source": None}
+
+
 @app.command("eval")
 def eval_cmd(run: Path = typer.Argument(..., help="training run folder"),
              task: str = typer.Option(None), rollouts: int = typer.Option(None), seed: int = typer.Option(None),
@@ -310,20 +327,15 @@ def eval_cmd(run: Path = typer.Argument(..., help="training run folder"),
              workers: int = typer.Option(None), as_json: bool = typer.Option(False, "--json"),
              config: Path = ConfigOpt, print_config: bool = PrintOpt):
     """Closed-loop rollouts of a trained policy in the simulator."""
-    cfg = resolve("eval", {"run": None, "task": "disassemble_and_deliver", "rollouts": 20, "seed": 1000, "out": None,
-                           "map": None, "pose_noise": "none", "pose_noise_model": "fresh", "controller": "ff+fb",
-                           "localisation": "ongoing",
-                           "odometry": "wheel", "pose_source": None, "localise_every": 10, "video": 0, "workers": 0,
-                           "replan_every": None, "temporal_ensemble": False, "session_trials": 1,
-                           "rerun": 0},
+    from mavp.eval.rollout import EvalConfig, evaluate
+
+    cfg = resolve("eval", _eval_defaults(),
                   dict(run=str(run), task=task, rollouts=rollouts, seed=seed, out=out, map=map, pose_noise=pose_noise,
                        pose_noise_model=pose_noise_model, controller=controller, localisation=localisation,
                        odometry=odometry, pose_source=pose_source,
                        localise_every=localise_every, video=video, workers=workers, session_trials=session_trials,
                        rerun=rerun),
                   config, print_config)
-    from mavp.eval.rollout import EvalConfig, evaluate
-
     source = cfg["pose_source"]
     if source is None:
         run_config = Path(cfg["run"]) / "config.json"

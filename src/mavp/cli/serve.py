@@ -15,12 +15,21 @@ import yaml
 
 from mavp.cli.config import ConfigError, resolve, save_config
 
-DEFAULTS = {"run": None, "map": None, "host": "127.0.0.1", "port": 8765, "token": None, "allow_remote": False,
-            "dry_run": False, "pose_source": "auto", "odometry": "wheel", "localisation": "ongoing",
-            "localise_every": 10, "controller": "ff+fb", "replan_every": None, "temporal_ensemble": False,
-            "control_hz": None, "observation_timeout": 0.5, "future_tolerance": 0.5, "seed": 0,
-            "check_image_sizes": True, "max_speed": 0.5, "max_yaw_rate": 1.0, "idle_timeout": 5.0,
-            "open_timeout": 3.0, "handshake_rate": 20.0}
+
+def serve_defaults() -> dict:
+    """The defaults of ``mavp serve``: ``ServeConfig``'s and ``TransportConfig``'s, under the
+    command's option names."""
+    from mavp.serve.assemble import ServeConfig
+    from mavp.serve.server import TransportConfig
+
+    s, t = ServeConfig(), TransportConfig()
+    return {"run": None, "map": s.map, "host": t.host, "port": t.port, "token": t.token, "allow_remote": t.allow_remote,
+            "dry_run": s.dry_run, "pose_source": s.pose_source, "odometry": s.odometry, "localisation": s.localisation,
+            "localise_every": s.localise_every, "controller": s.controller, "replan_every": s.replan_every,
+            "temporal_ensemble": s.temporal_ensemble, "control_hz": s.control_hz,
+            "observation_timeout": s.observation_timeout_s, "future_tolerance": s.future_tolerance_s, "seed": s.seed,
+            "check_image_sizes": s.image_sizes, "max_speed": s.max_speed_xy, "max_yaw_rate": s.max_yaw_rate,
+            "idle_timeout": t.idle_timeout_s, "open_timeout": t.open_timeout_s, "handshake_rate": t.handshake_rate}
 
 
 def serve_cmd(run: Path = typer.Argument(..., help="training run folder"),
@@ -64,7 +73,7 @@ def serve_cmd(run: Path = typer.Argument(..., help="training run folder"),
               print_config: bool = typer.Option(False, "--print-config", help="print the resolved configuration and "
                                                                               "exit")):
     """Serve a trained policy to a robot: observations in, base-velocity and arm commands out."""
-    cfg = resolve("serve", DEFAULTS,
+    cfg = resolve("serve", serve_defaults(),
                   dict(run=str(run), map=map, host=host, port=port, token=token, allow_remote=allow_remote,
                        dry_run=dry_run, pose_source=pose_source, odometry=odometry, localisation=localisation,
                        localise_every=localise_every, controller=controller, replan_every=replan_every,

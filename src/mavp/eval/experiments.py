@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mavp.eval.rollout import HELD_OUT_SEED
 from mavp.eval.units import Cache, RunLog, Unit, closure, run_local, run_ray
 from mavp.provenance import dependency_versions, machine_info
 
@@ -66,6 +67,11 @@ PAPER = {
 }
 
 
+# map-pose-aug's pose-input noise Sigma (m, m, rad: 1 cm, 0.5 deg) where no localisation
+# estimates it: on the simulator's true pose, and in the demo
+FIXED_POSE_NOISE_SIGMA = (0.01, 0.01, 0.0087)
+
+
 @dataclass(frozen=True)
 class BenchProfile:
     """Sizes of every experiment. ``quick`` fits this 2-core machine (each experiment within
@@ -93,7 +99,7 @@ class BenchProfile:
     map_frame: str = "map"  # "map": the paper's method (module docstring); "ground-truth": the true pose
     odometry: str = "vo"  # Eq. 2-3's local odometry at run time on the map: head stereo VO or "wheel"
     # map-pose-aug's Sigma where there is no localisation to estimate it from (ground-truth frame)
-    pose_noise_sigma: tuple[float, float, float] = (0.01, 0.01, 0.0087)  # 1 cm, 0.5 deg
+    pose_noise_sigma: tuple[float, float, float] = FIXED_POSE_NOISE_SIGMA
     families: tuple[str, ...] = ("act", "dp", "fm")
     q8_session_trials: int = 5  # the paper's sessions: trials without resetting odometry or alignment
     q8_rollouts: int | None = None  # trials per mode and task (None: rollouts)
@@ -226,8 +232,12 @@ def train_unit(p: BenchProfile, task: str, variant: str, policy: str = "act", fr
 
 def eval_unit(p: BenchProfile, task: str, variant: str, policy: str = "act", frame: str | None = None,
               sim_params: dict | None = None, **settings) -> Unit:
-    cfg = {"task": task, "rollouts": p.rollouts, "seed": 1000, "controller": "ff+fb", "pose_noise": "none",
-           "localisation": "ongoing", "temporal_ensemble": p.temporal_ensemble and policy == "act",
+    from mavp.eval.rollout import EvalConfig
+
+    # what the cache key holds of EvalConfig's defaults (changing one of them changes the keys)
+    cfg = {"task": task, "rollouts": p.rollouts, "seed": EvalConfig.seed, "controller": EvalConfig.controller,
+           "pose_noise": EvalConfig.pose_noise, "localisation": EvalConfig.localisation,
+           "temporal_ensemble": p.temporal_ensemble and policy == "act",
            "max_duration_s": p.max_duration_s, "workers": p.eval_workers, "progress": p.progress} | settings
     cfg = cfg | run_time_pose(p, variant, frame) | settings
     tag = ", ".join(f"{k}={v}" for k, v in settings.items())
@@ -358,7 +368,7 @@ def _header(q: str, p: BenchProfile, what: str) -> list[str]:
     return [f"# {q}: {what}", "",
             f"Profile `{p.name}`: {p.episodes} demos per task, ACT/DP/FM `{p.preset}` preset"
             f"{'' if p.steps is None else f', {p.steps} training steps'}, {p.rollouts} rollouts per cell from "
-            f"held-out seeds 1000+. Cells: success rate [95% Wilson interval] (successes/rollouts). "
+            f"held-out seeds {HELD_OUT_SEED}+. Cells: success rate [95% Wilson interval] (successes/rollouts). "
             f"Map-frame pose: {_pose_source(p)}.",
             ""]
 

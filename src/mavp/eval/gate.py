@@ -14,6 +14,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from mavp.eval.experiments import FIXED_POSE_NOISE_SIGMA
+from mavp.eval.rollout import HELD_OUT_SEED
 from mavp.eval.stats import difference_interval
 from mavp.parallel import default_workers
 from mavp.provenance import dependency_versions, machine_info
@@ -47,11 +49,11 @@ GATE_PROFILES = {
 # task allows 45 (the demo's successes end well before; a failed rollout would otherwise run
 # the full 45). The figures: docs/results.md, "Early gate, `mavp demo` and the components".
 _DEMO = dict(episodes=20, steps=1500, rollouts=12, control_experiment=False, variants=("velocity", "map-pose-aug"),
-             overrides=(("pose_noise_sigma", (0.01, 0.01, 0.0087)),), max_duration_s=35.0)
+             overrides=(("pose_noise_sigma", FIXED_POSE_NOISE_SIGMA),), max_duration_s=35.0)
 DEMO_PROFILES = {
     "demo": Profile(**_DEMO, map_frame="map"),
     "tiny": Profile(episodes=2, steps=20, rollouts=2, control_experiment=False, variants=("velocity", "map-pose-aug"),
-                    overrides=(("pose_noise_sigma", (0.01, 0.01, 0.0087)),), map_frame="map", map_episodes=2,
+                    overrides=(("pose_noise_sigma", FIXED_POSE_NOISE_SIGMA),), map_frame="map", map_episodes=2,
                     max_duration_s=3.0),
     # the demo as it was before the map: the simulator's true pose as the map-frame pose
     "demo-true-pose": Profile(**_DEMO),
@@ -170,7 +172,7 @@ def _eval(run: Path, rollouts: int, out: Path, pose_source: str = "ground-truth"
         if res.get("rollouts") == rollouts and done_odometry == odometry:
             return res
     where = " localising in the map (head stereo VO between fixes)" if pose_source == "map" else ""
-    _log(f"evaluating {run.name}: {rollouts} rollouts from seeds 1000+{where}")
+    _log(f"evaluating {run.name}: {rollouts} rollouts from seeds {HELD_OUT_SEED}+{where}")
     return evaluate(EvalConfig(run=str(run), task=TASK, rollouts=rollouts, temporal_ensemble=True,
                                pose_source=pose_source, odometry=odometry, max_duration_s=max_duration_s),
                     out_dir=out)
@@ -304,7 +306,7 @@ def run_gate(out: str | Path, profile: str = "quick") -> dict:
         settings.append(("no_base_error", without_base_error(params)))
     note = ("Early gate (issue 3). Map-frame pose = the simulator's TRUE base pose (no map localisation yet). "
             f"{prof.episodes} demos, ACT cpu preset, {prof.steps} steps, {prof.rollouts} rollouts per variant "
-            "from held-out seeds 1000+.")
+            f"from held-out seeds {HELD_OUT_SEED}+.")
     return _run(Path(out), "mavp.bench/gate/1", profile, settings, prof,
                 "mavp early gate: velocity vs map-pose on ground-truth poses", note)
 

@@ -1,7 +1,7 @@
 """Closed-loop policy evaluation in the simulator (``mavp eval``).
 
-Rollouts start from held-out seeds (default 1000, 1001, ...; demonstrations are recorded from
-seed 0 up), run in worker processes on both cores, and report the ``mavp.eval/1``
+Rollouts start from held-out seeds (default ``HELD_OUT_SEED``, 1000, 1001, ...; demonstrations
+are recorded from seed 0 up), run in worker processes on both cores, and report the ``mavp.eval/1``
 JSON (docs/contract.md): success with a Wilson 95% interval, per-step success, time-weighted tracking RMSE between
 the pose estimate and the active base target, localisation counts and timing.
 """
@@ -22,6 +22,7 @@ from mavp.eval.stats import wilson_interval
 from mavp.parallel import default_workers
 
 SCHEMA = "mavp.eval/1"
+HELD_OUT_SEED = 1000  # the first rollout's seed: demonstrations are recorded from seed 0 up, never this far
 
 
 @dataclass(frozen=True)
@@ -33,9 +34,9 @@ class EvalConfig:
     own (the odometry)."""
 
     run: str
-    task: str
+    task: str = "disassemble_and_deliver"
     rollouts: int = 20
-    seed: int = 1000
+    seed: int = HELD_OUT_SEED
     controller: str = RuntimeOptions.controller
     pose_noise: str = RuntimeOptions.pose_noise
     pose_noise_model: str = RuntimeOptions.pose_noise_model  # "held": one pose-input offset per rollout
@@ -50,9 +51,7 @@ class EvalConfig:
     max_duration_s: float | None = None
     sim_params: dict | None = None  # None: the simulator parameters of the run's dataset
     video: int = 0  # write an mp4 of the first N rollouts (third person, head, wrists) into OUT/videos
-    video_dir: str | None = None  # set by evaluate() from its out_dir
     rerun: int = 0  # write a rerun recording (.rrd) of the first N rollouts into OUT/rerun
-    rerun_dir: str | None = None  # set by evaluate() from its out_dir
     session_trials: int = 1  # >1: sessions of this many trials without resetting the robot (Q8; eval.session)
 
     def __post_init__(self):
@@ -138,8 +137,16 @@ def _make_setup(cfg: EvalConfig, options: RuntimeOptions) -> tuple:
     return policy, source, rcfg, env, max_steps, sessions, area if sessions else None, truth_frame
 
 
+@dataclass(frozen=True)
+class RolloutOutputs:
+    """Where a worker writes what ``EvalConfig.video`` and ``EvalConfig.rerun`` ask for (None: nothing)."""
+
+    video_dir: str | None = None
+    rerun_dir: str | None = None
+
+
 def _worker(args) -> list[dict]:
-    cfg, options, seeds = args
+    cfg, options, outputs, seeds = args
     os.environ.setdefault("MUJOCO_GL", "egl")
     import torch
 
@@ -168,16 +175,16 @@ def _worker(args) -> list[dict]:
         source.keep_session = back is not None  # a new session starts a new alignment
         gt = [obs.privileged[F.GT_BASE_POSE].copy()]
         tiles, third, label = [], None, f"{policy.variant} seed {seed}"
-        if cfg.video_dir and seed - cfg.seed < cfg.video:
+        if outputs.video_dir and seed - cfg.seed < cfg.video:
             import mujoco
 
             third = mujoco.Renderer(env.model, height=240, width=320)
             tiles.append(compose_tile(env, obs, third, label))
         rec = None
-        if cfg.rerun_dir and seed - cfg.seed < cfg.rerun:
+        if outputs.rerun_dir and seed - cfg.seed < cfg.rerun:
             from mavp.eval.recording import RolloutRecording
 
-            rec = RolloutRecording(Path(cfg.rerun_dir) / f"rollout_{seed}.rrd", label, env.dt)
+            rec = RolloutRecording(Path(outputs.rerun_dir) / f"rollout_{seed}.rrd", label, env.dt)
             rec.observe(obs, true_pose_in_map(truth_frame, gt[0]))
 
         def stop(o, gt=gt, tiles=tiles, third=third, label=label, rec=rec):
@@ -193,7 +200,7 @@ def _worker(args) -> list[dict]:
         t_wall = time.perf_counter() - t_wall
         if third is not None:
             third.close()
-            write_mp4(tiles, Path(cfg.video_dir) / f"rollout_{seed}.mp4", env.control_hz)
+            write_mp4(tiles, Path(outputs.video_dir) / f"rollout_{seed}.mp4", env.control_hz)
         if rec is not None:
             rec.finish(log, [true_pose_in_map(truth_frame, g) for g in gt])
         pos_err, yaw_err, est_err = [], [], []
@@ -246,21 +253,18 @@ def evaluate(cfg: EvalConfig, out_dir: str | Path | None = None, progress: bool 
     from mavp.policy.runtime import load_policy
 
     policy = load_policy(cfg.run)  # fail early, in this process, on a bad run folder
+    outputs = RolloutOutputs()
     if cfg.video:
         if out_dir is None:
             raise ValueError("video needs an output folder")
-        from dataclasses import replace
-
-        cfg = replace(cfg, video_dir=str(Path(out_dir) / "videos"))
+        outputs = RolloutOutputs(video_dir=str(Path(out_dir) / "videos"))
     if cfg.rerun:
-        from dataclasses import replace
-
         from mavp.eval.recording import check_available
 
         if out_dir is None:
             raise ValueError("a rerun recording needs an output folder")
         check_available()
-        cfg = replace(cfg, rerun_dir=str(Path(out_dir) / "rerun"))
+        outputs = RolloutOutputs(video_dir=outputs.video_dir, rerun_dir=str(Path(out_dir) / "rerun"))
     options = check_sources(cfg, policy)
     if cfg.pose_source == "map":
         resolve_map(cfg, policy.config)
@@ -271,14 +275,14 @@ def evaluate(cfg: EvalConfig, out_dir: str | Path | None = None, progress: bool 
     per = max(1, math.ceil(len(seeds) / (4 * workers)))
     if cfg.session_trials > 1:  # a batch holds whole sessions: one worker runs a session's trials in order
         per = cfg.session_trials * max(1, math.ceil(per / cfg.session_trials))
-    batches = [(cfg, options, seeds[i:i + per]) for i in range(0, len(seeds), per)]
+    batches = [(cfg, options, outputs, seeds[i:i + per]) for i in range(0, len(seeds), per)]
     records: list[dict] = []
     bar = tqdm(total=len(seeds), desc=f"eval {Path(cfg.run).name} on {cfg.task}", unit="rollout", disable=not progress)
     if workers <= 1:
         try:
             for b in batches:
                 records += _worker(b)
-                bar.update(len(b[2]))
+                bar.update(len(b[3]))
                 bar.set_postfix(success=f"{sum(r['success'] for r in records)}/{len(records)}")
         finally:
             _release_setup()
@@ -297,7 +301,8 @@ def evaluate(cfg: EvalConfig, out_dir: str | Path | None = None, progress: bool 
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         (out / "eval.json").write_text(json.dumps(result, indent=2))
-        doc = {"schema": "mavp.rollouts/1", "config": asdict(cfg) | {"sim_params": None}, "rollouts": records}
+        doc = {"schema": "mavp.rollouts/1", "config": asdict(cfg) | asdict(outputs) | {"sim_params": None},
+               "rollouts": records}
         (out / "rollouts.json").write_text(json.dumps(doc))
         plot_trajectories({result["variant"]: records}, out / "trajectories.png", cfg.task)
     return result

@@ -53,12 +53,12 @@ class LocaliserConfig:
     used, so it runs online. "off" masks the robot only. "auto" (the default) turns them on
     for a map in which more than ``moving_auto_fraction`` of the landmarks were removed as
     moving when it was built (``quality.moving_landmarks_removed``: a conveyor, a carried
-    object) and a robot model is given, and leaves them off otherwise; ``Localiser.config``
-    holds the resolved setting. ``moving_ego_motion``: "stereo-vo" takes the camera's motion
-    between an earlier frame and the query from a stereo VO where the caller runs one and it
-    tracked between them (``mavp map evaluate`` and ``mavp relabel`` run it over the recorded
-    episode; see ``EarlierFrame.vo_from_cam``), as the map's dynamic masks do; "images" always
-    estimates it from the two images.
+    object) and a robot model is given, and leaves them off otherwise;
+    ``Localiser.moving_masks_mode`` holds the resolved setting. ``moving_ego_motion``:
+    "stereo-vo" takes the camera's motion between an earlier frame and the query from a stereo
+    VO where the caller runs one and it tracked between them (``mavp map evaluate`` and ``mavp
+    relabel`` run it over the recorded episode; see ``EarlierFrame.vo_from_cam``), as the map's
+    dynamic masks do; "images" always estimates it from the two images.
 
     Defaults were set on simulated data (disassemble_and_deliver map, held-out queries and
     queries from another task in the same room): true queries kept inlier fractions >= 0.83
@@ -120,8 +120,8 @@ class LocaliserConfig:
 
     def earlier_offsets(self) -> tuple[int, ...]:
         """How many frames before the query the earlier frames for ``moving_masks`` lie, in order
-        of preference (empty when moving masks are off). "auto" gives the offsets too; the
-        ``Localiser``'s resolved config says whether they are used."""
+        of preference (empty when moving masks are off). "auto" gives the offsets too; a
+        ``Localiser``'s ``earlier_offsets`` says whether they are used with its map."""
         if self.moving_masks == "off":
             return ()
         return tuple(sorted({self.moving_gap_frames, 1}, reverse=True))

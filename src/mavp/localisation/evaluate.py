@@ -58,18 +58,18 @@ def sample_queries(dataset: Dataset, episodes: list[int], count: int, seed: int)
     return out
 
 
-def _query_frames(dataset: Dataset, picks: list[tuple[int, int]], config: LocaliserConfig | None = None):
+def _query_frames(dataset: Dataset, picks: list[tuple[int, int]], localiser: Localiser | None = None):
     """Yield (episode, frame, left, right, state, gt_base_pose or None, odom_pose, earlier,
-    vo_from_cam) in the order of picks; earlier: the ``EarlierFrame``s that ``config`` asks for
-    (its ``earlier_frames``; none without a config or with moving masks off), with the stereo
-    VO's poses where ``config.moving_ego_motion`` wants them (``earlier_with_vo``)."""
+    vo_from_cam) in the order of picks; earlier: the ``EarlierFrame``s that ``localiser`` asks
+    for (its ``earlier_frames``; none without a localiser or with its moving masks off), with
+    the stereo VO's poses where its ``moving_ego_motion`` wants them (``earlier_with_vo``)."""
 
     left_cam, right_cam = _stereo(dataset)
     by_ep: dict[int, list[int]] = {}
     for e, f in picks:
         by_ep.setdefault(e, []).append(f)
     for e, frames in by_ep.items():
-        before = {f: config.earlier_frames(f) if config is not None else [] for f in frames}
+        before = {f: localiser.earlier_frames(f) if localiser is not None else [] for f in frames}
         wanted = sorted(set(frames) | {b for bs in before.values() for b in bs})
         idx = np.asarray(wanted)
         L = dict(zip(wanted, dataset.images(e, left_cam, frames=idx), strict=True))
@@ -77,18 +77,19 @@ def _query_frames(dataset: Dataset, picks: list[tuple[int, int]], config: Locali
         ep = dataset.episode(e)
         state, odom = ep.frames[F.STATE].astype(float), ep.frames[F.ODOM_POSE].astype(float)
         gt = dataset.ground_truth(e)
-        track = episode_vo(dataset, e, max(wanted) + 1, config)
+        track = episode_vo(dataset, e, max(wanted) + 1, localiser)
         for f in frames:
             g = None if gt is None or F.GT_BASE_POSE not in gt else np.asarray(gt[F.GT_BASE_POSE][f], float)
             earlier, vo_now = earlier_with_vo(f, before[f], L, R, state, odom, track)
             yield e, f, L[f], R[f], state[f], g, odom[f], earlier, vo_now
 
 
-def episode_vo(dataset: Dataset, episode: int, frames: int, config: LocaliserConfig | None):
+def episode_vo(dataset: Dataset, episode: int, frames: int, localiser: Localiser | None):
     """The stereo VO over the first ``frames`` frames of a recorded episode, for the moving
-    masks' camera motion (``LocaliserConfig.moving_ego_motion``), or None where that config
-    does not use it (moving masks off, or "images")."""
-    if config is None or not config.earlier_offsets() or config.moving_ego_motion != "stereo-vo":
+    masks' camera motion (``LocaliserConfig.moving_ego_motion``), or None where ``localiser``
+    does not use it (no localiser, moving masks off, or "images")."""
+    if (localiser is None or not localiser.earlier_offsets()
+            or localiser.config.moving_ego_motion != "stereo-vo"):
         return None
     from mavp.odometry.episode import track_episode
 
@@ -166,7 +167,7 @@ def _localise_rows(loc: Localiser, ds: Dataset, picks, fit, robot, progress: boo
     """Localise each picked stereo pair; per-query rows, with errors when ``fit`` is given."""
     left_cam = _stereo(ds)[0]
     rows = []
-    it = _query_frames(ds, picks, loc.config)
+    it = _query_frames(ds, picks, loc)
     if progress:
         from tqdm import tqdm
 
@@ -237,8 +238,8 @@ def evaluate_localisation(map_, query_data, queries: int = 100, seed: int = 0,
                        "max_reprojection_error_px": cfg.max_reprojection_error_px,
                        "ransac_threshold_px": cfg.ransac_threshold_px,
                        "max_position_sigma_cm": cfg.max_position_sigma_cm},
-        "moving_masks": loc.config.moving_masks, "moving_masks_requested": cfg.moving_masks,
-        "moving_ego_motion": cfg.moving_ego_motion if loc.config.moving_masks != "off" else None,
+        "moving_masks": loc.moving_masks_mode, "moving_masks_requested": cfg.moving_masks,
+        "moving_ego_motion": cfg.moving_ego_motion if loc.moving_masks_mode != "off" else None,
         "rejections": _reasons(rows),
         "per_query": rows,
     }

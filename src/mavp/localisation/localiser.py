@@ -25,7 +25,7 @@ on past frames only):
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -59,6 +59,14 @@ class ViewResult:
     reprojection_error_px: float | None
     candidates: list[str]
     position_covariance_m2: np.ndarray | None = None
+
+    @classmethod
+    def failed(cls, role: str, reason: str, keypoints: int, correspondences: int = 0,
+               candidates: list[str] | None = None) -> ViewResult:
+        """A view that gave no pose: ``reason`` says why."""
+        return cls(role=role, accepted=False, reason=reason, map_from_cam=None, keypoints=keypoints,
+                   correspondences=correspondences, inliers=0, inlier_ratio=0.0, reprojection_error_px=None,
+                   candidates=list(candidates or []))
 
 
 @dataclass(frozen=True)
@@ -159,10 +167,12 @@ class Localiser:
     def __init__(self, map_: str | Path | Map, config: LocaliserConfig | None = None, robot=None):
         self.map = map_ if isinstance(map_, Map) else load_map(map_)
         self.config = config or LocaliserConfig()
-        if self.config.moving_masks == "auto":
-            on = robot is not None and self.moving_landmark_fraction > self.config.moving_auto_fraction
-            self.config = replace(self.config, moving_masks="stereo-flow" if on else "off")
         c, build = self.config, self.map.meta.get("build_config", {})
+        # "stereo-flow" | "off": the config's moving_masks with "auto" decided for this map
+        self.moving_masks_mode = c.moving_masks
+        if c.moving_masks == "auto":
+            on = robot is not None and self.moving_landmark_fraction > c.moving_auto_fraction
+            self.moving_masks_mode = "stereo-flow" if on else "off"
         if not self.map.complete:
             # Still usable (the evaluation reports deployability), but say so.
             self.map_complete = False
@@ -185,7 +195,7 @@ class Localiser:
 
             self._projector = ArmMaskProjector(robot)
         self._masker = None
-        if c.moving_masks != "off":
+        if self.moving_masks_mode != "off":
             if robot is None:
                 raise ValueError("LocaliserConfig.moving_masks needs the robot model (robot=RobotModel...): the "
                                  "robot's own motion is told apart from the scene's with its kinematics")
@@ -230,6 +240,16 @@ class Localiser:
             raise MapError(f"{self.map.path}: no registered reference image with landmarks; the map is empty")
         rows = [gd.names.index(n) for n in names]
         return [by_name[n] for n in names], gd.vectors[rows], gd.vocabulary
+
+    def earlier_offsets(self) -> tuple[int, ...]:
+        """How many frames before a query the ``earlier`` frames for the moving masks lie, in
+        order of preference (``LocaliserConfig.earlier_offsets``); () when they are off here."""
+        return () if self.moving_masks_mode == "off" else self.config.earlier_offsets()
+
+    def earlier_frames(self, frame: int) -> list[int]:
+        """The frame indices to pass as ``earlier`` with a query at ``frame`` of a recorded
+        episode (``LocaliserConfig.earlier_frames``); [] when the moving masks are off here."""
+        return [] if self.moving_masks_mode == "off" else self.config.earlier_frames(frame)
 
     @property
     def moving_landmark_fraction(self) -> float:
@@ -335,7 +355,7 @@ class Localiser:
         timings["features"] = timings.get("features", 0.0) + (t1 - t0) * 1e3
         if len(f) < c.min_inliers:
             timings["matching"] = timings.get("matching", 0.0)
-            return ViewResult(role, False, f"{role}: only {len(f)} keypoints", None, len(f), 0, 0, 0.0, None, [])
+            return ViewResult.failed(role, f"{role}: only {len(f)} keypoints", keypoints=len(f))
         sim = self._vectors @ self._vocabulary.histogram(f.descriptors)
         top = np.argsort(-sim)[: c.retrieval_top_k]
         size = (self.cameras[role]["width"], self.cameras[role]["height"])
@@ -350,8 +370,8 @@ class Localiser:
         t2 = time.perf_counter()
         timings["matching"] = timings.get("matching", 0.0) + (t2 - t1) * 1e3
         if not q_idx:
-            return ViewResult(role, False, f"{role}: no matches with the retrieved references", None, len(f), 0, 0,
-                              0.0, None, names)
+            return ViewResult.failed(role, f"{role}: no matches with the retrieved references", keypoints=len(f),
+                                     candidates=names)
         q_idx = np.concatenate(q_idx)
         xyz = np.concatenate(xyz)
         # A query keypoint matched to the same landmark through several references counts once.
@@ -363,8 +383,8 @@ class Localiser:
         timings["pnp"] = timings.get("pnp", 0.0) + (time.perf_counter() - t2) * 1e3
         n = len(q_idx)
         if res is None:
-            return ViewResult(role, False, f"{role}: PnP found no pose ({n} correspondences)", None, len(f), n, 0,
-                              0.0, None, names)
+            return ViewResult.failed(role, f"{role}: PnP found no pose ({n} correspondences)", keypoints=len(f),
+                                     correspondences=n, candidates=names)
         ratio = res.num_inliers / n
         reason = None
         if res.num_inliers < c.min_inliers:
@@ -376,8 +396,10 @@ class Localiser:
         cov = _camera_centre_covariance(res.cam_from_world, res.covariance)
         if reason is None and gate_sigma:
             reason = self._sigma_reason(role, cov)
-        return ViewResult(role, reason is None, reason, invert(res.cam_from_world), len(f), n, res.num_inliers,
-                          float(ratio), res.reprojection_error_px, names, cov)
+        return ViewResult(role=role, accepted=reason is None, reason=reason, map_from_cam=invert(res.cam_from_world),
+                          keypoints=len(f), correspondences=n, inliers=res.num_inliers, inlier_ratio=float(ratio),
+                          reprojection_error_px=res.reprojection_error_px, candidates=names,
+                          position_covariance_m2=cov)
 
     def _sigma_reason(self, who: str, cov: np.ndarray | None, pair: bool = False) -> str | None:
         """Why ``cov`` (3, 3, m^2) fails the sigma gate, or None when it passes. pair: ``cov``
@@ -403,7 +425,7 @@ class Localiser:
         only when ``require_stereo`` is False); state: the robot's (18,) joint state
         (``observation.state``) at the images' time, used to mask the robot out (needs the
         ``robot`` model), or None. With ``moving_masks`` on: ``earlier``, ``EarlierFrame``s of
-        the same cameras shortly before (``LocaliserConfig.earlier_offsets`` frames back, in
+        the same cameras shortly before (``earlier_offsets()`` frames back, in
         that order), and ``odom_pose``, the base's odometry (x, y, yaw) now (or None); without
         earlier frames (the first query of a run) only the robot is masked; ``vo_from_cam``:
         the left camera's pose in the caller's visual odometry now, for the earlier frames that
@@ -473,11 +495,12 @@ class Localiser:
                 if cands:
                     best = max(cands, key=lambda v: v.inliers)
                     pose = best.map_from_cam if best.role == "left" else right_as_left
-        return LocalisationResult(reason is None and pose is not None, reason, pose, lv, rv, d_m, d_deg, sigma,
-                                  {k: round(v, 3) for k, v in timings.items()})
+        return LocalisationResult(accepted=reason is None and pose is not None, reason=reason, map_from_cam=pose,
+                                  left=lv, right=rv, consistency_m=d_m, consistency_deg=d_deg, position_sigma_m=sigma,
+                                  timings_ms={k: round(v, 3) for k, v in timings.items()})
 
     def describe(self) -> dict[str, Any]:
         return {"map": str(self.map.path), "references": self.num_references,
                 "landmark_observations": int(sum(len(r.xyz) for r in self._references)),
                 "features": self.map.meta["features"], "matcher": self.map.meta["matcher"],
-                "config": self.config.to_dict()}
+                "config": self.config.to_dict(), "moving_masks": self.moving_masks_mode}

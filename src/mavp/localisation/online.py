@@ -166,7 +166,7 @@ class MapLocalisedPose(PoseSource):
     ``Observation.images``; ``keep_session``: ``reset()`` between trials keeps the alignment
     (a session of several trials, the odometry not reset either — Q8's initial mode);
     ``odometry``: a ``mavp.odometry.StereoOdometry`` of the head pair, or None for the base
-    odometry. When the localiser masks moving regions (``LocaliserConfig.moving_masks``), the
+    odometry. When the localiser masks moving regions (``Localiser.moving_masks_mode``), the
     last few steps' head images are kept (``earlier_offsets``) and passed with each query;
     ``reset`` clears them (the scene is reset between trials). With the VO, they carry its
     camera poses, so that the moving masks take the camera's motion from the VO where it
@@ -191,7 +191,7 @@ class MapLocalisedPose(PoseSource):
         self._k = 0
         self.odometry = odometry
         self._vo = None if odometry is None else HeadVO(odometry, robot, self.cameras)
-        self._offsets = localiser.config.earlier_offsets()
+        self._offsets = localiser.earlier_offsets()
         self._history: deque = deque(maxlen=max(self._offsets, default=0))  # (EarlierFrame, VO stretch)
         self._vo_stretch = 0  # counts the VO's losses: frames of one stretch were tracked one from the other
 

@@ -103,11 +103,11 @@ def localise_episode(localiser, dataset: Dataset, episode: int, robot, config: R
     odom_from_cam = transform_from_pose2d(odom) @ base_from_cam
     frames = np.arange(0, ep.length, config.every_n_frames)
     # moving masks (LocaliserConfig.moving_masks) look back at earlier frames of the episode
-    before = {int(f): localiser.config.earlier_frames(int(f)) for f in frames}
+    before = {int(f): localiser.earlier_frames(int(f)) for f in frames}
     wanted = sorted({int(f) for f in frames} | {b for bs in before.values() for b in bs})
     L = dict(zip(wanted, dataset.images(episode, left, frames=np.asarray(wanted)), strict=True))
     R = dict(zip(wanted, dataset.images(episode, right, frames=np.asarray(wanted)), strict=True))
-    track = episode_vo(dataset, episode, max(wanted) + 1, localiser.config)
+    track = episode_vo(dataset, episode, max(wanted) + 1, localiser)
     fixes_cam: dict[int, np.ndarray] = {}
     it = range(len(frames))
     if progress:
