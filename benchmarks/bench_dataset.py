@@ -204,7 +204,7 @@ def bench_option(name: str, config: VideoConfig, images: dict[str, np.ndarray],
             size = encode_video(path, frames, FPS, config)
         with _Timer() as decode, VideoReader(path, expected_frames=t) as reader:
             decoded = reader.read()
-        picks = np.random.default_rng(0).choice(t, 20, replace=False)
+        picks = np.random.default_rng(0).choice(t, min(20, t), replace=False)  # 20 random frames
         with _Timer() as random, VideoReader(path, expected_frames=t) as reader:
             reader.read(picks, seek_gap=config.gop)
         per_frame = [psnr(a, b) for a, b in zip(frames, decoded, strict=True)]

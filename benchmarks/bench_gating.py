@@ -36,10 +36,10 @@ import numpy as np  # noqa: E402
 from mavp.data import Dataset  # noqa: E402
 from mavp.localisation import Localiser, LocaliserConfig  # noqa: E402
 from mavp.localisation.evaluate import (  # noqa: E402
-    _query_frames,
     _stereo,
     fit_world_from_map,
     held_out_episodes,
+    query_frames,
     sample_queries,
     world_cameras,
 )
@@ -63,9 +63,9 @@ def collect(loc: Localiser, ds: Dataset, picks, fit, robot) -> list[dict]:
     """One row per stereo query: both views' gate figures, the disagreement and the error."""
     left_cam = _stereo(ds)[0]
     rows = []
-    for e, f, L, R, state, gt, odom, earlier in _query_frames(ds, picks, loc):
-        res = loc.localise(L, R, state, odom, earlier)
-        row = {"episode": e, "frame": f, "left": _view(res.left), "right": _view(res.right),
+    for q in query_frames(ds, picks, loc):
+        res, state, gt = q.localise(loc), q.state, q.gt_base_pose
+        row = {"episode": q.episode, "frame": q.frame, "left": _view(res.left), "right": _view(res.right),
                "consistency_cm": None if res.consistency_m is None else res.consistency_m * 100,
                "consistency_deg": res.consistency_deg, "position_error_cm": None}
         if fit is not None and gt is not None and res.map_from_cam is not None and row["consistency_cm"] is not None:

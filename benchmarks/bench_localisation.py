@@ -32,7 +32,7 @@ import numpy as np  # noqa: E402
 
 from mavp.data import Dataset  # noqa: E402
 from mavp.localisation import Localiser, LocaliserConfig, evaluate_localisation  # noqa: E402
-from mavp.localisation.evaluate import _query_frames, held_out_episodes, sample_queries  # noqa: E402
+from mavp.localisation.evaluate import held_out_episodes, query_frames, sample_queries  # noqa: E402
 from mavp.mapping import load_map  # noqa: E402
 from mavp.odometry import evaluate_odometry  # noqa: E402
 from mavp.provenance import dependency_versions  # noqa: E402
@@ -57,12 +57,12 @@ def main() -> None:
     cfg = LocaliserConfig(moving_masks=args.moving_masks)
     loc = Localiser(m, cfg, robot=RobotModel.from_dataset(ds))
     picks = sample_queries(ds, held, args.queries, args.seed)
-    frames = list(_query_frames(ds, picks, loc))  # decode first: only localisation is timed
+    frames = list(query_frames(ds, picks, loc))  # decode first: only localisation is timed
     lat, stages = [], {"moving_masks": [], "features": [], "matching": [], "pnp": []}
     cpu0 = time.process_time()
-    for _, _, L, R, state, _, odom, earlier in frames:
+    for q in frames:
         t0 = time.perf_counter()
-        res = loc.localise(L, R, state, odom, earlier)
+        res = q.localise(loc)
         lat.append((time.perf_counter() - t0) * 1e3)
         for k in stages:
             stages[k].append(res.timings_ms.get(k, 0.0))
@@ -74,7 +74,7 @@ def main() -> None:
     h, w = ds.camera_shapes["head_left"]
     result = {
         "schema": "mavp.bench_localisation/1", "map": str(m.path), "data": str(ds.root),
-        "resolution": [w, h], "queries": len(frames), "opencv_threads": 1, "moving_masks": cfg.moving_masks,
+        "resolution": [w, h], "queries": len(frames), "opencv_threads": 1, "moving_masks": loc.moving_masks_mode,
         "latency_ms_per_stereo_query": {"p50": float(np.percentile(lat, 50)), "p95": float(np.percentile(lat, 95)),
                                         "mean": float(np.mean(lat))},
         "cpu_ms_per_stereo_query": cpu_ms,

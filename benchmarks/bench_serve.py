@@ -4,7 +4,7 @@
         [--storm 49] [--out out/bench_serve.json] [--server-arg=--handshake-rate=0 ...]
 
 A real server (``python -m mavp serve RUN --pose-source ground-truth --port 0``, in its own
-process) serves a tiny trained run (``tests/serve/serve_data.tiny_run``: the serving tests'
+process) serves a tiny trained run (``tests/helpers/serve.tiny_run``: the serving tests'
 run, three 32x24 cameras) unless ``--run`` names one. One ``PolicyClient`` holds the session and
 sends ``--steps`` observations paced at ``--hz``, alone; then ``--storm`` clients in another
 process reconnect in a loop as fast as the server lets them (each a ``PolicyClient`` that is
@@ -160,9 +160,9 @@ def main() -> None:
     tmp = Path(tempfile.mkdtemp(prefix="bench_serve_"))
     run = args.run
     if run is None:
-        sys.path.insert(0, str(ROOT / "tests" / "serve"))
+        sys.path.insert(0, str(ROOT))  # the serving tests' tiny run: tests.helpers.serve
         import torch
-        from serve_data import tiny_run
+        from tests.helpers.serve import tiny_run
 
         torch.set_num_threads(1)
         run = tiny_run(tmp / "run", variant="map-pose")

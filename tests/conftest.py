@@ -11,14 +11,16 @@ map or train a policy once per session or module.
 
 import pytest
 
-# loc_dataset, loc_map, robot: the localisation and odometry tests share one recording and map.
-pytest_plugins = ["tests.helpers.localisation"]
+# loc_dataset, loc_map, robot: the localisation, odometry and benchmark tests share one recording
+# and map; tiny_q5_local: the bench and benchmark tests share one tiny bench.
+pytest_plugins = ["tests.helpers.localisation", "tests.helpers.bench"]
 
 SLOW_FIXTURES = frozenset({
     "loc_dataset", "loc_map",       # tests/helpers/localisation.py: two recorded demos, a map of one
     "dataset", "full_map",          # tests/mapping/conftest.py: two recorded demos, a map of them
     "overfit_run", "overfit_runs",  # tests/policy: ACT, DP and FM trained to overfit
-    "tiny", "tiny_q5_local",        # tests/eval: the tiny pipeline and the tiny bench
+    "tiny",                         # tests/eval/test_slice.py: the tiny pipeline
+    "tiny_q5_local",                # tests/helpers/bench.py: the tiny bench
 })
 
 

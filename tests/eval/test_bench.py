@@ -314,12 +314,6 @@ def _cells(res: dict) -> dict:
     return out
 
 
-@pytest.fixture(scope="module")
-def tiny_q5_local(tmp_path_factory):
-    out = tmp_path_factory.mktemp("bench_local")
-    return out, run_bench("q5", out, profile="tiny", executor="local")
-
-
 def test_tiny_bench_writes_tables_figures_and_manifest(tiny_q5_local):
     out, res = tiny_q5_local
     r = json.loads((out / "q5" / "results.json").read_text())

@@ -13,7 +13,7 @@ rejected (their acceptance rate is reported).
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -58,11 +58,32 @@ def sample_queries(dataset: Dataset, episodes: list[int], count: int, seed: int)
     return out
 
 
-def _query_frames(dataset: Dataset, picks: list[tuple[int, int]], localiser: Localiser | None = None):
-    """Yield (episode, frame, left, right, state, gt_base_pose or None, odom_pose, earlier,
-    vo_from_cam) in the order of picks; earlier: the ``EarlierFrame``s that ``localiser`` asks
-    for (its ``earlier_frames``; none without a localiser or with its moving masks off), with
-    the stereo VO's poses where its ``moving_ego_motion`` wants them (``earlier_with_vo``)."""
+class QueryFrame(NamedTuple):
+    """One recorded stereo query with what ``Localiser.localise`` takes besides the images:
+    ``left`` / ``right``: (H, W, 3) uint8; ``state``: (18,); ``gt_base_pose``: (3,) the
+    simulator's base pose or None; ``odom_pose``: (3,); ``earlier``: ``EarlierFrame``s;
+    ``vo_from_cam``: (4, 4) or None."""
+
+    episode: int
+    frame: int
+    left: np.ndarray
+    right: np.ndarray
+    state: np.ndarray
+    gt_base_pose: np.ndarray | None
+    odom_pose: np.ndarray
+    earlier: list
+    vo_from_cam: np.ndarray | None
+
+    def localise(self, localiser: Localiser):
+        """``localiser.localise`` on this query, with everything the query carries."""
+        return localiser.localise(self.left, self.right, self.state, self.odom_pose, self.earlier, self.vo_from_cam)
+
+
+def query_frames(dataset: Dataset, picks: list[tuple[int, int]], localiser: Localiser | None = None):
+    """Yield a ``QueryFrame`` per pick, in their order; its ``earlier``: the ``EarlierFrame``s
+    that ``localiser`` asks for (its ``earlier_frames``; none without a localiser or with its
+    moving masks off), with the stereo VO's poses where its ``moving_ego_motion`` wants them
+    (``earlier_with_vo``)."""
 
     left_cam, right_cam = _stereo(dataset)
     by_ep: dict[int, list[int]] = {}
@@ -81,7 +102,8 @@ def _query_frames(dataset: Dataset, picks: list[tuple[int, int]], localiser: Loc
         for f in frames:
             g = None if gt is None or F.GT_BASE_POSE not in gt else np.asarray(gt[F.GT_BASE_POSE][f], float)
             earlier, vo_now = earlier_with_vo(f, before[f], L, R, state, odom, track)
-            yield e, f, L[f], R[f], state[f], g, odom[f], earlier, vo_now
+            yield QueryFrame(episode=e, frame=f, left=L[f], right=R[f], state=state[f], gt_base_pose=g,
+                             odom_pose=odom[f], earlier=earlier, vo_from_cam=vo_now)
 
 
 def episode_vo(dataset: Dataset, episode: int, frames: int, localiser: Localiser | None):
@@ -167,15 +189,16 @@ def _localise_rows(loc: Localiser, ds: Dataset, picks, fit, robot, progress: boo
     """Localise each picked stereo pair; per-query rows, with errors when ``fit`` is given."""
     left_cam = _stereo(ds)[0]
     rows = []
-    it = _query_frames(ds, picks, loc)
+    it = query_frames(ds, picks, loc)
     if progress:
         from tqdm import tqdm
 
         it = tqdm(it, total=len(picks), desc="queries", unit="pair")
-    for e, f, L, R, state, gt, odom, earlier, vo in it:
-        res = loc.localise(L, R, state, odom, earlier, vo)
-        row: dict[str, Any] = {"episode": e, "frame": f, "accepted": res.accepted, "left": res.left.accepted,
-                               "right": bool(res.right and res.right.accepted), "reason": res.reason,
+    for q in it:
+        res, state, gt = q.localise(loc), q.state, q.gt_base_pose
+        row: dict[str, Any] = {"episode": q.episode, "frame": q.frame, "accepted": res.accepted,
+                               "left": res.left.accepted, "right": bool(res.right and res.right.accepted),
+                               "reason": res.reason,
                                "left_inliers": res.left.inliers, "right_inliers": res.right.inliers if res.right else 0,
                                "consistency_cm": None if res.consistency_m is None else res.consistency_m * 100,
                                "latency_ms": res.timings_ms["total"]}

@@ -1,0 +1,117 @@
+"""Every script in benchmarks/ runs on a tiny input, so that none rots unseen.
+
+Each test runs one script as a user does (``python benchmarks/NAME.py ARGS``, in a subprocess
+from the repository root, with the mavp these tests import) with the smallest arguments, and
+checks that it finished and wrote its JSON; no figure and no timing is asserted. The scripts
+that read a recording or a map take the session's (``loc_dataset``, ``loc_map``) and the
+learning curves a copy of the tiny bench's cache (``tiny_q5_local``), so that nothing is recorded
+or built twice; those, and the ones that record, build a map or train, are in the slow tier.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import mavp
+
+ROOT = Path(__file__).resolve().parents[1]
+BENCHMARKS = ROOT / "benchmarks"
+# benchmark -> the test that runs it (a new script without one fails test_every_benchmark_has_a_smoke_test)
+SMOKE = {
+    "bench_dataset.py": "test_dataset_and_workers", "bench_workers.py": "test_dataset_and_workers",
+    "bench_policy.py": "test_policy", "bench_serve.py": "test_serve", "bench_sim.py": "test_sim",
+    "bench_localisation.py": "test_localisation_gating_and_odometry",
+    "bench_gating.py": "test_localisation_gating_and_odometry",
+    "bench_odometry.py": "test_localisation_gating_and_odometry",
+    "bench_mapping.py": "test_mapping", "bench_learning_curves.py": "test_learning_curves",
+}
+
+
+def _run(script: str, *args, timeout: float = 600) -> str:
+    """Run benchmarks/``script`` with ``args``; its stdout (a failure shows its output)."""
+    env = dict(os.environ, OMP_NUM_THREADS="1", MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    here = str(Path(mavp.__file__).resolve().parents[1])  # the mavp under test, installed or not
+    env["PYTHONPATH"] = os.pathsep.join([here, *filter(None, [env.get("PYTHONPATH")])])
+    proc = subprocess.run([sys.executable, str(BENCHMARKS / script), *map(str, args)], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=timeout)
+    assert proc.returncode == 0, f"{script} {' '.join(map(str, args))} failed:\n{proc.stdout[-3000:]}\n" \
+                                 f"{proc.stderr[-3000:]}"
+    return proc.stdout
+
+
+def _json(path: Path, schema_prefix: str) -> dict:
+    doc = json.loads(Path(path).read_text())
+    assert str(doc.get("schema", "")).startswith(schema_prefix), doc.get("schema")
+    return doc
+
+
+def test_every_benchmark_has_a_smoke_test():
+    scripts = {p.name for p in BENCHMARKS.glob("*.py")}
+    assert scripts == set(SMOKE), f"benchmarks without a smoke test here: {sorted(scripts - set(SMOKE))}"
+    assert all(name in globals() for name in SMOKE.values())
+
+
+def test_dataset_and_workers(tmp_path):
+    _run("bench_dataset.py", "--frames", 10, "--only", "x264_crf15_444", "--out", tmp_path / "dataset.json")
+    assert set(_json(tmp_path / "dataset.json", "mavp.bench/dataset")["options"]) == {"x264_crf15_444"}
+    _run("bench_workers.py", "--workers", 1, "--repeats", 2, "--frames", 2, "--out", tmp_path / "workers.json")
+    assert _json(tmp_path / "workers.json", "mavp.bench/workers")["workers"] == 1
+
+
+@pytest.mark.slow
+def test_policy(tmp_path):
+    _run("bench_policy.py", "--policies", "act", "--threads", 1, "--steps", 2, "--calls", 2, "--repeats", 1,
+         "--out", tmp_path / "policy.json")
+    assert set(_json(tmp_path / "policy.json", "mavp.bench_policy")["families"]["act"]["modes"]) == {"fp32", "bf16"}
+
+
+@pytest.mark.slow
+def test_serve(tmp_path):
+    _run("bench_serve.py", "--steps", 5, "--storm", 1, "--warmup", 0.3, "--storm-attempts", 5,
+         "--out", tmp_path / "serve.json")
+    _json(tmp_path / "serve.json", "mavp.bench_serve")
+
+
+@pytest.mark.slow
+def test_sim(tmp_path):
+    _run("bench_sim.py", "--seeds", 1, "--record-episodes", 1, "--out", tmp_path / "sim.json")
+    assert _json(tmp_path / "sim.json", "mavp.bench/sim")["record"]["episodes"] == 1
+
+
+def test_localisation_gating_and_odometry(loc_map, loc_dataset, tmp_path):
+    data = loc_dataset.root
+    for masks in ("off", "stereo-flow"):
+        _run("bench_localisation.py", loc_map, data, "--queries", 2, "--vo-frames", 10, "--moving-masks", masks,
+             "--out", tmp_path / f"localisation_{masks}")
+        doc = _json(tmp_path / f"localisation_{masks}" / "results.json", "mavp.bench_localisation")
+        assert doc["queries"] == 2 and doc["moving_masks"] == masks
+    _run("bench_gating.py", loc_map, data, "--queries", 2, "--wrong-scene", f"same={data}",
+         "--out", tmp_path / "gating")
+    assert set(_json(tmp_path / "gating" / "results.json", "mavp.bench_gating")["queries"]) == {"held-out", "same"}
+    _run("bench_odometry.py", data, "--episodes", 1, "--frames", 10, "--out", tmp_path / "odometry")
+    _json(tmp_path / "odometry" / "results.json", "mavp.bench_odometry")
+
+
+def test_mapping(loc_dataset, tmp_path):
+    """The smallest map (one demo, two pairs) and COLMAP's stock pipeline beside it."""
+    _run("bench_mapping.py", loc_dataset.root, "--episodes", 1, "--pairs", 2, "--variants", "full",
+         "--out", tmp_path / "mapping")
+    _json(tmp_path / "mapping" / "results.json", "mavp.bench_mapping")
+
+
+def test_learning_curves(tiny_q5_local, tmp_path):
+    """One point, which the tiny bench's q5 already computed: nothing is recorded or trained."""
+    bench, _ = tiny_q5_local
+    shutil.copytree(bench / "cache", tmp_path / "cache")
+    out = _run("bench_learning_curves.py", "--out", tmp_path, "--profile", "tiny", "--tasks", "conveyor_picking",
+               "--variants", "map-pose-aug", "--steps", 4, "--base-error", "on")
+    assert "0 to compute" in out, out  # the point is q5's ff+fb cell, computed once per session
+    doc = _json(tmp_path / "learning_curves.json", "mavp.bench_learning_curves")
+    assert [(p["task"], p["variant"], p["steps"]) for p in doc["points"]] == [("conveyor_picking", "map-pose-aug", 4)]
