@@ -90,7 +90,7 @@ def test_quick_puts_the_map_in_the_loop_with_the_true_pose_as_a_control():
     assert control.deps[0].config["overrides"] == {"pose_noise_sigma": list(quick.pose_noise_sigma)}
     assert all(u.config["odometry"] == "vo" for u in units_for("q8", quick))
     wheel = replace(quick, odometry="wheel")
-    assert run_time_pose(wheel, "map-pose-aug") == {"pose_source": "map", "odometry": "sim"}
+    assert run_time_pose(wheel, "map-pose-aug") == {"pose_source": "map", "odometry": "wheel"}
     assert run_time_pose(gt, "map-pose-aug") == {} and run_time_pose(quick, "velocity") == {}
     with pytest.raises(ValueError, match="odometry"):
         replace(quick, odometry="lidar")
@@ -238,6 +238,7 @@ def test_the_longest_chain_starts_first():
     assert U.critical_path_s(todo, done={u.key for u in todo})[records[0].key] == 0.0
 
 
+@pytest.mark.slow
 def test_a_record_continues_from_a_copy_of_its_first_episodes(tmp_path):
     """A record whose dependency is a shorter record of the same demos starts from a copy of it
     (episode k keeps seed k) and records only the rest; the shorter record is left as it was."""
@@ -311,12 +312,6 @@ def _cells(res: dict) -> dict:
                     walk(v, [*path, k])
         walk(r["cells"], [q])
     return out
-
-
-@pytest.fixture(scope="module")
-def tiny_q5_local(tmp_path_factory):
-    out = tmp_path_factory.mktemp("bench_local")
-    return out, run_bench("q5", out, profile="tiny", executor="local")
 
 
 def test_tiny_bench_writes_tables_figures_and_manifest(tiny_q5_local):

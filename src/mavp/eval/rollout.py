@@ -1,7 +1,7 @@
 """Closed-loop policy evaluation in the simulator (``mavp eval``).
 
-Rollouts start from held-out seeds (default 1000, 1001, ...; demonstrations are recorded from
-seed 0 up), run in worker processes on both cores, and report the ``mavp.eval/1``
+Rollouts start from held-out seeds (default ``HELD_OUT_SEED``, 1000, 1001, ...; demonstrations
+are recorded from seed 0 up), run in worker processes on both cores, and report the ``mavp.eval/1``
 JSON (docs/contract.md): success with a Wilson 95% interval, per-step success, time-weighted tracking RMSE between
 the pose estimate and the active base target, localisation counts and timing.
 """
@@ -17,62 +17,61 @@ from pathlib import Path
 
 import numpy as np
 
+from mavp.deploy.assemble import RuntimeOptions
 from mavp.eval.stats import wilson_interval
 from mavp.parallel import default_workers
 
 SCHEMA = "mavp.eval/1"
+HELD_OUT_SEED = 1000  # the first rollout's seed: demonstrations are recorded from seed 0 up, never this far
 
 
 @dataclass(frozen=True)
 class EvalConfig:
+    """A simulated evaluation: the run, the task and its rollouts, and how the run is run, in
+    the options and spellings of ``mavp.deploy.assemble.RuntimeOptions`` (the same as ``mavp
+    serve``). ``pose_source`` is where a map-frame variant's pose comes from: "ground-truth"
+    (the simulator's, simulation only) or "map"; a variant without a map-frame pose reads its
+    own (the odometry)."""
+
     run: str
-    task: str
+    task: str = "disassemble_and_deliver"
     rollouts: int = 20
-    seed: int = 1000
-    controller: str = "ff+fb"
-    pose_noise: str = "none"
-    pose_noise_model: str = "fresh"  # "held": one pose-input offset per rollout (see control.runtime)
-    localisation: str = "ongoing"
-    odometry: str = "sim"
+    seed: int = HELD_OUT_SEED
+    controller: str = RuntimeOptions.controller
+    pose_noise: str = RuntimeOptions.pose_noise
+    pose_noise_model: str = RuntimeOptions.pose_noise_model  # "held": one pose-input offset per rollout
+    localisation: str = RuntimeOptions.localisation
+    odometry: str = RuntimeOptions.odometry
     pose_source: str = "ground-truth"  # map-frame pose: "ground-truth" (simulation only) or "map"
     map: str | None = None  # map folder for pose_source="map" (default: the run's config map.path)
-    localise_every: int = 10  # control steps between map queries (pose_source="map")
+    localise_every: int = RuntimeOptions.localise_every  # control steps between map queries (pose_source="map")
     replan_every: int | None = None  # None: ACT 10, DP / FM their action_steps (24 in the paper)
     temporal_ensemble: bool = False
     workers: int = 0  # 0: mavp.parallel.default_workers()
     max_duration_s: float | None = None
     sim_params: dict | None = None  # None: the simulator parameters of the run's dataset
     video: int = 0  # write an mp4 of the first N rollouts (third person, head, wrists) into OUT/videos
-    video_dir: str | None = None  # set by evaluate() from its out_dir
     rerun: int = 0  # write a rerun recording (.rrd) of the first N rollouts into OUT/rerun
-    rerun_dir: str | None = None  # set by evaluate() from its out_dir
     session_trials: int = 1  # >1: sessions of this many trials without resetting the robot (Q8; eval.session)
 
     def __post_init__(self):
-        from mavp.control.runtime import POSE_NOISE_LEVELS, POSE_NOISE_MODELS
-
         if self.rollouts < 1:
             raise ValueError(f"rollouts must be >= 1, got {self.rollouts}")
         if self.workers < 0:
-            raise ValueError(f"workers must be >= 0 (0: min(2, cpus)), got {self.workers}")
-        if self.pose_noise not in POSE_NOISE_LEVELS:  # before any worker starts
-            raise ValueError(f"pose_noise must be one of {list(POSE_NOISE_LEVELS)}, got {self.pose_noise!r}")
-        if self.pose_noise_model not in POSE_NOISE_MODELS:
-            raise ValueError(f"pose_noise_model must be one of {list(POSE_NOISE_MODELS)}, "
-                             f"got {self.pose_noise_model!r}")
-        if self.controller not in ("ff", "ff+fb"):
-            raise ValueError(f"controller must be 'ff' or 'ff+fb', got {self.controller!r}")
+            raise ValueError(f"workers must be >= 0 (0: mavp.parallel.default_workers()), got {self.workers}")
         if self.pose_source not in ("ground-truth", "map"):
             raise ValueError(f"pose_source must be 'ground-truth' or 'map', got {self.pose_source!r}")
-        if self.localisation not in ("ongoing", "initial"):
-            raise ValueError(f"localisation must be 'ongoing' or 'initial', got {self.localisation!r}")
-        if self.localise_every < 1:
-            raise ValueError(f"localise_every must be >= 1, got {self.localise_every}")
-        if self.odometry not in ("sim", "vo"):
-            raise ValueError(f"odometry must be 'sim' (the robot's base odometry) or 'vo' (stereo visual odometry "
-                             f"of the head pair), got {self.odometry!r}")
         if self.session_trials < 1:
             raise ValueError(f"session_trials must be >= 1, got {self.session_trials}")
+        self.runtime_options(None)  # the options the runtime shares with mavp serve: checked there
+
+    def runtime_options(self, frame: str | None) -> RuntimeOptions:
+        """The runtime's options for a variant whose pose is in ``frame`` (``VariantSpec.pose_frame``)."""
+        return RuntimeOptions(pose_source=self.pose_source if frame == "map" else "auto", odometry=self.odometry,
+                              map=self.map, localisation=self.localisation, localise_every=self.localise_every,
+                              controller=self.controller, replan_every=self.replan_every,
+                              temporal_ensemble=self.temporal_ensemble, pose_noise=self.pose_noise,
+                              pose_noise_model=self.pose_noise_model)
 
 
 def resolve_map(cfg: EvalConfig, run_config: dict) -> str:
@@ -106,52 +105,32 @@ def _release_setup() -> None:
         _SETUP.clear()
 
 
-def _setup(cfg: EvalConfig) -> tuple:
-    key = repr(cfg)
+def _setup(cfg: EvalConfig, options: RuntimeOptions) -> tuple:
+    key = repr((cfg, options))
     if _SETUP.get("key") != key:
         _release_setup()
-        _SETUP["value"] = _make_setup(cfg)
+        _SETUP["value"] = _make_setup(cfg, options)
         _SETUP["key"] = key
     return _SETUP["value"]
 
 
-def _make_setup(cfg: EvalConfig) -> tuple:
-    from mavp.control.base_controller import BaseControllerConfig
-    from mavp.control.runtime import GroundTruthPose, OdometryPose, RuntimeConfig
+def _make_setup(cfg: EvalConfig, options: RuntimeOptions) -> tuple:
     from mavp.data import features as F
+    from mavp.deploy.assemble import assemble
     from mavp.eval.session import StartArea, map_from_world_planar
-    from mavp.localisation.online import (
-        VisualOdometryPose,
-        head_vo,
-        map_pose_source,
-        robot_model_for_run,
-        run_dataset_path,
-    )
-    from mavp.policy import load_policy
+    from mavp.localisation.online import run_dataset_path
     from mavp.sim.env import SimEnv
     from mavp.sim.params import load_sim_params
 
-    policy = load_policy(cfg.run, temporal_ensemble_m=0.01 if cfg.temporal_ensemble else None)
+    rt = assemble(cfg.run, options)
+    policy, source = rt.policy, rt.source
     params = cfg.sim_params or _dataset_sim_params(policy.config) or load_sim_params()
-    frame = policy.spec.pose_frame
     cameras = list(policy.cameras)
     if cfg.video:
         cameras += [c for c in (F.HEAD_LEFT, F.WRIST_LEFT, F.WRIST_RIGHT) if c not in cameras]
-    if frame == "map" and cfg.pose_source == "map":
-        source = map_pose_source(resolve_map(cfg, policy.config), robot_model_for_run(policy.config),
-                                 cfg.localisation, cfg.localise_every, "vo" if cfg.odometry == "vo" else "base")
-    elif frame == "odom" and cfg.odometry == "vo":
-        robot = robot_model_for_run(policy.config)
-        source = VisualOdometryPose(head_vo(robot), robot)
-    else:
-        source = OdometryPose() if frame == "odom" else GroundTruthPose()
     cameras += [c for c in source.cameras if c not in cameras]
     env = SimEnv(cfg.task, params=params, render=True, cameras=cameras)
-    replan = cfg.replan_every or (int(policy.action_steps) if policy.policy in ("dp", "fm") else 10)
-    rcfg = RuntimeConfig(replan_every=1 if cfg.temporal_ensemble else replan,
-                         temporal_ensemble=cfg.temporal_ensemble, pose_noise=cfg.pose_noise,
-                         pose_noise_model=cfg.pose_noise_model,
-                         controller=BaseControllerConfig(mode=cfg.controller, dt=env.dt))
+    rcfg = rt.config(env.dt)
     max_steps = int((cfg.max_duration_s or env.task.max_duration_s) * env.control_hz)
     sessions = cfg.session_trials > 1
     if sessions:
@@ -160,8 +139,16 @@ def _make_setup(cfg: EvalConfig) -> tuple:
     return policy, source, rcfg, env, max_steps, sessions, area if sessions else None, truth_frame
 
 
+@dataclass(frozen=True)
+class RolloutOutputs:
+    """Where a worker writes what ``EvalConfig.video`` and ``EvalConfig.rerun`` ask for (None: nothing)."""
+
+    video_dir: str | None = None
+    rerun_dir: str | None = None
+
+
 def _worker(args) -> list[dict]:
-    cfg, seeds = args
+    cfg, options, outputs, seeds = args
     os.environ.setdefault("MUJOCO_GL", "egl")
     import torch
 
@@ -171,7 +158,7 @@ def _worker(args) -> list[dict]:
     from mavp.eval.session import drive_back, true_pose_in_map
     from mavp.sim.render import compose_tile, write_mp4
 
-    policy, source, rcfg, env, max_steps, sessions, area, truth_frame = _setup(cfg)
+    policy, source, rcfg, env, max_steps, sessions, area, truth_frame = _setup(cfg, options)
     out = []
     for trial, seed in enumerate(seeds):
         rng = np.random.default_rng(np.random.SeedSequence([seed, 2]))
@@ -196,16 +183,16 @@ def _worker(args) -> list[dict]:
         source.keep_session = back is not None  # a new session starts a new alignment
         gt = [obs.privileged[F.GT_BASE_POSE].copy()]
         tiles, third, label = [], None, f"{policy.variant} seed {seed}"
-        if cfg.video_dir and seed - cfg.seed < cfg.video:
+        if outputs.video_dir and seed - cfg.seed < cfg.video:
             import mujoco
 
             third = mujoco.Renderer(env.model, height=240, width=320)
             tiles.append(compose_tile(env, obs, third, label))
         rec = None
-        if cfg.rerun_dir and seed - cfg.seed < cfg.rerun:
+        if outputs.rerun_dir and seed - cfg.seed < cfg.rerun:
             from mavp.eval.recording import RolloutRecording
 
-            rec = RolloutRecording(Path(cfg.rerun_dir) / f"rollout_{seed}.rrd", label, env.dt)
+            rec = RolloutRecording(Path(outputs.rerun_dir) / f"rollout_{seed}.rrd", label, env.dt)
             rec.observe(obs, true_pose_in_map(truth_frame, gt[0]))
 
         def stop(o, gt=gt, tiles=tiles, third=third, label=label, rec=rec):
@@ -221,7 +208,7 @@ def _worker(args) -> list[dict]:
         t_wall = time.perf_counter() - t_wall
         if third is not None:
             third.close()
-            write_mp4(tiles, Path(cfg.video_dir) / f"rollout_{seed}.mp4", env.control_hz)
+            write_mp4(tiles, Path(outputs.video_dir) / f"rollout_{seed}.mp4", env.control_hz)
         if rec is not None:
             rec.finish(log, [true_pose_in_map(truth_frame, g) for g in gt])
         pos_err, yaw_err, est_err = [], [], []
@@ -262,15 +249,18 @@ def _not_run(seed: int, env, pos: int, trials: int, why: str) -> dict:
             "session_ended": why, "not_run": True, "estimate_error_cm": None}
 
 
-def check_sources(cfg: EvalConfig, policy) -> None:
-    """Clear errors, before any worker starts, for settings the variant cannot use."""
+def check_sources(cfg: EvalConfig, policy) -> RuntimeOptions:
+    """The runtime options the rollouts of ``policy`` run with; clear errors, before any worker
+    starts, for settings the variant cannot use."""
+    from mavp.deploy.assemble import choose_pose_source
+
     frame = policy.spec.pose_frame
-    if cfg.odometry == "vo" and not (frame == "odom" or (frame == "map" and cfg.pose_source == "map")):
-        raise ValueError(f"odometry 'vo' replaces the odometry under a pose estimate: evaluate {policy.variant} with "
-                         "pose_source 'map' (map localisation fused with VO), or an odometry-pose variant")
+    options = cfg.runtime_options(frame)
+    choose_pose_source(policy.spec, options)
     if cfg.session_trials > 1 and frame != "map":
         raise ValueError(f"sessions of trials need a map-frame variant (the base drives back to the demos' "
                          f"map-frame start poses); {policy.variant} has no map-frame pose")
+    return options
 
 
 EVAL_MARKERS = ("eval.json", "rollouts.json", "eval_config.json")
@@ -301,22 +291,19 @@ def evaluate(cfg: EvalConfig, out_dir: str | Path | None = None, progress: bool 
     if out_dir is not None:
         claim_eval_dir(out_dir)
     policy = load_policy(cfg.run)  # fail early, in this process, on a bad run folder
+    outputs = RolloutOutputs()
     if cfg.video:
         if out_dir is None:
             raise ValueError("video needs an output folder")
-        from dataclasses import replace
-
-        cfg = replace(cfg, video_dir=str(Path(out_dir) / "videos"))
+        outputs = RolloutOutputs(video_dir=str(Path(out_dir) / "videos"))
     if cfg.rerun:
-        from dataclasses import replace
-
         from mavp.eval.recording import check_available
 
         if out_dir is None:
             raise ValueError("a rerun recording needs an output folder")
         check_available()
-        cfg = replace(cfg, rerun_dir=str(Path(out_dir) / "rerun"))
-    check_sources(cfg, policy)
+        outputs = RolloutOutputs(video_dir=outputs.video_dir, rerun_dir=str(Path(out_dir) / "rerun"))
+    options = check_sources(cfg, policy)
     if cfg.pose_source == "map":
         resolve_map(cfg, policy.config)
     steps = _task_steps(cfg.task)
@@ -326,14 +313,14 @@ def evaluate(cfg: EvalConfig, out_dir: str | Path | None = None, progress: bool 
     per = max(1, math.ceil(len(seeds) / (4 * workers)))
     if cfg.session_trials > 1:  # a batch holds whole sessions: one worker runs a session's trials in order
         per = cfg.session_trials * max(1, math.ceil(per / cfg.session_trials))
-    batches = [(cfg, seeds[i:i + per]) for i in range(0, len(seeds), per)]
+    batches = [(cfg, options, outputs, seeds[i:i + per]) for i in range(0, len(seeds), per)]
     records: list[dict] = []
     bar = tqdm(total=len(seeds), desc=f"eval {Path(cfg.run).name} on {cfg.task}", unit="rollout", disable=not progress)
     if workers <= 1:
         try:
             for b in batches:
                 records += _worker(b)
-                bar.update(len(b[1]))
+                bar.update(len(b[3]))
                 bar.set_postfix(success=f"{sum(r['success'] for r in records)}/{len(records)}")
         finally:
             _release_setup()
@@ -352,7 +339,8 @@ def evaluate(cfg: EvalConfig, out_dir: str | Path | None = None, progress: bool 
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         (out / "eval.json").write_text(json.dumps(result, indent=2))
-        doc = {"schema": "mavp.rollouts/1", "config": asdict(cfg) | {"sim_params": None}, "rollouts": records}
+        doc = {"schema": "mavp.rollouts/1", "config": asdict(cfg) | asdict(outputs) | {"sim_params": None},
+               "rollouts": records}
         (out / "rollouts.json").write_text(json.dumps(doc))
         plot_trajectories({result["variant"]: records}, out / "trajectories.png", cfg.task)
     return result
