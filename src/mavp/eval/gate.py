@@ -330,7 +330,7 @@ def run_demo(out: str | Path, profile: str = "demo") -> dict:
     if prof.map_frame == "map":
         pose = (f"The map-frame pose comes from a shared map of the first {prof.map_episodes} demos: the demos are "
                 f"relabelled by localising one frame in {prof.relabel_every} in it (aligned odometry between), and "
-                "map-pose-aug localises the head stereo pair in it at run time, fused with the base odometry.")
+                "map-pose-aug localises the head stereo pair in it at run time, fused with the head stereo VO.")
     else:
         pose = "The map-frame pose is the simulator's true base pose (no map)."
     cap = f" (each ends at {prof.max_duration_s:g} s unless it succeeds first)" if prof.max_duration_s else ""
