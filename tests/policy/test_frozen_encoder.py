@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 import torch
-from policy_data import TINY, TINY_DIT, make_episodes
 from safetensors.torch import load_file, save_file
+from tests.helpers.policy import TINY, TINY_DIT, make_episodes
 
 from mavp.data import features as F
 from mavp.policy.checkpoint import latest_checkpoint, list_checkpoints
