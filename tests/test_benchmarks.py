@@ -31,6 +31,7 @@ SMOKE = {
     "bench_gating.py": "test_localisation_gating_and_odometry",
     "bench_odometry.py": "test_localisation_gating_and_odometry",
     "bench_mapping.py": "test_mapping", "bench_learning_curves.py": "test_learning_curves",
+    "bench_encoder.py": "test_encoder",
 }
 
 
@@ -115,3 +116,12 @@ def test_learning_curves(tiny_q5_local, tmp_path):
     assert "0 to compute" in out, out  # the point is q5's ff+fb cell, computed once per session
     doc = _json(tmp_path / "learning_curves.json", "mavp.bench_learning_curves")
     assert [(p["task"], p["variant"], p["steps"]) for p in doc["points"]] == [("conveyor_picking", "map-pose-aug", 4)]
+
+
+@pytest.mark.slow
+def test_encoder(loc_dataset, tmp_path):
+    """Two pretraining steps on 16 frames of the session's recording, then both recipes 4 steps."""
+    _run("bench_encoder.py", "--data", loc_dataset.root, "--pretrain-steps", 2, "--image-size", "64x48",
+         "--max-images", 16, "--steps", 4, "--repeats", 1, "--work", tmp_path / "work", "--out", tmp_path / "enc.json")
+    doc = json.loads((tmp_path / "enc.json").read_text())
+    assert doc["versions"]["mujoco"] and "bench" in doc
