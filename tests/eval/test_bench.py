@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 
 from mavp.eval import units as U
-from mavp.eval.experiments import PROFILES, run_bench, units_for, with_tasks
+from mavp.eval.bench import run_bench
+from mavp.eval.experiments import PROFILES, units_for, with_tasks
 
 
 def test_keys_follow_config_deps_and_stage_version(monkeypatch):
@@ -140,7 +141,7 @@ def test_unknown_experiments_are_clear_errors():
 def test_q8_localises_in_a_map_of_the_demos_and_shares_one_policy(tmp_path):
     """q8's graph: demos -> map (first map_episodes demos) -> map relabel -> one map-pose-aug
     policy -> sessions localising in the map at run time, in both alignment modes."""
-    from mavp.eval.experiments import table_q8
+    from mavp.eval.tables import table_q8
 
     p = PROFILES["tiny"]
     evals = units_for("q8", p)
@@ -200,7 +201,8 @@ def test_q6_variants_start_from_the_full_map_which_is_q8s():
 def test_quick_q6_maps_the_other_tasks_from_fewer_demos_and_keeps_q8s_maps():
     """In the quick profile the four tasks only q6 records take q6_episodes demos per map; the two
     policy tasks keep map_episodes, so their q6 full map is still the map q8 and relabel use."""
-    from mavp.eval.experiments import _q6_demos, map_unit
+    from mavp.eval.experiments import map_unit
+    from mavp.eval.tables import _q6_demos
 
     p = PROFILES["quick"]
     assert p.q6_episodes < p.map_episodes
@@ -262,7 +264,8 @@ def test_a_record_continues_from_a_copy_of_its_first_episodes(tmp_path):
 
 def test_q6_table_from_map_results(tmp_path):
     """Table IV's rows and the per-task figures, from (hand-written) map results in the cache."""
-    from mavp.eval.experiments import map_eval_unit, map_unit, table_q6
+    from mavp.eval.experiments import map_eval_unit, map_unit
+    from mavp.eval.tables import table_q6
     from mavp.mapping import VARIANTS
 
     p = PROFILES["tiny"]
@@ -352,7 +355,7 @@ def test_ray_executor_gives_the_same_cells(tiny_q5_local, tmp_path):
 
 
 def test_report_gathers_every_experiment_in_the_folder(tmp_path):
-    from mavp.eval.experiments import write_report
+    from mavp.eval.tables import write_report
 
     for q, title in (("q7", "# q7: families"), ("q1", "# q1-q3: variants")):
         (tmp_path / q).mkdir()
@@ -382,7 +385,7 @@ def test_dry_run_lists_the_units_and_what_the_cache_holds_and_runs_nothing(tmp_p
     from typer.testing import CliRunner
 
     from mavp.cli.main import app
-    from mavp.eval.experiments import plan_bench
+    from mavp.eval.bench import plan_bench
 
     plan = plan_bench("q5", tmp_path, profile="tiny")
     assert [u["stage"] for u in plan] == ["record", "relabel", "train", "eval", "eval"]  # dependencies first
@@ -402,7 +405,8 @@ def test_dry_run_lists_the_units_and_what_the_cache_holds_and_runs_nothing(tmp_p
 def test_policy_tables_say_when_their_map_is_incomplete(tmp_path):
     """A policy experiment on the map names each task's map quality in its table and results,
     and an incomplete map is a warning, not a key to look up."""
-    from mavp.eval.experiments import map_lines, map_unit, policy_maps
+    from mavp.eval.experiments import map_unit
+    from mavp.eval.tables import map_lines, policy_maps
 
     quick = PROFILES["quick"]
     cache = U.Cache(tmp_path)

@@ -10,7 +10,7 @@ import pytest
 
 @pytest.fixture(scope="session")
 def tiny_q5_local(tmp_path_factory):
-    from mavp.eval.experiments import run_bench
+    from mavp.eval.bench import run_bench
 
     out = tmp_path_factory.mktemp("bench_local")
     return out, run_bench("q5", out, profile="tiny", executor="local")

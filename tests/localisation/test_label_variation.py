@@ -73,7 +73,8 @@ def test_no_nearby_pairs_and_no_map_pose_are_clear(tmp_path):
 
 
 def test_q1_table_states_q1_to_q3_differences_and_fig5(tmp_path):
-    from mavp.eval.experiments import PROFILES, VARIANT_ROWS, relabel_unit, table_q1, units_for
+    from mavp.eval.experiments import PROFILES, VARIANT_ROWS, relabel_unit, units_for
+    from mavp.eval.tables import table_q1
     from mavp.eval.units import Cache
 
     p = PROFILES["tiny"]

@@ -148,13 +148,13 @@ def test_map_show_and_map_evaluate_refuse_a_foreign_out(tmp_path, monkeypatch, c
 
 
 def test_bench_refuses_a_foreign_out_before_any_unit(tmp_path, monkeypatch, capsys):
-    import mavp.eval.experiments as experiments
+    import mavp.eval.bench as bench
     import mavp.eval.gate as gate
 
     def must_not_run(*args, **kwargs):
         raise AssertionError("the bench started work in a foreign folder")
 
-    monkeypatch.setattr(experiments, "run_local", must_not_run)
+    monkeypatch.setattr(bench, "run_local", must_not_run)
     monkeypatch.setattr(gate, "compare", must_not_run)
     out = tmp_path / "theirs"
     files = _foreign(out)
@@ -164,7 +164,7 @@ def test_bench_refuses_a_foreign_out_before_any_unit(tmp_path, monkeypatch, caps
     one_line_error(code, err, str(out), "holds no mavp.bench/gate/1 output")
     _untouched(out, files)
     (out / "cache").mkdir()                                          # an interrupted bench: its own
-    assert experiments.is_bench_folder(out)
+    assert bench.is_bench_folder(out)
 
 
 # --- every writing command: an unwritable --out is one line, before any work -----------------

@@ -37,7 +37,7 @@ def _make(name: str, doc: str):
                       dict(out=out, profile=profile, executor=executor, tasks=tasks, map_frame=map_frame,
                            odometry=odometry, address=address, cache=cache),
                       config, print_config)
-        from mavp.eval.experiments import plan_bench, run_bench
+        from mavp.eval.bench import plan_bench, run_bench
 
         if dry_run:
             _print_plan(plan_bench(name, cfg["out"], profile=cfg["profile"], cache_dir=cfg["cache"],
@@ -82,7 +82,8 @@ EXPERIMENT_HELP = {
 
 def report(out: Path = typer.Argument(..., help="a bench output folder")):
     """Write OUT/report.md again from the experiment tables in OUT (runs nothing)."""
-    from mavp.eval.experiments import EXPERIMENTS, write_report
+    from mavp.eval.experiments import EXPERIMENTS
+    from mavp.eval.tables import write_report
 
     found = [q for q in EXPERIMENTS if (out / q / "table.md").exists()]
     if not found:
