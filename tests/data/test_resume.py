@@ -6,10 +6,11 @@ import multiprocessing as mp
 
 import numpy as np
 import pytest
-from tests.helpers.dataset import make_episode, open_writer, record_then_die, stage_in_worker
+from tests.helpers.dataset import CAMERAS, make_episode, open_writer, record_then_die, stage_in_worker
 
 from mavp.data import Dataset, DatasetError, dataset_info
-from mavp.data.layout import find_leftovers, staged_dirs
+from mavp.data.features import image_key
+from mavp.data.layout import data_relpath, find_leftovers, staged_dirs, video_relpath
 
 
 def _killed_recording(root, committed=2):
@@ -32,12 +33,17 @@ def test_killed_recorder_leaves_finished_episodes_readable(tmp_path):
     assert info["incomplete"] == [{"episode": 2, "reason": "recording interrupted"}]
 
 
+def _files_of(episodes):
+    return {data_relpath(i) for i in episodes} | {
+        video_relpath(i, image_key(camera)) for i in episodes for camera in CAMERAS}
+
+
 def test_append_deletes_leftovers_and_continues(tmp_path):
     root = _killed_recording(tmp_path / "data")
-    assert staged_dirs(root) and find_leftovers(root, {0, 1})
+    assert staged_dirs(root) and find_leftovers(root, _files_of([0, 1]), {0, 1})
     with open_writer(root, append=True) as writer:
         assert writer.num_episodes == 2
-        assert not staged_dirs(root) and not find_leftovers(root, {0, 1})
+        assert not staged_dirs(root) and not find_leftovers(root, _files_of([0, 1]), {0, 1})
         assert writer.add_episode(**make_episode(7)) == 2
     dataset = Dataset(root)
     assert dataset.episode_indices == [0, 1, 2]
@@ -105,7 +111,7 @@ def test_staging_in_spawned_processes_then_commit(tmp_path):
         given = make_episode(seed)
         episode = dataset.episode(index)
         assert episode.extra == {"seed": seed} and episode.task == given["task"]
-        np.testing.assert_array_equal(episode.frames["action.arm"], given["frames"]["action.arm"])
+        np.testing.assert_array_equal(episode.frames["action"], given["frames"]["action"])
         np.testing.assert_array_equal(dataset.ground_truth(index)["sim_qpos"],
                                       given["ground_truth"]["sim_qpos"])
         assert dataset.images(index, "wrist_left").shape == (20, 24, 32, 3)

@@ -28,7 +28,7 @@ def _changed(path, value):
 @pytest.mark.parametrize("path, value, message", [
     (("frames", "observation.state"), np.zeros((20, 17)),
      r"observation.state: expected shape \(20, 18\)"),
-    (("frames", "action.arm"), np.zeros((19, 14)), r"action.arm: expected shape \(20, 14\)"),
+    (("frames", "action"), np.zeros((19, 21)), r"action: expected shape \(20, 21\)"),
     (("frames", "observation.odom_pose"), np.array([["a"] * 3] * 20),
      "observation.odom_pose: expected numbers"),
     (("timestamps",), np.arange(20)[::-1] / 10.0, "timestamps: must increase strictly"),
@@ -62,15 +62,16 @@ def test_non_finite_values_are_located(writer):
     with pytest.raises(InvalidEpisodeError, match=r"ground_truth\['base_pose_world'\]: non-finite"):
         writer.add_episode(**episode)
     episode = make_episode(0)
-    episode["frames"]["action.gripper"] = np.full((20, 2), 1e39)  # overflows float32
-    with pytest.raises(InvalidEpisodeError, match="action.gripper: non-finite value inf"):
+    episode["frames"]["action"] = np.full((20, 21), 1e39)  # overflows float32
+    with pytest.raises(InvalidEpisodeError,
+                       match=r"action: non-finite value inf at frame 0, component 0 \('base_vx'\)"):
         writer.add_episode(**episode)
 
 
 def test_missing_and_unknown_features(writer):
     episode = make_episode(0)
-    episode["frames"]["observation.extra"] = episode["frames"].pop("action.torso")
-    missing = r"frames: missing \['action.torso'\], unknown \['observation.extra'\]"
+    episode["frames"]["observation.extra"] = episode["frames"].pop("action")
+    missing = r"frames: missing \['action'\], unknown \['observation.extra'\]"
     with pytest.raises(InvalidEpisodeError, match=missing):
         writer.add_episode(**episode)
     episode = make_episode(0)

@@ -6,6 +6,7 @@ Reading: `Dataset`. Summary: `dataset_info`. Relabelling: `derive_dataset`.
 
 from mavp.data.derive import derive_dataset
 from mavp.data.errors import DatasetError, InvalidEpisodeError
+from mavp.data.meta import Packing
 from mavp.data.reader import Dataset, Episode, readable_episodes
 from mavp.data.staging import StagedEpisode, discard_staged, stage_episode
 from mavp.data.stats import compute_stats, merge_stats
@@ -22,6 +23,7 @@ __all__ = [
     "DatasetWriter",
     "Episode",
     "InvalidEpisodeError",
+    "Packing",
     "StagedEpisode",
     "VideoConfig",
     "compute_stats",

@@ -1,7 +1,9 @@
 """A new dataset from an existing one with extra per-frame vectors (relabelling).
 
-Videos and ground truth are hard-linked where the filesystem allows (else copied): they are
-never re-encoded, so the derived dataset's images are the source's, bit for bit.
+Videos and ground truth are hard-linked where the filesystem allows (else copied), or, where
+episodes share a video file, the episode's span of it remuxed: they are never re-encoded, so
+the derived dataset's images are the source's, bit for bit. The derived dataset packs its
+episodes as the source did.
 """
 
 from __future__ import annotations
@@ -21,7 +23,9 @@ from mavp.data.errors import InvalidEpisodeError
 from mavp.data.layout import STAGED_PREFIX, atomic_write_json, link_or_copy, write_parquet
 from mavp.data.reader import Dataset
 from mavp.data.staging import StagedEpisode, check_finite
-from mavp.data.stats import compute_stats
+from mavp.data.features import image_key
+from mavp.data.stats import compute_stats, image_stats, sample_indices
+from mavp.data.video import concat_videos
 from mavp.data.writer import DatasetWriter
 
 
@@ -50,7 +54,7 @@ def derive_dataset(
 
     with DatasetWriter(out, src.fps, src.camera_shapes, features, mavp_meta=meta,
                        mavp_files=files, video=src.video_configs,
-                       robot_type=src.robot_type or "unknown") as writer:
+                       robot_type=src.robot_type or "unknown", packing=src.packing) as writer:
         spec_id = writer.spec.spec_id
         for index in episodes:
             episode = src.episode(index)
@@ -88,6 +92,21 @@ def _new_vectors(index, length, new_vectors, new_features) -> dict[str, np.ndarr
     return out
 
 
+def _image_stats(src: Dataset, index: int) -> dict:
+    """The source episode's image stats: from its episodes table, or (a dataset written
+    before they were recorded) from its decoded video's sampled frames."""
+    recorded = src.episode_stats(index)
+    out = {}
+    for camera in src.cameras:
+        key = image_key(camera)
+        if key in recorded and "q01" in recorded[key]:
+            out[key] = recorded[key]
+        else:
+            frames = src.images(index, camera, frames=sample_indices(src.length(index)))
+            out[key] = image_stats(frames, sampled=True)
+    return out
+
+
 def _stage_links(staging_dir: Path, spec_id: str, src: Dataset, index: int, task: str,
                  success: bool, extra: dict, timestamps: np.ndarray,
                  vectors: dict[str, np.ndarray]) -> StagedEpisode:
@@ -95,14 +114,21 @@ def _stage_links(staging_dir: Path, spec_id: str, src: Dataset, index: int, task
     folder = Path(tempfile.mkdtemp(prefix=STAGED_PREFIX, dir=staging_dir))
     try:
         columns: dict[str, Any] = {key: vector_column(v) for key, v in vectors.items()}
-        columns["timestamp"] = pa.array(timestamps, pa.float64())
+        columns["timestamp"] = pa.array(timestamps, pa.float32())
         columns["frame_index"] = pa.array(np.arange(len(timestamps)), pa.int64())
         frames_file = folder / "frames.parquet"
         write_parquet(frames_file, pa.table(columns))
         video_files = {}
         for camera in src.cameras:
             video_files[camera] = str(folder / f"{camera}.mp4")
-            link_or_copy(src.file_path(index, camera), Path(video_files[camera]))
+            start, _ = src.video_span(index, camera)
+            if src.shares_files(index) or start:
+                # The episode's span of a shared file, remuxed (not re-encoded).
+                first = int(round(start * src.fps))
+                concat_videos([(src.file_path(index, camera), len(timestamps), first)],
+                              Path(video_files[camera]))
+            else:
+                link_or_copy(src.file_path(index, camera), Path(video_files[camera]))
         gt_file = None
         if src.has_ground_truth(index):
             gt_file = str(folder / "ground_truth.parquet")
@@ -110,7 +136,8 @@ def _stage_links(staging_dir: Path, spec_id: str, src: Dataset, index: int, task
         staged = StagedEpisode(
             path=str(folder), spec_id=spec_id, length=len(timestamps), task=task,
             success=success, frames_file=str(frames_file), video_files=video_files,
-            ground_truth_file=gt_file, extra=extra, stats=compute_stats(vectors),
+            ground_truth_file=gt_file, extra=extra,
+            stats={**compute_stats(vectors), **_image_stats(src, index)},
         )
         atomic_write_json(folder / "staged.json", asdict(staged))
         return staged

@@ -1,10 +1,14 @@
 """Where each file of a dataset lives (LeRobot v3 layout), and how files are replaced safely.
 
-One episode per data file and per video: episode i lives in chunk i // 1000, file i % 1000,
-so LeRobot-style readers find it from `info.json`'s path templates. Every file that a reader
-may open is written under a temporary name, fsynced and renamed into place, so a killed
-recorder leaves only whole files behind (plus temporary leftovers, which `find_leftovers`
-reports and the writer deletes on resume).
+Data and video files are numbered as LeRobot numbers them: file indices run 0 .. 999 in a
+chunk, then the next chunk begins (`next_file`). By default each episode has its own data file
+and videos (episode i in chunk i // 1000, file i % 1000); a packing writer puts several
+episodes into one file, and the episodes table says which file, which rows
+(dataset_from_index .. dataset_to_index) and which span of each video (from_timestamp ..
+to_timestamp) is each episode's. Every file that a reader may open is written under a
+temporary name, fsynced and renamed into place, so a killed recorder leaves only whole files
+behind (plus temporary leftovers, which `find_leftovers` reports and the writer deletes on
+resume).
 """
 
 from __future__ import annotations
@@ -47,7 +51,13 @@ _GT_RE = re.compile(r"^meta/mavp/ground_truth/episode_(\d+)\.parquet$")
 
 
 def chunk_and_file(episode_index: int) -> tuple[int, int]:
+    """The (chunk, file) of an episode that has files of its own."""
     return episode_index // CHUNKS_SIZE, episode_index % CHUNKS_SIZE
+
+
+def next_file(chunk: int, file: int) -> tuple[int, int]:
+    """The (chunk, file) after (chunk, file) (LeRobot's `update_chunk_file_indices`)."""
+    return (chunk + 1, 0) if file + 1 >= CHUNKS_SIZE else (chunk, file + 1)
 
 
 def data_relpath(episode_index: int) -> str:
@@ -64,12 +74,13 @@ def ground_truth_relpath(episode_index: int) -> str:
     return GROUND_TRUTH_PATH.format(episode_index=episode_index)
 
 
-def episode_of_relpath(relpath: str) -> int | None:
-    """The episode an episode file belongs to (data, video or ground truth), else None."""
-    for pattern in (_DATA_RE, _VIDEO_RE):
-        match = pattern.match(relpath)
-        if match:
-            return int(match.group(1)) * CHUNKS_SIZE + int(match.group(2))
+def is_episode_file(relpath: str) -> bool:
+    """Whether a path (relative to the root) names a data or video file."""
+    return bool(_DATA_RE.match(relpath) or _VIDEO_RE.match(relpath))
+
+
+def ground_truth_episode(relpath: str) -> int | None:
+    """The episode a ground-truth file belongs to, else None."""
     match = _GT_RE.match(relpath)
     return int(match.group(1)) if match else None
 
@@ -205,28 +216,39 @@ def read_parquet(path: Path, columns: list[str] | None = None) -> pa.Table:
 # --- the recorder's lock and its leftovers --------------------------------------------------
 
 class WriterLock:
-    """An exclusive flock on DATA/.staging/writer.lock, held while a writer is open."""
+    """An exclusive flock on DATA/.staging/writer.lock, held while a writer is open; the lock
+    file is deleted on release, so a finished recording leaves no staging files."""
 
     def __init__(self, staging_dir: Path):
         staging_dir.mkdir(parents=True, exist_ok=True)
         self._path = staging_dir / WRITER_LOCK
-        self._fd: int | None = os.open(self._path, os.O_RDWR | os.O_CREAT, 0o644)
+        self._fd: int | None = None
         # A few tries: `writer_active` (dataset_info) holds a shared lock for a moment.
         for attempt in range(10):
+            fd = os.open(self._path, os.O_RDWR | os.O_CREAT, 0o644)
             try:
-                fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                return
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
+                os.close(fd)
                 if attempt < 9:
                     time.sleep(0.05)
-        os.close(self._fd)
-        self._fd = None
+                continue
+            # A writer that released meanwhile deleted the file we locked: lock the new one.
+            try:
+                same = os.fstat(fd).st_ino == os.stat(self._path).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                self._fd = fd
+                return
+            os.close(fd)
         raise DatasetError(
             f"{self._path}: another DatasetWriter is recording into this dataset; close it first"
         )
 
     def release(self) -> None:
         if self._fd is not None:
+            self._path.unlink(missing_ok=True)  # while still locked: no one else holds it
             fcntl.flock(self._fd, fcntl.LOCK_UN)
             os.close(self._fd)
             self._fd = None
@@ -258,8 +280,10 @@ def staged_dirs(root: Path) -> list[Path]:
     return sorted(p for p in staging.iterdir() if p.name.startswith(STAGED_PREFIX))
 
 
-def find_leftovers(root: Path, committed: set[int]) -> list[Path]:
-    """Temporary files, and episode files of episodes that were never committed."""
+def find_leftovers(root: Path, committed_files: set[str], committed: set[int]) -> list[Path]:
+    """Temporary files, data and video files that no committed episode names
+    (`committed_files`: paths relative to the root), and ground truth of episodes that were
+    never committed."""
     found: list[Path] = []
     for top in ("data", "videos", "meta"):
         for dirpath, _dirnames, filenames in os.walk(root / top):
@@ -268,7 +292,10 @@ def find_leftovers(root: Path, committed: set[int]) -> list[Path]:
                 if TMP_MARK in name:
                     found.append(path)
                     continue
-                episode = episode_of_relpath(path.relative_to(root).as_posix())
+                relpath = path.relative_to(root).as_posix()
+                if is_episode_file(relpath) and relpath not in committed_files:
+                    found.append(path)
+                episode = ground_truth_episode(relpath)
                 if episode is not None and episode not in committed:
                     found.append(path)
     return sorted(found)

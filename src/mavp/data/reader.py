@@ -15,8 +15,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
+from mavp.data import features as F
 from mavp.data.columns import column_array, ground_truth_arrays
 from mavp.data.errors import DatasetError
 from mavp.data.layout import (
@@ -28,14 +30,22 @@ from mavp.data.layout import (
     read_json,
     read_parquet,
 )
-from mavp.data.meta import episode_files, spec_from_info, tasks_from_table
+from mavp.data.meta import (
+    FORMAT_NAME,
+    Packing,
+    episode_files,
+    format_version,
+    row_stats,
+    spec_from_info,
+    tasks_from_table,
+)
 from mavp.data.video import VideoConfig, VideoReader
 
 
 @dataclass(frozen=True)
 class Episode:
     """One episode's per-frame vectors. frames: feature key -> (T, D) float32, plus
-    "timestamp" -> (T,) float64 seconds."""
+    "timestamp" -> (T,) float64 seconds (stored as float32)."""
 
     index: int
     task: str
@@ -47,7 +57,14 @@ class Episode:
 
 
 class Dataset:
-    """A dataset folder (LeRobot v3 layout plus meta/mavp/)."""
+    """A dataset folder (LeRobot v3 layout plus meta/mavp/).
+
+    Reads what mavp writes (formats 1 and 2, `meta.FORMAT_VERSION`) and LeRobot v3 datasets
+    written by other tools: several episodes per data and video file, the episodes table's
+    chunk and file indices, `dataset_from_index` .. `dataset_to_index` and each video's
+    `from_timestamp`. A format-1 dataset's action parts (one column each) are read as the one
+    `action` feature of format 2.
+    """
 
     def __init__(self, root: str | Path):
         self._root = Path(root)
@@ -62,15 +79,53 @@ class Dataset:
         if not isinstance(self._info, dict):
             raise DatasetError(f"{info_path}: not a JSON object")
         self._spec = spec_from_info(self._info, info_path)
+        format_path = self._root / MAVP_DIR / f"{FORMAT_NAME}.json"
+        self._format = read_json(format_path) if format_path.exists() else None
+        if self._format is not None and not isinstance(self._format, dict):
+            raise DatasetError(f"{format_path}: not a JSON object")
+        self._version = format_version(self._info, self._format, format_path)
+        stored = self._spec.vector_features
+        # Format 1 stored each action part in a column of its own.
+        self._legacy_action = F.ACTION not in stored and all(k in stored for k in F.ACTION_PARTS)
+        self._vectors = dict(stored)
+        if self._legacy_action:
+            self._vectors = {}
+            for key, value in stored.items():
+                if key == next(iter(F.ACTION_PARTS)):
+                    self._vectors[F.ACTION] = (F.ACTION_DIM, list(F.ACTION_NAMES))
+                elif key not in F.ACTION_PARTS:
+                    self._vectors[key] = value
         # The episodes table first: tasks.parquet is written before it, so it holds every task.
-        episodes_path = self._root / EPISODES_PATH
-        rows = read_parquet(episodes_path).to_pylist()
-        for column in ("episode_index", "tasks", "length"):
-            if rows and column not in rows[0]:
-                raise DatasetError(f"{episodes_path}: column {column!r} is missing")
+        rows = []
+        for path in self._episodes_files():
+            table = read_parquet(path).to_pylist()
+            for column in ("episode_index", "tasks", "length", "data/chunk_index",
+                           "data/file_index"):
+                if table and column not in table[0]:
+                    raise DatasetError(f"{path}: column {column!r} is missing")
+            rows += table
         self._rows = {int(row["episode_index"]): row for row in rows}
         self._tasks = tasks_from_table(read_parquet(self._root / TASKS_PATH),
                                        self._root / TASKS_PATH)
+        # Each file: the bytes it had after the last commit that named it, and how many
+        # episodes it holds; the files the last episode names may have grown since (an
+        # unfinished commit appended to them).
+        self._files: dict[str, tuple[int | None, int]] = {}
+        ordered = [self._rows[i] for i in sorted(self._rows)]
+        for row in ordered:
+            for relpath, size in self._row_files(row).values():
+                users = self._files.get(relpath, (None, 0))[1]
+                self._files[relpath] = (size, users + 1)
+        self._growable = set()
+        if ordered and self._format is not None:
+            last = self._row_files(ordered[-1])
+            for name, (relpath, _) in last.items():
+                kind = "data" if name == "data" else "video"
+                if name != "ground_truth" and self._format.get(f"{kind}_files_size_in_mb"):
+                    self._growable.add(relpath)
+        self._grown: set[str] = set()
+        self._table_cache: tuple[Path, Any] | None = None
+        self._index_cache: dict[Path, np.ndarray] = {}
         # Episode -> {file name: why it is unreadable}, from a size check of every file.
         self._broken: dict[int, dict[str, str]] = {}
         for index, row in self._rows.items():
@@ -87,6 +142,17 @@ class Dataset:
     @property
     def info(self) -> dict[str, Any]:
         return self._info
+
+    @property
+    def format_version(self) -> int | None:
+        """mavp's dataset format (1, 2), or None for a dataset another tool wrote."""
+        return self._version
+
+    @property
+    def packing(self) -> Packing:
+        """How the writer packed episodes into files (`Packing()`: one episode per file)."""
+        fmt = self._format or {}
+        return Packing(fmt.get("data_files_size_in_mb"), fmt.get("video_files_size_in_mb"))
 
     @property
     def fps(self) -> float:
@@ -107,7 +173,8 @@ class Dataset:
 
     @property
     def vector_features(self) -> dict[str, tuple[int, list[str]]]:
-        return dict(self._spec.vector_features)
+        """key -> (dim, component names) of each per-frame vector (`Episode.frames`)."""
+        return dict(self._vectors)
 
     @property
     def video_configs(self) -> dict[str, VideoConfig]:
@@ -128,6 +195,12 @@ class Dataset:
         """Committed episodes whose files are missing or truncated -> the reason."""
         return {index: next(iter(problems.values())) for index, problems in self._broken.items()}
 
+    @property
+    def grown_files(self) -> list[Path]:
+        """Shared files that an unfinished commit added to (their committed episodes read;
+        the writer cuts them back on append)."""
+        return sorted(self._root / relpath for relpath in self._grown)
+
     def length(self, index: int) -> int:
         return int(self._row(index)["length"])
 
@@ -135,10 +208,15 @@ class Dataset:
         return bool(self._row(index).get("success"))
 
     def task(self, index: int) -> str:
-        return self._row(index)["tasks"][0]
+        tasks = self._row(index).get("tasks") or [""]
+        return tasks[0]
 
     def has_ground_truth(self, index: int) -> bool:
-        return "ground_truth" in episode_files(self._spec, self._row(index))
+        return "ground_truth" in self._row_files(self._row(index))
+
+    def episode_stats(self, index: int) -> dict[str, dict[str, list]]:
+        """The stats the episodes table holds for one episode (`stats.py`'s layout)."""
+        return row_stats(self._spec, self._row(index))
 
     @property
     def calibration(self) -> dict[str, Any] | None:
@@ -151,8 +229,11 @@ class Dataset:
         return read_json(path) if path.exists() else None
 
     def mavp_meta_names(self) -> list[str]:
+        """The meta/mavp/*.json metadata, less the writer's own format.json."""
         folder = self._root / MAVP_DIR
-        return sorted(p.stem for p in folder.glob("*.json")) if folder.is_dir() else []
+        if not folder.is_dir():
+            return []
+        return sorted(p.stem for p in folder.glob("*.json") if p.stem != FORMAT_NAME)
 
     def mavp_file_path(self, name: str) -> Path | None:
         """Path of meta/mavp/<name> (e.g. "robot.urdf"), or None where there is none."""
@@ -168,30 +249,45 @@ class Dataset:
                       and ".tmp-" not in p.name)
 
     def file_path(self, index: int, name: str) -> Path:
-        """Path of an episode's file: name "data", "ground_truth" or a camera."""
-        files = episode_files(self._spec, self._row(index))
+        """Path of an episode's file: name "data", "ground_truth" or a camera. Where episodes
+        share files, other episodes' frames are in it too (`video_span`, `episode`)."""
+        files = self._row_files(self._row(index))
         if name not in files:
             raise DatasetError(f"episode {index} has no {name!r} file (has {sorted(files)})")
         return self._root / files[name][0]
+
+    def shares_files(self, index: int) -> bool:
+        """Whether any of the episode's data or video files holds other episodes too."""
+        return any(self._files[relpath][1] > 1 for name, (relpath, _) in
+                   self._row_files(self._row(index)).items() if name != "ground_truth")
+
+    def video_span(self, index: int, camera: str) -> tuple[float, float]:
+        """(from_timestamp, to_timestamp) in seconds: the episode's part of its video file."""
+        row = self._row(index)
+        prefix = f"videos/{F.image_key(camera)}"
+        start = float(row.get(f"{prefix}/from_timestamp") or 0.0)
+        end = row.get(f"{prefix}/to_timestamp")
+        return start, float(end) if end is not None else start + self.length(index) / self.fps
 
     # --- episode contents -------------------------------------------------------------------
 
     def episode(self, index: int) -> Episode:
         row = self._readable_row(index, "data")
         path = self.file_path(index, "data")
-        table = read_parquet(path)
+        table = self._episode_rows(row, path)
         length = int(row["length"])
-        if table.num_rows != length:
-            raise DatasetError(f"{path}: {table.num_rows} rows, the episode has {length}")
         frames = {key: column_array(table, key, path).astype(np.float32, copy=False)
                   for key in self._spec.vector_features}
+        if self._legacy_action:
+            frames[F.ACTION] = F.join_action({key: frames.pop(key) for key in F.ACTION_PARTS})
+            frames = {key: frames[key] for key in self._vectors}
         frames["timestamp"] = column_array(table, "timestamp", path).astype(np.float64)
         try:
             extra = json.loads(row.get("mavp/extra") or "{}")
         except json.JSONDecodeError as e:
             raise DatasetError(f"{self._root / EPISODES_PATH}: episode {index}'s mavp/extra "
                                f"is not JSON ({e})") from None
-        return Episode(index=index, task=row["tasks"][0], success=bool(row.get("success")),
+        return Episode(index=index, task=self.task(index), success=bool(row.get("success")),
                        fps=self.fps, length=length, frames=frames, extra=extra)
 
     def images(self, index: int, camera: str, size: tuple[int, int] | None = None,
@@ -225,11 +321,13 @@ class Dataset:
         problems = self._check_files(row)
         if problems:
             return next(iter(problems.values()))
-        for name, (relpath, _) in episode_files(self._spec, row).items():
+        for name, (relpath, _) in self._row_files(row).items():
             path = self._root / relpath
             try:
                 if name in self._spec.cameras:
-                    VideoReader(path, expected_frames=int(row["length"])).close()
+                    self._video(index, name, check_size=False).close()
+                elif name == "data":
+                    self._episode_rows(row, path, index_only=True)
                 else:
                     rows = pq.read_metadata(path).num_rows
                     if rows != row["length"]:
@@ -241,6 +339,17 @@ class Dataset:
         return None
 
     # --- internals --------------------------------------------------------------------------
+
+    def _episodes_files(self) -> list[Path]:
+        files = sorted((self._root / "meta" / "episodes").glob("chunk-*/file-*.parquet"))
+        return files or [self._root / EPISODES_PATH]  # missing: read_parquet names it
+
+    def _row_files(self, row: dict[str, Any]) -> dict[str, tuple[str, int | None]]:
+        try:
+            return episode_files(self._spec, row, self._info)
+        except (KeyError, TypeError, ValueError) as e:
+            raise DatasetError(f"{self._root / EPISODES_PATH}: episode {row.get('episode_index')}"
+                               f" lacks its file indices ({type(e).__name__}: {e})") from None
 
     def _row(self, index: int) -> dict[str, Any]:
         try:
@@ -258,24 +367,68 @@ class Dataset:
             raise DatasetError(reason)
         return row
 
-    def _video(self, index: int, camera: str) -> VideoReader:
+    def _episode_rows(self, row: dict[str, Any], path: Path, index_only: bool = False):
+        """The rows of `path` that are the episode's: `index` in dataset_from_index ..
+        dataset_to_index (where the table has them, else `episode_index`), checked against
+        its length. index_only: only count them (reads two columns)."""
+        episode, length = int(row["episode_index"]), int(row["length"])
+        if index_only:
+            if path not in self._index_cache:
+                table = read_parquet(path, columns=["episode_index"])
+                self._index_cache[path] = column_array(table, "episode_index", path)
+            found = int((self._index_cache[path] == episode).sum())
+            if found != length:
+                raise DatasetError(f"{path}: {found} rows of episode {episode}, the episode "
+                                   f"has {length}")
+            return None
+        if self._table_cache is None or self._table_cache[0] != path:
+            self._table_cache = (path, read_parquet(path))
+        table = self._table_cache[1]
+        if "index" in table.column_names and row.get("dataset_from_index") is not None:
+            start, end = int(row["dataset_from_index"]), int(row["dataset_to_index"])
+            index = table.column("index")
+            mask = pc.and_(pc.greater_equal(index, start), pc.less(index, end))
+        else:
+            mask = pc.equal(table.column("episode_index"), episode)
+        rows = table.filter(mask)
+        if rows.num_rows != length:
+            raise DatasetError(f"{path}: {rows.num_rows} rows of episode {episode}, the episode "
+                               f"has {length}")
+        if "episode_index" in rows.column_names and rows.num_rows and not pc.all(
+                pc.equal(rows.column("episode_index"), episode)).as_py():
+            raise DatasetError(f"{path}: rows {row['dataset_from_index']} .. "
+                               f"{row['dataset_to_index']} are not all episode {episode}'s")
+        return rows
+
+    def _video(self, index: int, camera: str, check_size: bool = True) -> VideoReader:
         if camera not in self._spec.cameras:
             raise DatasetError(f"{self._root}: no camera {camera!r} (cameras: {self.cameras})")
-        row = self._readable_row(index, camera)
-        return VideoReader(self.file_path(index, camera), expected_frames=int(row["length"]))
+        row = self._readable_row(index, camera) if check_size else self._row(index)
+        path = self.file_path(index, camera)
+        length = int(row["length"])
+        start, _ = self.video_span(index, camera)
+        relpath = self._row_files(row)[camera][0]
+        if self._files[relpath][1] == 1 and start == 0.0:
+            return VideoReader(path, expected_frames=length)  # the episode's own file
+        return VideoReader(path, start_s=start, length=length)
 
     def _check_files(self, row: dict[str, Any]) -> dict[str, str]:
         problems = {}
-        for name, (relpath, size) in episode_files(self._spec, row).items():
+        for name, (relpath, _) in self._row_files(row).items():
             path = self._root / relpath
+            size = self._files[relpath][0]
             try:
                 actual = path.stat().st_size
             except FileNotFoundError:
                 problems[name] = f"{path}: file is missing"
                 continue
-            if size is not None and actual != size:
-                problems[name] = (f"{path}: {actual} bytes, {size} were written "
-                                  "(truncated or modified)")
+            if size is None or actual == size:
+                continue
+            if actual > size and relpath in self._growable:
+                self._grown.add(relpath)
+                continue
+            problems[name] = (f"{path}: {actual} bytes, {size} were written "
+                              "(truncated or modified)")
         return problems
 
 

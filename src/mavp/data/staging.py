@@ -30,7 +30,7 @@ from mavp.data.layout import (
     read_json,
     write_parquet,
 )
-from mavp.data.stats import Stats, compute_stats
+from mavp.data.stats import Stats, compute_stats, image_stats
 from mavp.data.video import VideoConfig, encode_video
 
 RESERVED_COLUMNS = ("timestamp", "frame_index", "episode_index", "index", "task_index")
@@ -115,7 +115,8 @@ def stage_episode(
 ) -> StagedEpisode:
     """Validate and encode one episode into `staging_dir` (a writer's `staging_dir`).
 
-    frames: key -> (T, D) per vector feature; timestamps: (T,) seconds, strictly increasing;
+    frames: key -> (T, D) per vector feature; timestamps: (T,) seconds, strictly increasing
+    (stored as float32);
     images: camera -> (T, H, W, 3) uint8 RGB; ground_truth: simulator-only key -> (T, ...)
     arrays (dtype kept); extra: a JSON-serialisable dict stored with the episode.
     """
@@ -127,7 +128,7 @@ def stage_episode(
     folder = Path(tempfile.mkdtemp(prefix=STAGED_PREFIX, dir=staging_dir))
     try:
         columns = {key: vector_column(vectors[key]) for key in spec.vector_features}
-        columns["timestamp"] = pa.array(ts, pa.float64())
+        columns["timestamp"] = pa.array(ts, pa.float32())
         columns["frame_index"] = pa.array(np.arange(t), pa.int64())
         frames_file = folder / "frames.parquet"
         write_parquet(frames_file, pa.table(columns))
@@ -144,13 +145,21 @@ def stage_episode(
             path=str(folder), spec_id=spec.spec_id, length=t, task=task, success=bool(success),
             frames_file=str(frames_file), video_files=video_files,
             ground_truth_file=None if gt_file is None else str(gt_file),
-            extra=extra_dict, stats=compute_stats(vectors),
+            extra=extra_dict, stats=episode_stats(vectors, images),
         )
         atomic_write_json(folder / "staged.json", asdict(staged))
     except BaseException:
         shutil.rmtree(folder, ignore_errors=True)
         raise
     return staged
+
+
+def episode_stats(vectors: Mapping[str, np.ndarray], images: Mapping[str, np.ndarray]) -> Stats:
+    """The stats a staged episode carries: its vector features' and cameras' (keyed by the
+    image feature); the index columns' are added when it is committed."""
+    stats = compute_stats(vectors)
+    stats.update({image_key(camera): image_stats(frames) for camera, frames in images.items()})
+    return stats
 
 
 def discard_staged(staged: StagedEpisode) -> None:
@@ -168,7 +177,8 @@ def _validate(spec, frames, timestamps, images, task, success, ground_truth, ext
     ts = _numeric("timestamps", timestamps)
     if ts.ndim != 1 or len(ts) == 0:
         raise InvalidEpisodeError(f"timestamps: expected shape (T,) with T >= 1, got {ts.shape}")
-    ts = ts.astype(np.float64)
+    check_finite("timestamps", ts.astype(np.float64))
+    ts = ts.astype(np.float32)  # stored as LeRobot stores it; checked after the cast
     check_finite("timestamps", ts)
     steps = np.diff(ts)
     if (steps <= 0).any():

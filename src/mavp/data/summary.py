@@ -32,9 +32,11 @@ def dataset_info(root: str | Path) -> dict[str, Any]:
 
     # What an unfinished commit or a staging worker left: episodes after the last committed.
     next_index = max(committed, default=-1) + 1
-    leftovers = find_leftovers(root, committed)
+    named = {path.relative_to(root).as_posix() for index in committed
+             for path in _episode_paths(dataset, index)}
+    leftovers = find_leftovers(root, named, committed)
     staged = staged_dirs(root)
-    if leftovers or staged:
+    if leftovers or staged or dataset.grown_files:
         reason = "recording in progress" if writer_active(root) else "recording interrupted"
         for k in range(max(1, len(staged))):
             incomplete.append({"episode": next_index + k, "reason": reason})
@@ -67,6 +69,13 @@ def dataset_info(root: str | Path) -> dict[str, Any]:
         "map": dataset.mavp_meta("map"),
         "localisation_noise": dataset.mavp_meta("localisation_noise"),
     }
+
+
+def _episode_paths(dataset: Dataset, index: int) -> list[Path]:
+    names = ["data", *dataset.cameras]
+    if dataset.has_ground_truth(index):
+        names.append("ground_truth")
+    return [dataset.file_path(index, name) for name in names]
 
 
 def format_dataset_info(d: dict[str, Any]) -> str:

@@ -1,6 +1,8 @@
 """Per-camera video files: encoding with PyAV (as LeRobot does) and frame-exact decoding.
 
-Frame i of an episode is the video frame with presentation time i / fps. Decoding returns
+Frame i of an episode is the video frame with presentation time from_timestamp + i / fps
+(from_timestamp 0 where the episode has the file to itself; several episodes share a file in
+LeRobot's packed layout, `concat_videos`). Decoding returns
 (T, H, W, 3) uint8 RGB in frame order, and checks that the file holds exactly T frames.
 
 Defaults (measured by `benchmarks/bench_dataset.py` on heavily textured 320x240 frames):
@@ -164,10 +166,62 @@ def _rate(fps: float):
     return Fraction(fps).limit_denominator(1001)
 
 
-class VideoReader:
-    """An open video file; `expected_frames` is checked against the file's frame count."""
+def concat_videos(parts: Sequence[tuple[Path, int | None] | tuple[Path, int | None, int]],
+                  out: Path) -> None:
+    """Write at `out` the frames of `parts` one after another, without re-encoding (packets
+    remuxed, as LeRobot concatenates episodes' videos): each part is (file, how many frames
+    to take, None: all) or (file, how many, the first frame taken: a keyframe, as each
+    episode's first frame is). Every part must come from the same encoder settings. Frame i of
+    the output is at i / fps. The output's bytes depend only on the packets taken, so cutting
+    a file back to its first parts gives the file those parts made."""
+    inputs = [av.open(str(path), "r") for path, _ in parts]
+    try:
+        template = inputs[0].streams.video[0]
+        time_base = template.time_base
+        rate = template.average_rate or template.guessed_rate
+        step = int(round(1 / float(rate) / time_base))  # one frame in time-base units
+        with av.open(str(out), "w", format="mp4") as container:
+            stream = container.add_stream_from_template(template)
+            stream.time_base = time_base
+            stream.bit_rate = 0  # else the muxer's btrt box carries the template's bit rate
+            offset = 0
+            for part, source in zip(parts, inputs, strict=True):
+                path, take = part[0], part[1]
+                first = part[2] if len(part) > 2 else 0
+                src = source.streams.video[0]
+                if src.time_base != time_base:
+                    raise DatasetError(f"{path}: time base {src.time_base} differs from "
+                                       f"{parts[0][0]}'s {time_base}; cannot concatenate")
+                count = int(src.frames) - first if take is None else int(take)
+                begin, end = first * step, (first + count) * step
+                for packet in source.demux(src):
+                    if packet.dts is None or packet.pts is None:
+                        continue  # the demuxer's flush packet
+                    if not begin <= packet.pts < end:
+                        continue
+                    packet.pts += offset - begin
+                    packet.dts += offset - begin
+                    packet.stream = stream
+                    container.mux(packet)
+                offset += count * step
+    except (av.FFmpegError, OSError) as e:
+        raise DatasetError(f"{out}: concatenating {[str(p) for p, _ in parts]} failed ({e})"
+                           ) from None
+    finally:
+        for source in inputs:
+            source.close()
+    fsync_file(out)
 
-    def __init__(self, path: Path, expected_frames: int | None = None):
+
+class VideoReader:
+    """An open video file; `expected_frames` is checked against the file's frame count.
+
+    With `start_s` (a file holding several episodes), the reader is one episode's span of it:
+    its `length` frames from time `start_s` on (the episodes table's from_timestamp), and frame
+    indices count from the span's start."""
+
+    def __init__(self, path: Path, expected_frames: int | None = None,
+                 start_s: float | None = None, length: int | None = None):
         self.path = Path(path)
         try:
             self._container = av.open(str(self.path), "r")
@@ -190,6 +244,19 @@ class VideoReader:
             self.close()
             raise DatasetError(f"{self.path}: the video stream has no frame rate")
         self.fps = float(rate)
+        self._start = 0.0
+        if start_s is not None:
+            if length is None:
+                raise ValueError("VideoReader: start_s needs length")
+            self._start = float(start_s)
+            first = int(round(self._start * self.fps))
+            if self.frames and first + length > self.frames:
+                self.close()
+                raise DatasetError(
+                    f"{self.path}: holds {self.frames} frames, the episode needs frames "
+                    f"{first} .. {first + length - 1} (from_timestamp {self._start:.3f} s)"
+                )
+            self.frames = int(length)
 
     def close(self) -> None:
         self._container.close()
@@ -201,7 +268,7 @@ class VideoReader:
         self.close()
 
     def _index(self, frame: av.VideoFrame) -> int:
-        return int(round(frame.time * self.fps))
+        return int(round((frame.time - self._start) * self.fps))
 
     def _frames(self) -> Iterator[av.VideoFrame]:
         try:
@@ -213,8 +280,15 @@ class VideoReader:
         """Every frame in order as (H, W, 3) uint8 RGB; size=(W, H) resizes (INTER_AREA)."""
         self._stream.thread_type = "AUTO"
         count = 0
+        if self._start:
+            self._seek(0)
         for frame in self._frames():
-            if self._index(frame) != count:
+            index = self._index(frame)
+            if index < 0:
+                continue  # the episode before this one in the file
+            if index >= self.frames:
+                break  # the episode after
+            if index != count:
                 raise DatasetError(
                     f"{self.path}: frame {count} is missing (found time {frame.time:.3f} s)"
                 )
@@ -259,7 +333,7 @@ class VideoReader:
         return np.stack([decoded[i] for i in indices.tolist()])
 
     def _seek(self, index: int) -> None:
-        pts = int(round(index / self.fps / self._stream.time_base))
+        pts = int(round((self._start + index / self.fps) / self._stream.time_base))
         try:
             self._container.seek(pts, stream=self._stream, backward=True, any_frame=False)
         except (av.FFmpegError, OSError) as e:

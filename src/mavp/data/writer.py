@@ -1,11 +1,14 @@
 """Phase two of recording: `DatasetWriter.commit` moves a staged episode into place under
 the next episode index and rewrites meta/ atomically.
 
-Crash safety: episode files are renamed into place first, then tasks.parquet, then the
-episodes table (the commit point: an episode exists once its row does), then stats.json and
-info.json. A recorder killed at any moment leaves every committed episode readable; on
-`append=True` the writer deletes what an unfinished commit left and rewrites stats and info
-from the episodes table.
+Crash safety: the episode's files are put into place first (`_place_files`: renamed, or, when
+episodes share files, the shared file rewritten under a temporary name with the new episode
+after the committed ones and renamed over the old), then tasks.parquet, then the episodes
+table (the commit point: an episode exists once its row does), then stats.json and info.json.
+A recorder killed at any moment leaves every committed episode readable; on `append=True` the
+writer deletes what an unfinished commit left, cuts a shared file that an unfinished commit
+grew back to its committed episodes (the bytes it had after the last commit), and rewrites
+stats and info from the episodes table.
 """
 
 from __future__ import annotations
@@ -18,42 +21,54 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pc
 
 from mavp.data.errors import DatasetError
 from mavp.data.features import image_key
 from mavp.data.layout import (
+    DATA_PATH,
     EPISODES_PATH,
     INFO_PATH,
     MAVP_DIR,
     STAGING_DIR,
+    STAGING_SPEC,
     STATS_PATH,
     TASKS_PATH,
+    VIDEO_PATH,
     WriterLock,
     atomic_write_bytes,
     atomic_write_json,
     atomic_write_parquet,
     check_meta_name,
-    data_relpath,
     find_leftovers,
+    fsync_dir,
     ground_truth_relpath,
     move_into_place,
+    next_file,
     read_json,
     read_parquet,
     staged_dirs,
-    video_relpath,
+    temp_path,
 )
 from mavp.data.meta import (
+    FORMAT_NAME,
+    FORMAT_VERSION,
+    Packing,
+    Placement,
+    build_format,
     build_info,
+    episode_files,
     episode_row,
     episodes_schema,
+    format_version,
     row_stats,
     spec_from_info,
     tasks_from_table,
     tasks_table,
 )
 from mavp.data.staging import EpisodeSpec, StagedEpisode, stage_episode
-from mavp.data.stats import merge_stats
-from mavp.data.video import VideoConfig, resolve_video_configs
+from mavp.data.stats import compute_stats, merge_stats
+from mavp.data.video import VideoConfig, concat_videos, resolve_video_configs
 
 MetaFile = str | bytes | os.PathLike
 
@@ -65,12 +80,13 @@ class DatasetWriter:
     `features.VECTOR_FEATURES`; mavp_meta: name -> dict, written as meta/mavp/<name>.json;
     mavp_files: file name -> text (str), bytes, or a path (os.PathLike) to copy, written under
     meta/mavp/; video: one VideoConfig, or a mapping of camera or group ("head", "wrist") to
-    VideoConfig (see `video.resolve_video_configs`).
+    VideoConfig (see `video.resolve_video_configs`); packing: how episodes share data and
+    video files (`meta.Packing`; None: one episode per file, or on append the dataset's own).
 
     A non-empty `root` is an error unless append=True, which resumes after the last committed
-    episode (the fps, cameras, features and video configs must match the dataset's) and
-    deletes leftovers of a killed recorder. One writer per dataset at a time (a file lock).
-    Use it as a context manager, or call `close()`.
+    episode (the fps, cameras, features, video configs and packing must match the dataset's)
+    and deletes leftovers of a killed recorder. One writer per dataset at a time (a file
+    lock). Use it as a context manager, or call `close()`: closing removes DATA/.staging.
     """
 
     def __init__(
@@ -84,9 +100,13 @@ class DatasetWriter:
         video: VideoConfig | Mapping[str, VideoConfig] | None = None,
         robot_type: str = "mavp_sim",
         append: bool = False,
+        packing: Packing | None = None,
     ):
         self.root = Path(root)
         self._spec = _make_spec(fps, cameras, vector_features, video)
+        if packing is not None and not isinstance(packing, Packing):
+            raise TypeError(f"packing must be a mavp.data.Packing or None, got {packing!r}")
+        self._packing = packing or Packing()
         self._robot_type = robot_type
         has_info = (self.root / INFO_PATH).exists()
         contents = set(os.listdir(self.root)) if self.root.is_dir() else set()
@@ -104,12 +124,14 @@ class DatasetWriter:
             self._tasks: list[str] = []
             self._stats: dict = {}
             if has_info:
-                self._resume()
+                self._resume(packing)
             self._delete_leftovers()
             for name, meta in (mavp_meta or {}).items():
                 self.set_mavp_meta(name, meta)
             for name, content in (mavp_files or {}).items():
                 self.set_mavp_file(name, content)
+            atomic_write_json(self.root / MAVP_DIR / f"{FORMAT_NAME}.json",
+                              build_format(self._packing))
             atomic_write_parquet(self.root / TASKS_PATH, tasks_table(self._tasks))
             self._write_meta()
             self._spec.write(self.staging_dir)
@@ -128,6 +150,10 @@ class DatasetWriter:
     def spec(self) -> EpisodeSpec:
         """fps, cameras, vector features and video configs of every episode."""
         return self._spec
+
+    @property
+    def packing(self) -> Packing:
+        return self._packing
 
     @property
     def num_episodes(self) -> int:
@@ -172,38 +198,16 @@ class DatasetWriter:
                                f"differ from {sorted(self._spec.cameras)}")
 
         episode = len(self._rows)
-        first_frame = self.num_frames
         if staged.task not in self._tasks:
             self._tasks.append(staged.task)
             atomic_write_parquet(self.root / TASKS_PATH, tasks_table(self._tasks))
-        task_index = self._tasks.index(staged.task)
-
-        frames = read_parquet(Path(staged.frames_file))
-        if frames.num_rows != staged.length:
-            raise DatasetError(f"{staged.frames_file}: {frames.num_rows} rows, staged "
-                               f"{staged.length}")
-        t = staged.length
-        frames = frames.append_column("episode_index", pa.array(np.full(t, episode), pa.int64()))
-        frames = frames.append_column("index", pa.array(first_frame + np.arange(t), pa.int64()))
-        frames = frames.append_column("task_index", pa.array(np.full(t, task_index), pa.int64()))
-        # The data file is rewritten, not renamed: its index columns are known only now.
-        data_path = self.root / data_relpath(episode)
-        atomic_write_parquet(data_path, frames)
-        sizes: dict[str, int | None] = {"data": data_path.stat().st_size}
-        for camera, src in staged.video_files.items():
-            dst = self.root / video_relpath(episode, image_key(camera))
-            move_into_place(Path(src), dst)
-            sizes[camera] = dst.stat().st_size
-        if staged.ground_truth_file is not None:
-            dst = self.root / ground_truth_relpath(episode)
-            move_into_place(Path(staged.ground_truth_file), dst)
-            sizes["ground_truth"] = dst.stat().st_size
-
-        row = episode_row(self._spec, episode, staged.task, t, first_frame, staged.success,
-                          staged.stats, sizes, staged.extra)
+        placement, sizes, index_stats = self._place_files(staged, episode)
+        stats = {**staged.stats, **index_stats}
+        row = episode_row(self._spec, episode, staged.task, staged.length, self.num_frames,
+                          staged.success, stats, placement, sizes, staged.extra)
         self._write_episodes([*self._rows, row])  # the commit point
         self._rows.append(row)
-        self._stats = merge_stats([self._stats, staged.stats])
+        self._stats = merge_stats([self._stats, stats])
         self._write_meta()
         shutil.rmtree(staged.path, ignore_errors=True)
         return episode
@@ -212,6 +216,8 @@ class DatasetWriter:
         """Write (or replace) meta/mavp/<name>.json."""
         self._check_open()
         name = check_meta_name(name.removesuffix(".json"), "mavp_meta")
+        if name == FORMAT_NAME:
+            raise ValueError(f"mavp_meta name {name!r} is reserved for the dataset format")
         path = self.root / MAVP_DIR / f"{name}.json"
         try:
             atomic_write_json(path, dict(meta))
@@ -237,9 +243,16 @@ class DatasetWriter:
         return path
 
     def close(self) -> None:
+        """Release the lock and remove the staging folder's spec and lock (the folder too,
+        unless staged episodes that were never committed remain in it)."""
         if self._lock is not None:
+            (self.staging_dir / STAGING_SPEC).unlink(missing_ok=True)
             self._lock.release()
             self._lock = None
+            try:
+                self.staging_dir.rmdir()
+            except OSError:
+                pass  # not empty: uncommitted staged episodes, reported by dataset_info
 
     def __enter__(self) -> DatasetWriter:
         return self
@@ -253,9 +266,92 @@ class DatasetWriter:
         if self._lock is None:
             raise DatasetError(f"{self.root}: this DatasetWriter is closed")
 
-    def _resume(self) -> None:
+    def _place_files(self, staged: StagedEpisode,
+                     episode: int) -> tuple[Placement, dict[str, int | None], dict]:
+        """Put a staged episode's files into place (before its row is written): its data
+        rows, with the index columns known only now, into a new data file or after the rows
+        of the current one; each video into a new file or after the current one's frames;
+        ground truth into its own file. Returns where they went, each file's bytes after it,
+        and the index columns' stats."""
+        first_frame, t = self.num_frames, staged.length
+        last = self._rows[-1] if self._rows else None
+        frames = read_parquet(Path(staged.frames_file))
+        if frames.num_rows != t:
+            raise DatasetError(f"{staged.frames_file}: {frames.num_rows} rows, staged {t}")
+        task_index = self._tasks.index(staged.task)
+        frames = frames.append_column("episode_index", pa.array(np.full(t, episode), pa.int64()))
+        frames = frames.append_column("index", pa.array(first_frame + np.arange(t), pa.int64()))
+        frames = frames.append_column("task_index", pa.array(np.full(t, task_index), pa.int64()))
+        index_stats = compute_stats({key: frames.column(key).to_numpy() for key in
+                                     ("timestamp", "frame_index", "episode_index", "index",
+                                      "task_index")})
+
+        data_place, append = self._next_place("data", last, "data",
+                                              os.path.getsize(staged.frames_file))
+        data_path = self.root / self._relpath("data", data_place)
+        if append:
+            # The shared file is rewritten: the committed rows, then this episode's.
+            kept = read_parquet(data_path)
+            kept = kept.filter(pc.less(kept.column("index"), first_frame))
+            frames = pa.concat_tables([kept, frames.cast(kept.schema)]).combine_chunks()
+        atomic_write_parquet(data_path, frames)
+        sizes: dict[str, int | None] = {"data": data_path.stat().st_size}
+
+        videos = {}
+        for camera, src in staged.video_files.items():
+            key = image_key(camera)
+            place, append = self._next_place(camera, last, f"videos/{key}",
+                                             os.path.getsize(src))
+            dst = self.root / self._relpath(camera, place)
+            start = 0
+            if append:
+                start = int(round(last[f"videos/{key}/to_timestamp"] * self._spec.fps))
+                _replace_with_concat(dst, [(dst, start), (Path(src), None)])
+            elif self._packing.limit_bytes("video") is None:
+                move_into_place(Path(src), dst)
+            else:
+                # Remuxed like every later append, so that cutting the file back to its
+                # first episodes (`_cut_back`) reproduces it byte for byte.
+                _replace_with_concat(dst, [(Path(src), None)])
+            videos[camera] = (*place, start / self._spec.fps)
+            sizes[camera] = dst.stat().st_size
+        if staged.ground_truth_file is not None:
+            dst = self.root / ground_truth_relpath(episode)
+            move_into_place(Path(staged.ground_truth_file), dst)
+            sizes["ground_truth"] = dst.stat().st_size
+        return Placement(data=data_place, videos=videos), sizes, index_stats
+
+    def _next_place(self, name: str, last: Mapping[str, Any] | None, prefix: str,
+                    size: int) -> tuple[tuple[int, int], bool]:
+        """The (chunk, file) for the next episode's file `name` ("data" or a camera), and
+        whether it goes after the current file's contents: it does when packing and the file
+        would stay under the limit (LeRobot's rule: a new file once size + added >= limit)."""
+        if last is None:
+            return (0, 0), False
+        current = (int(last[f"{prefix}/chunk_index"]), int(last[f"{prefix}/file_index"]))
+        limit = self._packing.limit_bytes("data" if name == "data" else "video")
+        current_size = last[f"{prefix}/size_bytes"]
+        if limit is None or current_size is None or current_size + size >= limit:
+            return next_file(*current), False
+        return current, True
+
+    def _relpath(self, name: str, place: tuple[int, int]) -> str:
+        chunk, file = place
+        if name == "data":
+            return DATA_PATH.format(chunk_index=chunk, file_index=file)
+        return VIDEO_PATH.format(video_key=image_key(name), chunk_index=chunk, file_index=file)
+
+    def _resume(self, packing: Packing | None) -> None:
         info_path = self.root / INFO_PATH
         info = read_json(info_path)
+        format_path = self.root / MAVP_DIR / f"{FORMAT_NAME}.json"
+        format_meta = read_json(format_path) if format_path.exists() else None
+        version = format_version(info, format_meta, format_path)
+        if version != FORMAT_VERSION:
+            what = "another tool" if version is None else f"mavp's dataset format {version}"
+            raise DatasetError(f"{self.root}: cannot append, the dataset was written by {what}; "
+                               f"this writer appends to format {FORMAT_VERSION} only: record "
+                               "into a new folder")
         existing = spec_from_info(info, info_path)
         for part in ("fps", "cameras", "vector_features", "video"):
             ours, theirs = self._spec.to_json()[part], existing.to_json()[part]
@@ -267,6 +363,12 @@ class DatasetWriter:
         if info.get("robot_type") != self._robot_type:
             raise DatasetError(f"{self.root}: cannot append, robot_type is "
                                f"{info.get('robot_type')!r}, writer was given {self._robot_type!r}")
+        theirs = Packing(format_meta.get("data_files_size_in_mb"),
+                         format_meta.get("video_files_size_in_mb"))
+        if packing is not None and packing != theirs:
+            raise DatasetError(f"{self.root}: cannot append, packing differs: dataset has "
+                               f"{theirs}, writer was given {packing}")
+        self._packing = theirs
         self._tasks = tasks_from_table(read_parquet(self.root / TASKS_PATH),
                                        self.root / TASKS_PATH)
         episodes_path = self.root / EPISODES_PATH
@@ -277,12 +379,36 @@ class DatasetWriter:
         self._stats = merge_stats(row_stats(self._spec, row) for row in rows)
 
     def _delete_leftovers(self) -> None:
-        """What a killed recorder left: staged episodes, temporary files, and files of an
-        episode whose commit did not finish."""
+        """What a killed recorder left: staged episodes, temporary files, files of an
+        episode whose commit did not finish, and in a shared file the part it had added."""
         for folder in staged_dirs(self.root):
             shutil.rmtree(folder, ignore_errors=True)
-        for path in find_leftovers(self.root, set(range(len(self._rows)))):
+        info = {}  # mavp's own templates
+        named = {relpath for row in self._rows
+                 for relpath, _ in episode_files(self._spec, row, info).values()}
+        for path in find_leftovers(self.root, named, set(range(len(self._rows)))):
             path.unlink(missing_ok=True)
+        if self._rows:
+            self._cut_back(self._rows[-1])
+
+    def _cut_back(self, last: Mapping[str, Any]) -> None:
+        """Cut the files the last committed episode names back to the bytes they had after
+        its commit, where a later, unfinished commit added to them (packing only)."""
+        files = episode_files(self._spec, last, {})
+        data_path, data_size = files["data"]
+        path = self.root / data_path
+        if self._packing.limit_bytes("data") is not None and _grown(path, data_size):
+            table = read_parquet(path)
+            table = table.filter(pc.less(table.column("index"), int(last["dataset_to_index"])))
+            atomic_write_parquet(path, table.combine_chunks())
+        if self._packing.limit_bytes("video") is None:
+            return
+        for camera in self._spec.cameras:
+            relpath, size = files[camera]
+            path = self.root / relpath
+            if _grown(path, size):
+                end = int(round(last[f"videos/{image_key(camera)}/to_timestamp"] * self._spec.fps))
+                _replace_with_concat(path, [(path, end)])
 
     def _write_episodes(self, rows: list[dict[str, Any]]) -> None:
         table = pa.Table.from_pylist(rows, schema=episodes_schema(self._spec))
@@ -293,8 +419,27 @@ class DatasetWriter:
             self._write_episodes(self._rows)
         atomic_write_json(self.root / STATS_PATH, self._stats)
         info = build_info(self._spec, self._robot_type, len(self._rows), self.num_frames,
-                          len(self._tasks))
+                          len(self._tasks), self._packing)
         atomic_write_json(self.root / INFO_PATH, info)
+
+
+def _grown(path: Path, size: int | None) -> bool:
+    try:
+        return size is not None and path.stat().st_size > size
+    except FileNotFoundError:
+        return False
+
+
+def _replace_with_concat(dst: Path, parts: list[tuple[Path, int | None]]) -> None:
+    """`video.concat_videos` of `parts` written under a temporary name, renamed to `dst`."""
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    tmp = temp_path(dst)
+    try:
+        concat_videos(parts, tmp)
+        os.replace(tmp, dst)
+    finally:
+        tmp.unlink(missing_ok=True)
+    fsync_dir(dst.parent)
 
 
 def _make_spec(fps, cameras, vector_features, video) -> EpisodeSpec:

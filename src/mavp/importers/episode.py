@@ -127,7 +127,8 @@ def synchronise(raw: RawEpisode, config: RobotConfig, rectifier: Rectifier,
         if name in config.action:
             s = streams[config.action[name].key]
             actions[feature] = normalise(config.action[name], nearest_values(s.times, s.values, grid))
-    frames = {F.STATE: state, F.ODOM_POSE: odom_pose, F.BASE_VELOCITY: base_velocity, **actions}
+    frames = {F.STATE: state, F.ODOM_POSE: odom_pose,
+              F.ACTION: F.join_action({F.BASE_VELOCITY: base_velocity, **actions})}
 
     images = {}
     for camera, signal in config.cameras.items():

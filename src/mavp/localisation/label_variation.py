@@ -56,7 +56,7 @@ def label_variation(data, every_n_frames: int = 5, radius_m: float = 0.05, yaw_d
         coords["raw_odometry"].append(odom[idx])
         coords["aligned_odometry"].append(_aligned_odometry(odom, mp)[idx])
         coords["map"].append(mp[idx])
-        vel.append(ep.frames[F.BASE_VELOCITY].astype(float)[idx])
+        vel.append(F.action_part(ep.frames, F.BASE_VELOCITY).astype(float)[idx])
         ep_of.append(np.full(len(idx), i))
     ref_a, vel_a, ep_a = np.concatenate(ref), np.concatenate(vel), np.concatenate(ep_of)
     d = np.linalg.norm(ref_a[:, None, :2] - ref_a[None, :, :2], axis=-1)

@@ -96,14 +96,18 @@ class VariantSpec:
 
     @property
     def base_label_key(self) -> str:
-        """Dataset key of the series the base part of the action is read from."""
+        """Dataset key of the series the base part of the action is read from: the velocity
+        part of the `action` feature (``F.BASE_VELOCITY``) or a pose feature."""
         if self.base_action == "velocity":
             return F.BASE_VELOCITY
         return _POSE_KEY[self.base_action.removesuffix("-pose")]
 
     @property
     def required_keys(self) -> tuple[str, ...]:
-        keys = [F.STATE, F.TORSO, F.ARM, F.GRIPPER, self.base_label_key]
+        """The episode features the variant reads (the velocity comes out of `action`)."""
+        keys = [F.STATE, F.ACTION]
+        if self.base_label_key != F.BASE_VELOCITY:
+            keys.append(self.base_label_key)
         if self.pose_input_key is not None:
             keys.append(self.pose_input_key)
         return tuple(dict.fromkeys(keys))
@@ -148,17 +152,19 @@ def check_frames(frames: dict[str, np.ndarray], spec: VariantSpec, where: str = 
 def per_frame_actions(frames: dict[str, np.ndarray], spec: VariantSpec) -> np.ndarray:
     """(T, ACTION_DIM) float32 physical action label of every frame of one episode.
 
-    The base part of frame j is the commanded velocity at j, or, for pose targets, the pose
+    Read from the episode's `action` feature (and a pose feature for pose targets): the base
+    part of frame j is the commanded velocity at j, or, for pose targets, the pose
     at frame j + 1 (where the base should be after action j), the last pose repeated at the
     episode end.
     """
     check_frames(frames, spec)
-    base = np.asarray(frames[spec.base_label_key], dtype=np.float32)
     if spec.base_is_pose:
+        base = np.asarray(frames[spec.base_label_key], dtype=np.float32)
         base = np.concatenate([base[1:], base[-1:]], axis=0)
-    out = np.concatenate(
-        [base, frames[F.TORSO], frames[F.ARM], frames[F.GRIPPER]], axis=1
-    ).astype(np.float32)
+    else:
+        base = F.action_part(frames, F.BASE_VELOCITY)
+    parts = [F.action_part(frames, key) for key in (F.TORSO, F.ARM, F.GRIPPER)]
+    out = np.concatenate([base, *parts], axis=1).astype(np.float32)
     if out.shape[1] != ACTION_DIM:
         raise ValueError(f"action layout has {out.shape[1]} dims, expected {ACTION_DIM}")
     return out

@@ -38,8 +38,9 @@ class Command:
             setattr(self, name, v)
 
     def as_features(self) -> dict[str, np.ndarray]:
-        return {F.BASE_VELOCITY: self.base_velocity.astype(np.float32), F.TORSO: self.torso.astype(np.float32),
-                F.ARM: self.arm.astype(np.float32), F.GRIPPER: self.gripper.astype(np.float32)}
+        """The command as the dataset's `action` feature: (21,) float32, `features.ACTION_NAMES`."""
+        return {F.ACTION: F.join_action({F.BASE_VELOCITY: self.base_velocity, F.TORSO: self.torso,
+                                         F.ARM: self.arm, F.GRIPPER: self.gripper})}
 
 
 @dataclass
