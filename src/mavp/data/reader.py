@@ -408,7 +408,7 @@ class Dataset:
         length = int(row["length"])
         start, _ = self.video_span(index, camera)
         relpath = self._row_files(row)[camera][0]
-        if self._files[relpath][1] == 1 and start == 0.0:
+        if self._files[relpath][1] == 1 and start == 0.0 and relpath not in self._grown:
             return VideoReader(path, expected_frames=length)  # the episode's own file
         return VideoReader(path, start_s=start, length=length)
 

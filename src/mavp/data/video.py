@@ -174,7 +174,7 @@ def concat_videos(parts: Sequence[tuple[Path, int | None] | tuple[Path, int | No
     episode's first frame is). Every part must come from the same encoder settings. Frame i of
     the output is at i / fps. The output's bytes depend only on the packets taken, so cutting
     a file back to its first parts gives the file those parts made."""
-    inputs = [av.open(str(path), "r") for path, _ in parts]
+    inputs = [av.open(str(part[0]), "r") for part in parts]
     try:
         template = inputs[0].streams.video[0]
         time_base = template.time_base

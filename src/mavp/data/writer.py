@@ -207,7 +207,9 @@ class DatasetWriter:
                           staged.success, stats, placement, sizes, staged.extra)
         self._write_episodes([*self._rows, row])  # the commit point
         self._rows.append(row)
-        self._stats = merge_stats([self._stats, stats])
+        # From every row, not the previous total and this episode: a resumed recording
+        # then sums in the same order and writes the same bytes.
+        self._stats = merge_stats(row_stats(self._spec, r) for r in self._rows)
         self._write_meta()
         shutil.rmtree(staged.path, ignore_errors=True)
         return episode
