@@ -57,8 +57,9 @@ def synthetic_dataset(n_episodes: int, length: int, seed: int = 0) -> ArrayDatas
         torso = np.stack([0.1 * s, np.zeros(length)], axis=1)
         nxt = np.minimum(t + 1, length - 1)
         frames = {F.STATE: np.concatenate([arm, grip, torso], 1), F.ODOM_POSE: pose - start,
-                  F.BASE_POSE_MAP: pose, F.BASE_VELOCITY: vel, F.ARM: arm[nxt],
-                  F.GRIPPER: grip[nxt], F.TORSO: torso[nxt]}
+                  F.BASE_POSE_MAP: pose,
+                  F.ACTION: F.join_action({F.BASE_VELOCITY: vel, F.ARM: arm[nxt],
+                                           F.GRIPPER: grip[nxt], F.TORSO: torso[nxt]})}
         images = {}
         for cam in CAMERAS:
             video = np.repeat(rng.integers(0, 160, (1, 48, 64, 3), dtype=np.uint8), length, 0)

@@ -49,7 +49,7 @@ def sim_episode() -> dict:
         obs = env.reset(seed=3)
         home = env.task.home_posture()
         rows: dict[str, list] = {"times": [], "state": [], "odom": [], "qpos": [], "base": []}
-        cmds: dict[str, list] = {k: [] for k in (F.BASE_VELOCITY, F.ARM, F.GRIPPER, F.TORSO)}
+        cmds: dict[str, list] = {F.ACTION: []}
         images: dict[str, list] = {c: [] for c in env.camera_names}
         for k in range(STEPS):
             arm = np.asarray(home["arm"], float) + 0.25 * np.sin(0.4 * k) * np.r_[np.ones(7), -np.ones(7)]
@@ -70,7 +70,7 @@ def sim_episode() -> dict:
                 "odom": np.asarray(rows["odom"], np.float64), "qpos": np.asarray(rows["qpos"]),
                 "base": np.asarray(rows["base"]),
                 "images": {c: np.stack(v) for c, v in images.items()},
-                **{k: np.asarray(v, np.float64) for k, v in cmds.items()},
+                **{k: np.asarray(cmds[F.ACTION], np.float64)[:, part] for k, part in F.ACTION_PARTS.items()},
                 "calibration": calibration_dict(env), "urdf": env.robot.to_urdf(), "control_hz": env.control_hz}
     finally:
         env.close()

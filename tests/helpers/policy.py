@@ -50,8 +50,8 @@ def make_episode(rng: np.random.Generator, length: int, size=(32, 24), fps: floa
     state = np.concatenate([arm, grip, torso], axis=1)
     nxt = np.minimum(t + 1, length - 1)
     frames = {F.STATE: state, F.ODOM_POSE: odom, F.BASE_POSE_MAP: pose_map,
-              F.BASE_VELOCITY: vel, F.ARM: arm[nxt], F.GRIPPER: grip[nxt],
-              F.TORSO: torso[nxt]}
+              F.ACTION: F.join_action({F.BASE_VELOCITY: vel, F.ARM: arm[nxt], F.GRIPPER: grip[nxt],
+                                       F.TORSO: torso[nxt]})}
     frames = {k: v.astype(np.float32) for k, v in frames.items()}
     w, h = size
     images = {}

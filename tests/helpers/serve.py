@@ -35,8 +35,9 @@ def _episode(rng: np.random.Generator, length: int, size=(32, 24)) -> EpisodeArr
     torso = np.stack([0.1 * s, 0.0 * s], axis=1)
     state = np.concatenate([arm, grip, torso], axis=1)
     nxt = np.minimum(t + 1, length - 1)
-    frames = {F.STATE: state, F.ODOM_POSE: pose - start, F.BASE_POSE_MAP: pose, F.BASE_VELOCITY: vel,
-              F.ARM: arm[nxt], F.GRIPPER: grip[nxt], F.TORSO: torso[nxt]}
+    frames = {F.STATE: state, F.ODOM_POSE: pose - start, F.BASE_POSE_MAP: pose,
+              F.ACTION: F.join_action({F.BASE_VELOCITY: vel, F.ARM: arm[nxt], F.GRIPPER: grip[nxt],
+                                       F.TORSO: torso[nxt]})}
     w, h = size
     images = {c: rng.integers(0, 255, (length, h, w, 3), dtype=np.uint8) for c in CAMERAS}
     return EpisodeArrays(frames={k: v.astype(np.float32) for k, v in frames.items()}, images=images,

@@ -34,9 +34,11 @@ def _robot_state(ep, k):
     return np.r_[s[k, 16:18], s[k, 7:14], s[k, :7], 0.04 * s[k, 14:16]]
 
 
-def write_lerobot_v3(root: Path, episodes: list[dict]) -> None:
+def write_lerobot_v3(root: Path, episodes: list[dict], images_in_parquet: bool = False) -> None:
     """The v3 layout: info.json, tasks and episodes parquet, data/chunk-000/file-000.parquet with
-    every episode's rows, videos/<key>/chunk-000/file-000.mp4 with every episode's frames."""
+    every episode's rows, videos/<key>/chunk-000/file-000.mp4 with every episode's frames; or
+    with images_in_parquet (LeRobot's use_videos=False) each frame's PNG in the data file, in
+    LeRobot's image struct {bytes, path}."""
     lengths = [len(e["times"]) for e in episodes]
     rows: dict[str, list] = {k: [] for k in ("observation.state", "observation.base_odom", "action", "timestamp",
                                              "frame_index", "episode_index", "index", "task_index")}
@@ -57,12 +59,23 @@ def write_lerobot_v3(root: Path, episodes: list[dict]) -> None:
              for k in ("observation.state", "observation.base_odom", "action")}
     table.update({"timestamp": pa.array(rows["timestamp"], pa.float32())})
     table.update({k: pa.array(rows[k], pa.int64()) for k in ("frame_index", "episode_index", "index", "task_index")})
+    if images_in_parquet:
+        import cv2
+
+        for cam, key in CAMS.items():
+            pngs = [cv2.imencode(".png", cv2.cvtColor(img, cv2.COLOR_RGB2BGR))[1].tobytes()
+                    for ep in episodes for img in ep["images"][cam]]
+            table[key] = pa.array([{"bytes": b, "path": f"frame_{i:06d}.png"} for i, b in enumerate(pngs)],
+                                  pa.struct([("bytes", pa.binary()), ("path", pa.string())]))
     pq.write_table(pa.table(table), data)
     features = {"observation.state": {"dtype": "float32", "shape": [len(STATE_NAMES)], "names": STATE_NAMES},
                 "observation.base_odom": {"dtype": "float32", "shape": [3], "names": ODOM_NAMES},
                 "action": {"dtype": "float32", "shape": [len(ACTION_NAMES)], "names": ACTION_NAMES}}
     for cam, key in CAMS.items():
         h, w = episodes[0]["images"][cam].shape[1:3]
+        if images_in_parquet:
+            features[key] = {"dtype": "image", "shape": [h, w, 3], "names": ["height", "width", "channels"]}
+            continue
         path = root / "videos" / key / "chunk-000" / "file-000.mp4"
         path.parent.mkdir(parents=True)
         with av.open(str(path), "w", format="mp4") as container:
@@ -85,7 +98,7 @@ def write_lerobot_v3(root: Path, episodes: list[dict]) -> None:
         row = {"episode_index": e, "tasks": ["pick the red block"], "length": n, "data/chunk_index": 0,
                "data/file_index": 0, "dataset_from_index": sum(lengths[:e]), "dataset_to_index": sum(lengths[:e + 1]),
                "meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0}
-        for key in CAMS.values():
+        for key in CAMS.values() if not images_in_parquet else ():
             row.update({f"videos/{key}/chunk_index": 0, f"videos/{key}/file_index": 0,
                         f"videos/{key}/from_timestamp": sum(lengths[:e]) / FPS,
                         f"videos/{key}/to_timestamp": sum(lengths[:e + 1]) / FPS})
@@ -150,14 +163,36 @@ def test_lerobot_v3_round_trip(source, tmp_path):
         np.testing.assert_allclose(ep.frames[F.STATE], orig["state"], atol=1e-5)
         np.testing.assert_allclose(ep.frames[F.ODOM_POSE], orig["odom"], atol=1e-5)
         for key in (F.BASE_VELOCITY, F.ARM, F.GRIPPER):
-            np.testing.assert_allclose(ep.frames[key], orig[key], atol=1e-5)
+            np.testing.assert_allclose(F.action_part(ep.frames, key), orig[key], atol=1e-5)
         # No torso targets recorded: the state one control period later.
-        np.testing.assert_allclose(ep.frames[F.TORSO][:-1], orig["state"][1:, 16:18], atol=1e-5)
+        np.testing.assert_allclose(F.action_part(ep.frames, F.TORSO)[:-1], orig["state"][1:, 16:18], atol=1e-5)
         for cam in F.CAMERAS:
             imported = ds.images(e, cam).astype(float)
             err = np.abs(imported - orig["images"][cam]).mean()
             assert err < 6, (e, cam, err)
     assert ds.calibration["cameras"] == episodes[0]["calibration"]["cameras"]
+
+
+def test_images_stored_in_parquet_are_imported(source, tmp_path):
+    _, episodes, config = source
+    root = tmp_path / "png_demos"
+    write_lerobot_v3(root, episodes, images_in_parquet=True)
+    import_dataset(root, config, tmp_path / "out", progress=False)
+    ds = Dataset(tmp_path / "out")
+    assert ds.episode_indices == [0, 1]
+    for e, orig in enumerate(episodes):
+        for cam in F.CAMERAS:  # PNG is lossless: only mavp's own video encoding differs
+            err = np.abs(ds.images(e, cam).astype(float) - orig["images"][cam]).mean()
+            assert err < 3, (e, cam, err)
+    data = root / "data" / "chunk-000" / "file-000.parquet"
+    table = pq.read_table(data)
+    key = CAMS[F.WRIST_LEFT]
+    column = table[key].combine_chunks()
+    broken = [None if i == 3 else v for i, v in enumerate(column.field("bytes").to_pylist())]
+    column = pa.StructArray.from_arrays([pa.array(broken, pa.binary()), column.field("path")], ["bytes", "path"])
+    pq.write_table(table.set_column(table.schema.get_field_index(key), key, column), data)
+    with pytest.raises(DatasetError, match=rf"episode 0, feature '{key}' has no image bytes at frame 3"):
+        import_dataset(root, config, tmp_path / "out2", progress=False)
 
 
 def test_lerobot_errors_name_the_feature_and_leave_nothing(source, tmp_path):

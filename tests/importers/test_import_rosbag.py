@@ -48,7 +48,7 @@ def test_bag_import_matches_the_simulated_episode(episode, robot_yaml, tmp_path,
     np.testing.assert_allclose(ep.frames[F.STATE], episode["state"], atol=1e-2)
     np.testing.assert_allclose(ep.frames[F.ODOM_POSE], episode["odom"], atol=5e-3)
     for key in (F.BASE_VELOCITY, F.ARM, F.GRIPPER, F.TORSO):
-        np.testing.assert_allclose(ep.frames[key], episode[key], atol=1e-6)
+        np.testing.assert_allclose(F.action_part(ep.frames, key), episode[key], atol=1e-6)
     for cam in F.CAMERAS:
         imported = ds.images(0, cam)
         frames = [k for k in range(STEPS) if not (cam == F.HEAD_RIGHT and k == 5)]

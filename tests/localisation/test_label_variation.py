@@ -27,7 +27,7 @@ def _episode(x0: float, y: float, speed: float, odom_scale: float, t: int) -> di
     frames = {k: np.zeros((t, dim), np.float32) for k, (dim, _) in F.VECTOR_FEATURES.items()}
     frames[F.ODOM_POSE] = odom.astype(np.float32)
     frames[F.BASE_POSE_MAP] = truth.astype(np.float32)
-    frames[F.BASE_VELOCITY] = np.tile([speed, 0.0, 0.0], (t, 1)).astype(np.float32)
+    frames[F.ACTION][:, F.ACTION_PARTS[F.BASE_VELOCITY]] = [speed, 0.0, 0.0]
     gt = {F.GT_BASE_POSE: truth, F.GT_SIM_QPOS: np.zeros((t, 25)), F.GT_STEPS_DONE: np.zeros((t, 3), np.uint8)}
     return {"frames": frames, "timestamps": np.arange(t) / FPS, "images": {"head_left": np.zeros((t, 12, 16, 3),
                                                                                               np.uint8)},

@@ -52,7 +52,7 @@ def test_overfits_a_tiny_dataset(overfit_runs, family):
     for ep in eps:
         for t in (2, 9, 16):
             out = policy.predict(_obs(ep, t, policy.cameras))
-            arm_err.append(np.abs(out["arm"][0] - ep.frames[F.ARM][t]).mean())
+            arm_err.append(np.abs(out["arm"][0] - F.action_part(ep.frames, F.ARM)[t]).mean())
             pose_err.append(np.abs(out["base"][0, :2] - ep.frames[F.BASE_POSE_MAP][t + 1, :2]))
     assert np.mean(arm_err) < 0.1                      # rad; joints swing +-0.5
     assert np.mean(pose_err) < 0.1                     # m; poses span ~2 m

@@ -60,7 +60,7 @@ def test_predictions_are_in_physical_units(overfit_run):
                 "state": ep.frames[F.STATE][t], "base_pose": ep.frames[F.BASE_POSE_MAP][t]})
             assert out["arm"].shape == (6, 14) and out["base"].shape == (6, 3)
             assert out["gripper"].shape == (6, 2) and out["torso"].shape == (6, 2)
-            arm_err.append(np.abs(out["arm"][0] - ep.frames[F.ARM][t]).mean())
+            arm_err.append(np.abs(out["arm"][0] - F.action_part(ep.frames, F.ARM)[t]).mean())
             pose_err.append(np.abs(out["base"][0, :2] - ep.frames[F.BASE_POSE_MAP][t + 1, :2]))
     assert np.mean(arm_err) < 0.05                             # rad; joints swing +-0.5
     assert np.mean(pose_err) < 0.05                            # m; poses span ~2 m

@@ -55,7 +55,7 @@ def test_pose_targets_are_the_next_pose_and_hold_at_the_episode_end():
             expected_base = pose[min(t + k + 1, 9)]          # pose after action t + k
             np.testing.assert_array_equal(chunk[k, ACTION_PARTS["base"]], expected_base)
             np.testing.assert_array_equal(chunk[k, ACTION_PARTS["arm"]],
-                                          ep.frames[F.ARM][min(t + k, 9)])
+                                          F.action_part(ep.frames, F.ARM)[min(t + k, 9)])
     last = target_chunk(actions, 9, horizon)
     assert (last == last[0]).all()                           # the last target repeats
 
@@ -63,11 +63,11 @@ def test_pose_targets_are_the_next_pose_and_hold_at_the_episode_end():
 def test_velocity_and_odometry_labels_read_their_series():
     ep = make_episodes(1, length=8)[0]
     vel = per_frame_actions(ep.frames, get_variant("velocity"))
-    np.testing.assert_array_equal(vel[:, :3], ep.frames[F.BASE_VELOCITY])
+    np.testing.assert_array_equal(vel[:, :3], F.action_part(ep.frames, F.BASE_VELOCITY))
     odo = per_frame_actions(ep.frames, get_variant("odometry-pose"))
     np.testing.assert_array_equal(odo[:-1, :3], ep.frames[F.ODOM_POSE][1:])
     for part, key in (("torso", F.TORSO), ("gripper", F.GRIPPER)):
-        np.testing.assert_array_equal(odo[:, ACTION_PARTS[part]], ep.frames[key])
+        np.testing.assert_array_equal(odo[:, ACTION_PARTS[part]], F.action_part(ep.frames, key))
 
 
 def test_missing_map_pose_says_to_relabel():

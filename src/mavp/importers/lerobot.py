@@ -8,7 +8,9 @@ hold its frames, and per video feature the video file (``videos/<key>/chunk_inde
 ``file_index``) and the span of it (``from_timestamp`` .. ``to_timestamp``) that is the episode.
 
 Frame times are the data file's ``timestamp`` column (seconds from the episode start); a
-frame's image is the video frame at ``from_timestamp + timestamp``.
+frame's image is the video frame at ``from_timestamp + timestamp``, or, for an image feature
+stored in the data file (``dtype: image``, LeRobot's ``use_videos=False``), the PNG in that
+frame's row.
 """
 
 from __future__ import annotations
@@ -18,7 +20,9 @@ from pathlib import Path
 from typing import Any
 
 import av
+import cv2
 import numpy as np
+import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
@@ -61,9 +65,6 @@ class LeRobotSource:
             is_image = signal.key.startswith("cameras.")
             if is_image != (dtype in ("video", "image")):
                 raise DatasetError(f"{info_path}: feature {signal.source!r} ({signal.key}) has dtype {dtype}")
-            if dtype == "image":
-                raise DatasetError(f"{info_path}: feature {signal.source!r} stores images in parquet; mavp "
-                                   "reads video features only")
         self._picked = {s.key: self._pick(s) for s in config.signals() if not s.key.startswith("cameras.")}
         self.episodes_table = self._read_episodes()
 
@@ -134,6 +135,8 @@ class LeRobotSource:
                           source={"lerobot": str(self.root), "episode_index": index})
 
     def _load_images(self, row: dict, key: str, times: np.ndarray, indices: np.ndarray, episode: int) -> np.ndarray:
+        if self.features[key].get("dtype") == "image":
+            return self._parquet_images(row, key, indices, episode)
         template = self.info.get("video_path")
         prefix = f"videos/{key}"
         if not template or f"{prefix}/chunk_index" not in row:
@@ -144,6 +147,34 @@ class LeRobotSource:
         fps = float(self.info["fps"])
         targets = start + times[indices]
         return decode_at(path, targets, fps, f"episode {episode}")
+
+
+    def _parquet_images(self, row: dict, key: str, indices: np.ndarray, episode: int) -> np.ndarray:
+        """Frames of an image feature stored in the data file (LeRobot's ``use_videos=False``): a
+        struct of the encoded image ``bytes`` (PNG) and its ``path``, one per row."""
+        path = self.root / self.info["data_path"].format(chunk_index=row["data/chunk_index"],
+                                                         file_index=row["data/file_index"])
+        what = f"episode {episode}, feature {key!r}"
+        try:
+            table = pq.read_table(path, columns=["episode_index", key])
+        except Exception as e:  # pyarrow: ArrowInvalid (a missing column, a truncated file), OSError
+            raise DatasetError(f"{path}: cannot read the images of {what} ({e})") from None
+        column = table.filter(pc.equal(table["episode_index"], episode))[key].combine_chunks()
+        if not pa.types.is_struct(column.type) or column.type.get_field_index("bytes") < 0:
+            raise DatasetError(f"{path}: {what} is {column.type}, not LeRobot's image struct "
+                               "{bytes, path}")
+        encoded = column.field("bytes")
+        out = []
+        for i in np.asarray(indices).tolist():
+            data = encoded[i].as_py() if 0 <= i < len(encoded) else None
+            if not data:
+                raise DatasetError(f"{path}: {what} has no image bytes at frame {i} (a dataset still being "
+                                   "recorded keeps them as files; finish it with LeRobot first)")
+            image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+            if image is None:
+                raise DatasetError(f"{path}: {what}, frame {i}: the image bytes do not decode")
+            out.append(cv2.cvtColor(image, cv2.COLOR_BGR2RGB))
+        return np.stack(out)
 
 
 def decode_at(path: Path, targets: np.ndarray, fps: float, what: str) -> np.ndarray:
