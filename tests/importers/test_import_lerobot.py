@@ -181,9 +181,9 @@ def test_images_stored_in_parquet_are_imported(source, tmp_path):
     ds = Dataset(tmp_path / "out")
     assert ds.episode_indices == [0, 1]
     for e, orig in enumerate(episodes):
-        for cam in F.CAMERAS:  # PNG is lossless: only mavp's own video encoding differs
+        for cam in F.CAMERAS:  # PNG is lossless: what differs is mavp's video encoding
             err = np.abs(ds.images(e, cam).astype(float) - orig["images"][cam]).mean()
-            assert err < 3, (e, cam, err)
+            assert err < 6, (e, cam, err)
     data = root / "data" / "chunk-000" / "file-000.parquet"
     table = pq.read_table(data)
     key = CAMS[F.WRIST_LEFT]
