@@ -1,4 +1,5 @@
-"""The episode dataset: LeRobot v3 layout (parquet + mp4 per camera) plus mavp metadata.
+"""The episode dataset: LeRobot v3 layout (parquet data, an mp4 per camera; one episode per
+file, or several packed to a file as LeRobot does) plus mavp metadata under meta/mavp/.
 
 Recording: `DatasetWriter` (or `stage_episode` in workers, then `DatasetWriter.commit`).
 Reading: `Dataset`. Summary: `dataset_info`. Relabelling: `derive_dataset`.

@@ -20,10 +20,10 @@ import pyarrow as pa
 
 from mavp.data.columns import vector_column
 from mavp.data.errors import InvalidEpisodeError
+from mavp.data.features import image_key
 from mavp.data.layout import STAGED_PREFIX, atomic_write_json, link_or_copy, write_parquet
 from mavp.data.reader import Dataset
 from mavp.data.staging import StagedEpisode, check_finite
-from mavp.data.features import image_key
 from mavp.data.stats import compute_stats, image_stats, sample_indices
 from mavp.data.video import concat_videos
 from mavp.data.writer import DatasetWriter
