@@ -125,7 +125,7 @@ def _die_mid_commit(root: str, committed: int) -> None:
     for seed in range(committed):
         writer.add_episode(**make_episode(seed))
     staged = stage_episode(writer.staging_dir, **make_episode(committed))
-    writer._tasks.append(staged.task) if staged.task not in writer._tasks else None
+    assert staged.task in writer._tasks  # commit's first step, tasks.parquet, has nothing to do
     writer._place_files(staged, committed)
     os.kill(os.getpid(), signal.SIGKILL)
 
