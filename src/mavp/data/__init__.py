@@ -1,4 +1,5 @@
-"""The episode dataset: LeRobot v3 layout (parquet + mp4 per camera) plus mavp metadata.
+"""The episode dataset: LeRobot v3 layout (parquet data, an mp4 per camera; one episode per
+file, or several packed to a file as LeRobot does) plus mavp metadata under meta/mavp/.
 
 Recording: `DatasetWriter` (or `stage_episode` in workers, then `DatasetWriter.commit`).
 Reading: `Dataset`. Summary: `dataset_info`. Relabelling: `derive_dataset`.
@@ -6,6 +7,7 @@ Reading: `Dataset`. Summary: `dataset_info`. Relabelling: `derive_dataset`.
 
 from mavp.data.derive import derive_dataset
 from mavp.data.errors import DatasetError, InvalidEpisodeError
+from mavp.data.meta import Packing
 from mavp.data.reader import Dataset, Episode, readable_episodes
 from mavp.data.staging import StagedEpisode, discard_staged, stage_episode
 from mavp.data.stats import compute_stats, merge_stats
@@ -22,6 +24,7 @@ __all__ = [
     "DatasetWriter",
     "Episode",
     "InvalidEpisodeError",
+    "Packing",
     "StagedEpisode",
     "VideoConfig",
     "compute_stats",
