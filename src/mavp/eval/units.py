@@ -27,7 +27,8 @@ from pathlib import Path
 # Bump a stage's version whenever its code changes what it produces (cached units of the old
 # version are then recomputed rather than reused).
 STAGE_VERSIONS = {
-    "record": 2,   # 2: disassemble_and_deliver hovers lower and settles before each grasp closes
+    "record": 3,   # 2: disassemble_and_deliver hovers lower and settles before each grasp closes
+    #                3: dataset format 2 (one action feature with names, float32 timestamps, LeRobot stats)
     "relabel": 2,  # 2: query-time moving masks take the camera's motion from the stereo VO (maps with them on)
     "map": 6,      # 2: dynamic masks: odometry overrules an ego-motion it rules out; moving landmarks deleted
     #                3: bundle adjustment again after the moving landmarks go
