@@ -1,5 +1,6 @@
 """The early-gate slice end to end on a tiny configuration: record -> relabel -> train ->
-closed-loop evaluation, through the CLI, with every reported metric present."""
+closed-loop evaluation, through the CLI, with every reported metric present (the gate and the
+demo themselves: test_gate.py)."""
 
 from __future__ import annotations
 
@@ -85,30 +86,6 @@ def test_print_config_and_bad_config(tiny, tmp_path):
     assert "unknown option" in str(result.exception)
 
 
-@pytest.mark.slow
-def test_demo_runs_end_to_end_on_the_tiny_profile(tmp_path):
-    """`mavp demo` (the README's main job) on its tiny profile: every stage runs (demos, the shared
-    map, relabelling by localising in it, training, map-localised rollouts) and the report,
-    results and plot are written."""
-    out = tmp_path / "demo"
-    text = _ok(["demo", "--profile", "tiny", "--out", str(out)])
-    assert "velocity" in text and "map-pose-aug" in text
-    res = json.loads((out / "results.json").read_text())
-    assert res["schema"] == "mavp.demo/1"
-    rows = res["comparisons"][0]["rows"]
-    assert set(rows) == {"velocity", "map-pose-aug"}
-    assert all(r["rollouts"] == 2 for r in rows.values())
-    lo, hi = res["comparisons"][0]["difference"]["ci95"]
-    assert -1.0 <= lo <= hi <= 1.0
-    assert (out / "report.md").read_text().count("|") > 10
-    assert (out / "base_trajectories.png").stat().st_size > 1000
-    m = res["comparisons"][0]["map"]
-    assert m["registered_images"] == m["selected_images"] > 0 and m["relabel"]["episodes"] == 2
-    assert m["relabel"]["localisations_accepted"] > 0
-    assert json.loads((out / "demo_maplabels" / "meta" / "mavp" / "map.json").read_text())["sha256"]
-    assert "map" in (out / "report.md").read_text()
-
-
 def test_offline_pose_sensitivity_of_the_tiny_policy(tiny):
     from mavp.data import Dataset
     from mavp.eval.sensitivity import pose_sensitivity
@@ -171,23 +148,6 @@ def test_eval_writes_a_rerun_recording_on_request(tiny, tmp_path):
     evaluate(EvalConfig(run=str(tiny["run"]), task="disassemble_and_deliver", rollouts=1, workers=1,
                         max_duration_s=1.5, rerun=1), out_dir=tmp_path / "longer", progress=False)
     assert (tmp_path / "longer" / "rerun" / "rollout_1000.rrd").stat().st_size > short > 10_000  # images per step
-
-
-def test_demo_refuses_a_folder_trained_for_another_number_of_steps(tmp_path):
-    """A demo folder from an earlier profile (2400 steps) is not silently reused at 1500."""
-    from mavp.eval.gate import DEMO_PROFILES, _train
-
-    prof = DEMO_PROFILES["demo"]
-    data, run = tmp_path / "demo_maplabels", tmp_path / "run_demo_velocity"
-    run.mkdir()
-    (run / "config.json").write_text(json.dumps({"dataset": str(data), "hyper": {"train": {"steps": 2400}}}))
-    (run / "train_time.json").write_text(json.dumps({"wall_s": 60.0, "threads": 1}))
-    with pytest.raises(ValueError, match="trained for 2400 steps, this profile trains 1500"):
-        _train((data, run, "velocity", prof, 1))
-    (run / "config.json").write_text(json.dumps({"dataset": str(data), "hyper": {"train": {"steps": prof.steps}}}))
-    assert _train((data, run, "velocity", prof, 1)) == 60.0  # the finished run is reused
-    with pytest.raises(ValueError, match="was trained on"):
-        _train((tmp_path / "other", run, "velocity", prof, 1))
 
 
 def test_rollouts_are_the_same_in_one_process_and_in_two(tiny, tmp_path):

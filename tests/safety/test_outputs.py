@@ -155,7 +155,7 @@ def test_bench_refuses_a_foreign_out_before_any_unit(tmp_path, monkeypatch, caps
         raise AssertionError("the bench started work in a foreign folder")
 
     monkeypatch.setattr(bench, "run_local", must_not_run)
-    monkeypatch.setattr(gate, "compare", must_not_run)
+    monkeypatch.setattr(gate, "run_local", must_not_run)
     out = tmp_path / "theirs"
     files = _foreign(out)
     code, _, err = run_mavp(monkeypatch, capsys, "bench", "q5", "--profile", "tiny", "--out", out)

@@ -83,10 +83,13 @@ def plan_bench(experiment: str, out: str | Path, profile: str | BenchProfile = "
 
 
 def is_bench_folder(out: str | Path) -> bool:
-    """Whether ``out`` holds a bench's output: its manifest, its unit cache or an experiment's results."""
+    """Whether ``out`` holds a bench's output: its manifest, its unit cache or an experiment's
+    results (a gate's or demo's folder, which has a unit cache too, is not one)."""
     from mavp.io_safety import json_field
 
     out = Path(out)
+    if json_field(out / "results.json", "schema") in ("mavp.bench/gate/1", "mavp.demo/1"):
+        return False
     return (json_field(out / "manifest.json", "schema") == "mavp.bench/manifest/1" or (out / "cache").is_dir()
             or any((out / q / "results.json").is_file() for q in EXPERIMENTS))
 

@@ -1,7 +1,8 @@
 """The paper's experiments Q1-Q8 as graphs of units (``mavp bench q1 ... all``): the profiles,
 the unit builders and what each experiment asks for (``units_for``).
 
-Each experiment lists the evaluation (or map-evaluation) units it needs; the cache in
+Each experiment lists the evaluation (or map-evaluation) units it needs, and so do the early
+gate and the demo (``gate_units``, ``demo_units``, with profiles of their own); the cache in
 ``mavp.eval.units`` shares demos, maps and trained policies between experiments. Running them
 and writing the results is ``mavp.eval.bench``; the tables and the report, ``mavp.eval.tables``;
 their figures, ``mavp.eval.plots``.
@@ -58,7 +59,7 @@ class BenchProfile:
     q6_tasks: tuple[str, ...] = ALL_TASKS
     q7_tasks: tuple[str, ...] = TWO_TASKS
     q8_tasks: tuple[str, ...] | None = None
-    map_episodes: int = 8  # maps of the policy tasks (``tasks``): relabel, q8 and their q6 rows
+    map_episodes: int = 8  # maps of the policy tasks (``tasks``): relabel, q8 and their q6 rows (0: no map)
     q6_episodes: int = 8  # maps of the tasks q6 alone records (the other four)
     queries: int = 100
     max_duration_s: float | None = None
@@ -72,6 +73,12 @@ class BenchProfile:
     q8_session_trials: int = 5  # the paper's sessions: trials without resetting odometry or alignment
     q8_rollouts: int | None = None  # trials per mode and task (None: rollouts)
     progress: bool = True
+    # How units run where the executor's choice (one CPU per unit) does not fit; not keyed.
+    # map_threads: COLMAP's threads of a map unit (None: the executor's; -1: all cores);
+    # relabel_workers: processes that localise in a map relabel (0: default_workers())
+    map_threads: int | None = None
+    relabel_workers: int = 1
+    no_base_error_control: bool = False  # the gate: also compare with the base error model switched off
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -159,7 +166,8 @@ def relabel_unit(p: BenchProfile, task: str, frame: str | None = None, sim_param
         raise ValueError("map relabelling takes the default simulator parameters (its map is the default record's)")
     m = map_unit(p, task, "full")
     # localise one frame in 5 (2 Hz at 10 Hz control); aligned odometry labels the frames between
-    return Unit("relabel", {"source": "map", "every_n_frames": 5}, (rec, m), label=f"{task} relabelled (map)")
+    cfg = {"source": "map", "every_n_frames": 5} | ({"workers": p.relabel_workers} if p.relabel_workers != 1 else {})
+    return Unit("relabel", cfg, (rec, m), label=f"{task} relabelled (map)")
 
 
 def map_unit(p: BenchProfile, task: str, variant: str, rec: Unit | None = None, episodes: int | None = None) -> Unit:
@@ -171,6 +179,8 @@ def map_unit(p: BenchProfile, task: str, variant: str, rec: Unit | None = None, 
         rec = record_unit(p, task, min(p.map_episodes, p.episodes) if task in p.tasks else p.q6_episodes)
     episodes = episodes or rec.config["episodes"]
     cfg = {"variant": variant, "progress": p.progress, "episodes": list(range(episodes))}
+    if p.map_threads is not None:
+        cfg["threads"] = p.map_threads
     if variant == "full":
         return Unit("map", cfg, (rec,), label=f"{task} map ({variant})")
     # an ablation starts from a copy of the full map and redoes only the stages its change
@@ -180,26 +190,31 @@ def map_unit(p: BenchProfile, task: str, variant: str, rec: Unit | None = None, 
 
 
 def train_unit(p: BenchProfile, task: str, variant: str, policy: str = "act", frame: str | None = None,
-               sim_params: dict | None = None) -> Unit:
+               sim_params: dict | None = None, labels: Unit | None = None, overrides: dict | None = None) -> Unit:
     """On map labels map-pose-aug takes Sigma from the relabel's estimate of the localisation
     noise (``localisation_noise``); on the true pose, the profile's fixed ``pose_noise_sigma``.
     A variant that reads no map-frame pose (velocity, odometry-pose) sees the same inputs and
-    labels in either relabel, so it trains once, on the true-pose relabel's unit."""
+    labels in either relabel, so it trains once, on the true-pose relabel's unit.
+    ``labels`` (a relabel unit) and ``overrides`` replace those choices (the demo's graph)."""
     from mavp.policy.variants import get_variant
 
     if get_variant(variant).pose_frame != "map":
         frame = "ground-truth"
+    if labels is not None:
+        frame = labels.config["source"]
     fixed_sigma = variant == "map-pose-aug" and (frame or p.map_frame) != "map"
-    overrides = {"pose_noise_sigma": list(p.pose_noise_sigma)} if fixed_sigma else {}
+    if overrides is None:
+        overrides = {"pose_noise_sigma": list(p.pose_noise_sigma)} if fixed_sigma else {}
     what = ((" (map labels)" if (frame or p.map_frame) == "map" else " (true-pose labels)")
             + (" (other sim params)" if sim_params is not None else ""))
     return Unit("train", {"policy": policy, "variant": variant, "preset": p.preset, "steps": p.steps, "seed": 0,
-                          "overrides": overrides}, (relabel_unit(p, task, frame, sim_params),),
+                          "overrides": overrides}, (labels or relabel_unit(p, task, frame, sim_params),),
                 label=f"{policy} {variant} on {task}, {p.steps or 'preset'} steps{what}")
 
 
 def eval_unit(p: BenchProfile, task: str, variant: str, policy: str = "act", frame: str | None = None,
-              sim_params: dict | None = None, **settings) -> Unit:
+              sim_params: dict | None = None, train: Unit | None = None, **settings) -> Unit:
+    """``p.rollouts`` rollouts of ``train`` (None: ``train_unit``'s policy of these arguments)."""
     from mavp.eval.rollout import EvalConfig
 
     # what the cache key holds of EvalConfig's defaults (changing one of them changes the keys)
@@ -210,7 +225,7 @@ def eval_unit(p: BenchProfile, task: str, variant: str, policy: str = "act", fra
     cfg = cfg | run_time_pose(p, variant, frame) | settings
     tag = ", ".join(f"{k}={v}" for k, v in settings.items())
     # the rollouts run with the simulator parameters the demos were recorded with (EvalConfig.sim_params)
-    train = train_unit(p, task, variant, policy, frame, sim_params)
+    train = train or train_unit(p, task, variant, policy, frame, sim_params)
     return Unit("eval", cfg, (train,), label=train.label + (f" ({tag})" if tag else ""))
 
 
@@ -307,4 +322,58 @@ Q1_COMPARISONS = (("Q1", "map-pose-aug", "velocity"), ("Q1", "map-pose", "odomet
                   ("Q2", "map-pose", "velocity-with-pose"), ("Q3", "map-pose", "map-pose-no-input"))
 
 
-__all__ = ["EXPERIMENTS", "PROFILES", "BenchProfile", "units_for"]
+# ------------------------------------------------------------------------------ the gate and the demo
+# ``mavp bench gate`` and ``mavp demo`` (mavp.eval.gate): one task, two variants, graphs of the
+# same units as the experiments above, run by the same runner into OUT/cache.
+GATE_TASK = "disassemble_and_deliver"
+GATE_VARIANTS = ("velocity", "map-pose")  # the second minus the first is the comparison
+DEMO_VARIANTS = ("velocity", "map-pose-aug")
+
+GATE_PROFILES = {
+    # the simulator's true pose as the map-frame pose: no map (map_episodes=0: one record unit)
+    "quick": BenchProfile("quick", episodes=20, steps=2400, rollouts=30, tasks=(GATE_TASK,), map_episodes=0,
+                          map_frame="ground-truth", no_base_error_control=True),
+    "tiny": BenchProfile("tiny", episodes=2, steps=20, rollouts=2, tasks=(GATE_TASK,), map_episodes=0,
+                         map_frame="ground-truth"),
+}
+# Sized for 2-core machines without bf16 in hardware (fp32 training): 1500 steps (map-pose-aug
+# has nearly converged by then), 12 rollouts per variant, and rollouts end at 35 s where the
+# task allows 45 (the demo's successes end well before; a failed rollout would otherwise run
+# the full 45). The figures: docs/results/results.md, "Early gate, `mavp demo` and the components".
+# The map of the first 8 demos is built alone (all cores) and relabelling localises in
+# default_workers() processes. Its demos, map and map labels are the quick bench's units.
+_DEMO = dict(episodes=20, steps=1500, rollouts=12, tasks=(GATE_TASK,), max_duration_s=35.0, map_threads=-1,
+             relabel_workers=0)
+DEMO_PROFILES = {
+    "demo": BenchProfile("demo", **_DEMO),
+    "tiny": BenchProfile("tiny", episodes=2, steps=20, rollouts=2, tasks=(GATE_TASK,), map_episodes=2,
+                         max_duration_s=3.0, map_threads=-1, relabel_workers=0),
+    # the demo as it was before the map: the simulator's true pose as the map-frame pose
+    "demo-true-pose": BenchProfile("demo-true-pose", **(_DEMO | dict(map_frame="ground-truth", map_episodes=0))),
+}
+
+
+def gate_units(p: BenchProfile) -> dict[str, dict[str, Unit]]:
+    """The early gate: ``GATE_VARIANTS`` on the simulator's true pose ("base_error"), and with
+    ``no_base_error_control`` the same with the base error model switched off; {setting:
+    {variant: its eval unit}}. Each setting's variants train on one relabel of one record."""
+    settings = {"base_error": None}
+    if p.no_base_error_control:
+        settings["no_base_error"] = _sim_params(no_base_error=True)
+    return {name: {v: eval_unit(p, GATE_TASK, v, sim_params=params) for v in GATE_VARIANTS}
+            for name, params in settings.items()}
+
+
+def demo_units(p: BenchProfile) -> dict[str, dict[str, Unit]]:
+    """``mavp demo``: ``DEMO_VARIANTS``, both trained on the demos relabelled in the profile's
+    frame (the map's: velocity, which reads no map-frame pose, beside map-pose-aug, so the two
+    train at once) with the fixed pose-input noise Sigma (``pose_noise_sigma``); map-pose-aug
+    localises in the map at run time over the profile's odometry. {"demo": {variant: eval unit}}."""
+    labels = relabel_unit(p, GATE_TASK)
+    sigma = {"pose_noise_sigma": list(p.pose_noise_sigma)}
+    return {"demo": {v: eval_unit(p, GATE_TASK, v, train=train_unit(p, GATE_TASK, v, labels=labels, overrides=sigma))
+                     for v in DEMO_VARIANTS}}
+
+
+__all__ = ["DEMO_PROFILES", "EXPERIMENTS", "GATE_PROFILES", "PROFILES", "BenchProfile", "demo_units", "gate_units",
+           "units_for"]

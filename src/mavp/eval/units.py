@@ -41,8 +41,10 @@ STAGE_VERSIONS = {
 }
 
 
-# Settings that change how a unit runs but not what it produces.
-NOT_KEYED = ("progress", "workers")
+# Settings that change how a unit runs but not what it produces: progress output, worker
+# processes, and ``threads`` (a stage's threads where its builder fixes them, in place of the
+# executor's choice).
+NOT_KEYED = ("progress", "workers", "threads")
 
 
 class UnitError(RuntimeError):
@@ -130,9 +132,12 @@ def _relabel(cfg: dict, deps: list[Path], out: Path, threads: int) -> None:
         relabel_ground_truth(deps[0], out)
     elif cfg["source"] == "map":
         from mavp.localisation.relabel import RelabelConfig, relabel_with_map
+        from mavp.parallel import default_workers
 
+        # worker processes that localise (0: default_workers(); 1 where the builder says nothing)
+        workers = int(cfg.get("workers", 1)) or default_workers()
         relabel_with_map(deps[0], deps[1] / "map", out,
-                         config=RelabelConfig(every_n_frames=int(cfg.get("every_n_frames", 1))))
+                         config=RelabelConfig(every_n_frames=int(cfg.get("every_n_frames", 1))), workers=workers)
     else:
         raise ValueError(f"unknown relabel source {cfg['source']!r}")
 
@@ -145,8 +150,10 @@ def _map(cfg: dict, deps: list[Path], out: Path, threads: int) -> None:
     from mavp.mapping.config import MapConfig
 
     # COLMAP on the unit's own CPU: with -1 (all cores) beside another unit, the mapper spends
-    # more CPU seconds on the reconstruction, not fewer (docs/results/mapping_history.md, "Map stage version 4")
-    config = MapConfig(episodes=tuple(cfg["episodes"]) if cfg.get("episodes") else None, num_threads=threads)
+    # more CPU seconds on the reconstruction, not fewer (docs/results/mapping_history.md, "Map stage version 4").
+    # A builder that runs the map alone (the demo) sets ``threads`` (-1: all cores).
+    config = MapConfig(episodes=tuple(cfg["episodes"]) if cfg.get("episodes") else None,
+                       num_threads=int(cfg.get("threads", threads)))
     if len(deps) > 1:  # an ablation variant: start from the full map's folder (its stages are reused)
         shutil.copytree(deps[1] / "map", out / "map")
     build_map(deps[0], out / "map", variant=cfg.get("variant", "full"), config=config,
@@ -154,9 +161,11 @@ def _map(cfg: dict, deps: list[Path], out: Path, threads: int) -> None:
     from mavp.mapping import load_map
 
     q = load_map(out / "map").quality
+    _log(f"map: {q['registered_images']}/{q['selected_images']} images registered, {q['points']} points, "
+         f"{'complete' if q['complete'] else 'INCOMPLETE'}")
     if not q["complete"]:
         _log(f"WARNING: the {cfg.get('variant', 'full')} map in {out} is INCOMPLETE ({q['registered_images']}/"
-             f"{q['selected_images']} images registered); what uses it goes on, and its table says so")
+             f"{q['selected_images']} images registered); what uses it goes on, and its table or report says so")
 
 
 def _encoder(cfg: dict, deps: list[Path], out: Path, threads: int) -> None:
@@ -334,6 +343,7 @@ def run_local(units: Iterable[Unit], cache: Cache, log: RunLog | None = None, pa
             log.add(u, cached, wall)
             done.add(u.key)
             pending.remove(u)
+            _log(f"{len(done)}/{len(todo)} done: {u.stage} {u.label or u.key} ({wall / 60:.1f} min)")
     return log
 
 
