@@ -33,8 +33,6 @@ from mavp.eval.stats import difference_interval
 from mavp.eval.units import Cache, Unit, closure, run_local
 from mavp.provenance import dependency_versions, machine_info
 
-TASK = GATE_TASK
-
 
 def _log(msg: str) -> None:
     print(f"[mavp {time.strftime('%H:%M:%S')}] {msg}", flush=True)
@@ -112,7 +110,7 @@ def _plot(out: Path, cache: Cache, graph: dict[str, dict[str, Unit]]) -> Path:
             rec = json.loads((cache.path(ev) / "rollouts.json").read_text())["rollouts"]
             groups[f"{variant} ({name})"] = rec
     path = out / "base_trajectories.png"
-    plot_trajectories(groups, path, TASK)
+    plot_trajectories(groups, path, GATE_TASK)
     return path
 
 
@@ -220,7 +218,7 @@ def run_demo(out: str | Path, profile: str = "demo") -> dict:
     else:
         pose = "The map-frame pose is the simulator's true base pose (no map)."
     cap = f" (each ends at {p.max_duration_s:g} s unless it succeeds first)" if p.max_duration_s else ""
-    note = (f"`mavp demo` on {TASK}: {p.episodes} scripted demonstrations, ACT (cpu preset, {p.steps} steps), "
+    note = (f"`mavp demo` on {GATE_TASK}: {p.episodes} scripted demonstrations, ACT (cpu preset, {p.steps} steps), "
             f"{p.rollouts} rollouts per variant{cap}. {pose} map-pose-aug adds Gaussian pose-input noise "
             "(1 cm, 0.5 deg) in training.")
     return _run(Path(out), "mavp.demo/1", profile, graph, "mavp demo: unanchored velocity vs map-frame pose targets",

@@ -1,4 +1,4 @@
-"""Units of experiment work and the cache that stores them (``mavp bench``).
+"""Units of experiment work and the cache that stores them (``mavp bench``, its gate, ``mavp demo``).
 
 An experiment is a graph of units: record demonstrations -> (build a map) -> relabel -> train
 -> evaluate. A unit is identified by its stage, the version of the code that makes that stage,
