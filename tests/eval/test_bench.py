@@ -99,6 +99,25 @@ def test_quick_puts_the_map_in_the_loop_with_the_true_pose_as_a_control():
         replace(quick, map_frame="world")
 
 
+def test_quick_frozen_trains_every_policy_on_one_encoder_of_all_six_tasks_demos():
+    from mavp.eval.experiments import ALL_TASKS, FROZEN_TRAIN_OVERRIDES
+
+    quick, frozen = PROFILES["quick"], PROFILES["quick-frozen"]
+    trains = [u for u in U.closure(units_for("q7", frozen)) if u.stage == "train"]
+    assert trains and all(t.config["encoder"] is True and t.deps[-1].stage == "encoder" for t in trains)
+    assert len({t.deps[-1].key for t in trains}) == 1                      # one encoder for the bench
+    enc = trains[0].deps[-1]
+    assert [r.config["task"] for r in enc.deps] == list(ALL_TASKS)
+    assert all(t.config["overrides"].items() >= FROZEN_TRAIN_OVERRIDES.items() for t in trains)
+    # the encoder's demos are the maps' records, shared with q6 and the relabels
+    q6_records = {u.key for u in U.closure(units_for("q6", frozen)) if u.stage == "record"}
+    assert {r.key for r in enc.deps} <= q6_records
+    # the from-scratch profile is untouched: no encoder anywhere, its own keys
+    scratch = U.closure(units_for("q7", quick))
+    assert not any(u.stage == "encoder" or "encoder" in u.config for u in scratch)
+    assert not {t.key for t in trains} & {u.key for u in scratch}
+
+
 def test_q4_adds_held_noise_cells_without_touching_the_papers():
     p = PROFILES["tiny"]
     evals = [u for u in units_for("q4", p) if u.stage == "eval"]

@@ -79,6 +79,10 @@ class BenchProfile:
     map_threads: int | None = None
     relabel_workers: int = 1
     no_base_error_control: bool = False  # the gate: also compare with the base error model switched off
+    # The policies' images: None trains the CNN with each policy (the presets'); a dict of
+    # PretrainConfig fields pretrains one encoder on the map demos of all six tasks (``encoder_unit``)
+    # and trains every policy on its frozen, cached features with ``FROZEN_TRAIN_OVERRIDES``.
+    encoder: dict | None = None
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -90,6 +94,10 @@ class BenchProfile:
 
 
 QUICK_TASKS = ("disassemble_and_deliver",)
+# Training on frozen features: each camera's feature map pooled to 1x2 tokens and no image shift,
+# the recipe that learned fastest per CPU-minute in benchmarks/bench_encoder.py
+# (docs/results/policy_recipe.md)
+FROZEN_TRAIN_OVERRIDES = {"feature_pool": [1, 2], "image_shift_px": 0}
 Q5_TASK = "conveyor_picking"  # Q5 (Fig. 9) is the feedback ablation on the conveyor
 
 PROFILES = {
@@ -102,6 +110,9 @@ PROFILES = {
                           q4_tasks=QUICK_TASKS, q7_tasks=QUICK_TASKS),
     "paper": BenchProfile("paper", episodes=50, steps=None, rollouts=50, preset="paper", q7_tasks=ALL_TASKS,
                           map_episodes=20, q6_episodes=20, queries=152),
+    # quick with the frozen-encoder recipe (docs/results/policy_recipe.md); its own cache keys
+    "quick-frozen": BenchProfile("quick-frozen", episodes=20, steps=1500, rollouts=10, q6_episodes=4,
+                                 q1_tasks=QUICK_TASKS, q4_tasks=QUICK_TASKS, q7_tasks=QUICK_TASKS, encoder={}),
     "tiny": BenchProfile("tiny", episodes=2, steps=4, rollouts=1, tasks=("disassemble_and_deliver",),
                          q8_session_trials=2, q8_rollouts=2,
                          q6_tasks=("disassemble_and_deliver",), q7_tasks=("disassemble_and_deliver",),
@@ -189,6 +200,15 @@ def map_unit(p: BenchProfile, task: str, variant: str, rec: Unit | None = None, 
     return Unit("map", cfg, (rec, full), label=f"{task} map ({variant})")
 
 
+def encoder_unit(p: BenchProfile) -> Unit:
+    """One frozen image encoder for every policy of ``p``, pretrained (``p.encoder``: PretrainConfig
+    fields) on the frames of the map demos of all six tasks: the records maps and q6 use."""
+    recs = tuple(record_unit(p, t, min(p.map_episodes, p.episodes) if t in p.tasks else p.q6_episodes)
+                 for t in ALL_TASKS)
+    return Unit("encoder", dict(p.encoder or {}) | {"progress": p.progress}, recs,
+                label=f"image encoder pretrained on {len(recs)} tasks' map demos")
+
+
 def train_unit(p: BenchProfile, task: str, variant: str, policy: str = "act", frame: str | None = None,
                sim_params: dict | None = None, labels: Unit | None = None, overrides: dict | None = None) -> Unit:
     """On map labels map-pose-aug takes Sigma from the relabel's estimate of the localisation
@@ -207,9 +227,13 @@ def train_unit(p: BenchProfile, task: str, variant: str, policy: str = "act", fr
         overrides = {"pose_noise_sigma": list(p.pose_noise_sigma)} if fixed_sigma else {}
     what = ((" (map labels)" if (frame or p.map_frame) == "map" else " (true-pose labels)")
             + (" (other sim params)" if sim_params is not None else ""))
-    return Unit("train", {"policy": policy, "variant": variant, "preset": p.preset, "steps": p.steps, "seed": 0,
-                          "overrides": overrides}, (labels or relabel_unit(p, task, frame, sim_params),),
-                label=f"{policy} {variant} on {task}, {p.steps or 'preset'} steps{what}")
+    cfg = {"policy": policy, "variant": variant, "preset": p.preset, "steps": p.steps, "seed": 0,
+           "overrides": overrides}
+    deps = (labels or relabel_unit(p, task, frame, sim_params),)
+    if p.encoder is not None:  # units._train reads the encoder from the last dependency
+        cfg = cfg | {"encoder": True, "overrides": FROZEN_TRAIN_OVERRIDES | overrides}
+        deps, what = deps + (encoder_unit(p),), what + " (frozen encoder)"
+    return Unit("train", cfg, deps, label=f"{policy} {variant} on {task}, {p.steps or 'preset'} steps{what}")
 
 
 def eval_unit(p: BenchProfile, task: str, variant: str, policy: str = "act", frame: str | None = None,
