@@ -31,6 +31,7 @@ SMOKE = {
     "bench_gating.py": "test_localisation_gating_and_odometry",
     "bench_odometry.py": "test_localisation_gating_and_odometry",
     "bench_mapping.py": "test_mapping", "bench_learning_curves.py": "test_learning_curves",
+    "bench_map_completeness.py": "test_map_completeness",
     "bench_encoder.py": "test_encoder",
 }
 
@@ -105,6 +106,20 @@ def test_mapping(loc_dataset, tmp_path):
     _run("bench_mapping.py", loc_dataset.root, "--episodes", 1, "--pairs", 2, "--variants", "full",
          "--out", tmp_path / "mapping")
     _json(tmp_path / "mapping" / "results.json", "mavp.bench_mapping")
+
+
+def test_map_completeness(loc_dataset, tmp_path):
+    """One build of the smallest map (one demo, two pairs) on the session's recording, which
+    the script finds in its work folder under the recording's seed and reuses."""
+    seed = json.loads((Path(loc_dataset.root) / "meta" / "mavp" / "sim.json").read_text())["seed"]
+    work = tmp_path / "completeness"
+    work.mkdir()
+    (work / f"seed{seed}").symlink_to(Path(loc_dataset.root).resolve(), target_is_directory=True)
+    out = _run("bench_map_completeness.py", "--seeds", seed, "--episodes", 1, "--pairs", 2, "--threads", 1,
+               "--work", work)
+    doc = _json(work / "results.json", "mavp.bench_map_completeness")
+    assert [b["seed"] for b in doc["builds"]] == [seed] and doc["versions"]["pycolmap"], out
+    assert doc["builds"][0]["record_wall_s"] == 0.0  # reused, not recorded
 
 
 def test_learning_curves(tiny_q5_local, tmp_path):

@@ -213,6 +213,55 @@ def test_reseat_tries_stop_after_three_that_fail(full_map, monkeypatch):
     assert R.odometry_outliers(rec, refs, 10.0, 3.0) == set()
 
 
+def test_a_frame_the_checks_left_out_is_registered_again(full_map, tmp_path, monkeypatch):
+    """A rig frame the checks after the mapper deregister (here forced, as the weak-link check
+    drops one whose shared points a multi-threaded run left short) comes back: the mapper is
+    continued from the checked model, the frame is registered against all of its points, and
+    the map is whole again, the frame where it was, the quality listing it as re-registered."""
+    import pycolmap
+
+    from mavp.mapping import reconstruction as R
+    from mavp.mapping.layout import MapLayout
+
+    m = load_map(full_map)
+    rec = pycolmap.Reconstruction(str(m.layout.sparse_dir))
+    before = _frame_centres(rec)
+    names = {im.name: im.frame_id for im in rec.images.values() if im.has_pose}
+    victim = sorted(names)[len(names) // 2]  # one image's name: its frame is the one dropped
+    dropped = sorted(n for n, f in names.items() if f == names[victim])
+    folder = tmp_path / "map"
+    shutil.copytree(full_map, folder)
+    real, calls = R.prune_weak_frames, []
+
+    def prune_one_more(model, min_links):
+        weak = real(model, min_links)
+        if not calls:  # the first check only: what a continuation registers stays
+            ids = [im.frame_id for im in model.images.values() if im.name == victim and im.has_pose]
+            for f in ids:
+                model.deregister_frame(f)
+            weak = sorted(set(weak) | set(dropped))
+        calls.append(1)
+        return weak
+
+    monkeypatch.setattr(R, "prune_weak_frames", prune_one_more)
+    c = small_config()
+    info = R.reconstruct(MapLayout(folder), R.ReconstructionSettings(
+        c.min_num_matches, 1, c.seed, c.min_frame_links, c.max_moving_view_fraction,
+        c.odometry_tolerance_cm, c.odometry_tolerance_deg), show_progress=False)
+    assert info["before_reregistering"]["registered"] == len(names) - len(dropped)
+    assert set(dropped) <= set(info["reregistered"]), info["reregister_rounds"]
+    assert info["weak_images"] == [] and info["components"][0] == len(names)
+    after_rec = pycolmap.Reconstruction(str(MapLayout(folder).sparse_dir))
+    assert {im.name for im in after_rec.images.values() if im.has_pose} == set(names)
+    assert R.frame_links(after_rec)[names[victim]] >= c.min_frame_links
+    after = _frame_centres(after_rec)
+    others = [f for f in before if f != names[victim]]
+    Rot, t, _ = umeyama(np.stack([after[f] for f in others]), np.stack([before[f] for f in others]),
+                        with_scale=False)
+    back = np.linalg.norm(Rot @ after[names[victim]] + t - before[names[victim]])
+    assert back < 0.01, f"the re-registered frame is {back * 100:.2f} cm from where it was"
+
+
 def test_no_feature_lies_in_a_masked_pixel(full_map):
     m = load_map(full_map)
     feats = load_features(m.layout.features_path)

@@ -29,11 +29,12 @@ from pathlib import Path
 STAGE_VERSIONS = {
     "record": 2,   # 2: disassemble_and_deliver hovers lower and settles before each grasp closes
     "relabel": 2,  # 2: query-time moving masks take the camera's motion from the stereo VO (maps with them on)
-    "map": 6,      # 2: dynamic masks: odometry overrules an ego-motion it rules out; moving landmarks deleted
+    "map": 7,      # 2: dynamic masks: odometry overrules an ego-motion it rules out; moving landmarks deleted
     #                3: bundle adjustment again after the moving landmarks go
     #                4: dynamic masks take the camera's motion from the stereo VO where it tracked
     #                5: frames the wheel odometry contradicts are re-seated or dropped; verification seeded
     #                6: no re-seat tried after 3 that failed (a broken model's outliers are dropped)
+    #                7: frames left out after the checks: the mapper continued from the checked model
     "train": 2,    # 2: dropout masks from FastDropout (the same law, another random stream)
     "encoder": 1,  # a frozen image encoder pretrained on the demos (policy/pretrain.py)
     "eval": 3,     # 2: integral base feedback, watchdogs; 3: feedforward under temporal ensembling

@@ -198,7 +198,10 @@ def _build_map(data, out: str | Path, variant: str, config: MapConfig | None,
                              # re-seat a frame apart from its demo from the odometry, else drop (4: no
                              # re-seat tried after MAX_FAILED_RESEATS that failed)
                              "odometry_repair": 4,
-                             "rebundle_after_moving": 2},  # 2: with the point filters after it
+                             "rebundle_after_moving": 2,  # 2: with the point filters after it
+                             # frames left out after the checks: the mapper continued from the
+                             # checked model, up to this many times; triangulation seeded too
+                             "reregister_rounds": reconstruction.REREGISTER_ROUNDS},
           [layout.sparse_dir], make_model)
     if not recon_info:
         recon_info = _read_small_json(layout.root / "work" / "reconstruction.json")
@@ -226,7 +229,8 @@ def _build_map(data, out: str | Path, variant: str, config: MapConfig | None,
          "track_length": c.min_mean_track_length, "points": c.min_points,
          "floor_residual_cm": c.max_floor_residual_cm, "base_tilt_deg": c.max_base_tilt_deg},
         right_from_left, frame_diag, recon_info.get("weak_images"),
-        recon_info.get("moving_landmarks_removed"), odometry, recon_info.get("odometry_outliers"))
+        recon_info.get("moving_landmarks_removed"), odometry, recon_info.get("odometry_outliers"),
+        recon_info.get("reregistered"))
     timings["map_frame"] = round(time.perf_counter() - t0, 3)
     timings["total"] = round(time.perf_counter() - t_start, 3)
     info = pairs.read_pairs(layout)

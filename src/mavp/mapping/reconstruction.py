@@ -382,15 +382,9 @@ def drop_moving_landmarks(rec, dynamic_mask, max_fraction: float) -> int:
     return int(len(drop))
 
 
-def reconstruct(layout: MapLayout, settings: ReconstructionSettings,
-                show_progress: bool = True) -> dict[str, Any]:
-    """Incremental mapping with fixed intrinsics and rig; writes the largest model to sparse/.
-    Returns {"components": [registered images per model, largest first]}."""
+def _pipeline_options(settings: ReconstructionSettings):
+    """COLMAP's incremental mapping options: fixed intrinsics and rig, every random choice seeded."""
     pc = _pycolmap()
-    work = layout.root / "work" / "models"
-    if work.exists():
-        shutil.rmtree(work)
-    work.mkdir(parents=True)
     opts = pc.IncrementalPipelineOptions()
     opts.min_num_matches = settings.min_num_matches
     opts.num_threads = settings.num_threads
@@ -405,7 +399,76 @@ def reconstruct(layout: MapLayout, settings: ReconstructionSettings,
     opts.mapper.abs_pose_refine_extra_params = False
     opts.mapper.num_threads = settings.num_threads
     opts.mapper.random_seed = settings.seed
+    opts.triangulation.random_seed = settings.seed  # its own seed: unset, it draws one each run
     opts.extract_colors = True
+    return opts
+
+
+def _check_model(rec, layout: MapLayout, settings: ReconstructionSettings) -> dict[str, Any]:
+    """The checks after the mapper, in place on ``rec`` (or a repaired copy, returned as "model"):
+    moving landmarks deleted (and the model bundle-adjusted again without them), weakly linked
+    frames and the frames the odometry contradicts re-seated or deregistered."""
+    moving = drop_moving_landmarks(rec, lambda name: read_mask(layout.dynamic_mask_path(name)),
+                                   settings.max_moving_view_fraction)
+    rebundle_s = rebundle_filtered = None
+    if moving:
+        # The mapper's bundle adjustments ran with those points; without them the frames
+        # that leaned on them move back (docs/results/mapping_history.md: the conveyor's belt).
+        t0 = time.perf_counter()
+        rebundle_filtered = rebundle(rec, settings.num_threads)
+        rebundle_s = round(time.perf_counter() - t0, 2)
+    weak = prune_weak_frames(rec, settings.min_frame_links)
+    rec, off_odometry = repair_odometry_outliers(
+        rec, layout.read_references(), settings.odometry_tolerance_cm,
+        settings.odometry_tolerance_deg, settings.num_threads)
+    if off_odometry["removed"]:
+        # The mapper placed the other frames with these; without them they settle back.
+        rebundle(rec, settings.num_threads)
+    if off_odometry["removed"] or off_odometry["reseated"]:
+        weak += [n for n in prune_weak_frames(rec, settings.min_frame_links) if n not in weak]
+    return {"model": rec, "weak": weak, "odometry": off_odometry, "moving": moving,
+            "rebundle_s": rebundle_s, "rebundle_filtered": rebundle_filtered}
+
+
+def _registered_names(rec) -> set[str]:
+    return {im.name for im in rec.images.values() if im.has_pose}
+
+
+def continue_mapping(layout: MapLayout, rec, settings: ReconstructionSettings, work: Path):
+    """COLMAP's incremental mapper continued from ``rec`` (its registered frames as the start):
+    it tries every frame ``rec`` lacks again, against all of ``rec``'s points, then triangulates
+    and bundle-adjusts as in mapping. Returns the continued model, or None when the mapper gave
+    none back."""
+    pc = _pycolmap()
+    start, end = work / "continue_in", work / "continue_out"
+    for d in (start, end):
+        if d.exists():
+            shutil.rmtree(d)
+        d.mkdir(parents=True)
+    rec.write_binary(str(start))
+    opts = _pipeline_options(settings)
+    opts.multiple_models = False  # the frames join this model or none
+    models = pc.incremental_mapping(str(layout.database_path), str(layout.image_dir), str(end),
+                                    options=opts, input_path=str(start))
+    shutil.rmtree(start)
+    if not models:
+        return None
+    return max(models.values(), key=lambda r: r.num_reg_images())
+
+
+def reconstruct(layout: MapLayout, settings: ReconstructionSettings,
+                show_progress: bool = True) -> dict[str, Any]:
+    """Incremental mapping with fixed intrinsics and rig, the checks after it (``_check_model``),
+    and, where frames are left out, up to ``REREGISTER_ROUNDS`` continuations of the mapper from
+    the checked model (``continue_mapping``) that are kept when they register more frames after
+    the same checks; writes the largest model to sparse/. Returns {"components": [registered
+    images per model, largest first], ...}."""
+    pc = _pycolmap()
+    work = layout.root / "work" / "models"
+    if work.exists():
+        shutil.rmtree(work)
+    work.mkdir(parents=True)
+    opts = _pipeline_options(settings)
     bar = None
     if show_progress:
         from tqdm import tqdm
@@ -425,35 +488,59 @@ def reconstruct(layout: MapLayout, settings: ReconstructionSettings,
     if layout.sparse_dir.exists():
         shutil.rmtree(layout.sparse_dir)
     layout.sparse_dir.mkdir(parents=True)
-    weak: list[str] = []
-    off_odometry: dict[str, list[str]] = {"reseated": [], "removed": []}
-    moving = 0
-    rebundle_s = rebundle_filtered = None
+    checked = {"weak": [], "odometry": {"reseated": [], "removed": []}, "moving": 0, "rebundle_s": None,
+               "rebundle_filtered": None}
+    rounds: list[dict[str, Any]] = []
+    first: dict[str, Any] = {}
+    components = [int(r.num_reg_images()) for r in ranked]
     if ranked:
-        moving = drop_moving_landmarks(
-            ranked[0], lambda name: read_mask(layout.dynamic_mask_path(name)),
-            settings.max_moving_view_fraction)
-        if moving:
-            # The mapper's bundle adjustments ran with those points; without them the frames
-            # that leaned on them move back (docs/results/mapping_history.md: the conveyor's belt).
+        checked = _check_model(ranked[0], layout, settings)
+        best = checked["model"]
+        first = {"registered": len(_registered_names(best)), "weak": list(checked["weak"]),
+                 "odometry_removed": list(checked["odometry"]["removed"])}
+        n_images = len(layout.read_references()["images"])
+        for _ in range(REREGISTER_ROUNDS):
+            before = _registered_names(best)
+            if len(before) >= n_images:
+                break
             t0 = time.perf_counter()
-            rebundle_filtered = rebundle(ranked[0], settings.num_threads)
-            rebundle_s = round(time.perf_counter() - t0, 2)
-        weak = prune_weak_frames(ranked[0], settings.min_frame_links)
-        ranked[0], off_odometry = repair_odometry_outliers(
-            ranked[0], layout.read_references(), settings.odometry_tolerance_cm,
-            settings.odometry_tolerance_deg, settings.num_threads)
-        if off_odometry["removed"]:
-            # The mapper placed the other frames with these; without them they settle back.
-            rebundle(ranked[0], settings.num_threads)
-        if off_odometry["removed"] or off_odometry["reseated"]:
-            weak += [n for n in prune_weak_frames(ranked[0], settings.min_frame_links) if n not in weak]
-        ranked[0].write_binary(str(layout.sparse_dir))
+            again = continue_mapping(layout, best, settings, work / "continue")
+            row: dict[str, Any] = {"registered_before": len(before)}
+            if again is not None:
+                retry = _check_model(again, layout, settings)
+                after = _registered_names(retry["model"])
+                row |= {"registered_after": len(after), "joined": sorted(after - before),
+                        "lost": sorted(before - after)}
+                if len(after) > len(before):
+                    best, retry["weak"] = retry["model"], sorted(set(checked["weak"]) - after | set(retry["weak"]))
+                    for k in ("reseated", "removed"):
+                        retry["odometry"][k] = sorted(set(checked["odometry"][k]) - (after if k == "removed"
+                                                                                      else set())
+                                                      | set(retry["odometry"][k]))
+                    retry["moving"] += checked["moving"]
+                    checked = retry
+            row["seconds"] = round(time.perf_counter() - t0, 1)
+            rounds.append(row)
+            if not row.get("joined"):
+                break
+        ranked[0] = best
+        # a model of the mapper's whose images all lie in the final one is no separate component
+        final = _registered_names(best)
+        components = [int(best.num_reg_images())] + [int(r.num_reg_images()) for r in ranked[1:]
+                                                     if not _registered_names(r) <= final]
+        best.write_binary(str(layout.sparse_dir))
     shutil.rmtree(work)
-    return {"components": [int(r.num_reg_images()) for r in ranked], "weak_images": weak,
-            "odometry_outliers": off_odometry,
-            "moving_landmarks_removed": moving, "rebundle_s": rebundle_s,
-            "rebundle_filtered_observations": rebundle_filtered}
+    reregistered = sorted(set().union(*[r.get("joined", []) for r in rounds]) & _registered_names(ranked[0])) \
+        if ranked else []
+    return {"components": components, "weak_images": checked["weak"],
+            "odometry_outliers": checked["odometry"],
+            "moving_landmarks_removed": checked["moving"], "rebundle_s": checked["rebundle_s"],
+            "rebundle_filtered_observations": checked["rebundle_filtered"],
+            "reregistered": reregistered, "reregister_rounds": rounds, "before_reregistering": first}
+
+
+# Continuations of the mapper (``continue_mapping``) tried while frames are left out of the map.
+REREGISTER_ROUNDS = 2
 
 
 def rebundle(rec, num_threads: int = -1) -> int:
@@ -503,7 +590,8 @@ def quality_report(rec, selected: int, components: list[int], thresholds: dict[s
                    weak_images: list[str] | None = None,
                    moving_landmarks_removed: int | None = None,
                    odometry: dict[str, Any] | None = None,
-                   odometry_outliers: dict[str, list[str]] | None = None) -> dict[str, Any]:
+                   odometry_outliers: dict[str, list[str]] | None = None,
+                   reregistered: list[str] | None = None) -> dict[str, Any]:
     """The map's quality block (docs/contract.md): complete = one connected model that registers
     every selected image and passes every check. ``floor``: the map-frame fit's residuals
     (``map_frame.fit_map_frame``); every base pose lies on the floor, so a distorted map shows
@@ -511,7 +599,8 @@ def quality_report(rec, selected: int, components: list[int], thresholds: dict[s
     ``moving_landmarks_removed``: points dropped by ``drop_moving_landmarks``; ``odometry``: the
     registered frames' {"residuals": ``odometry_residuals``, "outliers": ``odometry_outliers``}
     (None: not checked), ``odometry_outliers``:
-    ``repair_odometry_outliers``'s output."""
+    ``repair_odometry_outliers``'s output; ``reregistered``: images the mapper's continuation
+    (``continue_mapping``) added after the checks had left them out."""
     registered = int(rec.num_reg_images()) if rec is not None else 0
     points = int(rec.num_points3D()) if rec is not None else 0
     reproj = float(rec.compute_mean_reprojection_error()) if points else float("nan")
@@ -557,7 +646,8 @@ def quality_report(rec, selected: int, components: list[int], thresholds: dict[s
             "weakly_linked_images_removed": list(weak_images or []),
             "moving_landmarks_removed": int(moving_landmarks_removed or 0),
             "odometry_outliers_reseated": list((odometry_outliers or {}).get("reseated", [])),
-            "odometry_outliers_removed": list((odometry_outliers or {}).get("removed", [])), "checks": checks}
+            "odometry_outliers_removed": list((odometry_outliers or {}).get("removed", [])),
+            "reregistered": list(reregistered or []), "checks": checks}
 
 
 def _baseline_error_mm(rec, right_from_left: np.ndarray) -> float | None:
