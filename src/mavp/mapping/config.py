@@ -57,7 +57,12 @@ class MapConfig:
     the odometry's; ``reconstruction.repair_odometry_outliers``; None: no check). The simulated
     odometry integrates the executed motion, so it is right over a few metres; on a base whose
     wheels slip unseen, raise the tolerances or turn the check off, or correct frames on one
-    side of a slip are taken for outliers. The map is complete
+    side of a slip are taken for outliers. Where frames are left out after those checks (never
+    registered, or deregistered by them), the mapper is continued from the checked model: it
+    tries those frames again against all of the model's points, and the continuation, checked
+    the same way, is kept when it registers more frames (``reconstruction.continue_mapping``, up
+    to ``reconstruction.REREGISTER_ROUNDS`` rounds; ``quality.reregistered`` lists the images it
+    brought back). The map is complete
     when one model registers every image and passes the quality thresholds
     (``max_mean_reprojection_error_px``, ``min_mean_track_length``, ``min_points``, and the
     floor checks: every reference base pose must lie on one plane within
