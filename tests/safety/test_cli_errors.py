@@ -99,19 +99,23 @@ def test_an_unexpected_error_is_one_line_unless_debug(synthetic, monkeypatch, ca
 
 def test_ctrl_c_says_finished_work_is_kept(synthetic, monkeypatch, capsys):
     import mavp.data
+    import mavp.sim.record
 
     def interrupted(*args, **kwargs):
         os.kill(os.getpid(), signal.SIGINT)
 
-    monkeypatch.setattr(mavp.data, "dataset_info", interrupted)
-    code, _, err = run_mavp(monkeypatch, capsys, "dataset", "info", synthetic)
-    assert code == 130
-    assert "mavp: interrupted; finished work is kept (rerun the same command" in err and "Traceback" not in err
-    import mavp.sim.record
-
-    monkeypatch.setattr(mavp.sim.record, "record_dataset", interrupted)
-    code, _, err = run_mavp(monkeypatch, capsys, "sim", "record", "--out", synthetic.parent / "rec")
-    assert code == 130 and "finished work is kept (rerun with --resume to continue)" in err
+    # Python's own Ctrl-C handler, whatever an earlier test in this process left installed
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        monkeypatch.setattr(mavp.data, "dataset_info", interrupted)
+        code, _, err = run_mavp(monkeypatch, capsys, "dataset", "info", synthetic)
+        assert code == 130
+        assert "mavp: interrupted; finished work is kept (rerun the same command" in err and "Traceback" not in err
+        monkeypatch.setattr(mavp.sim.record, "record_dataset", interrupted)
+        code, _, err = run_mavp(monkeypatch, capsys, "sim", "record", "--out", synthetic.parent / "rec")
+        assert code == 130 and "finished work is kept (rerun with --resume to continue)" in err
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def test_pool_workers_print_no_traceback_on_ctrl_c(tmp_path):
