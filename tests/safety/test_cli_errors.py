@@ -55,7 +55,7 @@ def test_a_truncated_checkpoint_is_one_line(run, tmp_path, monkeypatch, capsys):
     shutil.copytree(run, damaged)
     weights = latest_checkpoint(damaged) / "model.safetensors"
     weights.write_bytes(weights.read_bytes()[:1000])
-    with pytest.raises(CheckpointError, match="model.safetensors: not a readable safetensors file"):
+    with pytest.raises(CheckpointError, match="model.safetensors: checksum mismatch"):
         load_policy(damaged)
     code, _, err = run_mavp(monkeypatch, capsys, "eval", damaged, "--rollouts", "1", "--out", tmp_path / "ev")
     one_line_error(code, err, str(weights), "the checkpoint is damaged")

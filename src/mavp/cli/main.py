@@ -23,7 +23,8 @@ sim_app = typer.Typer(no_args_is_help=True, help="The MuJoCo simulation: record 
 dataset_app = typer.Typer(no_args_is_help=True, help="Inspect episode datasets.")
 bench_app = typer.Typer(no_args_is_help=True, help="The paper's experiments.")
 map_app = typer.Typer(no_args_is_help=True, help="Build and inspect shared static maps (Sec. III-A).")
-policy_app = typer.Typer(no_args_is_help=True, help="Policy tools: pretrain a frozen image encoder.")
+policy_app = typer.Typer(no_args_is_help=True, help="Policy tools: pretrain a frozen image encoder, verify a run's "
+                                                   "checksums.")
 app.add_typer(map_app, name="map")
 app.add_typer(policy_app, name="policy")
 app.add_typer(sim_app, name="sim")
@@ -490,6 +491,9 @@ _register_robot(app, dataset_app)
 from mavp.cli.serve import register as _register_serve  # noqa: E402  (mavp serve)
 
 _register_serve(app)
+from mavp.cli.verify import register as _register_verify  # noqa: E402  (policy / map / dataset verify)
+
+_register_verify(policy_app)
 
 
 @app.command("demo")

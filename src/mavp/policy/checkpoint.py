@@ -10,8 +10,13 @@ A checkpoint is a folder ``RUN/checkpoints/step_XXXXXXX/``::
                            optimizer's non-tensor structure (param groups, scalar state)
 
 It is written under a temporary name and renamed, so a killed run leaves either the whole
-checkpoint or none of it. A damaged file (truncated weights, a broken state.json) is a
-``CheckpointError`` naming it.
+checkpoint or none of it. ``state.json`` records the sha256 of every tensor file, computed from
+the bytes as they are written (``checksums``: file name -> "sha256:..."), and one over its own
+content (``state_sha256``: everything but that key); every reader checks them. A damaged or
+modified file (truncated weights, a flipped byte, an edited state.json), a tensor file that is
+not listed, and a state.json without checksums are each a ``CheckpointError`` naming the file.
+A checkpoint written before mavp recorded checksums is refused with the command that records
+them for files one trusts (``stamp_checkpoint``, ``mavp policy verify RUN --stamp``).
 """
 
 from __future__ import annotations
@@ -22,12 +27,17 @@ import shutil
 from pathlib import Path
 
 import torch
-from safetensors.torch import load_file, save_file
+from safetensors.torch import load as load_bytes
+from safetensors.torch import save as save_bytes
+
+from mavp.integrity import ChecksumError, json_digest, read_verified, sha256_file, write_hashed
 
 CHECKPOINT_SCHEMA = "mavp.policy_checkpoint/1"
 CHECKPOINTS = "checkpoints"
 # what every reader of state.json uses
 STATE_KEYS = ("step", "config", "normalizer", "rng", "optimizer")
+CHECKSUMS = "checksums"          # state.json: tensor file name -> sha256 of its bytes
+STATE_DIGEST = "state_sha256"    # state.json: sha256 of its own content but this key
 
 
 class CheckpointError(ValueError):
@@ -39,13 +49,38 @@ def _damaged(path: Path, why: str) -> CheckpointError:
                            f"{path.parent} to resume from the one before it")
 
 
+def _stamp_hint(ckpt: Path) -> str:
+    run = ckpt.parent.parent
+    return (f"it was written before mavp recorded checksums: if you trust its files, record them "
+            f"with 'mavp policy verify {run} --stamp', else retrain")
+
+
+def _expected_digest(path: Path) -> str:
+    """The sha256 that the checkpoint's state.json records for tensor file ``path``."""
+    checksums = read_state(path.parent)[CHECKSUMS]
+    if path.name not in checksums:
+        raise _damaged(path, "file is not listed in state.json's checksums")
+    return checksums[path.name]
+
+
 def _load_tensors(path: Path) -> dict[str, torch.Tensor]:
+    expected = _expected_digest(path)
     try:
-        return load_file(path)
+        data = read_verified(path, expected, "")
     except FileNotFoundError:
         raise _damaged(path, "file is missing") from None
-    except Exception as e:  # safetensors' SafetensorError, OSError, a bad header
+    except ChecksumError:
+        raise _damaged(path, "checksum mismatch with state.json (the file was modified or "
+                             "damaged after it was written)") from None
+    try:
+        return load_bytes(data)
+    except Exception as e:  # safetensors' SafetensorError, a bad header
         raise _damaged(path, f"not a readable safetensors file ({type(e).__name__}: {e})") from None
+
+
+def _save_tensors(tensors: dict[str, torch.Tensor], path: Path) -> str:
+    """Write ``tensors`` as safetensors at ``path``; the sha256 of the bytes written."""
+    return write_hashed(path, save_bytes(tensors), fsync=False)
 
 
 def flatten_optimizer(state_dict: dict) -> tuple[dict[str, torch.Tensor], dict]:
@@ -90,18 +125,21 @@ def save_checkpoint(run_dir: Path, step: int, model: torch.nn.Module,
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir()
-    save_file({k: v.detach().contiguous().cpu() for k, v in model.state_dict().items()},
-              tmp / "model.safetensors")
+    checksums = {"model.safetensors": _save_tensors(
+        {k: v.detach().contiguous().cpu() for k, v in model.state_dict().items()},
+        tmp / "model.safetensors")}
     opt_tensors, opt_structure = flatten_optimizer(optimizer.state_dict())
-    save_file(opt_tensors, tmp / "optimizer.safetensors")
-    save_file({k: v.contiguous() for k, v in rng_tensors.items()}, tmp / "rng.safetensors")
+    checksums["optimizer.safetensors"] = _save_tensors(opt_tensors, tmp / "optimizer.safetensors")
+    checksums["rng.safetensors"] = _save_tensors({k: v.contiguous() for k, v in rng_tensors.items()},
+                                                 tmp / "rng.safetensors")
     for name, tensors in (extra_weights or {}).items():
         if name in ("model", "optimizer", "rng"):
             raise ValueError(f"extra weights may not be called {name!r}")
-        save_file({k: v.detach().contiguous().cpu() for k, v in tensors.items()},
-                  tmp / f"{name}.safetensors")
-    body = {"schema": CHECKPOINT_SCHEMA, "step": step, **state, "optimizer": opt_structure}
-    (tmp / "state.json").write_text(json.dumps(body, indent=1))
+        checksums[f"{name}.safetensors"] = _save_tensors(
+            {k: v.detach().contiguous().cpu() for k, v in tensors.items()}, tmp / f"{name}.safetensors")
+    body = {"schema": CHECKPOINT_SCHEMA, "step": step, **state, "optimizer": opt_structure,
+            CHECKSUMS: checksums}
+    _write_state(tmp / "state.json", body)
     if final.exists():
         shutil.rmtree(final)
     tmp.rename(final)
@@ -124,6 +162,12 @@ def latest_checkpoint(run_dir: Path) -> Path | None:
     return found[-1] if found else None
 
 
+def _write_state(path: Path, body: dict) -> None:
+    body = json.loads(json.dumps(body))   # the digest is of what a reader will parse
+    body[STATE_DIGEST] = json_digest(body, STATE_DIGEST)
+    path.write_text(json.dumps(body, indent=1))
+
+
 def read_state(ckpt: Path) -> dict:
     path = Path(ckpt) / "state.json"
     try:
@@ -135,10 +179,53 @@ def read_state(ckpt: Path) -> dict:
     if not isinstance(state, dict) or state.get("schema") != CHECKPOINT_SCHEMA:
         schema = state.get("schema") if isinstance(state, dict) else None
         raise CheckpointError(f"{ckpt}: not a mavp policy checkpoint (schema {schema!r})")
-    missing = [k for k in STATE_KEYS if k not in state]
+    if CHECKSUMS not in state and STATE_DIGEST not in state:
+        raise CheckpointError(f"{path}: records no checksums; {_stamp_hint(Path(ckpt))}")
+    missing = [k for k in (*STATE_KEYS, CHECKSUMS, STATE_DIGEST) if k not in state]
     if missing:
         raise _damaged(path, f"keys {missing} are missing")
+    if state[STATE_DIGEST] != json_digest(state, STATE_DIGEST):
+        raise _damaged(path, f"its content does not match its {STATE_DIGEST} (the file was "
+                             "edited or damaged after it was written)")
     return state
+
+
+def verify_checkpoint(ckpt: Path) -> list[str]:
+    """Check state.json and every tensor file of ``ckpt`` against their checksums (raises
+    CheckpointError naming the first bad file); the files checked."""
+    ckpt = Path(ckpt)
+    checksums = read_state(ckpt)[CHECKSUMS]
+    unlisted = sorted(p.name for p in ckpt.glob("*.safetensors") if p.name not in checksums)
+    if unlisted:
+        raise _damaged(ckpt / unlisted[0], "file is not listed in state.json's checksums")
+    for name in checksums:
+        path = ckpt / name
+        if not path.is_file():
+            raise _damaged(path, "file is missing (listed in state.json's checksums)")
+        if sha256_file(path) != checksums[name]:
+            raise _damaged(path, "checksum mismatch with state.json (the file was modified or "
+                                 "damaged after it was written)")
+    return ["state.json", *checksums]
+
+
+def stamp_checkpoint(ckpt: Path) -> bool:
+    """Record checksums in a checkpoint written before mavp recorded them, trusting its files
+    as they are now; False (nothing written) where it has them already."""
+    ckpt = Path(ckpt)
+    path = ckpt / "state.json"
+    try:
+        state = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise _damaged(path, f"not readable JSON ({e})") from None
+    if not isinstance(state, dict) or state.get("schema") != CHECKPOINT_SCHEMA:
+        raise CheckpointError(f"{ckpt}: not a mavp policy checkpoint")
+    if CHECKSUMS in state or STATE_DIGEST in state:
+        return False
+    state[CHECKSUMS] = {p.name: sha256_file(p) for p in sorted(ckpt.glob("*.safetensors"))}
+    tmp = path.with_name(f".state.json.tmp-{os.getpid()}")
+    _write_state(tmp, state)
+    tmp.replace(path)
+    return True
 
 
 def load_model(ckpt: Path, model: torch.nn.Module) -> None:

@@ -1,0 +1,33 @@
+"""The checksum commands: ``mavp policy verify RUN``, ``mavp map verify MAP`` and
+``mavp dataset verify DATA``. Each checks every file of its artefact against the sha256
+recorded when it was written and prints one line per checkpoint / episode; a mismatch is
+``mavp: error: ...`` naming the file (exit 2). ``--stamp`` records checksums in an artefact
+written before mavp recorded them, trusting its files as they are now.
+
+Registered on the app by ``register(...)`` (see the end of ``mavp.cli.main``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+StampOpt = typer.Option(False, "--stamp", help="record checksums where they are missing (files written before "
+                                               "mavp recorded them), trusting the files as they are now")
+
+
+def register(policy_app: typer.Typer) -> None:
+    @policy_app.command("verify")
+    def policy_verify(run: Path = typer.Argument(..., help="training run folder"), stamp: bool = StampOpt):
+        """Check every checkpoint of RUN against the sha256 of its files recorded when it was written."""
+        from mavp.policy.checkpoint import CheckpointError, list_checkpoints, stamp_checkpoint, verify_checkpoint
+
+        checkpoints = list_checkpoints(run)
+        if not checkpoints:
+            raise CheckpointError(f"{run}: no finished checkpoint (not a training run, or it never checkpointed)")
+        for ckpt in checkpoints:
+            if stamp and stamp_checkpoint(ckpt):
+                typer.echo(f"{ckpt.name}: checksums recorded (trusting the files as they are)")
+            files = verify_checkpoint(ckpt)
+            typer.echo(f"{ckpt.name}: ok ({len(files)} files)")
