@@ -39,10 +39,11 @@ def sha256_file(path: str | Path) -> str:
     return PREFIX + h.hexdigest()
 
 
-def json_digest(doc: dict[str, Any], without: str) -> str:
-    """sha256 of ``doc`` as canonical JSON (sorted keys, no spaces), leaving out key
+def json_digest(doc: dict[str, Any], without: str | tuple[str, ...]) -> str:
+    """sha256 of ``doc`` as canonical JSON (sorted keys, no spaces), leaving out the key(s)
     ``without`` (where the digest itself is stored)."""
-    body = {k: v for k, v in doc.items() if k != without}
+    skip = (without,) if isinstance(without, str) else tuple(without)
+    body = {k: v for k, v in doc.items() if k not in skip}
     text = json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=True)
     return sha256_bytes(text.encode())
 

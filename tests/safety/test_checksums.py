@@ -116,3 +116,62 @@ def test_an_old_run_is_stamped_on_request_and_then_loads(run_copy, monkeypatch, 
     load_policy(run_copy)
     code, out, _ = run_mavp(monkeypatch, capsys, "policy", "verify", run_copy, "--stamp")
     assert code == 0 and "checksums recorded" not in out   # stamping never rewrites recorded ones
+
+
+# ------------------------------------------------------------------------------ the map's meta.json
+@pytest.fixture()
+def map_dir(tmp_path):
+    """A map folder written by ``write_meta`` (files of the real names; no reconstruction is
+    needed to open it)."""
+    import numpy as np
+
+    from mavp.mapping.layout import MapLayout
+    from mavp.mapping.mapfile import FORMAT, FORMAT_VERSION, write_meta
+
+    layout = MapLayout(tmp_path / "map")
+    layout.sparse_dir.mkdir(parents=True)
+    for name in ("references.json", "pairs.txt", "sparse/images.bin", "sparse/points3D.bin"):
+        (layout.root / name).write_bytes(np.random.default_rng(0).bytes(256))
+    write_meta(layout, {"format": FORMAT, "format_version": FORMAT_VERSION,
+                        "map_from_colmap": np.eye(4), "quality": {"complete": True, "points": 10}})
+    return layout.root
+
+
+def _edit_meta(map_dir: Path, edit) -> None:
+    meta = json.loads((map_dir / "meta.json").read_text())
+    edit(meta)
+    (map_dir / "meta.json").write_text(json.dumps(meta))
+
+
+def test_a_shifted_map_transform_is_refused(map_dir, monkeypatch, capsys):
+    from mavp.mapping import MapError, load_map
+
+    assert load_map(map_dir).map_from_colmap[0, 3] == 0.0
+
+    def shift(meta):
+        meta["map_from_colmap"][0][3] += 0.5
+    _edit_meta(map_dir, shift)
+    with pytest.raises(MapError, match=r"meta\.json: checksum mismatch of its content"):
+        load_map(map_dir)
+    code, _, err = run_mavp(monkeypatch, capsys, "map", "verify", map_dir)
+    one_line_error(code, err, str(map_dir / "meta.json"), "checksum mismatch")
+
+
+@pytest.mark.parametrize("edit, expected", [
+    (lambda m: m.pop("checksums"), r"key\(s\) \['checksums'\] missing"),
+    (lambda m: m.pop("content_sha256"), r"key\(s\) \['content_sha256'\] missing.*mavp map build"),
+    (lambda m: m.pop("quality"), "checksum mismatch of its content"),
+    (lambda m: m["checksums"].pop("sparse/points3D.bin"), r"points3D\.bin: has no checksum in meta\.json"),
+])
+def test_a_removed_checksum_or_key_is_an_error_not_a_skip(edit, expected, map_dir):
+    from mavp.mapping import MapError, load_map
+
+    _edit_meta(map_dir, edit)
+    with pytest.raises(MapError, match=expected):
+        load_map(map_dir)
+
+
+def test_map_verify_lists_what_it_checked(map_dir, monkeypatch, capsys):
+    code, out, err = run_mavp(monkeypatch, capsys, "map", "verify", map_dir)
+    assert code == 0, err
+    assert "meta.json and 4 files: ok" in out

@@ -493,7 +493,7 @@ from mavp.cli.serve import register as _register_serve  # noqa: E402  (mavp serv
 _register_serve(app)
 from mavp.cli.verify import register as _register_verify  # noqa: E402  (policy / map / dataset verify)
 
-_register_verify(policy_app)
+_register_verify(policy_app, map_app)
 
 
 @app.command("demo")

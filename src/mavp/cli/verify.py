@@ -17,7 +17,7 @@ StampOpt = typer.Option(False, "--stamp", help="record checksums where they are 
                                                "mavp recorded them), trusting the files as they are now")
 
 
-def register(policy_app: typer.Typer) -> None:
+def register(policy_app: typer.Typer, map_app: typer.Typer) -> None:
     @policy_app.command("verify")
     def policy_verify(run: Path = typer.Argument(..., help="training run folder"), stamp: bool = StampOpt):
         """Check every checkpoint of RUN against the sha256 of its files recorded when it was written."""
@@ -31,3 +31,12 @@ def register(policy_app: typer.Typer) -> None:
                 typer.echo(f"{ckpt.name}: checksums recorded (trusting the files as they are)")
             files = verify_checkpoint(ckpt)
             typer.echo(f"{ckpt.name}: ok ({len(files)} files)")
+
+    @map_app.command("verify")
+    def map_verify(map_dir: Path = typer.Argument(..., help="map folder")):
+        """Check the map's meta.json content and every file against the sha256 recorded when it was built."""
+        from mavp.mapping.mapfile import load_map, verify_meta
+
+        m = load_map(map_dir, verify=False)
+        files = verify_meta(m.layout, m.meta)
+        typer.echo(f"{m.path}: meta.json and {len(files)} files: ok")

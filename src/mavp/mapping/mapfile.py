@@ -1,8 +1,11 @@
 """The map folder's ``meta.json`` (docs/contract.md, "Map folder") and ``load_map``.
 
-``load_map`` checks the format and version, then the sha256 of every file named in
-``checksums``; any problem raises ``MapError`` whose message names the file and says what to
-do, so that a command-line front end can print it without a traceback.
+``load_map`` checks the format and version, then ``content_sha256`` (the sha256 of meta.json's
+own content: the transforms, the quality report, everything but ``checksums`` and itself), then
+the sha256 of every file named in ``checksums``, and that every file it checks is named there.
+A missing ``checksums`` or ``content_sha256`` is an error, never a reason to skip the check.
+Any problem raises ``MapError`` whose message names the file and says what to do, so that a
+command-line front end can print it without a traceback.
 """
 
 from __future__ import annotations
@@ -15,12 +18,20 @@ from typing import Any
 
 import numpy as np
 
+from mavp.integrity import json_digest
 from mavp.mapping.layout import MapLayout, sha256_file, write_json
 
 FORMAT = "mavp-map"
 FORMAT_VERSION = 1
 # Files whose integrity load_map verifies (relative to the map folder); sparse/*.bin added.
 CHECKED_FILES = ("references.json", "features.npz", "global_descriptors.npz", "pairs.txt")
+CHECKSUMS = "checksums"              # file (relative to the map folder) -> sha256
+CONTENT_DIGEST = "content_sha256"    # sha256 of meta.json but these two keys
+
+
+def content_digest(meta: dict[str, Any]) -> str:
+    """The sha256 over meta.json's content except its checksums (``CONTENT_DIGEST``)."""
+    return json_digest(meta, (CHECKSUMS, CONTENT_DIGEST))
 
 
 class MapError(ValueError):
@@ -44,10 +55,12 @@ def checked_files(layout: MapLayout) -> list[Path]:
 
 def write_meta(layout: MapLayout, meta: dict[str, Any]) -> Path:
     """Add the checksums of the map's files and write meta.json atomically."""
-    meta = dict(meta)
-    meta["checksums"] = {str(f.relative_to(layout.root)): sha256_file(f)
-                         for f in checked_files(layout)}
-    write_json(layout.meta_path, _jsonable(meta))
+    meta = _jsonable(dict(meta))
+    meta.pop(CONTENT_DIGEST, None)
+    meta[CHECKSUMS] = {str(f.relative_to(layout.root)): sha256_file(f)
+                       for f in checked_files(layout)}
+    meta[CONTENT_DIGEST] = content_digest(json.loads(json.dumps(meta)))
+    write_json(layout.meta_path, meta)
     return layout.meta_path
 
 
@@ -156,12 +169,36 @@ def load_map(path: str | Path, verify: bool = True) -> Map:
         raise MapError(f"{meta_path}: map format version {meta.get('format_version')!r}, this "
                        f"mavp reads version {FORMAT_VERSION}; rebuild the map with this mavp")
     if verify:
-        for rel, expected in (meta.get("checksums") or {}).items():
-            f = layout.root / rel
-            if not f.is_file():
-                raise MapError(f"{f}: missing (listed in meta.json checksums); the map is "
-                               "incomplete, rebuild it")
-            if sha256_file(f) != expected:
-                raise MapError(f"{f}: checksum mismatch, the file was modified or damaged "
-                               "since the map was built; rebuild the map")
+        verify_meta(layout, meta)
     return Map(layout.root, meta, layout)
+
+
+def verify_meta(layout: MapLayout, meta: dict[str, Any]) -> list[str]:
+    """Check meta.json's content digest and every file's sha256 (MapError naming the first
+    problem); the files checked, relative to the map folder."""
+    meta_path = layout.meta_path
+    rebuild = (f"rerun 'mavp map build DATA --out {layout.root}' (finished stages are skipped "
+               "and meta.json is rewritten with its checksums), or rebuild the map")
+    missing = [k for k, kind in ((CHECKSUMS, dict), (CONTENT_DIGEST, str))
+               if not isinstance(meta.get(k), kind)]
+    if missing:
+        raise MapError(f"{meta_path}: key(s) {missing} missing, so the map cannot be verified "
+                       f"(damaged, edited, or written before mavp recorded them); {rebuild}")
+    if meta[CONTENT_DIGEST] != content_digest(meta):
+        raise MapError(f"{meta_path}: checksum mismatch of its content (transforms, quality, "
+                       "build settings), it was edited or damaged since the map was built; "
+                       "rebuild the map")
+    checksums = meta[CHECKSUMS]
+    for rel, expected in checksums.items():
+        f = layout.root / rel
+        if not f.is_file():
+            raise MapError(f"{f}: missing (listed in meta.json checksums); the map is "
+                           "incomplete, rebuild it")
+        if sha256_file(f) != expected:
+            raise MapError(f"{f}: checksum mismatch, the file was modified or damaged "
+                           "since the map was built; rebuild the map")
+    for f in checked_files(layout):
+        if str(f.relative_to(layout.root)) not in checksums:
+            raise MapError(f"{f}: has no checksum in meta.json (every map file has one); "
+                           f"the map was edited, {rebuild}")
+    return sorted(checksums)
