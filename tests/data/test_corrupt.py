@@ -75,7 +75,8 @@ def test_garbage_mp4_of_the_recorded_size(root):
     path = Dataset(root).file_path(0, "head_left")
     path.write_bytes(os.urandom(path.stat().st_size))
     dataset = Dataset(root)
-    assert dataset.episode_indices == [0, 1, 2]  # sizes match: found only when read
+    assert dataset.episode_indices == [1, 2]  # sizes match: found by its checksum at open
+    assert "checksum mismatch" in dataset.unreadable[0]
     _raises_naming(path, lambda: dataset.images(0, "head_left"))
     assert dataset_info(root)["episodes"] == 2
 

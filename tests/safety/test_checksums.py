@@ -175,3 +175,101 @@ def test_map_verify_lists_what_it_checked(map_dir, monkeypatch, capsys):
     code, out, err = run_mavp(monkeypatch, capsys, "map", "verify", map_dir)
     assert code == 0, err
     assert "meta.json and 4 files: ok" in out
+
+
+# ------------------------------------------------------------------------------ datasets
+@pytest.fixture()
+def data(synthetic, tmp_path):
+    copy = tmp_path / "data"
+    shutil.copytree(synthetic, copy)
+    return copy
+
+
+def test_flipped_bytes_in_a_data_parquet_are_refused_by_every_reader(data, tmp_path, monkeypatch, capsys):
+    from tests.helpers.safety import tiny_run
+
+    from mavp.data import Dataset, DatasetError
+
+    path = Dataset(data).file_path(1, "data")
+    size = path.stat().st_size
+    flip(path, 64, at=size // 2)
+    assert path.stat().st_size == size
+    dataset = Dataset(data)
+    assert dataset.episode_indices == [0, 2] and "checksum mismatch" in dataset.unreadable[1]
+    with pytest.raises(DatasetError, match="checksum mismatch"):
+        dataset.episode(1)
+    with pytest.raises(DatasetError, match=f"episode 1: {path}: checksum mismatch"):
+        tiny_run(data, tmp_path / "run")                                     # train
+    for args in (("map", "build", data, "--out", tmp_path / "map"),
+                 ("relabel", data, "--ground-truth", "--out", tmp_path / "rel")):
+        code, _, err = run_mavp(monkeypatch, capsys, *args)
+        one_line_error(code, err, str(path), "checksum mismatch")
+    code, out, err = run_mavp(monkeypatch, capsys, "dataset", "verify", data)
+    one_line_error(code, err, "1 of 3 episode(s)", str(path))
+    assert "episode 0: ok" in out and f"episode 1: FAILED {path}: checksum mismatch" in out
+    info = json.loads(run_mavp(monkeypatch, capsys, "dataset", "info", data, "--json")[1])
+    assert info["episodes"] == 2 and "checksum mismatch" in info["incomplete"][0]["reason"]
+
+
+def test_flipped_bytes_in_an_mp4_are_refused(data, tmp_path):
+    from mavp.data import Dataset, DatasetError
+    from mavp.localisation.relabel import relabel_ground_truth
+
+    path = Dataset(data).file_path(2, "head_left")
+    flip(path, 64, at=path.stat().st_size // 2)
+    dataset = Dataset(data)
+    assert dataset.episode_indices == [0, 1]
+    with pytest.raises(DatasetError, match=f"{path}: checksum mismatch"):
+        dataset.images(2, "head_left")
+    with pytest.raises(DatasetError, match=f"{path}: checksum mismatch"):
+        relabel_ground_truth(data, tmp_path / "rel")
+
+
+def test_an_edited_meta_file_is_refused_naming_it(data):
+    from mavp.data import Dataset, DatasetError
+
+    calib = data / "meta" / "mavp" / "calibration.json"
+    calib.write_text(json.dumps({"cameras": {"head_left": {}}}))
+    with pytest.raises(DatasetError, match=f"{calib}: checksum mismatch"):
+        Dataset(data)
+    (data / "meta" / "mavp" / "extra.json").write_text("{}")
+    calib.unlink()
+    with pytest.raises(DatasetError, match="calibration.json: file is missing"):
+        Dataset(data)
+
+
+def test_a_removed_dataset_checksum_is_an_error_not_a_skip(data, monkeypatch, capsys):
+    from mavp.data import Dataset, DatasetError
+    from mavp.data.checksums import CHECKSUMS_PATH
+
+    sums_path = data / CHECKSUMS_PATH
+    sums = json.loads(sums_path.read_text())
+    rel = Dataset(data).file_path(0, "wrist_left").relative_to(data).as_posix()
+    del sums["files"][rel]
+    sums_path.write_text(json.dumps(sums))
+    assert "has no checksum" in Dataset(data).unreadable[0]
+    sums_path.unlink()                                     # as a dataset written before checksums
+    with pytest.raises(DatasetError, match="records no checksums.*mavp dataset verify .* --stamp"):
+        Dataset(data)
+    code, _, err = run_mavp(monkeypatch, capsys, "dataset", "info", data)
+    one_line_error(code, err, str(sums_path), "--stamp")
+    code, out, err = run_mavp(monkeypatch, capsys, "dataset", "verify", data, "--stamp")
+    assert code == 0, err
+    assert "checksums recorded" in out and out.count(": ok (") == 3 and "meta/: ok" in out
+    assert Dataset(data).episode_indices == [0, 1, 2]
+
+
+def test_writer_records_every_file_and_a_derived_dataset_keeps_them(synthetic, tmp_path):
+    from mavp.data import Dataset
+    from mavp.data.checksums import DatasetChecksums, meta_files
+    from mavp.integrity import sha256_file
+    from mavp.localisation.relabel import relabel_ground_truth
+
+    for root in (synthetic, relabel_ground_truth(synthetic, tmp_path / "rel")):
+        sums = DatasetChecksums.load(root)
+        ds = Dataset(root)
+        episode_files = {rel for rels in ds.episode_relpaths().values() for rel in rels}
+        assert set(sums.files) == episode_files and len(episode_files) == 3 * 6
+        assert set(sums.meta) == set(meta_files(root)) and "meta/info.json" in sums.meta
+        assert sums.meta_episodes == 3
+        assert all(sha256_file(root / rel) == d for rel, d in {**sums.files, **sums.meta}.items())

@@ -20,7 +20,7 @@ from mavp.cli.config import ConfigError, resolve, save_config, section
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="MAVP: map-aware visuomotor policies for mobile manipulation.")
 sim_app = typer.Typer(no_args_is_help=True, help="The MuJoCo simulation: record demonstrations, render tasks.")
-dataset_app = typer.Typer(no_args_is_help=True, help="Inspect episode datasets.")
+dataset_app = typer.Typer(no_args_is_help=True, help="Inspect and verify episode datasets.")
 bench_app = typer.Typer(no_args_is_help=True, help="The paper's experiments.")
 map_app = typer.Typer(no_args_is_help=True, help="Build and inspect shared static maps (Sec. III-A).")
 policy_app = typer.Typer(no_args_is_help=True, help="Policy tools: pretrain a frozen image encoder, verify a run's "
@@ -49,6 +49,15 @@ def _emit(result: dict, as_json: bool, human: str | None = None) -> None:
         typer.echo(json.dumps(result, indent=2))
     else:
         typer.echo(human if human is not None else json.dumps(result, indent=2))
+
+
+def _save_dataset_config(root, name: str, command: str, cfg: dict) -> None:
+    """The command's resolved options as DATA/meta/mavp/NAME, its checksum recorded with the dataset's."""
+    from mavp.data.checksums import record_file
+
+    path = Path(root) / "meta" / "mavp" / name
+    save_config(path, command, cfg)
+    record_file(root, path)
 
 
 # ------------------------------------------------------------------------------ sim
@@ -81,7 +90,7 @@ def sim_record(task: str = typer.Option(None, help="task name"),
         params = without_base_error(params)
     record_dataset(cfg["task"], int(cfg["episodes"]), cfg["out"], seed=int(cfg["seed"]), params=params,
                    workers=int(cfg["workers"]) or None, resume=bool(cfg["resume"]))
-    save_config(Path(cfg["out"]) / "meta" / "mavp" / "record_config.json", "sim record", cfg)
+    _save_dataset_config(cfg["out"], "record_config.json", "sim record", cfg)
     from mavp.data import dataset_info, format_dataset_info
 
     typer.echo(format_dataset_info(dataset_info(cfg["out"])))
@@ -276,7 +285,7 @@ def relabel(data: Path = typer.Argument(..., help="recorded dataset"),
         from mavp.localisation.relabel import relabel_ground_truth
 
         path = relabel_ground_truth(cfg["data"], cfg["out"], skip_unreadable=skip)
-        save_config(Path(path) / "meta" / "mavp" / "relabel_config.json", "relabel", cfg)
+        _save_dataset_config(path, "relabel_config.json", "relabel", cfg)
         typer.echo(f"relabelled dataset written to {path} (map pose = simulator ground truth)")
         return
     import cv2
@@ -286,7 +295,7 @@ def relabel(data: Path = typer.Argument(..., help="recorded dataset"),
 
     path = relabel_with_map(cfg["data"], cfg["map"], cfg["out"], rc, progress=True, workers=int(cfg["workers"]),
                             skip_unreadable=skip)
-    save_config(Path(path) / "meta" / "mavp" / "relabel_config.json", "relabel", cfg)
+    _save_dataset_config(path, "relabel_config.json", "relabel", cfg)
     from mavp.data import Dataset
 
     ds = Dataset(path)
@@ -493,7 +502,7 @@ from mavp.cli.serve import register as _register_serve  # noqa: E402  (mavp serv
 _register_serve(app)
 from mavp.cli.verify import register as _register_verify  # noqa: E402  (policy / map / dataset verify)
 
-_register_verify(policy_app, map_app)
+_register_verify(policy_app, map_app, dataset_app)
 
 
 @app.command("demo")

@@ -17,7 +17,7 @@ StampOpt = typer.Option(False, "--stamp", help="record checksums where they are 
                                                "mavp recorded them), trusting the files as they are now")
 
 
-def register(policy_app: typer.Typer, map_app: typer.Typer) -> None:
+def register(policy_app: typer.Typer, map_app: typer.Typer, dataset_app: typer.Typer) -> None:
     @policy_app.command("verify")
     def policy_verify(run: Path = typer.Argument(..., help="training run folder"), stamp: bool = StampOpt):
         """Check every checkpoint of RUN against the sha256 of its files recorded when it was written."""
@@ -40,3 +40,25 @@ def register(policy_app: typer.Typer, map_app: typer.Typer) -> None:
         m = load_map(map_dir, verify=False)
         files = verify_meta(m.layout, m.meta)
         typer.echo(f"{m.path}: meta.json and {len(files)} files: ok")
+
+    @dataset_app.command("verify")
+    def dataset_verify(data: Path = typer.Argument(..., help="dataset folder"), stamp: bool = StampOpt):
+        """Hash every file of DATA and check it against the sha256 recorded when it was written; one line per
+        episode. (Every reader also checks on open.)"""
+        from mavp.data import Dataset, DatasetError
+        from mavp.data.checksums import stamp_dataset
+
+        dataset = Dataset(data, verify=False)
+        if stamp and stamp_dataset(data, dataset.episode_relpaths()):
+            typer.echo(f"{data}: checksums recorded (trusting the files as they are)")
+            dataset = Dataset(data, verify=False)
+        meta, files, problems = dataset.verify()
+        for index in files:
+            typer.echo(f"episode {index}: " + (f"ok ({len(files[index])} files)" if problems[index] is None
+                                               else f"FAILED {problems[index]}"))
+        typer.echo(f"meta/: {'ok' if meta is None else 'FAILED ' + meta}")
+        bad = {i: why for i, why in problems.items() if why is not None}
+        if meta is not None or bad:
+            first = meta if meta is not None else f"episode {min(bad)}: {bad[min(bad)]}"
+            raise DatasetError(f"{data}: {len(bad)} of {len(files)} episode(s) and "
+                               f"{'the' if meta else 'no'} meta/ files failed verification ({first})")

@@ -99,18 +99,22 @@ def _stage_links(staging_dir: Path, spec_id: str, src: Dataset, index: int, task
         columns["frame_index"] = pa.array(np.arange(len(timestamps)), pa.int64())
         frames_file = folder / "frames.parquet"
         write_parquet(frames_file, pa.table(columns))
-        video_files = {}
-        for camera in src.cameras:
-            video_files[camera] = str(folder / f"{camera}.mp4")
-            link_or_copy(src.file_path(index, camera), Path(video_files[camera]))
-        gt_file = None
-        if src.has_ground_truth(index):
-            gt_file = str(folder / "ground_truth.parquet")
-            link_or_copy(src.file_path(index, "ground_truth"), Path(gt_file))
+        video_files, checksums = {}, {}
+        names = [*src.cameras, *(["ground_truth"] if src.has_ground_truth(index) else [])]
+        for name in names:
+            dst = folder / (f"{name}.mp4" if name in src.cameras else "ground_truth.parquet")
+            link_or_copy(src.file_path(index, name), dst)
+            if name in src.cameras:
+                video_files[name] = str(dst)
+            digest = src.checksum(index, name)   # verified when src was opened
+            if digest is not None:
+                checksums[name] = digest
+        gt_file = str(folder / "ground_truth.parquet") if "ground_truth" in names else None
         staged = StagedEpisode(
             path=str(folder), spec_id=spec_id, length=len(timestamps), task=task,
             success=success, frames_file=str(frames_file), video_files=video_files,
             ground_truth_file=gt_file, extra=extra, stats=compute_stats(vectors),
+            checksums=checksums,
         )
         atomic_write_json(folder / "staged.json", asdict(staged))
         return staged

@@ -24,6 +24,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from mavp.data.errors import DatasetError
+from mavp.integrity import write_hashed
 
 CODEBASE_VERSION = "v3.0"
 CHUNKS_SIZE = 1000
@@ -86,10 +87,11 @@ def is_dataset_folder(root: str | Path) -> bool:
 
 def check_meta_name(name: str, what: str) -> str:
     """A file name under meta/mavp/: one path component, not the ground-truth folder."""
-    if not name or "/" in name or "\\" in name or name.startswith(".") or name == "ground_truth":
+    if (not name or "/" in name or "\\" in name or name.startswith(".")
+            or name in ("ground_truth", "checksums", "checksums.json")):
         raise ValueError(
             f"{what} name {name!r} must be a plain file name (no '/', not hidden, "
-            "not 'ground_truth')"
+            "not 'ground_truth' or 'checksums')"
         )
     return name
 
@@ -116,23 +118,25 @@ def fsync_file(path: Path) -> None:
         os.close(fd)
 
 
-def write_parquet(path: Path, table: pa.Table) -> None:
-    """Write and fsync `table` at `path` (no rename: for files private to one process)."""
-    with open(path, "wb") as f:
-        pq.write_table(table, f)
-        f.flush()
-        os.fsync(f.fileno())
+def write_parquet(path: Path, table: pa.Table) -> str:
+    """Write and fsync `table` at `path` (no rename: for files private to one process);
+    returns the sha256 of the bytes written (see `mavp.data.checksums`)."""
+    sink = pa.BufferOutputStream()
+    pq.write_table(table, sink)
+    return write_hashed(path, sink.getvalue().to_pybytes())
 
 
-def atomic_write_parquet(path: Path, table: pa.Table) -> None:
+def atomic_write_parquet(path: Path, table: pa.Table) -> str:
+    """`write_parquet` under a temporary name, then renamed into place; the sha256."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = temp_path(path)
     try:
-        write_parquet(tmp, table)
+        digest = write_parquet(tmp, table)
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
     fsync_dir(path.parent)
+    return digest
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:

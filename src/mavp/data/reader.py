@@ -4,6 +4,12 @@
 a recorder is running, only committed episodes are visible, and meta files are always whole
 because the writer replaces them atomically. Every failure to read a file raises
 `DatasetError` naming the file.
+
+Opening checks every file against the sha256 recorded when it was written
+(`mavp.data.checksums`): an episode file that differs, or has no checksum, makes its episode
+unreadable with the reason (as a missing or truncated file does), and a meta/ file that differs
+is a `DatasetError` naming it. A dataset without checksums is refused with the command that
+records them (`Dataset(root, verify=False)` opens it anyway, for that command).
 """
 
 from __future__ import annotations
@@ -17,6 +23,15 @@ from typing import Any
 import numpy as np
 import pyarrow.parquet as pq
 
+from mavp.data.checksums import (
+    CHECKSUMS_NAME,
+    CHECKSUMS_PATH,
+    VERIFIED,
+    DatasetChecksums,
+    VerifiedCache,
+    meta_files,
+    stamp_hint,
+)
 from mavp.data.columns import column_array, ground_truth_arrays
 from mavp.data.errors import DatasetError
 from mavp.data.layout import (
@@ -27,6 +42,7 @@ from mavp.data.layout import (
     check_meta_name,
     read_json,
     read_parquet,
+    writer_active,
 )
 from mavp.data.meta import episode_files, spec_from_info, tasks_from_table
 from mavp.data.video import VideoConfig, VideoReader
@@ -49,8 +65,9 @@ class Episode:
 class Dataset:
     """A dataset folder (LeRobot v3 layout plus meta/mavp/)."""
 
-    def __init__(self, root: str | Path):
+    def __init__(self, root: str | Path, verify: bool = True):
         self._root = Path(root)
+        self._verify = verify
         if not self._root.is_dir():
             raise DatasetError(f"{self._root}: no such dataset folder")
         self.refresh()
@@ -71,7 +88,18 @@ class Dataset:
         self._rows = {int(row["episode_index"]): row for row in rows}
         self._tasks = tasks_from_table(read_parquet(self._root / TASKS_PATH),
                                        self._root / TASKS_PATH)
-        # Episode -> {file name: why it is unreadable}, from a size check of every file.
+        # after the episodes table: an entry is written before its episode's row
+        self._sums = DatasetChecksums.load(self._root)
+        if self._verify:
+            if self._sums is None:
+                raise DatasetError(f"{self._root / CHECKSUMS_PATH}: missing, the dataset records no "
+                                   f"checksums (written before mavp recorded them); {stamp_hint(self._root)}")
+            if self._sums.meta_episodes == len(self._rows) and not writer_active(self._root):
+                problem = check_meta(self._root, self._sums, VERIFIED)
+                if problem:
+                    raise DatasetError(problem)
+        # Episode -> {file name: why it is unreadable}, from a size and checksum check of
+        # every file.
         self._broken: dict[int, dict[str, str]] = {}
         for index, row in self._rows.items():
             problems = self._check_files(row)
@@ -152,7 +180,14 @@ class Dataset:
 
     def mavp_meta_names(self) -> list[str]:
         folder = self._root / MAVP_DIR
-        return sorted(p.stem for p in folder.glob("*.json")) if folder.is_dir() else []
+        return (sorted(p.stem for p in folder.glob("*.json") if p.stem != CHECKSUMS_NAME)
+                if folder.is_dir() else [])
+
+    def checksum(self, index: int, name: str) -> str | None:
+        """The recorded sha256 of an episode's file (name "data", "ground_truth" or a camera)."""
+        if self._sums is None:
+            return None
+        return self._sums.files.get(self.file_path(index, name).relative_to(self._root).as_posix())
 
     def mavp_file_path(self, name: str) -> Path | None:
         """Path of meta/mavp/<name> (e.g. "robot.urdf"), or None where there is none."""
@@ -276,7 +311,60 @@ class Dataset:
             if size is not None and actual != size:
                 problems[name] = (f"{path}: {actual} bytes, {size} were written "
                                   "(truncated or modified)")
+            elif self._verify:
+                problem = self._check_sum(relpath, VERIFIED)
+                if problem:
+                    problems[name] = problem
         return problems
+
+    def _check_sum(self, relpath: str, cache: VerifiedCache) -> str | None:
+        expected = self._sums.files.get(relpath) if self._sums is not None else None
+        if expected is None:
+            return (f"{self._root / relpath}: has no checksum in {self._root / CHECKSUMS_PATH} "
+                    "(every episode file has one)")
+        return cache.matches(self._root / relpath, expected)
+
+    def verify(self) -> tuple[str | None, dict[int, list[str]], dict[int, str | None]]:
+        """Hash every file now (no cache): (the meta/ problem or None, episode -> files
+        checked, episode -> its first problem or None). Needs the dataset's checksums."""
+        if self._sums is None:
+            raise DatasetError(f"{self._root / CHECKSUMS_PATH}: missing, the dataset records no "
+                               f"checksums; {stamp_hint(self._root)}")
+        cache = VerifiedCache()
+        meta = None
+        if self._sums.meta_episodes != len(self._rows) or writer_active(self._root):
+            meta = (f"{self._root / CHECKSUMS_PATH}: meta/ checksums are not current (a recording is "
+                    "in progress or was interrupted: finish it with --resume)")
+        else:
+            meta = check_meta(self._root, self._sums, cache)
+        files, problems = {}, {}
+        for index, row in sorted(self._rows.items()):
+            problem = None
+            rels = [rel for rel, _ in episode_files(self._spec, row).values()]
+            for rel in rels:
+                problem = self._check_sum(rel, cache)
+                if problem:
+                    break
+            files[index], problems[index] = rels, problem
+        return meta, files, problems
+
+    def episode_relpaths(self) -> dict[int, list[str]]:
+        """Each committed episode's files, relative to the root."""
+        return {index: [rel for rel, _ in episode_files(self._spec, row).values()]
+                for index, row in sorted(self._rows.items())}
+
+
+def check_meta(root: Path, sums: DatasetChecksums, cache: VerifiedCache) -> str | None:
+    """Why meta/ does not match its recorded checksums, or None."""
+    for rel in sorted(set(meta_files(root)) | set(sums.meta)):
+        expected = sums.meta.get(rel)
+        if expected is None:
+            return (f"{root / rel}: has no checksum in {root / CHECKSUMS_PATH} (every file the "
+                    "dataset's writer puts under meta/ has one: was it added by hand?); remove it")
+        problem = cache.matches(root / rel, expected)
+        if problem:
+            return problem + "; restore it, re-record or re-import the dataset"
+    return None
 
 
 def readable_episodes(dataset, skip_unreadable: bool = False, stage: str = "this stage",

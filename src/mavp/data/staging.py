@@ -32,6 +32,7 @@ from mavp.data.layout import (
 )
 from mavp.data.stats import Stats, compute_stats
 from mavp.data.video import VideoConfig, encode_video
+from mavp.integrity import sha256_file
 
 RESERVED_COLUMNS = ("timestamp", "frame_index", "episode_index", "index", "task_index")
 
@@ -101,6 +102,8 @@ class StagedEpisode:
     ground_truth_file: str | None
     extra: dict[str, Any] = field(default_factory=dict)
     stats: Stats = field(default_factory=dict)
+    # camera / "ground_truth" -> sha256 of the staged file, taken as it was written
+    checksums: dict[str, str] = field(default_factory=dict)
 
 
 def stage_episode(
@@ -131,20 +134,21 @@ def stage_episode(
         columns["frame_index"] = pa.array(np.arange(t), pa.int64())
         frames_file = folder / "frames.parquet"
         write_parquet(frames_file, pa.table(columns))
-        video_files = {}
+        video_files, checksums = {}, {}
         for camera in spec.cameras:
             path = folder / f"{camera}.mp4"
             encode_video(path, images[camera], spec.fps, spec.video[camera])
             video_files[camera] = str(path)
+            checksums[camera] = sha256_file(path)  # the encoder's file, as it was just written
         gt_file = None
         if gt is not None:
             gt_file = folder / "ground_truth.parquet"
-            write_parquet(gt_file, ground_truth_table(gt, ts))
+            checksums["ground_truth"] = write_parquet(gt_file, ground_truth_table(gt, ts))
         staged = StagedEpisode(
             path=str(folder), spec_id=spec.spec_id, length=t, task=task, success=bool(success),
             frames_file=str(frames_file), video_files=video_files,
             ground_truth_file=None if gt_file is None else str(gt_file),
-            extra=extra_dict, stats=compute_stats(vectors),
+            extra=extra_dict, stats=compute_stats(vectors), checksums=checksums,
         )
         atomic_write_json(folder / "staged.json", asdict(staged))
     except BaseException:

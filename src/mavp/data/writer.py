@@ -1,9 +1,10 @@
 """Phase two of recording: `DatasetWriter.commit` moves a staged episode into place under
 the next episode index and rewrites meta/ atomically.
 
-Crash safety: episode files are renamed into place first, then tasks.parquet, then the
-episodes table (the commit point: an episode exists once its row does), then stats.json and
-info.json. A recorder killed at any moment leaves every committed episode readable; on
+Crash safety: episode files are renamed into place first, their checksums added to
+meta/mavp/checksums.json (`mavp.data.checksums`), then tasks.parquet, then the episodes table
+(the commit point: an episode exists once its row does), then stats.json, info.json and the
+checksums of meta/. A recorder killed at any moment leaves every committed episode readable; on
 `append=True` the writer deletes what an unfinished commit left and rewrites stats and info
 from the episodes table.
 """
@@ -19,6 +20,7 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
+from mavp.data.checksums import CHECKSUMS_PATH, DatasetChecksums, hash_meta, stamp_hint
 from mavp.data.errors import DatasetError
 from mavp.data.features import image_key
 from mavp.data.layout import (
@@ -44,6 +46,7 @@ from mavp.data.layout import (
 )
 from mavp.data.meta import (
     build_info,
+    episode_files,
     episode_row,
     episodes_schema,
     row_stats,
@@ -54,6 +57,7 @@ from mavp.data.meta import (
 from mavp.data.staging import EpisodeSpec, StagedEpisode, stage_episode
 from mavp.data.stats import merge_stats
 from mavp.data.video import VideoConfig, resolve_video_configs
+from mavp.integrity import sha256_file
 
 MetaFile = str | bytes | os.PathLike
 
@@ -103,6 +107,7 @@ class DatasetWriter:
             self._rows: list[dict[str, Any]] = []
             self._tasks: list[str] = []
             self._stats: dict = {}
+            self._sums = DatasetChecksums()
             if has_info:
                 self._resume()
             self._delete_leftovers()
@@ -188,16 +193,21 @@ class DatasetWriter:
         frames = frames.append_column("task_index", pa.array(np.full(t, task_index), pa.int64()))
         # The data file is rewritten, not renamed: its index columns are known only now.
         data_path = self.root / data_relpath(episode)
-        atomic_write_parquet(data_path, frames)
+        sums = {data_relpath(episode): atomic_write_parquet(data_path, frames)}
         sizes: dict[str, int | None] = {"data": data_path.stat().st_size}
-        for camera, src in staged.video_files.items():
-            dst = self.root / video_relpath(episode, image_key(camera))
-            move_into_place(Path(src), dst)
-            sizes[camera] = dst.stat().st_size
+        moves = [(camera, Path(src), video_relpath(episode, image_key(camera)))
+                 for camera, src in staged.video_files.items()]
         if staged.ground_truth_file is not None:
-            dst = self.root / ground_truth_relpath(episode)
-            move_into_place(Path(staged.ground_truth_file), dst)
-            sizes["ground_truth"] = dst.stat().st_size
+            moves.append(("ground_truth", Path(staged.ground_truth_file),
+                          ground_truth_relpath(episode)))
+        for name, src, rel in moves:
+            # staged by this version: hashed as written; else (an older staging) hashed here
+            sums[rel] = staged.checksums.get(name) or sha256_file(src)
+            move_into_place(src, self.root / rel)
+            sizes[name] = (self.root / rel).stat().st_size
+        self._sums.files.update(sums)
+        self._sums.meta_episodes = None   # meta/ is rewritten from here to _write_meta's end
+        self._sums.write(self.root)       # before the commit point: a committed episode has them
 
         row = episode_row(self._spec, episode, staged.task, t, first_frame, staged.success,
                           staged.stats, sizes, staged.extra)
@@ -217,6 +227,7 @@ class DatasetWriter:
             atomic_write_json(path, dict(meta))
         except (TypeError, ValueError) as e:
             raise ValueError(f"mavp_meta[{name!r}]: not JSON-serialisable ({e})") from None
+        self._write_meta_checksums()
         return path
 
     def set_mavp_file(self, name: str, content: MetaFile) -> Path:
@@ -234,6 +245,7 @@ class DatasetWriter:
                             f"not {type(content).__name__}")
         path = self.root / MAVP_DIR / name
         atomic_write_bytes(path, data)
+        self._write_meta_checksums()
         return path
 
     def close(self) -> None:
@@ -275,6 +287,14 @@ class DatasetWriter:
             raise DatasetError(f"{episodes_path}: episode_index must run 0..{len(rows) - 1}")
         self._rows = rows
         self._stats = merge_stats(row_stats(self._spec, row) for row in rows)
+        sums = DatasetChecksums.load(self.root)
+        if sums is None:
+            raise DatasetError(f"{self.root / CHECKSUMS_PATH}: missing, cannot append to a dataset "
+                               f"without checksums; {stamp_hint(self.root)}")
+        # only the committed episodes' files: entries of an unfinished commit are stale
+        committed = {rel for row in rows for rel, _ in episode_files(self._spec, row).values()}
+        sums.files = {rel: d for rel, d in sums.files.items() if rel in committed}
+        self._sums = sums
 
     def _delete_leftovers(self) -> None:
         """What a killed recorder left: staged episodes, temporary files, and files of an
@@ -295,6 +315,13 @@ class DatasetWriter:
         info = build_info(self._spec, self._robot_type, len(self._rows), self.num_frames,
                           len(self._tasks))
         atomic_write_json(self.root / INFO_PATH, info)
+        self._write_meta_checksums()
+
+    def _write_meta_checksums(self) -> None:
+        """The checksums of meta/ as it is now, taken at the committed episode count."""
+        self._sums.meta = hash_meta(self.root)
+        self._sums.meta_episodes = len(self._rows)
+        self._sums.write(self.root)
 
 
 def _make_spec(fps, cameras, vector_features, video) -> EpisodeSpec:
