@@ -31,7 +31,7 @@ SMOKE = {
     "bench_gating.py": "test_localisation_gating_and_odometry",
     "bench_odometry.py": "test_localisation_gating_and_odometry",
     "bench_mapping.py": "test_mapping", "bench_learning_curves.py": "test_learning_curves",
-    "bench_encoder.py": "test_encoder",
+    "bench_encoder.py": "test_encoder", "bench_checksums.py": "test_checksums",
 }
 
 
@@ -64,6 +64,14 @@ def test_dataset_and_workers(tmp_path):
     assert set(_json(tmp_path / "dataset.json", "mavp.bench/dataset")["options"]) == {"x264_crf15_444"}
     _run("bench_workers.py", "--workers", 1, "--repeats", 2, "--frames", 2, "--out", tmp_path / "workers.json")
     assert _json(tmp_path / "workers.json", "mavp.bench/workers")["workers"] == 1
+
+
+def test_checksums(tmp_path):
+    from tests.helpers.safety import write_dataset
+
+    data = write_dataset(tmp_path / "data", episodes=2, length=4)
+    _run("bench_checksums.py", data, "--repeats", 1, "--out", tmp_path / "checksums.json")
+    assert _json(tmp_path / "checksums.json", "mavp.bench/checksums")["dataset"]["episodes"] == 2
 
 
 @pytest.mark.slow

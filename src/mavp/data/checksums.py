@@ -116,6 +116,9 @@ class VerifiedCache:
     def __init__(self):
         self._seen: dict[str, tuple[int, int, int, str]] = {}
 
+    def clear(self) -> None:
+        self._seen.clear()
+
     def matches(self, path: Path, expected: str) -> str | None:
         """None if ``path`` has the ``expected`` digest, else why not."""
         try:
