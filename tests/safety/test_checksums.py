@@ -159,7 +159,7 @@ def test_a_shifted_map_transform_is_refused(map_dir, monkeypatch, capsys):
 
 @pytest.mark.parametrize("edit, expected", [
     (lambda m: m.pop("checksums"), r"key\(s\) \['checksums'\] missing"),
-    (lambda m: m.pop("content_sha256"), r"key\(s\) \['content_sha256'\] missing.*mavp map build"),
+    (lambda m: m.pop("content_sha256"), r"key\(s\) \['content_sha256'\] missing.*map verify .* --stamp"),
     (lambda m: m.pop("quality"), "checksum mismatch of its content"),
     (lambda m: m["checksums"].pop("sparse/points3D.bin"), r"points3D\.bin: has no checksum in meta\.json"),
 ])
@@ -171,10 +171,23 @@ def test_a_removed_checksum_or_key_is_an_error_not_a_skip(edit, expected, map_di
         load_map(map_dir)
 
 
-def test_map_verify_lists_what_it_checked(map_dir, monkeypatch, capsys):
+def test_map_verify_lists_what_it_checked_and_stamps_an_old_map(map_dir, monkeypatch, capsys):
+    from mavp.mapping import load_map
+
     code, out, err = run_mavp(monkeypatch, capsys, "map", "verify", map_dir)
     assert code == 0, err
     assert "meta.json and 4 files: ok" in out
+    _edit_meta(map_dir, lambda m: m.pop("content_sha256"))            # as a map built before it
+    code, out, err = run_mavp(monkeypatch, capsys, "map", "verify", map_dir)
+    one_line_error(code, err, "content_sha256", "--stamp")
+    code, out, err = run_mavp(monkeypatch, capsys, "map", "verify", map_dir, "--stamp")
+    assert code == 0 and "content_sha256 recorded" in out, err
+    load_map(map_dir)
+    flip(map_dir / "pairs.txt", 8)                                     # stamping never trusts a bad file
+    _edit_meta(map_dir, lambda m: m.pop("content_sha256"))
+    code, _, err = run_mavp(monkeypatch, capsys, "map", "verify", map_dir, "--stamp")
+    one_line_error(code, err, "pairs.txt: checksum mismatch")
+    assert "content_sha256" not in json.loads((map_dir / "meta.json").read_text())
 
 
 # ------------------------------------------------------------------------------ datasets

@@ -33,10 +33,13 @@ def register(policy_app: typer.Typer, map_app: typer.Typer, dataset_app: typer.T
             typer.echo(f"{ckpt.name}: ok ({len(files)} files)")
 
     @map_app.command("verify")
-    def map_verify(map_dir: Path = typer.Argument(..., help="map folder")):
+    def map_verify(map_dir: Path = typer.Argument(..., help="map folder"), stamp: bool = StampOpt):
         """Check the map's meta.json content and every file against the sha256 recorded when it was built."""
-        from mavp.mapping.mapfile import load_map, verify_meta
+        from mavp.mapping.layout import MapLayout
+        from mavp.mapping.mapfile import load_map, stamp_meta, verify_meta
 
+        if stamp and stamp_meta(MapLayout(map_dir)):
+            typer.echo(f"{map_dir}: meta.json's content_sha256 recorded (trusting its content as it is)")
         m = load_map(map_dir, verify=False)
         files = verify_meta(m.layout, m.meta)
         typer.echo(f"{m.path}: meta.json and {len(files)} files: ok")

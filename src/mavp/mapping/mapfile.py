@@ -173,12 +173,28 @@ def load_map(path: str | Path, verify: bool = True) -> Map:
     return Map(layout.root, meta, layout)
 
 
+def stamp_meta(layout: MapLayout) -> bool:
+    """Add ``content_sha256`` to the meta.json of a map built before mavp recorded it, trusting
+    its content as it is now (its files must still match their checksums); False (nothing
+    written) where it has one."""
+    meta = load_map(layout.root, verify=False).meta
+    if CONTENT_DIGEST in meta:
+        return False
+    if not isinstance(meta.get(CHECKSUMS), dict):
+        raise MapError(f"{layout.meta_path}: has no checksums of its files; rebuild the map")
+    meta[CONTENT_DIGEST] = content_digest(meta)
+    verify_meta(layout, meta)
+    write_json(layout.meta_path, meta)
+    return True
+
+
 def verify_meta(layout: MapLayout, meta: dict[str, Any]) -> list[str]:
     """Check meta.json's content digest and every file's sha256 (MapError naming the first
     problem); the files checked, relative to the map folder."""
     meta_path = layout.meta_path
-    rebuild = (f"rerun 'mavp map build DATA --out {layout.root}' (finished stages are skipped "
-               "and meta.json is rewritten with its checksums), or rebuild the map")
+    rebuild = (f"if you trust it as it is, record them with 'mavp map verify {layout.root} --stamp', "
+               f"or rerun 'mavp map build DATA --out {layout.root}' (finished stages are skipped "
+               "and meta.json is rewritten with its checksums)")
     missing = [k for k, kind in ((CHECKSUMS, dict), (CONTENT_DIGEST, str))
                if not isinstance(meta.get(k), kind)]
     if missing:
