@@ -87,7 +87,7 @@ def main() -> None:
         blobs = {rel: (root / rel).read_bytes() for rel in episode_rel}
 
         def write_all(hashed: bool) -> None:
-            for k, (rel, data) in enumerate(blobs.items()):
+            for k, data in enumerate(blobs.values()):
                 path = scratch / f"{k}.bin"
                 if hashed:
                     write_hashed(path, data)

@@ -100,6 +100,21 @@ def test_an_unlisted_weights_file_is_refused(run_copy):
         load_policy(run_copy)
 
 
+def test_a_deleted_listed_weights_file_is_an_error_not_a_fallback(run_copy):
+    """A checkpoint whose state.json lists EMA weights never falls back to the raw ones."""
+    from mavp.integrity import json_digest
+    from mavp.policy.checkpoint import CheckpointError, latest_checkpoint
+    from mavp.policy.runtime import load_policy
+
+    ckpt = latest_checkpoint(run_copy)
+    state = json.loads((ckpt / "state.json").read_text())
+    state["checksums"]["ema.safetensors"] = state["checksums"]["model.safetensors"]
+    state["state_sha256"] = json_digest(state, "state_sha256")
+    (ckpt / "state.json").write_text(json.dumps(state))
+    with pytest.raises(CheckpointError, match="ema.safetensors: file is missing"):
+        load_policy(run_copy)
+
+
 def test_an_old_run_is_stamped_on_request_and_then_loads(run_copy, monkeypatch, capsys):
     from mavp.policy.checkpoint import latest_checkpoint
     from mavp.policy.runtime import load_policy

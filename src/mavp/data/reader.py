@@ -331,7 +331,6 @@ class Dataset:
             raise DatasetError(f"{self._root / CHECKSUMS_PATH}: missing, the dataset records no "
                                f"checksums; {stamp_hint(self._root)}")
         cache = VerifiedCache()
-        meta = None
         if self._sums.meta_episodes != len(self._rows) or writer_active(self._root):
             meta = (f"{self._root / CHECKSUMS_PATH}: meta/ checksums are not current (a recording is "
                     "in progress or was interrupted: finish it with --resume)")

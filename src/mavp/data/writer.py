@@ -288,6 +288,8 @@ class DatasetWriter:
         self._rows = rows
         self._stats = merge_stats(row_stats(self._spec, row) for row in rows)
         sums = DatasetChecksums.load(self.root)
+        if sums is None and not rows:
+            sums = DatasetChecksums()   # killed before its first checksums: nothing to lose
         if sums is None:
             raise DatasetError(f"{self.root / CHECKSUMS_PATH}: missing, cannot append to a dataset "
                                f"without checksums; {stamp_hint(self.root)}")

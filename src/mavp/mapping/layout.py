@@ -33,6 +33,8 @@ from typing import Any
 import cv2
 import numpy as np
 
+from mavp.integrity import sha256_file  # noqa: F401  (re-exported: map files are hashed with it)
+
 REFERENCES = "references.json"
 META = "meta.json"
 FEATURES = "features.npz"
@@ -87,14 +89,6 @@ def read_image(path: Path) -> np.ndarray:
     if bgr is None:
         raise FileNotFoundError(f"{path}: image is missing or unreadable")
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
-
-
-def sha256_file(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return "sha256:" + h.hexdigest()
 
 
 def settings_key(settings: dict[str, Any]) -> str:

@@ -30,7 +30,7 @@ import torch
 from safetensors.torch import load as load_bytes
 from safetensors.torch import save as save_bytes
 
-from mavp.integrity import ChecksumError, json_digest, read_verified, sha256_file, write_hashed
+from mavp.integrity import json_digest, sha256_bytes, sha256_file, write_hashed
 
 CHECKPOINT_SCHEMA = "mavp.policy_checkpoint/1"
 CHECKPOINTS = "checkpoints"
@@ -66,12 +66,12 @@ def _expected_digest(path: Path) -> str:
 def _load_tensors(path: Path) -> dict[str, torch.Tensor]:
     expected = _expected_digest(path)
     try:
-        data = read_verified(path, expected, "")
+        data = path.read_bytes()
     except FileNotFoundError:
         raise _damaged(path, "file is missing") from None
-    except ChecksumError:
+    if sha256_bytes(data) != expected:
         raise _damaged(path, "checksum mismatch with state.json (the file was modified or "
-                             "damaged after it was written)") from None
+                             "damaged after it was written)")
     try:
         return load_bytes(data)
     except Exception as e:  # safetensors' SafetensorError, a bad header
@@ -242,9 +242,11 @@ def load_into(model: torch.nn.Module, weights: dict[str, torch.Tensor], path: Pa
 
 
 def load_weights(ckpt: Path, name: str) -> dict[str, torch.Tensor] | None:
-    """Tensors of ``<name>.safetensors`` (e.g. "ema"), or None if the checkpoint has none."""
+    """Tensors of ``<name>.safetensors`` (e.g. "ema"), or None if the checkpoint has none (a
+    file its state.json lists is never "none": missing, it is an error)."""
     path = Path(ckpt) / f"{name}.safetensors"
-    return _load_tensors(path) if path.is_file() else None
+    listed = path.name in read_state(ckpt)[CHECKSUMS]
+    return _load_tensors(path) if path.is_file() or listed else None
 
 
 def load_optimizer(ckpt: Path, optimizer: torch.optim.Optimizer, state: dict) -> None:
