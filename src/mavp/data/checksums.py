@@ -7,11 +7,16 @@ it holds whatever files the layout puts episodes in::
      "files": {"data/chunk-000/file-000.parquet": "sha256:...",       # episode files: data,
                "videos/observation.images.head_left/...": "sha256:..."},  # videos, ground truth
      "meta": {"meta/info.json": "sha256:...", "meta/mavp/calibration.json": "sha256:..."},
-     "meta_episodes": 20}
+     "meta_episodes": 20,
+     "pending": {}}
 
 The writer hashes each episode file from the bytes it writes (a video right after encoding),
 and adds its entries before the episode's commit point (its row in the episodes table), so a
-committed episode always has them. ``meta`` holds every other file under ``meta/``, rewritten
+committed episode always has them. A data or video file that several episodes share
+(packing) is replaced at each commit: its new digest goes into ``pending`` before the new
+bytes are renamed into place, and into ``files`` once every file of the commit is in place,
+so a reader accepts either while a commit is under way; a resume that cuts such a file back
+records the digest of the bytes it writes. ``meta`` holds every other file under ``meta/``, rewritten
 after each commit together with ``meta_episodes``, the number of episodes it was taken at
 (``null`` while a commit is under way): a reader checks ``meta`` when that number equals the
 committed episodes and no writer holds the dataset, i.e. never against a commit in progress or
@@ -21,8 +26,10 @@ one a killed recorder left half done.
 a mismatch, or without a checksum, is unreadable (and named, as a missing or truncated file
 is). A file that one process has verified is not hashed again while its size, mtime and inode
 stay the same (``VerifiedCache``); ``verify_dataset`` (``mavp dataset verify``) always hashes.
-A dataset written before mavp recorded checksums has no ``checksums.json``: it is refused with
-the command that records them for files one trusts (``stamp_dataset``).
+Checksums are part of mavp's dataset format 2: such a dataset without ``checksums.json`` is
+refused with the command that records them for files one trusts (``stamp_dataset``). A
+format-1 dataset or one written by another tool (LeRobot) never had them: it reads with the
+size check only until they are recorded with that command.
 """
 
 from __future__ import annotations
@@ -51,6 +58,8 @@ class DatasetChecksums:
     files: dict[str, str] = field(default_factory=dict)   # episode files
     meta: dict[str, str] = field(default_factory=dict)    # everything else under meta/
     meta_episodes: int | None = 0
+    # digests of files a commit under way is replacing (see the module docstring)
+    pending: dict[str, str] = field(default_factory=dict)
 
     @classmethod
     def load(cls, root: Path) -> DatasetChecksums | None:
@@ -63,20 +72,24 @@ class DatasetChecksums:
             if doc["schema"] != SCHEMA:
                 raise ValueError(f"schema {doc['schema']!r}, expected {SCHEMA!r}")
             files, meta, count = doc["files"], doc["meta"], doc["meta_episodes"]
+            pending = doc.get("pending", {})
             if not (isinstance(files, dict) and isinstance(meta, dict)
-                    and all(is_digest(v) for v in (*files.values(), *meta.values()))
+                    and isinstance(pending, dict)
+                    and all(is_digest(v) for v in (*files.values(), *meta.values(),
+                                                   *pending.values()))
                     and (count is None or isinstance(count, int))):
                 raise ValueError("files / meta must map paths to 'sha256:...' digests")
         except (KeyError, TypeError, ValueError) as e:
             raise DatasetError(f"{path}: not a valid checksums file ({type(e).__name__}: {e}); "
                                f"{stamp_hint(Path(root))}") from None
-        return cls(dict(files), dict(meta), count)
+        return cls(dict(files), dict(meta), count, dict(pending))
 
     def write(self, root: Path) -> None:
         atomic_write_json(Path(root) / CHECKSUMS_PATH,
                           {"schema": SCHEMA, "files": dict(sorted(self.files.items())),
                            "meta": dict(sorted(self.meta.items())),
-                           "meta_episodes": self.meta_episodes})
+                           "meta_episodes": self.meta_episodes,
+                           "pending": dict(sorted(self.pending.items()))})
 
 
 def meta_files(root: Path) -> list[str]:
@@ -119,20 +132,22 @@ class VerifiedCache:
     def clear(self) -> None:
         self._seen.clear()
 
-    def matches(self, path: Path, expected: str) -> str | None:
-        """None if ``path`` has the ``expected`` digest, else why not."""
+    def matches(self, path: Path, expected: str | tuple[str, ...]) -> str | None:
+        """None if ``path`` has the ``expected`` digest (or one of them), else why not."""
+        accepted = (expected,) if isinstance(expected, str) else tuple(expected)
         try:
             st = path.stat()
         except FileNotFoundError:
             return f"{path}: file is missing"
-        key = (st.st_size, st.st_mtime_ns, st.st_ino, expected)
-        if self._seen.get(str(path)) == key:
+        seen = self._seen.get(str(path))
+        if seen is not None and seen[:3] == (st.st_size, st.st_mtime_ns, st.st_ino) \
+                and seen[3] in accepted:
             return None
         actual = sha256_file(path)
-        if actual != expected:
+        if actual not in accepted:
             return (f"{path}: checksum mismatch (sha256 differs from the one recorded when it was "
                     "written: the file was modified or damaged)")
-        self._seen[str(path)] = key
+        self._seen[str(path)] = (st.st_size, st.st_mtime_ns, st.st_ino, actual)
         return None
 
 

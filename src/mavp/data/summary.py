@@ -32,9 +32,11 @@ def dataset_info(root: str | Path) -> dict[str, Any]:
 
     # What an unfinished commit or a staging worker left: episodes after the last committed.
     next_index = max(committed, default=-1) + 1
-    leftovers = find_leftovers(root, committed)
+    named = {path.relative_to(root).as_posix() for index in committed
+             for path in _episode_paths(dataset, index)}
+    leftovers = find_leftovers(root, named, committed)
     staged = staged_dirs(root)
-    if leftovers or staged:
+    if leftovers or staged or dataset.grown_files:
         reason = "recording in progress" if writer_active(root) else "recording interrupted"
         for k in range(max(1, len(staged))):
             incomplete.append({"episode": next_index + k, "reason": reason})
@@ -64,9 +66,17 @@ def dataset_info(root: str | Path) -> dict[str, Any]:
         "incomplete": incomplete,
         "per_episode": per_episode,
         "has_ground_truth": bool(readable) and all(dataset.has_ground_truth(i) for i in readable),
+        "checksums": dataset.checksummed,
         "map": dataset.mavp_meta("map"),
         "localisation_noise": dataset.mavp_meta("localisation_noise"),
     }
+
+
+def _episode_paths(dataset: Dataset, index: int) -> list[Path]:
+    names = ["data", *dataset.cameras]
+    if dataset.has_ground_truth(index):
+        names.append("ground_truth")
+    return [dataset.file_path(index, name) for name in names]
 
 
 def format_dataset_info(d: dict[str, Any]) -> str:
@@ -82,6 +92,9 @@ def format_dataset_info(d: dict[str, Any]) -> str:
         ),
         f"ground truth  {'yes' if d['has_ground_truth'] else 'no'}",
     ]
+    if not d.get("checksums", True):
+        lines.append("checksums none (format 1 or written by another tool): files are size-checked "
+                     f"only; record them with 'mavp dataset verify {d['path']} --stamp'")
     if d.get("map"):
         lines.append(f"map       {d['map'].get('path', '?')}  sha256 {d['map'].get('sha256', '?')}")
     noise = d.get("localisation_noise")
