@@ -15,8 +15,17 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 from tests.helpers.dataset import CAMERAS, FPS, T, make_episode, open_writer, psnr
+from tests.helpers.safety import one_line_error, run_mavp
 
-from mavp.data import Dataset, DatasetError, Packing, dataset_info, derive_dataset, stage_episode
+from mavp.data import (
+    Dataset,
+    DatasetError,
+    Packing,
+    dataset_info,
+    derive_dataset,
+    format_dataset_info,
+    stage_episode,
+)
 from mavp.data import features as F
 from mavp.data.stats import QUANTILE_NAMES, image_stats, sample_indices
 
@@ -139,6 +148,8 @@ def test_killed_mid_commit_then_resumed_is_byte_identical(packed, tmp_path):
     # Before resuming: the committed episodes read, the unfinished one is reported.
     dataset = Dataset(root)
     assert dataset.episode_indices == [0, 1, 2, 3] and dataset.grown_files
+    _, _, problems = dataset.verify()   # every file hashed now: a grown one has its new sha256
+    assert problems == {0: None, 1: None, 2: None, 3: None}
     assert dataset.episode(3).length == T and dataset.images(3, "head_left").shape[0] == T
     info = dataset_info(root)
     assert info["episodes"] == 4
@@ -269,7 +280,8 @@ def test_a_finished_recording_leaves_no_staging_files(unpacked, tmp_path):
 
 def test_format_1_datasets_read_with_one_action(unpacked, tmp_path):
     """A dataset as mavp wrote it before format 2: split action columns, a "mavp" section
-    in info.json, float64 timestamps, no format.json."""
+    in info.json, float64 timestamps, no format.json and no checksums.json (it reads with
+    the size check only)."""
     root = Path(shutil.copytree(unpacked[0], tmp_path / "old"))
     info = json.loads((root / "meta/info.json").read_text())
     features = info["features"]
@@ -280,6 +292,7 @@ def test_format_1_datasets_read_with_one_action(unpacked, tmp_path):
     info["mavp"] = {"format_version": 1, "one_episode_per_file": True}
     (root / "meta/info.json").write_text(json.dumps(info))
     (root / "meta/mavp/format.json").unlink()
+    (root / "meta/mavp/checksums.json").unlink()
     given = {}
     for path in sorted((root / "data").rglob("*.parquet")):
         table = pq.read_table(path)
@@ -311,23 +324,95 @@ def test_a_newer_format_is_one_clear_error(unpacked, tmp_path):
         Dataset(root)
 
 
-def test_a_lerobot_written_packed_dataset_reads_healthy(packed, tmp_path):
-    """What LeRobot's writer or `aggregate_datasets` leaves: several episodes per file, no
-    meta/mavp/, none of mavp's columns in the episodes table."""
-    root = Path(shutil.copytree(packed[0], tmp_path / "lerobot"))
+def _as_lerobot(source: Path, root: Path) -> Path:
+    """A copy of `source` as LeRobot's writer would leave it: no meta/mavp/ and none of
+    mavp's columns in the episodes table."""
+    root = Path(shutil.copytree(source, root))
     shutil.rmtree(root / "meta/mavp")
     path = root / "meta/episodes/chunk-000/file-000.parquet"
     table = pq.read_table(path)
     table = table.drop([c for c in table.column_names
                         if c.startswith("mavp/") or c.endswith("size_bytes") or c == "success"])
     pq.write_table(table, path)
+    return root
+
+
+def test_a_lerobot_written_packed_dataset_reads_healthy(packed, tmp_path):
+    """What LeRobot's writer or `aggregate_datasets` leaves: several episodes per file, no
+    meta/mavp/, none of mavp's columns in the episodes table."""
+    root = _as_lerobot(packed[0], tmp_path / "lerobot")
     dataset = Dataset(root)
     assert dataset.format_version is None and dataset.episode_indices == list(range(N))
+    assert not dataset.checksummed   # another tool's: no checksums, read with the size check
     info = dataset_info(root)
     assert info["episodes"] == N and info["incomplete"] == [] and info["has_ground_truth"] is False
+    assert info["checksums"] is False
+    assert "--stamp" in format_dataset_info(info)
     source = Dataset(packed[0])
     for index in (0, 3, N - 1):
         np.testing.assert_array_equal(dataset.images(index, "wrist_left"),
                                       source.images(index, "wrist_left"))
         np.testing.assert_array_equal(dataset.episode(index).frames[F.ACTION],
                                       source.episode(index).frames[F.ACTION])
+
+
+def test_shared_files_match_their_checksums_before_and_after_every_rename(tmp_path, monkeypatch):
+    """A shared file is replaced at each commit that appends to it: a reader that opens the
+    dataset just before or just after any such rename finds every committed episode
+    matching its checksums, and the finished dataset's checksums are those of its files."""
+    from mavp.data.checksums import DatasetChecksums
+    from mavp.integrity import sha256_file
+
+    root = tmp_path / "data"
+    real_replace, seen = os.replace, []
+
+    def replace(src, dst, *args, **kwargs):
+        rel = Path(dst).relative_to(root).as_posix() if root in Path(dst).parents else ""
+        shared = rel.startswith(("data/", "videos/")) and Path(dst).exists()
+        if shared:
+            seen.append((rel, "before", Dataset(root).unreadable))
+        real_replace(src, dst, *args, **kwargs)
+        if shared:
+            seen.append((rel, "after", Dataset(root).unreadable))
+
+    monkeypatch.setattr(os, "replace", replace)
+    _write(root, n=5)
+    monkeypatch.setattr(os, "replace", real_replace)
+    assert any(rel.startswith("videos/") for rel, _, _ in seen)
+    assert any(rel.startswith("data/") for rel, _, _ in seen)
+    assert all(unreadable == {} for _, _, unreadable in seen), seen
+    sums = DatasetChecksums.load(root)
+    files = _files(root, "data") + _files(root, "videos") + _files(root, "meta/mavp/ground_truth")
+    assert sums.pending == {} and set(sums.files) == set(files)
+    assert all(sums.files[rel] == sha256_file(root / rel) for rel in files)
+
+
+def test_a_flipped_shared_video_makes_each_episode_in_it_unreadable(packed, tmp_path):
+    root = Path(shutil.copytree(packed[0], tmp_path / "flipped"))
+    source = Dataset(root)
+    path = source.file_path(0, "wrist_left")
+    sharing = [i for i in source.episode_indices if source.file_path(i, "wrist_left") == path]
+    assert len(sharing) > 1
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    path.write_bytes(bytes(data))
+    unreadable = Dataset(root).unreadable
+    assert sorted(unreadable) == sharing
+    assert all(f"{path}: checksum mismatch" in why for why in unreadable.values())
+
+
+def test_a_foreign_dataset_is_stamped_on_request_then_checked(packed, tmp_path, monkeypatch,
+                                                            capsys):
+    root = _as_lerobot(packed[0], tmp_path / "lerobot")
+    code, _, err = run_mavp(monkeypatch, capsys, "dataset", "verify", root)
+    one_line_error(code, err, "checksums.json", "--stamp")
+    code, out, err = run_mavp(monkeypatch, capsys, "dataset", "verify", root, "--stamp")
+    assert code == 0, err
+    assert "checksums recorded" in out and out.count(": ok (") == N and "meta/: ok" in out
+    dataset = Dataset(root)
+    assert dataset.checksummed and dataset.episode_indices == list(range(N))
+    path = dataset.file_path(N - 1, "data")
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF          # same size: only the checksum can tell
+    path.write_bytes(bytes(data))
+    assert f"{path}: checksum mismatch" in Dataset(root).unreadable.get(N - 1, "")

@@ -27,6 +27,7 @@ from mavp.data.staging import StagedEpisode, check_finite
 from mavp.data.stats import compute_stats, image_stats, sample_indices
 from mavp.data.video import concat_videos
 from mavp.data.writer import DatasetWriter
+from mavp.integrity import sha256_file
 
 
 def derive_dataset(
@@ -118,26 +119,35 @@ def _stage_links(staging_dir: Path, spec_id: str, src: Dataset, index: int, task
         columns["frame_index"] = pa.array(np.arange(len(timestamps)), pa.int64())
         frames_file = folder / "frames.parquet"
         write_parquet(frames_file, pa.table(columns))
-        video_files = {}
+        video_files, checksums = {}, {}
         for camera in src.cameras:
-            video_files[camera] = str(folder / f"{camera}.mp4")
+            dst = folder / f"{camera}.mp4"
+            video_files[camera] = str(dst)
             start, _ = src.video_span(index, camera)
             if src.shares_files(index) or start:
-                # The episode's span of a shared file, remuxed (not re-encoded).
+                # The episode's span of a shared file, remuxed (not re-encoded): a new file,
+                # hashed as written.
                 first = int(round(start * src.fps))
-                concat_videos([(src.file_path(index, camera), len(timestamps), first)],
-                              Path(video_files[camera]))
+                concat_videos([(src.file_path(index, camera), len(timestamps), first)], dst)
+                checksums[camera] = sha256_file(dst)
             else:
-                link_or_copy(src.file_path(index, camera), Path(video_files[camera]))
+                link_or_copy(src.file_path(index, camera), dst)
+                digest = src.checksum(index, camera)   # verified when src was opened
+                if digest is not None:
+                    checksums[camera] = digest
         gt_file = None
         if src.has_ground_truth(index):
             gt_file = str(folder / "ground_truth.parquet")
             link_or_copy(src.file_path(index, "ground_truth"), Path(gt_file))
+            digest = src.checksum(index, "ground_truth")
+            if digest is not None:
+                checksums["ground_truth"] = digest
         staged = StagedEpisode(
             path=str(folder), spec_id=spec_id, length=len(timestamps), task=task,
             success=success, frames_file=str(frames_file), video_files=video_files,
             ground_truth_file=gt_file, extra=extra,
             stats={**compute_stats(vectors), **_image_stats(src, index)},
+            checksums=checksums,
         )
         atomic_write_json(folder / "staged.json", asdict(staged))
         return staged

@@ -4,6 +4,13 @@
 a recorder is running, only committed episodes are visible, and meta files are always whole
 because the writer replaces them atomically. Every failure to read a file raises
 `DatasetError` naming the file.
+
+Opening checks every file against the sha256 recorded when it was written
+(`mavp.data.checksums`): an episode file that differs, or has no checksum, makes its episode
+unreadable with the reason (as a missing or truncated file does), and a meta/ file that differs
+is a `DatasetError` naming it. A format-2 dataset without checksums is refused with the
+command that records them (`Dataset(root, verify=False)` opens it anyway, for that command);
+a format-1 or foreign dataset (which never had them) reads with the size check only.
 """
 
 from __future__ import annotations
@@ -19,6 +26,15 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from mavp.data import features as F
+from mavp.data.checksums import (
+    CHECKSUMS_NAME,
+    CHECKSUMS_PATH,
+    VERIFIED,
+    DatasetChecksums,
+    VerifiedCache,
+    meta_files,
+    stamp_hint,
+)
 from mavp.data.columns import column_array, ground_truth_arrays
 from mavp.data.errors import DatasetError
 from mavp.data.layout import (
@@ -29,9 +45,11 @@ from mavp.data.layout import (
     check_meta_name,
     read_json,
     read_parquet,
+    writer_active,
 )
 from mavp.data.meta import (
     FORMAT_NAME,
+    FORMAT_VERSION,
     Packing,
     episode_files,
     format_version,
@@ -66,8 +84,9 @@ class Dataset:
     `action` feature of format 2.
     """
 
-    def __init__(self, root: str | Path):
+    def __init__(self, root: str | Path, verify: bool = True):
         self._root = Path(root)
+        self._verify = verify
         if not self._root.is_dir():
             raise DatasetError(f"{self._root}: no such dataset folder")
         self.refresh()
@@ -107,6 +126,21 @@ class Dataset:
         self._rows = {int(row["episode_index"]): row for row in rows}
         self._tasks = tasks_from_table(read_parquet(self._root / TASKS_PATH),
                                        self._root / TASKS_PATH)
+        # after the episodes table: an entry is written before its episode's row
+        self._sums = DatasetChecksums.load(self._root)
+        # Checksums are part of format 2: a format-2 dataset without them is refused; a
+        # format-1 or foreign (LeRobot-written) dataset has none and reads unverified, unless
+        # they were recorded for it ('mavp dataset verify --stamp'), which are then checked.
+        self._checked = self._verify and (self._sums is not None
+                                          or self._version == FORMAT_VERSION)
+        if self._checked:
+            if self._sums is None:
+                raise DatasetError(f"{self._root / CHECKSUMS_PATH}: missing, the dataset records no "
+                                   f"checksums (written before mavp recorded them); {stamp_hint(self._root)}")
+            if self._sums.meta_episodes == len(self._rows) and not writer_active(self._root):
+                problem = check_meta(self._root, self._sums, VERIFIED)
+                if problem:
+                    raise DatasetError(problem)
         # Each file: the bytes it had after the last commit that named it, and how many
         # episodes it holds; the files the last episode names may have grown since (an
         # unfinished commit appended to them).
@@ -126,7 +160,8 @@ class Dataset:
         self._grown: set[str] = set()
         self._table_cache: tuple[Path, Any] | None = None
         self._index_cache: dict[Path, np.ndarray] = {}
-        # Episode -> {file name: why it is unreadable}, from a size check of every file.
+        # Episode -> {file name: why it is unreadable}, from a size and (where recorded)
+        # checksum check of every file.
         self._broken: dict[int, dict[str, str]] = {}
         for index, row in self._rows.items():
             problems = self._check_files(row)
@@ -233,7 +268,19 @@ class Dataset:
         folder = self._root / MAVP_DIR
         if not folder.is_dir():
             return []
-        return sorted(p.stem for p in folder.glob("*.json") if p.stem != FORMAT_NAME)
+        return sorted(p.stem for p in folder.glob("*.json")
+                      if p.stem not in (FORMAT_NAME, CHECKSUMS_NAME))
+
+    @property
+    def checksummed(self) -> bool:
+        """Whether the dataset records checksums (every mavp format-2 dataset does)."""
+        return self._sums is not None
+
+    def checksum(self, index: int, name: str) -> str | None:
+        """The recorded sha256 of an episode's file (name "data", "ground_truth" or a camera)."""
+        if self._sums is None:
+            return None
+        return self._sums.files.get(self.file_path(index, name).relative_to(self._root).as_posix())
 
     def mavp_file_path(self, name: str) -> Path | None:
         """Path of meta/mavp/<name> (e.g. "robot.urdf"), or None where there is none."""
@@ -422,14 +469,70 @@ class Dataset:
             except FileNotFoundError:
                 problems[name] = f"{path}: file is missing"
                 continue
-            if size is None or actual == size:
-                continue
-            if actual > size and relpath in self._growable:
+            if size is not None and actual != size:
+                if not (actual > size and relpath in self._growable):
+                    problems[name] = (f"{path}: {actual} bytes, {size} were written "
+                                      "(truncated or modified)")
+                    continue
                 self._grown.add(relpath)
-                continue
-            problems[name] = (f"{path}: {actual} bytes, {size} were written "
-                              "(truncated or modified)")
+            if self._checked:
+                problem = self._check_sum(relpath, VERIFIED)
+                if problem:
+                    problems[name] = problem
         return problems
+
+    def _check_sum(self, relpath: str, cache: VerifiedCache) -> str | None:
+        sums = self._sums
+        expected = sums.files.get(relpath) if sums is not None else None
+        if expected is None:
+            return (f"{self._root / relpath}: has no checksum in {self._root / CHECKSUMS_PATH} "
+                    "(every episode file has one)")
+        # A shared file that a commit under way is replacing may have its new bytes already
+        # (`DatasetChecksums.pending`).
+        pending = sums.pending.get(relpath)
+        return cache.matches(self._root / relpath, expected if pending is None
+                             else (expected, pending))
+
+    def verify(self) -> tuple[str | None, dict[int, list[str]], dict[int, str | None]]:
+        """Hash every file now (no cache): (the meta/ problem or None, episode -> files
+        checked, episode -> its first problem or None). Needs the dataset's checksums."""
+        if self._sums is None:
+            raise DatasetError(f"{self._root / CHECKSUMS_PATH}: missing, the dataset records no "
+                               f"checksums; {stamp_hint(self._root)}")
+        cache = VerifiedCache()
+        if self._sums.meta_episodes != len(self._rows) or writer_active(self._root):
+            meta = (f"{self._root / CHECKSUMS_PATH}: meta/ checksums are not current (a recording is "
+                    "in progress or was interrupted: finish it with --resume)")
+        else:
+            meta = check_meta(self._root, self._sums, cache)
+        files, problems = {}, {}
+        for index, row in sorted(self._rows.items()):
+            problem = None
+            rels = [rel for rel, _ in self._row_files(row).values()]
+            for rel in rels:
+                problem = self._check_sum(rel, cache)
+                if problem:
+                    break
+            files[index], problems[index] = rels, problem
+        return meta, files, problems
+
+    def episode_relpaths(self) -> dict[int, list[str]]:
+        """Each committed episode's files, relative to the root."""
+        return {index: [rel for rel, _ in self._row_files(row).values()]
+                for index, row in sorted(self._rows.items())}
+
+
+def check_meta(root: Path, sums: DatasetChecksums, cache: VerifiedCache) -> str | None:
+    """Why meta/ does not match its recorded checksums, or None."""
+    for rel in sorted(set(meta_files(root)) | set(sums.meta)):
+        expected = sums.meta.get(rel)
+        if expected is None:
+            return (f"{root / rel}: has no checksum in {root / CHECKSUMS_PATH} (every file the "
+                    "dataset's writer puts under meta/ has one: was it added by hand?); remove it")
+        problem = cache.matches(root / rel, expected)
+        if problem:
+            return problem + "; restore it, re-record or re-import the dataset"
+    return None
 
 
 def readable_episodes(dataset, skip_unreadable: bool = False, stage: str = "this stage",

@@ -66,6 +66,7 @@ def dataset_info(root: str | Path) -> dict[str, Any]:
         "incomplete": incomplete,
         "per_episode": per_episode,
         "has_ground_truth": bool(readable) and all(dataset.has_ground_truth(i) for i in readable),
+        "checksums": dataset.checksummed,
         "map": dataset.mavp_meta("map"),
         "localisation_noise": dataset.mavp_meta("localisation_noise"),
     }
@@ -91,6 +92,9 @@ def format_dataset_info(d: dict[str, Any]) -> str:
         ),
         f"ground truth  {'yes' if d['has_ground_truth'] else 'no'}",
     ]
+    if not d.get("checksums", True):
+        lines.append("checksums none (format 1 or written by another tool): files are size-checked "
+                     f"only; record them with 'mavp dataset verify {d['path']} --stamp'")
     if d.get("map"):
         lines.append(f"map       {d['map'].get('path', '?')}  sha256 {d['map'].get('sha256', '?')}")
     noise = d.get("localisation_noise")

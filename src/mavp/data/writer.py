@@ -3,19 +3,22 @@ the next episode index and rewrites meta/ atomically.
 
 Crash safety: the episode's files are put into place first (`_place_files`: renamed, or, when
 episodes share files, the shared file rewritten under a temporary name with the new episode
-after the committed ones and renamed over the old), then tasks.parquet, then the episodes
-table (the commit point: an episode exists once its row does), then stats.json and info.json.
-A recorder killed at any moment leaves every committed episode readable; on `append=True` the
-writer deletes what an unfinished commit left, cuts a shared file that an unfinished commit
-grew back to its committed episodes (the bytes it had after the last commit), and rewrites
-stats and info from the episodes table.
+after the committed ones and renamed over the old), each hashed from the bytes written and
+its checksum added to meta/mavp/checksums.json (`mavp.data.checksums`; a shared file's new
+digest is recorded as pending before its rename, so a reader accepts the old bytes or the
+new), then tasks.parquet, then the episodes table (the commit point: an episode exists once
+its row does), then stats.json, info.json and the checksums of meta/. A recorder killed at
+any moment leaves every committed episode readable; on `append=True` the writer deletes what
+an unfinished commit left, cuts a shared file that an unfinished commit grew back to its
+committed episodes (the bytes it had after the last commit, whose checksum it records again),
+and rewrites stats and info from the episodes table.
 """
 
 from __future__ import annotations
 
 import os
 import shutil
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +26,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
+from mavp.data.checksums import CHECKSUMS_PATH, DatasetChecksums, hash_meta, stamp_hint
 from mavp.data.errors import DatasetError
 from mavp.data.features import image_key
 from mavp.data.layout import (
@@ -49,6 +53,7 @@ from mavp.data.layout import (
     read_parquet,
     staged_dirs,
     temp_path,
+    write_parquet,
 )
 from mavp.data.meta import (
     FORMAT_NAME,
@@ -69,6 +74,7 @@ from mavp.data.meta import (
 from mavp.data.staging import EpisodeSpec, StagedEpisode, stage_episode
 from mavp.data.stats import compute_stats, merge_stats
 from mavp.data.video import VideoConfig, concat_videos, resolve_video_configs
+from mavp.integrity import sha256_file
 
 MetaFile = str | bytes | os.PathLike
 
@@ -123,6 +129,7 @@ class DatasetWriter:
             self._rows: list[dict[str, Any]] = []
             self._tasks: list[str] = []
             self._stats: dict = {}
+            self._sums = DatasetChecksums()
             if has_info:
                 self._resume(packing)
             self._delete_leftovers()
@@ -225,6 +232,7 @@ class DatasetWriter:
             atomic_write_json(path, dict(meta))
         except (TypeError, ValueError) as e:
             raise ValueError(f"mavp_meta[{name!r}]: not JSON-serialisable ({e})") from None
+        self._write_meta_checksums()
         return path
 
     def set_mavp_file(self, name: str, content: MetaFile) -> Path:
@@ -242,6 +250,7 @@ class DatasetWriter:
                             f"not {type(content).__name__}")
         path = self.root / MAVP_DIR / name
         atomic_write_bytes(path, data)
+        self._write_meta_checksums()
         return path
 
     def close(self) -> None:
@@ -290,13 +299,14 @@ class DatasetWriter:
 
         data_place, append = self._next_place("data", last, "data",
                                               os.path.getsize(staged.frames_file))
-        data_path = self.root / self._relpath("data", data_place)
+        data_rel = self._relpath("data", data_place)
+        data_path = self.root / data_rel
         if append:
             # The shared file is rewritten: the committed rows, then this episode's.
             kept = read_parquet(data_path)
             kept = kept.filter(pc.less(kept.column("index"), first_frame))
             frames = pa.concat_tables([kept, frames.cast(kept.schema)]).combine_chunks()
-        atomic_write_parquet(data_path, frames)
+        sums = {data_rel: self._install(data_rel, lambda tmp: write_parquet(tmp, frames))}
         sizes: dict[str, int | None] = {"data": data_path.stat().st_size}
 
         videos = {}
@@ -304,24 +314,52 @@ class DatasetWriter:
             key = image_key(camera)
             place, append = self._next_place(camera, last, f"videos/{key}",
                                              os.path.getsize(src))
-            dst = self.root / self._relpath(camera, place)
+            rel = self._relpath(camera, place)
+            dst = self.root / rel
             start = 0
             if append:
                 start = int(round(last[f"videos/{key}/to_timestamp"] * self._spec.fps))
-                _replace_with_concat(dst, [(dst, start), (Path(src), None)])
+                sums[rel] = self._install(rel, _concat_into([(dst, start), (Path(src), None)]))
             elif self._packing.limit_bytes("video") is None:
+                # staged by this version: hashed as encoded; else (an older staging) here
+                sums[rel] = staged.checksums.get(camera) or sha256_file(src)
                 move_into_place(Path(src), dst)
             else:
                 # Remuxed like every later append, so that cutting the file back to its
                 # first episodes (`_cut_back`) reproduces it byte for byte.
-                _replace_with_concat(dst, [(Path(src), None)])
+                sums[rel] = self._install(rel, _concat_into([(Path(src), None)]))
             videos[camera] = (*place, start / self._spec.fps)
             sizes[camera] = dst.stat().st_size
         if staged.ground_truth_file is not None:
-            dst = self.root / ground_truth_relpath(episode)
-            move_into_place(Path(staged.ground_truth_file), dst)
-            sizes["ground_truth"] = dst.stat().st_size
+            rel = ground_truth_relpath(episode)
+            src = Path(staged.ground_truth_file)
+            sums[rel] = staged.checksums.get("ground_truth") or sha256_file(src)
+            move_into_place(src, self.root / rel)
+            sizes["ground_truth"] = (self.root / rel).stat().st_size
+        self._sums.files.update(sums)
+        self._sums.pending = {}
+        self._sums.meta_episodes = None   # meta/ is rewritten from here to _write_meta's end
+        self._sums.write(self.root)       # before the commit point: a committed episode has them
         return Placement(data=data_place, videos=videos), sizes, index_stats
+
+    def _install(self, rel: str, write: Callable[[Path], str]) -> str:
+        """Write a file under a temporary name (`write` returns the sha256 of what it wrote)
+        and rename it to `rel`; the digest. Where it replaces a file that committed episodes
+        share, the new digest is recorded as pending first, so that a reader finds the file
+        matching its checksums before and after the rename."""
+        dst = self.root / rel
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        tmp = temp_path(dst)
+        try:
+            digest = write(tmp)
+            if rel in self._sums.files:
+                self._sums.pending[rel] = digest
+                self._sums.write(self.root)
+            os.replace(tmp, dst)
+        finally:
+            tmp.unlink(missing_ok=True)
+        fsync_dir(dst.parent)
+        return digest
 
     def _next_place(self, name: str, last: Mapping[str, Any] | None, prefix: str,
                     size: int) -> tuple[tuple[int, int], bool]:
@@ -379,6 +417,18 @@ class DatasetWriter:
             raise DatasetError(f"{episodes_path}: episode_index must run 0..{len(rows) - 1}")
         self._rows = rows
         self._stats = merge_stats(row_stats(self._spec, row) for row in rows)
+        sums = DatasetChecksums.load(self.root)
+        if sums is None and not rows:
+            sums = DatasetChecksums()   # killed before its first checksums: nothing to lose
+        if sums is None:
+            raise DatasetError(f"{self.root / CHECKSUMS_PATH}: missing, cannot append to a dataset "
+                               f"without checksums; {stamp_hint(self.root)}")
+        # only the committed episodes' files: entries of an unfinished commit are stale
+        committed = {rel for row in rows
+                     for rel, _ in episode_files(self._spec, row, {}).values()}
+        sums.files = {rel: d for rel, d in sums.files.items() if rel in committed}
+        sums.pending = {}   # an unfinished commit's; `_cut_back` records what it writes
+        self._sums = sums
 
     def _delete_leftovers(self) -> None:
         """What a killed recorder left: staged episodes, temporary files, files of an
@@ -399,18 +449,24 @@ class DatasetWriter:
         files = episode_files(self._spec, last, {})
         data_path, data_size = files["data"]
         path = self.root / data_path
+        cut = {}   # relpath -> sha256 of the bytes written
         if self._packing.limit_bytes("data") is not None and _grown(path, data_size):
             table = read_parquet(path)
             table = table.filter(pc.less(table.column("index"), int(last["dataset_to_index"])))
-            atomic_write_parquet(path, table.combine_chunks())
-        if self._packing.limit_bytes("video") is None:
-            return
-        for camera in self._spec.cameras:
-            relpath, size = files[camera]
-            path = self.root / relpath
-            if _grown(path, size):
-                end = int(round(last[f"videos/{image_key(camera)}/to_timestamp"] * self._spec.fps))
-                _replace_with_concat(path, [(path, end)])
+            table = table.combine_chunks()
+            cut[data_path] = self._install(data_path, lambda tmp: write_parquet(tmp, table))
+        if self._packing.limit_bytes("video") is not None:
+            for camera in self._spec.cameras:
+                relpath, size = files[camera]
+                path = self.root / relpath
+                if _grown(path, size):
+                    end = int(round(last[f"videos/{image_key(camera)}/to_timestamp"]
+                                    * self._spec.fps))
+                    cut[relpath] = self._install(relpath, _concat_into([(path, end)]))
+        if cut:
+            self._sums.files.update(cut)
+            self._sums.pending = {}
+            self._sums.write(self.root)
 
     def _write_episodes(self, rows: list[dict[str, Any]]) -> None:
         table = pa.Table.from_pylist(rows, schema=episodes_schema(self._spec))
@@ -423,6 +479,13 @@ class DatasetWriter:
         info = build_info(self._spec, self._robot_type, len(self._rows), self.num_frames,
                           len(self._tasks), self._packing)
         atomic_write_json(self.root / INFO_PATH, info)
+        self._write_meta_checksums()
+
+    def _write_meta_checksums(self) -> None:
+        """The checksums of meta/ as it is now, taken at the committed episode count."""
+        self._sums.meta = hash_meta(self.root)
+        self._sums.meta_episodes = len(self._rows)
+        self._sums.write(self.root)
 
 
 def _grown(path: Path, size: int | None) -> bool:
@@ -432,16 +495,13 @@ def _grown(path: Path, size: int | None) -> bool:
         return False
 
 
-def _replace_with_concat(dst: Path, parts: list[tuple[Path, int | None]]) -> None:
-    """`video.concat_videos` of `parts` written under a temporary name, renamed to `dst`."""
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    tmp = temp_path(dst)
-    try:
+def _concat_into(parts: list[tuple[Path, int | None]]) -> Callable[[Path], str]:
+    """A writer for `DatasetWriter._install`: `video.concat_videos` of `parts` into the
+    temporary file, then the sha256 of the file it wrote."""
+    def write(tmp: Path) -> str:
         concat_videos(parts, tmp)
-        os.replace(tmp, dst)
-    finally:
-        tmp.unlink(missing_ok=True)
-    fsync_dir(dst.parent)
+        return sha256_file(tmp)
+    return write
 
 
 def _make_spec(fps, cameras, vector_features, video) -> EpisodeSpec:
