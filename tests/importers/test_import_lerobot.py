@@ -223,3 +223,28 @@ def test_calib_check_draws_the_robot_over_imported_images(source, tmp_path):
     png = cv2.imread(report["images"][0])
     assert png.shape[0] == 2 * 5 * 48 and png.shape[1] == 2 * 5 * 64  # 2 cameras x 2 frames, enlarged 5x
     assert all(0.0 < p["robot_fraction"] < 0.9 for p in report["per_image"])  # the arms are in view
+
+
+def test_pack_mb_packs_the_import_as_lerobot_does(source, tmp_path, monkeypatch, capsys):
+    """`mavp dataset import --pack-mb DATA,VIDEO` writes both episodes into one data file and one
+    video per camera, recorded in format.json; a bad value is one line before any work."""
+    from tests.helpers.safety import one_line_error, run_mavp
+
+    from mavp.data import Packing
+
+    root, episodes, config = source
+    code, _, err = run_mavp(monkeypatch, capsys, "dataset", "import", root, "--config", config,
+                            "--out", tmp_path / "bad", "--pack-mb", "0,200")
+    one_line_error(code, err, "--pack-mb", "'0,200'")
+    assert not (tmp_path / "bad").exists()
+    out = tmp_path / "packed"
+    code, _, err = run_mavp(monkeypatch, capsys, "dataset", "import", root, "--config", config, "--out", out,
+                            "--pack-mb", "100,200", "--json")
+    assert code == 0, err
+    ds = Dataset(out)
+    assert ds.packing == Packing(100.0, 200.0)
+    assert [p.name for p in (out / "data").rglob("*.parquet")] == ["file-000.parquet"]
+    assert len(list((out / "videos").rglob("*.mp4"))) == len(F.CAMERAS)
+    info = dataset_info(out)
+    assert info["episodes"] == 2 and not info["incomplete"]
+    np.testing.assert_allclose(ds.episode(1).frames[F.STATE], episodes[1]["state"], atol=1e-5)

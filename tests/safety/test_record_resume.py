@@ -61,3 +61,11 @@ def test_episodes_must_be_at_least_one(episodes, tmp_path, monkeypatch, capsys):
     with pytest.raises(ValueError, match="episodes must be an integer >= 1"):
         record_dataset("disassemble_and_deliver", int(episodes), tmp_path / "d", progress=False)
     assert not (tmp_path / "d").exists()
+
+
+@pytest.mark.parametrize("value", ["0", "100,-1", "big", "1,2,3"])
+def test_a_bad_pack_mb_is_one_line_before_any_work(value, tmp_path, monkeypatch, capsys):
+    code, _, err = run_mavp(monkeypatch, capsys, "sim", "record", "--out", tmp_path / "d", "--episodes", "1",
+                            "--pack-mb", value)
+    one_line_error(code, err, "--pack-mb", repr(value))
+    assert not (tmp_path / "d").exists()

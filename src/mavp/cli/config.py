@@ -25,6 +25,29 @@ class ConfigError(ValueError):
     pass
 
 
+PackOpt = typer.Option(None, "--pack-mb", help="pack episodes into shared files as LeRobot does: DATA_MB,VIDEO_MB "
+                                               "(or one MB for both) per data and per video file; default one "
+                                               "episode per file")
+
+
+def parse_pack_mb(value: str | None):
+    """``--pack-mb``: "DATA_MB,VIDEO_MB" or one "MB" for both -> mavp.data.Packing; None -> None
+    (a new dataset: one episode per file; a resumed one: the packing it has)."""
+    if value is None:
+        return None
+    from mavp.data import Packing
+
+    parts = [p.strip() for p in str(value).split(",")]
+    try:
+        sizes = [float(p) for p in parts]
+        if len(sizes) not in (1, 2):
+            raise ValueError
+        return Packing(sizes[0], sizes[-1])
+    except ValueError:
+        raise ConfigError(f"--pack-mb: expected DATA_MB,VIDEO_MB or one MB for both, positive numbers, "
+                          f"got {value!r}") from None
+
+
 def load_config_file(path: str | Path | None) -> dict[str, Any]:
     if path is None:
         return {}

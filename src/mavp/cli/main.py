@@ -15,7 +15,7 @@ from pathlib import Path
 
 import typer
 
-from mavp.cli.config import ConfigError, resolve, save_config, section
+from mavp.cli.config import ConfigError, PackOpt, parse_pack_mb, resolve, save_config, section
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="MAVP: map-aware visuomotor policies for mobile manipulation.")
@@ -60,18 +60,22 @@ def sim_record(task: str = typer.Option(None, help="task name"),
                resume: bool = typer.Option(None, help="continue an interrupted recording in OUT"),
                base_error: bool = typer.Option(None, help="--no-base-error: a perfect base (control experiment)"),
                sim_params: Path = typer.Option(None, help="simulator parameter file (default: packaged)"),
+               pack_mb: str = PackOpt,
                config: Path = ConfigOpt, print_config: bool = PrintOpt):
     """Record scripted demonstrations of TASK into a LeRobot v3 dataset."""
     cfg = resolve("sim record", {"task": "disassemble_and_deliver", "episodes": 20, "out": None, "seed": 0,
-                                 "workers": 0, "resume": False, "base_error": True, "sim_params": None},
+                                 "workers": 0, "resume": False, "base_error": True, "sim_params": None,
+                                 "pack_mb": None},
                   dict(task=task, episodes=episodes, out=out, seed=seed, workers=workers, resume=resume,
-                       base_error=base_error, sim_params=sim_params), config, print_config)
+                       base_error=base_error, sim_params=sim_params, pack_mb=pack_mb), config, print_config,
+                  types={"pack_mb": str})
     if cfg["out"] is None:
         raise ConfigError("--out DATA is required")
     if int(cfg["episodes"]) < 1:
         raise ConfigError(f"--episodes must be >= 1, got {cfg['episodes']}")
     if int(cfg["workers"]) < 0:
         raise ConfigError(f"--workers must be >= 0 (0: the default, 2), got {cfg['workers']}")
+    packing = parse_pack_mb(cfg["pack_mb"])
     from mavp.sim.params import load_sim_params, without_base_error
     from mavp.sim.record import record_dataset
 
@@ -79,7 +83,7 @@ def sim_record(task: str = typer.Option(None, help="task name"),
     if not cfg["base_error"]:
         params = without_base_error(params)
     record_dataset(cfg["task"], int(cfg["episodes"]), cfg["out"], seed=int(cfg["seed"]), params=params,
-                   workers=int(cfg["workers"]) or None, resume=bool(cfg["resume"]))
+                   workers=int(cfg["workers"]) or None, resume=bool(cfg["resume"]), packing=packing)
     save_config(Path(cfg["out"]) / "meta" / "mavp" / "record_config.json", "sim record", cfg)
     from mavp.data import dataset_info, format_dataset_info
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import typer
 import yaml
 
-from mavp.cli.config import ConfigError
+from mavp.cli.config import ConfigError, PackOpt, parse_pack_mb
 
 
 def register(app: typer.Typer, dataset_app: typer.Typer) -> None:
@@ -28,22 +28,25 @@ def register(app: typer.Typer, dataset_app: typer.Typer) -> None:
                        skip_refused: bool = typer.Option(False, help="leave out episodes whose streams have "
                                                                      "gaps instead of failing"),
                        as_json: bool = typer.Option(False, "--json", help="print the mavp.import/1 report"),
+                       pack_mb: str = PackOpt,
                        print_config: bool = typer.Option(False, "--print-config",
                                                          help="print the resolved robot config and exit")):
         """Convert recorded robot data into a mavp dataset, synchronised to the control rate."""
         if config is None:
             raise ConfigError("--config ROBOT.yaml is required (see examples/robot/robot.yaml)")
+        packing = parse_pack_mb(pack_mb)
         from mavp.importers import import_dataset, load_robot_config
 
         robot = load_robot_config(config)
         if print_config:
             typer.echo(yaml.safe_dump({"command": "dataset import", "source": str(source), "out": str(out),
-                                       "task": task, "skip_refused": skip_refused, "robot": robot.to_json()},
+                                       "task": task, "skip_refused": skip_refused, "pack_mb": pack_mb, "robot": robot.to_json()},
                                       sort_keys=False), nl=False)
             raise typer.Exit(0)
         if out is None:
             raise ConfigError("--out DATA is required")
-        report = import_dataset(source, robot, out, task=task, skip_refused=skip_refused, progress=not as_json)
+        report = import_dataset(source, robot, out, task=task, skip_refused=skip_refused, progress=not as_json,
+                               packing=packing)
         if as_json:
             typer.echo(json.dumps(report, indent=2))
             return

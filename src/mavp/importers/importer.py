@@ -18,6 +18,7 @@ from typing import Any
 
 from mavp.data import features as F
 from mavp.data.errors import DatasetError
+from mavp.data.meta import Packing
 from mavp.data.writer import DatasetWriter
 from mavp.importers.config import RobotConfig, load_robot_config
 from mavp.importers.episode import RawEpisode, synchronise
@@ -33,12 +34,14 @@ def source_kind(source: Path) -> str:
 
 
 def import_dataset(source: str | Path, config: str | Path | RobotConfig, out: str | Path,
-                   task: str | None = None, skip_refused: bool = False, progress: bool = True) -> dict[str, Any]:
+                   task: str | None = None, skip_refused: bool = False, progress: bool = True,
+                   packing: Packing | None = None) -> dict[str, Any]:
     """Import every episode of SOURCE into the new dataset OUT; returns the import report.
 
     ``task``: the task name of every episode (default: the config's, then the source's own,
     then "unknown"); ``skip_refused``: leave out episodes refused by synchronisation (listed
-    under "refused") instead of failing the import."""
+    under "refused") instead of failing the import; ``packing``: how episodes share files
+    (default one episode per file)."""
     from tqdm import tqdm
 
     source, out = Path(source), Path(out)
@@ -72,7 +75,7 @@ def import_dataset(source: str | Path, config: str | Path | RobotConfig, out: st
                               "config": cfg.to_json(), "episodes": 0, "frames": 0, "per_episode": [], "refused": []}
     try:
         with DatasetWriter(tmp, fps=cfg.control_hz, cameras=cameras, vector_features=F.VECTOR_FEATURES,
-                           mavp_meta={"calibration": calib_json}, robot_type=cfg.robot_type,
+                           mavp_meta={"calibration": calib_json}, robot_type=cfg.robot_type, packing=packing,
                            mavp_files={"robot.urdf": calibration.urdf_path, "robot.yaml": cfg.path,
                                        "calibration.yaml": calibration.path}) as writer:
             bar = tqdm(desc=f"import {source.name}", unit="ep", disable=not progress)

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from mavp.data import features as F
+from mavp.data.meta import Packing
 from mavp.data.staging import StagedEpisode, stage_episode
 from mavp.parallel import default_workers
 
@@ -137,10 +138,13 @@ def check_record_target(out: str | Path, task: str, seed: int, sim_params_hash: 
 
 
 def record_dataset(task: str, episodes: int, out: str | Path, seed: int = 0, params: dict | None = None,
-                   workers: int | None = None, resume: bool = False, progress: bool = True) -> Path:
+                   workers: int | None = None, resume: bool = False, progress: bool = True,
+                   packing: Packing | None = None) -> Path:
     """Record ``episodes`` demonstrations of ``task`` into the dataset folder ``out``. Episode
     k uses seed ``seed + k``. With ``resume``, continues after the episodes already there: only
-    a recording of the same task, seed and simulator parameters (``meta/mavp/sim.json``)."""
+    a recording of the same task, seed and simulator parameters (``meta/mavp/sim.json``).
+    ``packing``: how episodes share files (None: one episode per file, or on resume the
+    recording's own)."""
     from tqdm import tqdm
 
     from mavp.data import DatasetWriter
@@ -159,7 +163,7 @@ def record_dataset(task: str, episodes: int, out: str | Path, seed: int = 0, par
                 "seed": seed, "qpos_dim": int(probe.model.nq)}
     writer = DatasetWriter(out, fps=probe.control_hz, cameras=cameras, vector_features=F.VECTOR_FEATURES,
                            mavp_meta={"calibration": calibration_dict(probe), "sim": sim_meta},
-                           mavp_files={"robot.urdf": probe.robot.to_urdf()}, append=resume)
+                           mavp_files={"robot.urdf": probe.robot.to_urdf()}, append=resume, packing=packing)
     probe.close()
     try:
         done = writer.num_episodes
