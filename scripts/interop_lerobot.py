@@ -277,12 +277,12 @@ def mavp_side(work: Path, repo: Path) -> None:
                                 "--config", str(config), "--out", str(out), "--json"], capture_output=True, text=True)
             expect(r.returncode == 0, f"mavp dataset import exited {r.returncode}: {r.stderr.strip()[-300:]}")
             got, src = Dataset(out), Dataset(work / "mavp_a")
-            expect(got.num_episodes == expected[name], f"{got.num_episodes} episodes imported")
+            expect(len(got.episode_indices) == expected[name], f"{len(got.episode_indices)} episodes imported")
             x, y = got.episode(0), src.episode(0)
             m = min(len(x.frames[F.ACTION]), len(y.frames[F.ACTION]))
             err = float(np.abs(x.frames[F.STATE][:m] - y.frames[F.STATE][:m]).max())
             expect(err < 1e-4, f"episode 0's state differs from mavp_a's by {err}")
-            return f"{got.num_episodes} episodes; episode 0's state within {err:.1e} of the original"
+            return f"{len(got.episode_indices)} episodes; episode 0's state within {err:.1e} of the original"
         check(f"mavp-import-{name}", imp)
 
 
