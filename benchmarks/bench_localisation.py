@@ -1,7 +1,8 @@
 """Map localisation latency per stereo query on one core, and stereo VO speed and drift.
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_localisation.py MAP QUERY_DATA
-        [--queries 50] [--seed 0] [--moving-masks stereo-flow] [--vo-episode E] [--vo-frames N]
+        [--queries 50] [--seed 0] [--moving-masks stereo-flow] [--moving-test keypoints|pixels]
+        [--vo-episode E] [--vo-frames N]
         [--out out/bench_localisation]
 
 Localisation: ``--queries`` held-out stereo pairs of QUERY_DATA (episodes that did not build
@@ -46,6 +47,8 @@ def main() -> None:
     ap.add_argument("--queries", type=int, default=50)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--moving-masks", default="off", help="LocaliserConfig.moving_masks (off | stereo-flow)")
+    ap.add_argument("--moving-test", default=LocaliserConfig.moving_test,
+                    help="LocaliserConfig.moving_test (keypoints | pixels: the dense masks)")
     ap.add_argument("--vo-episode", type=int, default=None, help="default: the first held-out episode")
     ap.add_argument("--vo-frames", type=int, default=None)
     ap.add_argument("--out", type=Path, default=Path("out/bench_localisation"))
@@ -54,7 +57,7 @@ def main() -> None:
     m, ds = load_map(args.map), Dataset(args.data)
     held = held_out_episodes(m, ds)
     load_before = os.getloadavg()
-    cfg = LocaliserConfig(moving_masks=args.moving_masks)
+    cfg = LocaliserConfig(moving_masks=args.moving_masks, moving_test=args.moving_test)
     loc = Localiser(m, cfg, robot=RobotModel.from_dataset(ds))
     picks = sample_queries(ds, held, args.queries, args.seed)
     frames = list(query_frames(ds, picks, loc))  # decode first: only localisation is timed
@@ -75,6 +78,7 @@ def main() -> None:
     result = {
         "schema": "mavp.bench_localisation/1", "map": str(m.path), "data": str(ds.root),
         "resolution": [w, h], "queries": len(frames), "opencv_threads": 1, "moving_masks": loc.moving_masks_mode,
+        "moving_test": cfg.moving_test if loc.moving_masks_mode != "off" else None,
         "latency_ms_per_stereo_query": {"p50": float(np.percentile(lat, 50)), "p95": float(np.percentile(lat, 95)),
                                         "mean": float(np.mean(lat))},
         "cpu_ms_per_stereo_query": cpu_ms,

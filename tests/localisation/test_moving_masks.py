@@ -26,6 +26,9 @@ def test_settings_are_checked_and_say_which_frames_to_pass():
         LocaliserConfig(moving_masks="vggt4d")
     with pytest.raises(ValueError, match="moving_gap_frames"):
         LocaliserConfig(moving_masks="stereo-flow", moving_gap_frames=0)
+    assert LocaliserConfig().moving_test == "keypoints"
+    with pytest.raises(ValueError, match="moving_test must be one of"):
+        LocaliserConfig(moving_test="sparse")
 
 
 def test_auto_turns_moving_masks_on_for_a_map_that_removed_moving_landmarks(loc_map, robot):
@@ -95,8 +98,28 @@ def test_a_patch_that_moves_is_masked_and_the_query_still_localises(moving_on, l
     res = moving_on.localise(left, right, S[1], O[1], [before])
     assert res.accepted, res.reason
     assert "moving_masks" in res.timings_ms
+    # what localise uses: the test at the keypoints ("keypoints", the default), or the dense
+    # mask read there ("pixels"); both drop the card's keypoints and keep nearly all the others
+    feats = {role: moving_on._view_features(img, role, S[1], {}) for role, img in (("left", left), ("right", right))}
+    px = np.floor(feats["left"].keypoints).astype(int)
+    on_card, off = card[px[:, 1], px[:, 0]], static[px[:, 1], px[:, 0]]
+    fast = moving_on.moving_keypoints(left, right, S[1], feats, O[1], [before])["left"]
+    dense = moving_on.moving_keypoints(left, right, S[1], feats, O[1], [before], mode="pixels")["left"]
+    np.testing.assert_array_equal(dense, m[px[:, 1], px[:, 0]])
+    assert on_card.sum() >= 5 and fast[on_card].mean() > 0.8 and dense[on_card].mean() > 0.8
+    assert fast[off].mean() < 0.05 and (fast == dense).mean() > 0.9
     # without earlier frames (a run's first query) only the robot is masked
     assert moving_on.moving_masks(left, right, S[1], O[1], []) == {}
+
+
+def test_robot_masks_are_kept_read_only_and_equal_the_projection(moving_on, loc_dataset):
+    from mavp.robot.projection import ArmMaskProjector
+
+    _, _, S, _ = _frames(loc_dataset, [5])
+    m = moving_on.robot_mask(S[0], "left")
+    assert moving_on.robot_mask(S[0], "left") is m and not m.flags.writeable
+    np.testing.assert_array_equal(m, ArmMaskProjector(moving_on.robot).project(S[0], "head_left", moving_on.dilate_px))
+    assert moving_on.robot_mask(S[0], "left", 2).sum() < m.sum()
 
 
 def test_the_cameras_motion_comes_from_the_vo_where_given(moving_on, loc_map, loc_dataset, robot):

@@ -56,6 +56,42 @@ def test_moving_patch_is_dynamic_and_scene_is_static(dataset):
     false_alarm = (D & ~truth & ~robot[1]).sum() / (~truth & ~robot[1]).sum()
     assert recall >= 0.8, recall
     assert false_alarm < 0.05, false_alarm
+    # The same test at points only (what localisation asks): SIFT keypoints of the frame.
+    sift = cv2.SIFT_create(contrastThreshold=0.02)
+    pts = np.array([k.pt for k in sift.detect(cv2.cvtColor(imgs[1], cv2.COLOR_RGB2GRAY), None)], np.float32)
+    moving = masker.moving_points(FrameView(imgs[1], robot[1]), StereoContext(right, right_from_left),
+                                  [[FrameView(imgs[0], robot[0])], [FrameView(imgs[2], robot[2])]],
+                                  cam.K(opencv=True), pts)
+    r, c = np.round(pts[:, 1]).astype(int), np.round(pts[:, 0]).astype(int)
+    on_patch = truth[r, c]
+    # away from the patch by more than the reach of its moving keypoints (the dense mask's dilation)
+    reach = masker.s.point_reach_px
+    near = np.zeros_like(truth)
+    near[TOP - reach:TOP + SIZE + reach, LEFT - reach:LEFT + SIZE + reach] = True
+    static = ~near[r, c] & ~robot[1][r, c]
+    assert on_patch.sum() >= 10 and moving[on_patch].mean() >= 0.8, moving[on_patch].mean()
+    # Lucas-Kanade flags more static points than the dense mask's pixels (here the camera's motion
+    # is fitted to the images; measured on localisation queries: docs/results/mapping_history.md)
+    assert static.sum() >= 100 and moving[static].mean() < 0.08, moving[static].mean()
+    assert (moving[static | on_patch] == D[r, c][static | on_patch]).mean() >= 0.9  # as the dense mask
+    assert masker.moving_points(FrameView(imgs[1], robot[1]), StereoContext(right, right_from_left), [],
+                                cam.K(opencv=True), pts[:0]).shape == (0,)
+
+
+def test_static_residual_is_the_reprojection_or_epipolar_distance():
+    """Against the closed form: a point 2 m ahead, the camera 10 cm to the left (the scene
+    shifts right by f * 0.1 / 2 = 10 px): a flow 3 px right and 4 px down of that lies 5 px
+    off; without depth, what counts is the 4 px across the (horizontal) epipolar line."""
+    from mavp.mapping.dynamic_masks import _static_residual
+
+    K = np.array([[200.0, 0, 160], [0, 200.0, 120], [0, 0, 1]])
+    n_from_t = _translation_x(0.1)
+    hom = np.array([[100.0, 80.0, 1.0], [100.0, 80.0, 1.0]], np.float32)
+    rays = hom @ np.linalg.inv(K).T
+    u1 = np.array([113.0, 113.0], np.float32)
+    v1 = np.array([84.0, 84.0], np.float32)
+    res = _static_residual(hom, rays, np.array([2.0, 0.0], np.float32), u1, v1, K, np.linalg.inv(K), n_from_t)
+    np.testing.assert_allclose(res, [5.0, 4.0], atol=1e-4)
 
 
 def _translation_x(x: float) -> np.ndarray:

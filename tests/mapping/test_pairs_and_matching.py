@@ -119,6 +119,31 @@ def test_mutual_nn_and_ratio_test():
     assert mutual_nn(d0[:0], d1, 0.8).shape == (0, 2)
 
 
+def test_mutual_nn_matches_the_distance_matrix_reference():
+    """The plain computation on the whole squared-distance matrix (argmin both ways, the two
+    smallest of each row for the ratio test) gives the same matches, near-duplicates included."""
+    rng = np.random.default_rng(1)
+
+    def reference(d0, d1, ratio):
+        dist2 = np.maximum(2.0 - 2.0 * (d0 @ d1.T), 0.0)
+        nn01, nn10 = np.argmin(dist2, axis=1), np.argmin(dist2, axis=0)
+        i = np.arange(len(d0))
+        ok = nn10[nn01] == i
+        if ratio is not None:
+            two = np.sort(dist2, axis=1)[:, :2]
+            ok &= two[:, 0] < ratio ** 2 * two[:, 1]
+        return np.stack([i[ok], nn01[ok]], 1)
+
+    for n0, n1 in ((300, 250), (40, 2)):
+        d0 = np.abs(rng.normal(size=(n0, 128))).astype(np.float32)
+        d1 = np.concatenate([d0[rng.permutation(n0)[: n1 // 2]] + 0.02 * rng.normal(size=(n1 // 2, 128)),
+                             np.abs(rng.normal(size=(n1 - n1 // 2, 128)))]).astype(np.float32)
+        d0 /= np.linalg.norm(d0, axis=1, keepdims=True)
+        d1 /= np.linalg.norm(d1, axis=1, keepdims=True)
+        for ratio in (0.8, None):
+            np.testing.assert_array_equal(mutual_nn(d0, d1, ratio), reference(d0, d1, ratio))
+
+
 def test_config_validation_says_what_to_fix():
     with pytest.raises(ValueError, match="pairs_per_episode"):
         MapConfig(pairs_per_episode=1)

@@ -12,6 +12,7 @@ from mavp.mapping.config import EGO_MOTIONS
 
 LOCALISATION_MODES = ("ongoing", "initial")
 MOVING_MASKS = ("off", "stereo-flow", "auto")
+MOVING_TESTS = ("keypoints", "pixels")
 
 
 def _check(ok: bool, cls: str, msg: str) -> None:
@@ -50,7 +51,11 @@ class LocaliserConfig:
     earlier frames of the same camera, which the caller passes (``Localiser.localise``'s
     ``earlier``: the frame ``moving_gap_frames`` before, then the one just before as the
     fallback); flow residuals above ``moving_residual_px`` are moving. Only past frames are
-    used, so it runs online. "off" masks the robot only. "auto" (the default) turns them on
+    used, so it runs online. ``moving_test``: "keypoints" (the default) makes the masker's test
+    at the query's keypoints only, with Lucas-Kanade tracks for the flow and the stereo depth
+    (``StereoFlowMasker.moving_points``); "pixels" computes the dense mask as the map does
+    (SGBM depth, DIS flow at half resolution) and reads it at the keypoints, several times
+    slower. "off" masks the robot only. "auto" (the default) turns them on
     for a map in which more than ``moving_auto_fraction`` of the landmarks were removed as
     moving when it was built (``quality.moving_landmarks_removed``: a conveyor, a carried
     object) and a robot model is given, and leaves them off otherwise;
@@ -85,6 +90,7 @@ class LocaliserConfig:
     moving_gap_frames: int = 3
     moving_residual_px: float = 1.5
     moving_ego_motion: str = "stereo-vo"
+    moving_test: str = "keypoints"
     seed: int = 0
 
     def __post_init__(self):
@@ -115,6 +121,8 @@ class LocaliserConfig:
         _check(isinstance(self.moving_gap_frames, int) and self.moving_gap_frames >= 1, c,
                f"moving_gap_frames must be an int >= 1, got {self.moving_gap_frames!r}")
         _check(self.moving_residual_px > 0, c, f"moving_residual_px must be > 0, got {self.moving_residual_px}")
+        _check(self.moving_test in MOVING_TESTS, c,
+               f"moving_test must be one of {MOVING_TESTS}, got {self.moving_test!r}")
         _check(self.moving_ego_motion in EGO_MOTIONS, c,
                f"moving_ego_motion must be one of {EGO_MOTIONS}, got {self.moving_ego_motion!r}")
 

@@ -25,6 +25,7 @@ on past frames only):
 from __future__ import annotations
 
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -157,6 +158,20 @@ def _fuse_covariances(a: np.ndarray | None, b: np.ndarray | None) -> np.ndarray 
         return None
 
 
+def _recall(cache: OrderedDict, key):
+    """The value kept under ``key`` (now the most recent), or None."""
+    value = cache.get(key)
+    if value is not None:
+        cache.move_to_end(key)
+    return value
+
+
+def _remember(cache: OrderedDict, key, value, size: int) -> None:
+    cache[key] = value
+    while len(cache) > size:
+        cache.popitem(last=False)
+
+
 class Localiser:
     """Localises head stereo pairs in one map folder.
 
@@ -194,6 +209,8 @@ class Localiser:
             from mavp.robot.projection import ArmMaskProjector
 
             self._projector = ArmMaskProjector(robot)
+        self._robot_masks: OrderedDict = OrderedDict()
+        self._fk: OrderedDict = OrderedDict()
         self._masker = None
         if self.moving_masks_mode != "off":
             if robot is None:
@@ -201,8 +218,8 @@ class Localiser:
                                  "robot's own motion is told apart from the scene's with its kinematics")
             from mavp.mapping.dynamic_masks import StereoFlowMasker, StereoFlowSettings
 
-            # Half-resolution flow (DIS's finest level 1): on conveyor_picking's held-out queries it
-            # kept the same 94/100 consistent pairs as full resolution at 2/3 of the latency.
+            # For moving_test "pixels": half-resolution flow (DIS's finest level 1), which kept the
+            # map's full-resolution acceptance at lower cost (docs/results/mapping_history.md).
             self._masker = StereoFlowMasker(StereoFlowSettings(residual_px=c.moving_residual_px,
                                                                flow_finest_scale=1))
         self._references, self._vectors, self._vocabulary = self._load_references()
@@ -273,11 +290,29 @@ class Localiser:
                              f"{cam['name']!r} camera, got {img.shape} {img.dtype}")
         return img
 
-    def robot_mask(self, state, role: str) -> np.ndarray | None:
-        """(H, W) bool, True where the projected robot covers the pixel (None without a robot)."""
+    def robot_mask(self, state, role: str, dilate_px: int | None = None) -> np.ndarray | None:
+        """(H, W) bool, read-only, True where the projected robot covers the pixel, dilated by
+        ``dilate_px`` (None: the map's ``arm_mask_dilate_px``); None without a robot. A query's
+        moving masks and features use the same state's mask, so the last few are kept."""
         if self._projector is None:
             return None
-        return self._projector.project(state, self.cameras[role]["name"], self.dilate_px)
+        d = self.dilate_px if dilate_px is None else dilate_px
+        key = (np.asarray(state, float).tobytes(), role, d)
+        mask = _recall(self._robot_masks, key)
+        if mask is None:
+            mask = self._projector.project(state, self.cameras[role]["name"], d, poses=self._link_poses(state))
+            mask.flags.writeable = False
+            _remember(self._robot_masks, key, mask, 16)
+        return mask
+
+    def _link_poses(self, state) -> dict[str, np.ndarray]:
+        """The robot model's ``link_poses(state)`` (forward kinematics), the last few kept."""
+        key = np.asarray(state, float).tobytes()
+        poses = _recall(self._fk, key)
+        if poses is None:
+            poses = self.robot.link_poses(state)
+            _remember(self._fk, key, poses, 8)
+        return poses
 
     def _frame_view(self, img, role: str, state, odom_pose, dilate_px: int, vo_from_cam=None):
         """A ``dynamic_masks.FrameView`` of one camera's image at one time; vo_from_cam: the
@@ -291,7 +326,7 @@ class Localiser:
             odom = np.asarray(odom_pose, float)
             if odom.shape != (3,) or not np.isfinite(odom).all():
                 raise ValueError(f"odom_pose must be a finite (x, y, yaw), got {odom_pose!r}")
-            odom_from_cam = transform_from_pose2d(odom) @ self.robot.base_from_cam(state, name)
+            odom_from_cam = transform_from_pose2d(odom) @ self.robot.base_from_cam(state, name, self._link_poses(state))
         vo = None
         if vo_from_cam is not None:
             vo = np.asarray(vo_from_cam, float)
@@ -299,16 +334,45 @@ class Localiser:
                 raise ValueError(f"vo_from_cam must be a finite (4, 4) transform, got shape {vo.shape}")
             if role == "right":  # the right camera hangs on the rig beside the left one
                 vo = vo @ invert(self.right_from_left)
-        return FrameView(self._check_image(img, role), self._projector.project(state, name, dilate_px), odom_from_cam,
+        return FrameView(self._check_image(img, role), self.robot_mask(state, role, dilate_px), odom_from_cam,
                          vo, None if vo is None else 0)
 
     def moving_masks(self, left, right, state, odom_pose=None, earlier=(), vo_from_cam=None) -> dict[str, np.ndarray]:
         """Per role, (H, W) bool: True where the scene moves between the ``earlier`` frames (in
-        order of preference; see ``EarlierFrame``) and the query; {} when moving masks are off,
-        nothing earlier is given, or there is no right image to take depth from. vo_from_cam:
-        the left camera's pose in the caller's VO now (see ``EarlierFrame.vo_from_cam``)."""
+        order of preference; see ``EarlierFrame``) and the query, as the map's dynamic masks
+        find it (``StereoFlowMasker.mask``); {} when moving masks are off, nothing earlier is
+        given, or there is no right image to take depth from. vo_from_cam: the left camera's
+        pose in the caller's VO now (see ``EarlierFrame.vo_from_cam``)."""
+        return {role: self._masker.mask(*args)
+                for role, args in self._moving_inputs(left, right, state, odom_pose, earlier, vo_from_cam)}
+
+    def moving_keypoints(self, left, right, state, features: dict[str, Features], odom_pose=None, earlier=(),
+                         vo_from_cam=None, mode: str | None = None) -> dict[str, np.ndarray]:
+        """Per role in ``features`` (the view's ``Features``), (N,) bool: which keypoints lie on
+        something that moves (the arguments as ``moving_masks``). ``mode`` (None: the config's
+        ``moving_test``): "keypoints", the masker's test at the keypoints only
+        (``StereoFlowMasker.moving_points``); "pixels", ``moving_masks`` read at the keypoints."""
+        mode = mode or self.config.moving_test
+        if mode not in ("keypoints", "pixels"):
+            raise ValueError(f"mode must be 'keypoints' or 'pixels', got {mode!r}")
+        out = {}
+        for role, args in self._moving_inputs(left, right, state, odom_pose, earlier, vo_from_cam):
+            if role not in features:
+                continue
+            kp = features[role].keypoints
+            if mode == "keypoints":
+                out[role] = self._masker.moving_points(*args, kp - 0.5)  # COLMAP -> OpenCV pixel centres
+            else:
+                m = self._masker.mask(*args)
+                px = np.floor(kp).astype(int)
+                out[role] = m[np.clip(px[:, 1], 0, m.shape[0] - 1), np.clip(px[:, 0], 0, m.shape[1] - 1)]
+        return out
+
+    def _moving_inputs(self, left, right, state, odom_pose, earlier, vo_from_cam):
+        """Per role, (role, (ref, stereo, [candidates], K)): the masker's inputs; none when the
+        moving masks are off, nothing earlier is given, or there is no right image."""
         if self._masker is None or not earlier or right is None:
-            return {}
+            return
         from mavp.mapping.dynamic_masks import StereoContext
 
         if state is None:
@@ -317,20 +381,21 @@ class Localiser:
         partner_from_cam = {"left": self.right_from_left, "right": invert(self.right_from_left)}
         if self.config.moving_ego_motion != "stereo-vo":
             vo_from_cam = None
-        out = {}
         for role in ROLES:
-            # neighbours as mapping takes them: the robot mask dilated by 2 px
-            side = [self._frame_view(getattr(e, role), role, e.state, e.odom_pose, 2,
-                                     e.vo_from_cam if vo_from_cam is not None else None)
-                    for e in earlier if getattr(e, role) is not None]
-            if not side:
+            usable = [e for e in earlier if getattr(e, role) is not None]
+            if not usable:
                 continue
+            for e in usable:
+                self._check_image(getattr(e, role), role)
+            # neighbours as mapping takes them: the robot mask dilated by 2 px; built when the
+            # masker asks for them (it stops at the first whose motion to the query is known)
+            side = (self._frame_view(getattr(e, role), role, e.state, e.odom_pose, 2,
+                                     e.vo_from_cam if vo_from_cam is not None else None) for e in usable)
             partner = "right" if role == "left" else "left"
             stereo = StereoContext(self._check_image(images[partner], partner), partner_from_cam[role])
             ref = self._frame_view(images[role], role, state, odom_pose, self.dilate_px, vo_from_cam)
             K = self.robot.camera(self.cameras[role]["name"]).K(opencv=True)
-            out[role] = self._masker.mask(ref, stereo, [side], K)
-        return out
+            yield role, (ref, stereo, [side], K)
 
     def localise_view(self, image, role: str, state=None, timings: dict[str, float] | None = None,
                       moving: np.ndarray | None = None, gate_sigma: bool = True) -> ViewResult:
@@ -338,11 +403,15 @@ class Localiser:
         pixels to leave out besides the robot (``moving_masks``); gate_sigma: apply
         ``max_position_sigma_cm`` to this view (``localise`` gates a stereo pair's fused sigma
         instead)."""
+        timings = timings if timings is not None else {}
+        f = self._view_features(image, role, state, timings, moving)
+        return self._localise_features(f, role, timings, gate_sigma)
+
+    def _view_features(self, image, role: str, state, timings: dict[str, float], moving=None) -> Features:
+        """The view's features outside the robot (and ``moving``, (H, W) bool, when given)."""
         if role not in ROLES:
             raise ValueError(f"role must be one of {ROLES}, got {role!r}")
-        c = self.config
         img = self._check_image(image, role)
-        timings = timings if timings is not None else {}
         t0 = time.perf_counter()
         keep = None
         if state is not None:
@@ -351,8 +420,13 @@ class Localiser:
         if moving is not None:
             keep = ~moving if keep is None else keep & ~moving
         f = self.extractor.extract(img, keep)
+        timings["features"] = timings.get("features", 0.0) + (time.perf_counter() - t0) * 1e3
+        return f
+
+    def _localise_features(self, f: Features, role: str, timings: dict[str, float], gate_sigma: bool) -> ViewResult:
+        """PnP of one view's features against the retrieved references, gated."""
+        c = self.config
         t1 = time.perf_counter()
-        timings["features"] = timings.get("features", 0.0) + (t1 - t0) * 1e3
         if len(f) < c.min_inliers:
             timings["matching"] = timings.get("matching", 0.0)
             return ViewResult.failed(role, f"{role}: only {len(f)} keypoints", keypoints=len(f))
@@ -443,14 +517,20 @@ class Localiser:
                                  "pass robot=RobotModel.from_dataset(...) or state=None")
         timings: dict[str, float] = {}
         t0 = time.perf_counter()
-        moving = {}
+        # Features first (outside the robot), then the keypoints on moving things leave. SIFT
+        # masks its detections after finding them, so this keeps what a mask at extraction keeps.
+        feats = {role: self._view_features(img, role, state, timings)
+                 for role, img in (("left", left), ("right", right)) if img is not None}
         if self._masker is not None:
-            moving = self.moving_masks(left, right, state, odom_pose, earlier, vo_from_cam)
-            timings["moving_masks"] = (time.perf_counter() - t0) * 1e3
+            t1 = time.perf_counter()
+            moving = self.moving_keypoints(left, right, state, feats, odom_pose, earlier, vo_from_cam)
+            for role, m in moving.items():
+                f = feats[role]
+                feats[role] = Features(f.keypoints[~m], f.descriptors[~m], f.scores[~m])
+            timings["moving_masks"] = (time.perf_counter() - t1) * 1e3
         # With two views, the sigma gate is the pair's (below), on their fused covariance.
-        lv = self.localise_view(left, "left", state, timings, moving.get("left"), gate_sigma=right is None)
-        rv = None if right is None else self.localise_view(right, "right", state, timings, moving.get("right"),
-                                                            gate_sigma=False)
+        lv = self._localise_features(feats["left"], "left", timings, gate_sigma=right is None)
+        rv = None if right is None else self._localise_features(feats["right"], "right", timings, gate_sigma=False)
         timings["total"] = (time.perf_counter() - t0) * 1e3
         d_m = d_deg = None
         left_pose = lv.map_from_cam

@@ -25,7 +25,9 @@ For a reference image I_t of one head camera and a neighbour frame I_n (t +- gap
   4. the flow residual: observed flow minus the flow that depth and motion predict; where
      there is no depth, the distance of the flow's end point from its epipolar line.
 Pixels whose residual exceeds ``residual_px`` for either neighbour are dynamic; small blobs
-are dropped and the mask is dilated. VGGT4D is available behind the same interface
+are dropped and the mask is dilated. Query-time localisation needs the answer at its keypoints
+only: ``StereoFlowMasker.moving_points`` makes the same test there, with Lucas-Kanade tracks of
+the points for the flow and for the stereo depth. VGGT4D is available behind the same interface
 (``Vggt4dMasker``) and is probed at run time; nothing is ever downloaded.
 """
 
@@ -104,11 +106,34 @@ class StereoFlowSettings:
     grow_px: int = 10
     depth_edge_rel: float = 0.03
     flow_finest_scale: int = 0  # DIS flow's finest pyramid level: 0 full resolution, 1 half resolution
+    # moving_points: a moving point needs another within this distance, and an unreliable point
+    # (its tracks fail the checks) this near a moving one is moving too: the mask's dilation
+    # plus about the spacing of SIFT keypoints
+    point_reach_px: int = 12
     # How far (``_motion_distance``) the image's motion may lie from odometry + FK's before
     # odometry overrules it: prior_tolerance_m plus prior_tolerance_rel of odometry's motion.
     # The simulated base odometry errs by up to ~20% of each step.
     prior_tolerance_m: float = 0.01
     prior_tolerance_rel: float = 0.3
+
+
+@dataclass(frozen=True)
+class _PixelGrid:
+    """Per-pixel constants of an image under intrinsics K: uu, vv (H, W) float32 pixel
+    coordinates; homogeneous (H, W, 3) float32 (u, v, 1); rays (H, W, 3) float64 K^-1 (u, v, 1)."""
+
+    uu: np.ndarray
+    vv: np.ndarray
+    homogeneous: np.ndarray
+    rays: np.ndarray
+    Kinv: np.ndarray
+
+    @classmethod
+    def of(cls, K: np.ndarray, h: int, w: int) -> _PixelGrid:
+        uu, vv = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+        homogeneous = np.stack([uu, vv, np.ones_like(uu)], -1)
+        Kinv = np.linalg.inv(K)
+        return cls(uu, vv, homogeneous, homogeneous @ Kinv.T, Kinv)
 
 
 def _gray(rgb: np.ndarray) -> np.ndarray:
@@ -129,6 +154,7 @@ class StereoFlowMasker:
             minDisparity=0, numDisparities=settings.num_disparities, blockSize=block,
             P1=8 * block * block, P2=32 * block * block, disp12MaxDiff=1, uniquenessRatio=10,
             speckleWindowSize=100, speckleRange=2, mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)
+        self._grid_cache = None
 
     def __reduce__(self):  # the OpenCV matchers do not pickle: a worker process makes its own
         return (StereoFlowMasker, (self.s,))
@@ -153,15 +179,13 @@ class StereoFlowMasker:
         g0 = _gray(ref.image)
         h, w = g0.shape
         depth = self.depth(g0, _gray(stereo.image), stereo.partner_from_cam, K)
-        uu, vv = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
         has_depth = depth > 0
-        Kinv = np.linalg.inv(K)
-        rays = np.stack([uu, vv, np.ones_like(uu)], -1) @ Kinv.T  # (H, W, 3)
-        X = rays * depth[..., None]
+        grid = self._grid(K, h, w)
         dynamic = np.zeros((h, w), bool)
         for side in neighbours:
             # The first candidate (farthest) whose ego-motion can be measured; nearer frames
-            # are the fallback when the camera turns too fast for tracking.
+            # are the fallback when the camera turns too fast for tracking. A side may be any
+            # iterable: a caller can build its candidates on demand.
             for nb in side:
                 g1 = _gray(nb.image)
                 if ref.vo_segment is not None and ref.vo_segment == nb.vo_segment:
@@ -170,17 +194,27 @@ class StereoFlowMasker:
                 prior = None
                 if ref.odom_from_cam is not None and nb.odom_from_cam is not None:
                     prior = invert(nb.odom_from_cam) @ ref.odom_from_cam
-                n_from_t = self._ego_motion(g0, g1, X, has_depth & ~ref.robot, K, prior)
+                n_from_t = self._ego_motion(g0, g1, grid.rays, depth, has_depth & ~ref.robot, K, prior)
                 if n_from_t is not None:
                     break
-            if n_from_t is None:
-                continue
-            dynamic |= self._residual_test(g0, g1, X, has_depth, uu, vv, Kinv, K, n_from_t,
-                                           ref.robot, nb.robot)
+            else:
+                continue  # no candidate's motion could be measured
+            dynamic |= self._residual_test(g0, g1, depth, grid, K, n_from_t, ref.robot, nb.robot)
         return self._clean(dynamic)
 
-    def _residual_test(self, g0, g1, X, has_depth, uu, vv, Kinv, K, n_from_t, robot0, robot1):
+    def _grid(self, K: np.ndarray, h: int, w: int) -> _PixelGrid:
+        """The pixel coordinates and rays of an (h, w) image under K, kept for the next call."""
+        key = (h, w, np.asarray(K, float).tobytes())
+        if self._grid_cache is None or self._grid_cache[0] != key:
+            self._grid_cache = (key, _PixelGrid.of(K, h, w))
+        return self._grid_cache[1]
+
+    def _residual_test(self, g0, g1, depth, grid: _PixelGrid, K, n_from_t, robot0, robot1):
+        """(H, W) bool: the reliable pixels whose flow to g1 lies more than ``residual_px`` from
+        the static scene's under the camera motion n_from_t. The residual is computed at the
+        reliable pixels only (forward-backward consistent, inside, off the robot)."""
         h, w = g0.shape
+        uu, vv = grid.uu, grid.vv
         fwd = self._flow.calc(g0, g1, None)
         bwd = self._flow.calc(g1, g0, None)
         u1, v1 = uu + fwd[..., 0], vv + fwd[..., 1]
@@ -191,24 +225,93 @@ class StereoFlowMasker:
         lands_on_robot = cv2.remap(robot1.astype(np.uint8), u1, v1, cv2.INTER_NEAREST,
                                    borderMode=cv2.BORDER_CONSTANT, borderValue=1) > 0
         reliable = inside & (fb_err < self.s.fb_check_px) & ~robot0 & ~lands_on_robot
-        R, t = n_from_t[:3, :3], n_from_t[:3, 3]
-        # Where depth is known: observed end point vs the static scene's predicted one.
-        Xn = X @ R.T + t
-        zn = np.where(Xn[..., 2] > 1e-3, Xn[..., 2], np.nan)
-        with np.errstate(invalid="ignore"):
-            pu = K[0, 0] * Xn[..., 0] / zn + K[0, 2]
-            pv = K[1, 1] * Xn[..., 1] / zn + K[1, 2]
-        res_depth = np.hypot(u1 - pu, v1 - pv)
-        # Elsewhere: distance of the end point from its epipolar line (pixels).
-        Fm = Kinv.T @ skew(t) @ R @ Kinv
-        lines = np.stack([uu, vv, np.ones_like(uu)], -1) @ Fm.T
-        p1 = np.stack([u1, v1, np.ones_like(u1)], -1)
-        res_epi = np.abs(np.sum(lines * p1, -1)) / np.maximum(
-            np.hypot(lines[..., 0], lines[..., 1]), 1e-9)
-        res = np.where(has_depth & np.isfinite(res_depth), res_depth, res_epi)
-        return reliable & (res > self.s.residual_px)
+        idx = np.flatnonzero(reliable)
+        res = _static_residual(grid.homogeneous.reshape(-1, 3)[idx], grid.rays.reshape(-1, 3)[idx],
+                               depth.ravel()[idx], u1.ravel()[idx], v1.ravel()[idx], K, grid.Kinv, n_from_t)
+        out = np.zeros(h * w, bool)
+        out[idx] = res > self.s.residual_px
+        return out.reshape(h, w)
 
-    def _ego_motion(self, g0, g1, X, usable, K, prior: np.ndarray | None = None
+    def moving_points(self, ref: FrameView, stereo: StereoContext, neighbours, K: np.ndarray,
+                      points: np.ndarray) -> np.ndarray:
+        """(N,) bool: which of ``points`` (N, 2) float32 pixels of the reference frame (OpenCV's
+        convention: the top-left pixel's centre is (0, 0)) lie on something that moves; the
+        arguments otherwise as ``mask``. The same test as ``mask``, made at the points only:
+        their depth from the stereo pair and their motion to the neighbour by pyramidal
+        Lucas-Kanade tracks (forward and back, ``fb_check_px``) instead of SGBM and DIS; a
+        point whose flow disagrees with the static scene's by more than ``residual_px`` is
+        moving when another such point lies within ``point_reach_px`` (a lone one is a speck,
+        as the mask's opening and blob filter drop), and so is an unreliable point (its tracks
+        fail the checks) within ``point_reach_px`` of a moving one, where the mask's dense flow
+        and dilation would cover it. The camera's motion as ``mask`` finds it (from images it needs the dense
+        depth, computed then)."""
+        pts = np.ascontiguousarray(points, np.float32).reshape(-1, 2)
+        n = len(pts)
+        if n == 0:
+            return np.zeros(0, bool)
+        g0, gp = _gray(ref.image), _gray(stereo.image)
+        h, w = g0.shape
+        hom = np.c_[pts, np.ones(n, np.float32)]
+        Kinv = np.linalg.inv(K)
+        rays = hom @ Kinv.T
+        depth = self._point_depth(g0, gp, pts, stereo.partner_from_cam, K)
+        r0, c0 = _pixel_index(pts, h, w)
+        robot0 = ref.robot[r0, c0]
+        dense = None  # (rays, depth) of every pixel, for an ego-motion from the images
+        moving = np.zeros(n, bool)
+        unreliable = np.ones(n, bool)
+        for side in neighbours:
+            for nb in side:
+                g1 = _gray(nb.image)
+                if ref.vo_segment is not None and ref.vo_segment == nb.vo_segment:
+                    n_from_t = invert(nb.vo_from_cam) @ ref.vo_from_cam
+                    break
+                prior = None
+                if ref.odom_from_cam is not None and nb.odom_from_cam is not None:
+                    prior = invert(nb.odom_from_cam) @ ref.odom_from_cam
+                if dense is None:
+                    d = self.depth(g0, gp, stereo.partner_from_cam, K)
+                    dense = (self._grid(K, h, w).rays, d)
+                n_from_t = self._ego_motion(g0, g1, dense[0], dense[1], (dense[1] > 0) & ~ref.robot, K, prior)
+                if n_from_t is not None:
+                    break
+            else:
+                continue  # no candidate's motion could be measured
+            p1, ok = _track(g0, g1, pts, self.s.fb_check_px)
+            inside = ok & (p1[:, 0] >= 0) & (p1[:, 0] <= w - 1) & (p1[:, 1] >= 0) & (p1[:, 1] <= h - 1)
+            r1, c1 = _pixel_index(p1, h, w)
+            reliable = inside & ~robot0 & ~nb.robot[r1, c1]
+            idx = np.flatnonzero(reliable)
+            res = _static_residual(hom[idx], rays[idx], depth[idx], p1[idx, 0], p1[idx, 1], K, Kinv, n_from_t)
+            moving[idx[res > self.s.residual_px]] = True
+            unreliable &= ~reliable
+        if self.s.point_reach_px > 0 and moving.any():
+            # A lone moving point is a speck (the mask's opening and blob filter drop those):
+            # it needs another within point_reach_px. Unreliable points that near one follow it.
+            idx = np.flatnonzero(moving)
+            d2 = ((pts[idx, None, :] - pts[None, idx, :]) ** 2).sum(-1)
+            moving[idx[(d2 <= self.s.point_reach_px ** 2).sum(1) < 2]] = False
+            if moving.any() and unreliable.any():
+                near = _within(pts[unreliable], pts[moving], self.s.point_reach_px)
+                moving[np.flatnonzero(unreliable)[near]] = True
+        return moving
+
+    def _point_depth(self, gray, partner, pts, partner_from_cam, K) -> np.ndarray:
+        """(N,) depth in metres (0 where unknown) of pixels pts of a rectified horizontal pair:
+        each tracked into the partner image and back (``fb_check_px``); a track that leaves
+        the image or its row (by more than 1 px), or whose disparity falls outside
+        (0.5, num_disparities) px on the partner's side, gives none."""
+        tx = float(partner_from_cam[0, 3])  # partner sits at x = -tx in this camera
+        q, ok = _track(gray, partner, pts, self.s.fb_check_px, levels=4)  # disparities up to num_disparities
+        disp = (pts[:, 0] - q[:, 0]) * (1.0 if tx < 0 else -1.0)
+        w = gray.shape[1]
+        ok &= (q[:, 0] >= 0) & (q[:, 0] <= w - 1) & (np.abs(q[:, 1] - pts[:, 1]) <= 1.0)
+        ok &= (disp > 0.5) & (disp < self.s.num_disparities)
+        depth = np.zeros(len(pts), np.float32)
+        depth[ok] = K[0, 0] * abs(tx) / disp[ok]
+        return depth
+
+    def _ego_motion(self, g0, g1, rays, depth, usable, K, prior: np.ndarray | None = None
                     ) -> np.ndarray | None:
         """cam_n_from_cam_t (4, 4) by PnP + RANSAC on KLT tracks of corners with stereo depth,
         or None when too few tracks agree (the camera moved too fast). With a ``prior``
@@ -228,7 +331,8 @@ class StereoFlowMasker:
         good = (ok1[:, 0] == 1) & (ok2[:, 0] == 1) & (np.linalg.norm(p0b - pts, axis=2)[:, 0]
                                                       < 0.5)
         p0, p1 = pts[good, 0], p1[good, 0]
-        obj = X[np.round(p0[:, 1]).astype(int), np.round(p0[:, 0]).astype(int)].astype(float)
+        r, c = np.round(p0[:, 1]).astype(int), np.round(p0[:, 0]).astype(int)
+        obj = (rays[r, c] * depth[r, c, None]).astype(float)
         img = p1.astype(float)
         first = self._pnp(obj, img, K)
         if first is None:
@@ -306,6 +410,56 @@ class StereoFlowMasker:
             k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * self.s.dilate_px + 1,) * 2)
             m = cv2.dilate(m, k)
         return m.astype(bool)
+
+
+def _static_residual(hom, rays, depth, u1, v1, K, Kinv, n_from_t) -> np.ndarray:
+    """(N,) pixels between where N points of frame t moved to in frame n (u1, v1) and where the
+    static scene would have moved them under n_from_t. hom: (N, 3) float32 (u, v, 1) in frame
+    t; rays: (N, 3) K^-1 hom; depth: (N,) metres, 0 unknown. With depth: the distance from the
+    reprojected point; without (or behind the camera): from its epipolar line."""
+    R, t = n_from_t[:3, :3], n_from_t[:3, 3]
+    res = np.full(len(hom), np.nan)
+    known = np.flatnonzero(depth > 0)
+    Xn = (rays[known] * depth[known, None]) @ R.T + t
+    z = Xn[:, 2]
+    ok = z > 1e-3
+    Xn, z, known = Xn[ok], z[ok], known[ok]
+    pu = K[0, 0] * Xn[:, 0] / z + K[0, 2]
+    pv = K[1, 1] * Xn[:, 1] / z + K[1, 2]
+    res[known] = np.hypot(u1[known] - pu, v1[known] - pv)
+    epi = np.flatnonzero(~np.isfinite(res))
+    Fm = Kinv.T @ skew(t) @ R @ Kinv
+    lines = hom[epi] @ Fm.T
+    p1 = np.stack([u1[epi], v1[epi], np.ones(len(epi), u1.dtype)], -1)
+    res[epi] = np.abs(np.sum(lines * p1, -1)) / np.maximum(np.hypot(lines[:, 0], lines[:, 1]), 1e-9)
+    return res
+
+
+_LK_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 10, 0.03)
+
+
+def _track(g0: np.ndarray, g1: np.ndarray, pts: np.ndarray, fb_px: float, levels: int = 3
+           ) -> tuple[np.ndarray, np.ndarray]:
+    """Pyramidal Lucas-Kanade tracks (9 x 9 windows, ``levels`` pyramid levels above the image)
+    of pts (N, 2) float32 from g0 into g1: (end points (N, 2), ok (N,) bool: tracked both ways
+    and back within fb_px of the start)."""
+    lk = dict(winSize=(9, 9), maxLevel=levels, criteria=_LK_CRITERIA)
+    p1, s1, _ = cv2.calcOpticalFlowPyrLK(g0, g1, pts.reshape(-1, 1, 2), None, **lk)
+    p0, s0, _ = cv2.calcOpticalFlowPyrLK(g1, g0, p1, None, **lk)
+    p1, p0 = p1.reshape(-1, 2), p0.reshape(-1, 2)
+    ok = (s1.ravel() == 1) & (s0.ravel() == 1) & (np.linalg.norm(p0 - pts, axis=1) < fb_px)
+    return p1, ok
+
+
+def _pixel_index(pts: np.ndarray, h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, cols) of the pixels holding pts (N, 2) (OpenCV coordinates), clipped to the image."""
+    return (np.clip(np.round(pts[:, 1]), 0, h - 1).astype(int), np.clip(np.round(pts[:, 0]), 0, w - 1).astype(int))
+
+
+def _within(a: np.ndarray, b: np.ndarray, radius: float) -> np.ndarray:
+    """(len(a),) bool: whether each point of a (N, 2) lies within radius of a point of b (M, 2)."""
+    d2 = ((a[:, None, :] - b[None, :, :]) ** 2).sum(-1)
+    return (d2 <= radius * radius).any(1)
 
 
 def _reprojection_px(n_from_t: np.ndarray, obj: np.ndarray, img: np.ndarray, K) -> np.ndarray:

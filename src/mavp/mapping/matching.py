@@ -34,15 +34,18 @@ def mutual_nn(d0: np.ndarray, d1: np.ndarray, ratio: float | None) -> np.ndarray
     Lowe's ratio test on Euclidean distances when ``ratio`` is given. (K, 2) int32."""
     if len(d0) == 0 or len(d1) == 0:
         return np.zeros((0, 2), np.int32)
+    # The nearest neighbour has the largest dot product; squared distances 2 - 2 sim are
+    # formed for the two best of each row only (the same values as over the whole matrix).
     sim = d0 @ d1.T
-    dist2 = np.maximum(2.0 - 2.0 * sim, 0.0)
-    nn01 = np.argmin(dist2, axis=1)
-    nn10 = np.argmin(dist2, axis=0)
+    nn01 = np.argmax(sim, axis=1)
+    nn10 = np.argmax(sim, axis=0)
     i = np.arange(len(d0))
     ok = nn10[nn01] == i
     if ratio is not None and d1.shape[0] >= 2:
-        part = np.partition(dist2, 1, axis=1)[:, :2]
-        ok &= part[:, 0] < (ratio ** 2) * part[:, 1]
+        best = sim[i, nn01]
+        sim[i, nn01] = -np.inf
+        second = sim.max(axis=1)
+        ok &= np.maximum(2.0 - 2.0 * best, 0.0) < (ratio ** 2) * np.maximum(2.0 - 2.0 * second, 0.0)
     return np.stack([i[ok], nn01[ok]], 1).astype(np.int32)
 
 

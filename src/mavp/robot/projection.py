@@ -76,10 +76,12 @@ class ArmMaskProjector:
                                                         if p.link in links]
         self._geoms = [(p, *primitive_vertices(p)) for p in prims]
 
-    def project(self, state, camera: str | PinholeCamera, dilate_px: int = 0) -> np.ndarray:
-        """(H, W) bool mask, True where the robot covers the pixel."""
+    def project(self, state, camera: str | PinholeCamera, dilate_px: int = 0,
+                poses: dict[str, np.ndarray] | None = None) -> np.ndarray:
+        """(H, W) bool mask, True where the robot covers the pixel. poses: the model's
+        ``link_poses(state)`` when the caller has them already (None: computed here)."""
         cam = camera if isinstance(camera, PinholeCamera) else self.model.camera(camera)
-        poses = self.model.link_poses(state)
+        poses = poses if poses is not None else self.model.link_poses(state)
         cam_from_base = np.linalg.inv(poses[cam.parent_link] @ cam.link_from_cam)
         mask = np.zeros((cam.height, cam.width), np.uint8)
         for prim, verts, edges in self._geoms:
