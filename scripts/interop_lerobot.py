@@ -255,6 +255,31 @@ def mavp_side(work: Path, repo: Path) -> None:
 
     check("mavp-reads-lerobot-aggregated-mavp", packed_read)
 
+    def truncated():
+        # The aggregated dataset keeps mavp's size columns of its sources, which mavp does not
+        # use for another tool's dataset; a cut file must still be caught (LeRobot's videos
+        # are faststart: the moov box first, so the file still opens).
+        import shutil
+
+        cut = work / "mavp_ab_cut"
+        for name in ("data", "wrist_left"):
+            shutil.rmtree(cut, ignore_errors=True)
+            shutil.copytree(work / "mavp_ab", cut)
+            ds = Dataset(cut)
+            expect(ds.file_check == "structure", f"file_check {ds.file_check!r}")
+            path = ds.file_path(0, name)
+            sharing = [i for i in ds.episode_indices if ds.file_path(i, name) == path]
+            size = path.stat().st_size
+            with open(path, "r+b") as f:
+                f.truncate(size - size // 10)
+            bad = Dataset(cut).unreadable
+            expect(sharing and set(sharing) <= set(bad) and all(str(path) in bad[i] for i in sharing),
+                   f"{path} cut by 10%: unreadable {bad}")
+        shutil.rmtree(cut)
+        return "a data file and a (faststart) video of mavp_ab, each cut by 10%, make the episodes in them unreadable"
+
+    check("mavp-catches-truncation-in-lerobot-aggregated", truncated)
+
     robot = {
         "schema": "mavp.robot/1", "robot_type": "mavp_sim",
         "calibration": str(repo / "examples" / "robot" / "calibration.yaml"),

@@ -416,3 +416,108 @@ def test_a_foreign_dataset_is_stamped_on_request_then_checked(packed, tmp_path, 
     data[len(data) // 2] ^= 0xFF          # same size: only the checksum can tell
     path.write_bytes(bytes(data))
     assert f"{path}: checksum mismatch" in Dataset(root).unreadable.get(N - 1, "")
+
+
+def _as_lerobot_aggregated(source: Path, root: Path) -> Path:
+    """A copy of `source` (one episode per file) as LeRobot's `aggregate_datasets` leaves it:
+    every episode's data in one parquet file and every camera's frames in one video (packets
+    remuxed), the episodes table's chunk/file indices and from/to timestamps updated, the
+    other columns kept as they were, mavp's `*/size_bytes` included (they now describe files
+    that are gone), and no meta/mavp/ (aggregate_datasets copies only LeRobot's meta files)."""
+    from mavp.data.video import concat_videos
+
+    root = Path(shutil.copytree(source, root))
+    shutil.rmtree(root / "meta/mavp")
+    path = root / "meta/episodes/chunk-000/file-000.parquet"
+    rows = pq.read_table(path).to_pylist()
+    data = [root / f"data/chunk-000/file-{r['data/file_index']:03d}.parquet" for r in rows]
+    merged = pa.concat_tables([pq.read_table(p) for p in data])
+    for p in data:
+        p.unlink()
+    pq.write_table(merged, root / "data/chunk-000/file-000.parquet")
+    for camera in CAMERAS:
+        prefix = f"videos/{F.image_key(camera)}"
+        parts = [root / prefix / f"chunk-000/file-{r[f'{prefix}/file_index']:03d}.mp4" for r in rows]
+        out = root / prefix / "chunk-000/aggregated.mp4"
+        concat_videos([(p, None) for p in parts], out)
+        for p in parts:
+            p.unlink()
+        out.rename(root / prefix / "chunk-000/file-000.mp4")
+        start = 0.0
+        for r in rows:
+            r[f"{prefix}/chunk_index"], r[f"{prefix}/file_index"] = 0, 0
+            r[f"{prefix}/from_timestamp"], r[f"{prefix}/to_timestamp"] = start, start + r["length"] / FPS
+            start += r["length"] / FPS
+    for r in rows:
+        r["data/chunk_index"], r["data/file_index"] = 0, 0
+    pq.write_table(pa.Table.from_pylist(rows, schema=pq.read_schema(path)), path)
+    return root
+
+
+@pytest.fixture
+def aggregated(unpacked, tmp_path):
+    return _as_lerobot_aggregated(unpacked[0], tmp_path / "aggregated")
+
+
+def test_a_lerobot_aggregated_mavp_dataset_reads_healthy(unpacked, aggregated):
+    """mavp's size columns survive LeRobot's aggregation but no longer match the files: a
+    dataset without meta/mavp/ is another tool's, read with the structure checks of its files
+    (parquet footer, MP4 boxes, rows and frames per episode), and `mavp dataset info` says so."""
+    rows = pq.read_table(aggregated / "meta/episodes/chunk-000/file-000.parquet").to_pylist()
+    size = (aggregated / "data/chunk-000/file-000.parquet").stat().st_size
+    assert rows[0]["data/size_bytes"] not in (None, size)   # stale, as LeRobot leaves them
+    dataset = Dataset(aggregated)
+    assert dataset.format_version is None and dataset.unreadable == {}
+    assert dataset.episode_indices == [0, 1, 2] and dataset.file_check == "structure"
+    info = dataset_info(aggregated)
+    assert info["episodes"] == 3 and info["incomplete"] == [] and info["has_ground_truth"] is False
+    assert info["file_check"] == "structure" and info["checksums"] is False
+    text = format_dataset_info(info)
+    assert "size_bytes" in text and "not used" in text and "--stamp" in text
+    source = Dataset(unpacked[0])
+    for index in (0, 2):
+        assert dataset.shares_files(index)
+        np.testing.assert_array_equal(dataset.episode(index).frames[F.ACTION],
+                                      source.episode(index).frames[F.ACTION])
+        np.testing.assert_array_equal(dataset.images(index, "wrist_left"),
+                                      source.images(index, "wrist_left"))
+
+
+@pytest.mark.parametrize("name", ["data", "head_left"])
+def test_a_truncated_file_of_an_aggregated_dataset_is_still_caught(aggregated, name):
+    dataset = Dataset(aggregated)
+    path = dataset.file_path(1, name)
+    size = path.stat().st_size
+    with open(path, "r+b") as f:
+        f.truncate(size - size // 10)
+    dataset = Dataset(aggregated)
+    assert sorted(dataset.unreadable) == [0, 1, 2]   # all three share the file
+    assert all(str(path) in why and "truncated" in why for why in dataset.unreadable.values())
+    info = dataset_info(aggregated)
+    assert info["episodes"] == 0 and len(info["incomplete"]) == 3
+
+
+def test_a_cut_faststart_video_is_caught_though_it_still_opens(aggregated):
+    """LeRobot writes its videos with the moov box first (faststart): cutting the end of such
+    a file leaves one that opens and claims all its frames; the MP4 box check catches it."""
+    import av
+
+    from mavp.data.video import VideoReader
+
+    path = Dataset(aggregated).file_path(0, "wrist_left")
+    out = path.with_name("faststart.mp4")
+    with av.open(str(path)) as src, av.open(str(out), "w", options={"movflags": "faststart"}) as dst:
+        stream = dst.add_stream_from_template(src.streams.video[0])
+        for packet in src.demux(src.streams.video[0]):
+            if packet.dts is not None:
+                packet.stream = stream
+                dst.mux(packet)
+    out.replace(path)
+    assert Dataset(aggregated).unreadable == {} and dataset_info(aggregated)["episodes"] == 3
+    size = path.stat().st_size
+    with open(path, "r+b") as f:
+        f.truncate(size - size // 10)
+    VideoReader(path, start_s=0.0, length=3 * T).close()   # opening alone does not notice
+    unreadable = Dataset(aggregated).unreadable
+    assert sorted(unreadable) == [0, 1, 2]
+    assert all(f"{path}: {size - size // 10} bytes, its MP4 box 'mdat'" in why for why in unreadable.values())

@@ -208,6 +208,28 @@ def read_json(path: Path) -> Any:
         raise DatasetError(f"{path}: not readable JSON ({e})") from None
 
 
+def parquet_problem(path: Path) -> str | None:
+    """Why `path` is not a whole parquet file by its structure (the "PAR1" magic at both ends,
+    a footer that fits in the file), or None: the check that is left for a file whose size
+    was not recorded, cheap (12 bytes read) and catching any truncation."""
+    try:
+        size = path.stat().st_size
+        with open(path, "rb") as f:
+            head = f.read(4)
+            f.seek(max(size - 8, 0))
+            tail = f.read(8)
+    except FileNotFoundError:
+        return f"{path}: file is missing"
+    except OSError as e:
+        return f"{path}: not readable ({e})"
+    if size < 12 or head != b"PAR1" or tail[4:] != b"PAR1":
+        return f"{path}: {size} bytes, not a whole parquet file (no PAR1 footer: truncated or modified)"
+    footer = int.from_bytes(tail[:4], "little")
+    if footer + 12 > size:
+        return f"{path}: {size} bytes, its parquet footer claims {footer} (truncated or modified)"
+    return None
+
+
 def read_parquet(path: Path, columns: list[str] | None = None) -> pa.Table:
     try:
         return pq.read_table(path, columns=columns)

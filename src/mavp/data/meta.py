@@ -276,11 +276,23 @@ def row_stats(spec: EpisodeSpec, row: Mapping[str, Any]) -> Stats:
     return out
 
 
-def episode_files(spec: EpisodeSpec, row: Mapping[str, Any],
-                  info: Mapping[str, Any]) -> dict[str, tuple[str, int | None]]:
+SIZE_COLUMN_SUFFIX = "/size_bytes"
+
+
+def episode_files(spec: EpisodeSpec, row: Mapping[str, Any], info: Mapping[str, Any],
+                  mavp_columns: bool = True) -> dict[str, tuple[str, int | None]]:
     """name ("data", a camera, "ground_truth") -> (path relative to the root, bytes the file
-    had after this episode's commit, None where not recorded), from info.json's templates."""
+    had after this episode's commit, None where not recorded), from info.json's templates.
+
+    mavp_columns False: the row's mavp columns (the sizes, the ground truth's) are not the
+    dataset's own: another tool (LeRobot's `aggregate_datasets`, its dataset tools) rewrote
+    the files and the episodes table and kept the columns it did not know, which describe the
+    files it read. Then no size is given and there is no ground truth (mavp's per-episode
+    files, which those tools do not copy, and whose episode indices they renumber)."""
     episode = int(row["episode_index"])
+    if not mavp_columns:
+        row = {k: v for k, v in row.items()
+               if not (k.endswith(SIZE_COLUMN_SUFFIX) or k.startswith("mavp/"))}
     data_path = info.get("data_path", DATA_PATH)
     video_path = info.get("video_path") or VIDEO_PATH
     files = {"data": (data_path.format(chunk_index=int(row["data/chunk_index"]),

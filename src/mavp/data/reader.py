@@ -10,7 +10,16 @@ Opening checks every file against the sha256 recorded when it was written
 unreadable with the reason (as a missing or truncated file does), and a meta/ file that differs
 is a `DatasetError` naming it. A format-2 dataset without checksums is refused with the
 command that records them (`Dataset(root, verify=False)` opens it anyway, for that command);
-a format-1 or foreign dataset (which never had them) reads with the size check only.
+a format-1 dataset (which never had them) reads with the size check only.
+
+A dataset without meta/mavp/format.json and without info.json's format-1 "mavp" section was
+written or rewritten by another tool (LeRobot's writer, `aggregate_datasets`, its dataset
+tools). Those tools keep the episodes-table columns they do not know, so mavp's
+`*/size_bytes` may be there, describing the files the tool read, not the ones it wrote: they
+are not used. Its files are checked by their structure instead (a whole parquet file, an MP4
+whose boxes end at the end of the file; `mavp dataset info` also counts each episode's rows
+and checks its video spans), which still catches a truncated file; `file_check` says which
+check a dataset gets.
 """
 
 from __future__ import annotations
@@ -43,6 +52,7 @@ from mavp.data.layout import (
     MAVP_DIR,
     TASKS_PATH,
     check_meta_name,
+    parquet_problem,
     read_json,
     read_parquet,
     writer_active,
@@ -52,12 +62,13 @@ from mavp.data.meta import (
     FORMAT_VERSION,
     Packing,
     episode_files,
+    SIZE_COLUMN_SUFFIX,
     format_version,
     row_stats,
     spec_from_info,
     tasks_from_table,
 )
-from mavp.data.video import VideoConfig, VideoReader
+from mavp.data.video import VideoConfig, VideoReader, mp4_problem
 
 
 @dataclass(frozen=True)
@@ -103,6 +114,9 @@ class Dataset:
         if self._format is not None and not isinstance(self._format, dict):
             raise DatasetError(f"{format_path}: not a JSON object")
         self._version = format_version(self._info, self._format, format_path)
+        # mavp's writer wrote the episodes table: its size and ground-truth columns are the
+        # dataset's own (else another tool's copy of them, see the module docstring).
+        self._mavp_columns = self._version is not None
         stored = self._spec.vector_features
         # Format 1 stored each action part in a column of its own.
         self._legacy_action = F.ACTION not in stored and all(k in stored for k in F.ACTION_PARTS)
@@ -158,6 +172,7 @@ class Dataset:
                 if name != "ground_truth" and self._format.get(f"{kind}_files_size_in_mb"):
                     self._growable.add(relpath)
         self._grown: set[str] = set()
+        self._structure: dict[str, str | None] = {}  # relpath -> structure problem
         self._table_cache: tuple[Path, Any] | None = None
         self._index_cache: dict[Path, np.ndarray] = {}
         # Episode -> {file name: why it is unreadable}, from a size and (where recorded)
@@ -270,6 +285,24 @@ class Dataset:
             return []
         return sorted(p.stem for p in folder.glob("*.json")
                       if p.stem not in (FORMAT_NAME, CHECKSUMS_NAME))
+
+    @property
+    def file_check(self) -> str:
+        """How the episode files are checked when the dataset is opened: "sha256" (against
+        checksums.json), "size" (the sizes the episodes table recorded: format 1) or
+        "structure" (another tool's dataset: whole parquet files and MP4 boxes)."""
+        if self._checked:
+            return "sha256"
+        return "size" if self._mavp_columns else "structure"
+
+    @property
+    def foreign_size_columns(self) -> list[str]:
+        """mavp's size columns that another tool kept in the episodes table although they
+        describe the files it read (not used, see the module docstring); [] otherwise."""
+        if self._mavp_columns or not self._rows:
+            return []
+        row = next(iter(self._rows.values()))
+        return sorted(k for k, v in row.items() if k.endswith(SIZE_COLUMN_SUFFIX) and v is not None)
 
     @property
     def checksummed(self) -> bool:
@@ -393,7 +426,7 @@ class Dataset:
 
     def _row_files(self, row: dict[str, Any]) -> dict[str, tuple[str, int | None]]:
         try:
-            return episode_files(self._spec, row, self._info)
+            return episode_files(self._spec, row, self._info, self._mavp_columns)
         except (KeyError, TypeError, ValueError) as e:
             raise DatasetError(f"{self._root / EPISODES_PATH}: episode {row.get('episode_index')}"
                                f" lacks its file indices ({type(e).__name__}: {e})") from None
@@ -475,6 +508,13 @@ class Dataset:
                                       "(truncated or modified)")
                     continue
                 self._grown.add(relpath)
+            if size is None:  # no size recorded, or another tool's: the structure check
+                if relpath not in self._structure:
+                    check = mp4_problem if relpath.endswith(".mp4") else parquet_problem
+                    self._structure[relpath] = check(path)
+                if self._structure[relpath]:
+                    problems[name] = self._structure[relpath]
+                    continue
             if self._checked:
                 problem = self._check_sum(relpath, VERIFIED)
                 if problem:

@@ -67,6 +67,8 @@ def dataset_info(root: str | Path) -> dict[str, Any]:
         "per_episode": per_episode,
         "has_ground_truth": bool(readable) and all(dataset.has_ground_truth(i) for i in readable),
         "checksums": dataset.checksummed,
+        "file_check": dataset.file_check,
+        "foreign_size_columns": dataset.foreign_size_columns,
         "map": dataset.mavp_meta("map"),
         "localisation_noise": dataset.mavp_meta("localisation_noise"),
     }
@@ -92,9 +94,19 @@ def format_dataset_info(d: dict[str, Any]) -> str:
         ),
         f"ground truth  {'yes' if d['has_ground_truth'] else 'no'}",
     ]
-    if not d.get("checksums", True):
-        lines.append("checksums none (format 1 or written by another tool): files are size-checked "
-                     f"only; record them with 'mavp dataset verify {d['path']} --stamp'")
+    check = d.get("file_check", "sha256" if d.get("checksums", True) else "size")
+    if check == "size":
+        lines.append("checksums none (format 1): files are size-checked only; record them with "
+                     f"'mavp dataset verify {d['path']} --stamp'")
+    elif check == "structure":
+        lines.append("checksums none (written by another tool): files are checked by their "
+                     "structure only (whole parquet and MP4 files, rows and frames per episode); "
+                     f"record them with 'mavp dataset verify {d['path']} --stamp'")
+    stale = d.get("foreign_size_columns") or []
+    if stale:
+        lines.append(f"note      the episodes table keeps mavp's size_bytes columns ({stale[0]} and "
+                     f"{len(stale) - 1} more) from the dataset it was made from: another tool "
+                     "rewrote the files, so they are not used")
     if d.get("map"):
         lines.append(f"map       {d['map'].get('path', '?')}  sha256 {d['map'].get('sha256', '?')}")
     noise = d.get("localisation_noise")

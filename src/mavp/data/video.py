@@ -213,6 +213,54 @@ def concat_videos(parts: Sequence[tuple[Path, int | None] | tuple[Path, int | No
     fsync_file(out)
 
 
+_MP4_TOP = {b"ftyp", b"styp"}  # the first box of an ISO-BMFF file as ffmpeg's mp4 muxer writes it
+
+
+def mp4_problem(path: Path) -> str | None:
+    """Why `path` is not a whole MP4 file by its structure, or None: its top-level boxes
+    (ftyp, moov, mdat, ...) must end exactly at the end of the file and include moov and
+    mdat. The check left for a file whose size was not recorded; it reads 8 to 16 bytes per
+    box and catches a truncation wherever the moov box is (ffmpeg's default puts it last,
+    LeRobot's faststart first, where opening the file does not notice a cut mdat). A file
+    that does not start with an ftyp box gets no verdict (None): the decoder judges it."""
+    import struct
+
+    try:
+        size = path.stat().st_size
+        found, pos = set(), 0
+        with open(path, "rb") as f:
+            while pos < size:
+                f.seek(pos)
+                head = f.read(8)
+                if len(head) < 8:
+                    return f"{path}: {size} bytes, ends inside an MP4 box header (truncated)"
+                length, kind = struct.unpack(">I4s", head)
+                if pos == 0 and kind not in _MP4_TOP:
+                    return None
+                if length == 1:  # a 64-bit size follows
+                    large = f.read(8)
+                    if len(large) < 8:
+                        return f"{path}: {size} bytes, ends inside an MP4 box header (truncated)"
+                    (length,) = struct.unpack(">Q", large)
+                elif length == 0:  # the box runs to the end of the file
+                    length = size - pos
+                if length < 8:
+                    return f"{path}: malformed MP4 box at byte {pos} (modified or damaged)"
+                if pos + length > size:
+                    return (f"{path}: {size} bytes, its MP4 box {kind.decode('latin-1')!r} at byte "
+                            f"{pos} needs {pos + length} (truncated)")
+                found.add(kind)
+                pos += length
+    except FileNotFoundError:
+        return f"{path}: file is missing"
+    except OSError as e:
+        return f"{path}: not readable ({e})"
+    missing = sorted(k.decode() for k in {b"moov", b"mdat"} - found)
+    if missing:
+        return f"{path}: {size} bytes, has no {' or '.join(missing)} box (truncated or modified)"
+    return None
+
+
 class VideoReader:
     """An open video file; `expected_frames` is checked against the file's frame count.
 
