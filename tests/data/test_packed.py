@@ -432,6 +432,9 @@ def _as_lerobot_aggregated(source: Path, root: Path) -> Path:
     rows = pq.read_table(path).to_pylist()
     data = [root / f"data/chunk-000/file-{r['data/file_index']:03d}.parquet" for r in rows]
     merged = pa.concat_tables([pq.read_table(p) for p in data])
+    # LeRobot writes vectors as variable-size lists (list<float>), mavp as fixed-size ones.
+    merged = merged.cast(pa.schema([pa.field(f.name, pa.list_(f.type.value_type))
+                                    if pa.types.is_fixed_size_list(f.type) else f for f in merged.schema]))
     for p in data:
         p.unlink()
     pq.write_table(merged, root / "data/chunk-000/file-000.parquet")
@@ -521,3 +524,13 @@ def test_a_cut_faststart_video_is_caught_though_it_still_opens(aggregated):
     unreadable = Dataset(aggregated).unreadable
     assert sorted(unreadable) == [0, 1, 2]
     assert all(f"{path}: {size - size // 10} bytes, its MP4 box 'mdat'" in why for why in unreadable.values())
+
+
+def test_a_list_column_with_rows_of_different_lengths_is_named(tmp_path):
+    from mavp.data.columns import column_array
+
+    table = pa.table({"action": pa.array([[1.0, 2.0], [3.0]], pa.list_(pa.float32()))})
+    with pytest.raises(DatasetError, match=r"x.parquet: column 'action' has rows of different lengths"):
+        column_array(table, "action", tmp_path / "x.parquet")
+    ok = pa.table({"action": pa.array([[1.0, 2.0], [3.0, 4.0]], pa.list_(pa.float32()))})
+    np.testing.assert_array_equal(column_array(ok, "action", tmp_path / "x.parquet"), [[1, 2], [3, 4]])

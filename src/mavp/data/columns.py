@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pc
 
 from mavp.data.errors import DatasetError
 
@@ -21,13 +22,22 @@ def vector_column(values: np.ndarray) -> pa.FixedSizeListArray:
 
 
 def column_array(table: pa.Table, key: str, path: Path) -> np.ndarray:
-    """A fixed-size list column as a (T, D) array, a scalar column as (T,)."""
+    """A list column as a (T, D) array, a scalar column as (T,). mavp writes fixed-size lists;
+    LeRobot's writer and `aggregate_datasets` write variable-size lists (`list<float>`), read
+    alike where every row has the same length."""
     if key not in table.column_names:
         raise DatasetError(f"{path}: column {key!r} is missing")
     column = table.column(key).combine_chunks()
     if pa.types.is_fixed_size_list(column.type):
         flat = column.flatten().to_numpy(zero_copy_only=False)
         return flat.reshape(len(column), column.type.list_size)
+    if pa.types.is_list(column.type) or pa.types.is_large_list(column.type):
+        lengths = pc.list_value_length(column).to_numpy(zero_copy_only=False)
+        if column.null_count or (len(lengths) and (lengths != lengths[0]).any()):
+            raise DatasetError(f"{path}: column {key!r} has rows of different lengths or empty rows "
+                               f"(lengths {sorted(set(lengths.tolist()))[:5]}, {column.null_count} null)")
+        flat = column.flatten().to_numpy(zero_copy_only=False)
+        return flat.reshape(len(column), int(lengths[0]) if len(lengths) else 0)
     return column.to_numpy(zero_copy_only=False)
 
 
