@@ -224,6 +224,8 @@ def lerobot_side(work: Path) -> None:
 
 # ------------------------------------------------------------------------------ mavp side
 def mavp_side(work: Path, repo: Path) -> None:
+    import shutil
+
     import numpy as np
     import yaml
 
@@ -246,21 +248,44 @@ def mavp_side(work: Path, repo: Path) -> None:
             return f"{got['episodes']} episodes, {got['frames']} frames, none incomplete"
         check(f"mavp-info-{name}", info)
 
-    def packed_read():
-        a, ab = Dataset(work / "mavp_a"), Dataset(work / "mavp_ab")
-        last = ab.episode(n["mavp_a"] - 1)
-        ref = a.episode(n["mavp_a"] - 1)
-        expect(np.array_equal(last.frames[F.ACTION], ref.frames[F.ACTION]), "action differs after aggregation")
-        return f"episode {n['mavp_a'] - 1} of mavp_ab (LeRobot-aggregated) reads as in mavp_a"
+    def sources(name):
+        """(source dataset, its episode) for each episode of a dataset LeRobot wrote from mavp_a
+        (then mavp_b, where aggregated)."""
+        a, b = Dataset(work / "mavp_a"), Dataset(work / "mavp_b")
+        out = [(a, i) for i in a.episode_indices]
+        return out + [(b, i) for i in b.episode_indices] if name.endswith(("_ab", "_aggr")) else out
 
-    check("mavp-reads-lerobot-aggregated-mavp", packed_read)
+    def reads(name, camera="wrist_left"):
+        def run():
+            ds = Dataset(work / name)
+            pairs = sources(name)
+            expect(ds.episode_indices == list(range(len(pairs))), f"episodes {ds.episode_indices}")
+            worst = 0.0
+            for index, (src, i) in enumerate(pairs):
+                x, y = ds.episode(index), src.episode(i)
+                for key in (F.ACTION, F.STATE):
+                    expect(np.array_equal(x.frames[key], y.frames[key]), f"episode {index}'s {key} differs")
+                if camera in ds.cameras:
+                    got, ref = ds.images(index, camera), src.images(i, camera)
+                    expect(got.shape == ref.shape, f"episode {index}'s {camera}: {got.shape} vs {ref.shape}")
+                    worst = max(worst, float(np.abs(got.astype(int) - ref.astype(int)).mean()))
+            lossy = name.startswith("lerobot_")   # LeRobot's writer re-encodes (AV1)
+            expect(worst < (12 if lossy else 0.5), f"{camera} mean abs difference {worst:.2f}")
+            images = (f"{camera} {'(re-encoded) ' if lossy else ''}mean abs difference {worst:.2f} / 255"
+                      if camera in ds.cameras else "images in parquet are not videos: mavp-import reads them")
+            return (f"{len(pairs)} episodes: action and state equal to the mavp originals; {images}; "
+                    f"file_check {ds.file_check}")
+        return run
+
+    check("mavp-reads-lerobot-aggregated-mavp", reads("mavp_ab"))
+    check("mavp-reads-lerobot-written-video", reads("lerobot_video"))
+    check("mavp-reads-lerobot-written-images-in-parquet", reads("lerobot_images"))
+    check("mavp-reads-lerobot-aggregated-lerobot", reads("lerobot_aggr"))
 
     def truncated():
         # The aggregated dataset keeps mavp's size columns of its sources, which mavp does not
         # use for another tool's dataset; a cut file must still be caught (LeRobot's videos
         # are faststart: the moov box first, so the file still opens).
-        import shutil
-
         cut = work / "mavp_ab_cut"
         for name in ("data", "wrist_left"):
             shutil.rmtree(cut, ignore_errors=True)
@@ -298,6 +323,7 @@ def mavp_side(work: Path, repo: Path) -> None:
     for name in ("lerobot_video", "lerobot_images", "lerobot_aggr"):
         def imp(name=name):
             out = work / f"imported_{name}"
+            shutil.rmtree(out, ignore_errors=True)
             r = subprocess.run([sys.executable, "-m", "mavp.cli.main", "dataset", "import", str(work / name),
                                 "--config", str(config), "--out", str(out), "--json"], capture_output=True, text=True)
             expect(r.returncode == 0, f"mavp dataset import exited {r.returncode}: {r.stderr.strip()[-300:]}")
@@ -307,7 +333,11 @@ def mavp_side(work: Path, repo: Path) -> None:
             m = min(len(x.frames[F.ACTION]), len(y.frames[F.ACTION]))
             err = float(np.abs(x.frames[F.STATE][:m] - y.frames[F.STATE][:m]).max())
             expect(err < 1e-4, f"episode 0's state differs from mavp_a's by {err}")
-            return f"{len(got.episode_indices)} episodes; episode 0's state within {err:.1e} of the original"
+            cam = "wrist_left"
+            diff = float(np.abs(got.images(0, cam)[:m].astype(int) - src.images(0, cam)[:m].astype(int)).mean())
+            expect(diff < 12, f"episode 0's {cam} differs from mavp_a's by {diff:.2f} / 255 on average")
+            return (f"{len(got.episode_indices)} episodes; episode 0's state within {err:.1e} of the original, "
+                    f"{cam} mean abs difference {diff:.2f} / 255")
         check(f"mavp-import-{name}", imp)
 
 
@@ -325,6 +355,7 @@ def bench_lerobot(work: Path, steps: int, batch: int, threads: int) -> None:
 
     torch.set_num_threads(threads)
     torch.manual_seed(0)
+    load_start = _load()
     root = work / "mavp_a"
     meta = LeRobotDatasetMetadata("mavp/a", root=root)
     feats = dataset_to_policy_features(meta.features)
@@ -372,10 +403,16 @@ def bench_lerobot(work: Path, steps: int, batch: int, threads: int) -> None:
               "samples_per_s": batch / float(np.median(total)),
               "samples_per_s_update_only": batch / float(np.median(step_s)),
               "median_data_s": float(np.median(data_s)), "median_update_s": float(np.median(step_s)),
+              "load_average_start": load_start, "load_average_end": _load(),
               "loss_last": float(loss), "versions": _versions(["lerobot", "torch", "torchvision", "torchcodec",
                                                                   "datasets", "av", "numpy"])}
     print(json.dumps(result, indent=2))
     (work / "bench_lerobot.json").write_text(json.dumps(result, indent=2))
+
+
+def _load() -> str:
+    """The 1, 5 and 15 min load averages now (the host is shared: they go with every figure)."""
+    return " ".join(Path("/proc/loadavg").read_text().split()[:3])
 
 
 def _versions(names: list[str]) -> dict[str, str | None]:
@@ -401,6 +438,7 @@ def bench_mavp(work: Path, steps: int, batch: int, threads: int, out: Path, load
     from mavp.provenance import dependency_versions, machine_info
 
     torch.set_num_threads(threads)
+    load_start = _load()
     run = train_policy(work / "mavp_a", work / "mavp_train", policy="act", variant="velocity", steps=steps + 10,
                        overrides={"batch_size": batch, "num_threads": threads, "log_every": 5, "progress": False,
                                   "checkpoint_every": steps + 10, "eval_every": steps + 10, "autocast": "none"})
@@ -411,7 +449,8 @@ def bench_mavp(work: Path, steps: int, batch: int, threads: int, out: Path, load
     params = sum(p.numel() for p in load_policy(run).model.parameters())
     mavp = {"policy": "mavp ACT (cpu preset, variant velocity: state + 3 cameras -> action)", "params": params,
             "batch_size": batch, "threads": threads, "steps": steps + 10, "autocast": "none",
-            "samples_per_s": float(np.median(rates)), "windows": rates}
+            "samples_per_s": float(np.median(rates)), "windows": rates,
+            "load_average_start": load_start, "load_average_end": _load()}
     lerobot = json.loads((work / "bench_lerobot.json").read_text())
     result = {"schema": "mavp.bench_interop/1", "dataset": str(work / "mavp_a"),
               "load_average_at_start": load, "mavp": mavp, "lerobot": lerobot,

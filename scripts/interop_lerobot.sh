@@ -2,7 +2,7 @@
 # The interop check with the real LeRobot package, both ways (a manual check, run before a change
 # to the dataset format; it does not fit CI: the side environment is a multi-GB install).
 #
-#   bash scripts/interop_lerobot.sh [--work DIR] [--bench [--bench-out FILE.json]]
+#   bash scripts/interop_lerobot.sh [--work DIR] [--bench | --bench-only] [--bench-out FILE.json]
 #
 # 1. A side environment with lerobot (Python >= 3.12, its own torch from PyPI), outside the
 #    repository: $MAVP_INTEROP_ENV (default ~/.cache/mavp/interop-venv), made once, reused while
@@ -18,7 +18,8 @@
 # Every check prints PASS/FAIL with a reason; the script exits non-zero on any FAIL.
 # --bench: then LeRobot ACT's and mavp ACT's training samples/s on the same recording, batch
 # $MAVP_INTEROP_BATCH (8), $MAVP_INTEROP_THREADS (1) torch thread(s), one after the other;
-# JSON to --bench-out (default docs/results/bench/interop/interop_lerobot.json).
+# JSON to --bench-out (default docs/results/bench/interop/interop_lerobot.json). --bench-only
+# skips the checks (steps 3-4): the timing then runs alone, e.g. on a --work DIR kept from a run.
 # --work DIR keeps the run's files in DIR (recordings already there are reused); default a
 # temporary folder, removed at the end.
 set -euo pipefail
@@ -26,13 +27,14 @@ ROOT=$(cd "$(dirname "$0")/.." && pwd)
 LEROBOT_VERSION=${MAVP_LEROBOT_VERSION:-0.7.1}
 SIDE=${MAVP_INTEROP_ENV:-$HOME/.cache/mavp/interop-venv}
 MAVP_PY=${MAVP_PYTHON:-$ROOT/.venv/bin/python}
-WORK="" BENCH=0 BENCH_OUT=$ROOT/docs/results/bench/interop/interop_lerobot.json
+WORK="" BENCH=0 CHECKS=1 BENCH_OUT=$ROOT/docs/results/bench/interop/interop_lerobot.json
 while [ $# -gt 0 ]; do
   case "$1" in
     --work) WORK=$2; shift 2 ;;
     --bench) BENCH=1; shift ;;
+    --bench-only) BENCH=1; CHECKS=0; shift ;;
     --bench-out) BENCH_OUT=$2; shift 2 ;;
-    -h|--help) sed -n '2,24p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,26p' "$0"; exit 0 ;;
     *) echo "interop_lerobot.sh: error: unknown option $1 (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -88,18 +90,21 @@ record() {  # record NAME EPISODES SEED [OPTIONS]: a mavp recording, reused when
 }
 record mavp_a 2 0                        # one episode per file (mavp's default)
 record mavp_b 1 2 --pack-mb 100,200      # packed as LeRobot packs
-# What LeRobot writes is made fresh every run.
-rm -rf "$WORK"/mavp_ab "$WORK"/lerobot_* "$WORK"/imported_* "$WORK"/mavp_train
 export HF_HUB_OFFLINE=1 HF_DATASETS_OFFLINE=1 HF_LEROBOT_HOME="$WORK/hf_lerobot_home"
 
 fail=0
-echo "== LeRobot $LEROBOT_VERSION reads, aggregates, trains on and writes datasets"
-"$SIDE/bin/python" "$ROOT/scripts/interop_lerobot.py" lerobot "$WORK" || fail=1
-echo "== mavp reads what LeRobot wrote"
-"$MAVP_PY" "$ROOT/scripts/interop_lerobot.py" mavp "$WORK" || fail=1
+if [ "$CHECKS" = 1 ]; then
+  # What LeRobot writes is made fresh every run.
+  rm -rf "$WORK"/mavp_ab "$WORK"/lerobot_* "$WORK"/imported_* "$WORK"/mavp_train
+  echo "== LeRobot $LEROBOT_VERSION reads, aggregates, trains on and writes datasets"
+  "$SIDE/bin/python" "$ROOT/scripts/interop_lerobot.py" lerobot "$WORK" || fail=1
+  echo "== mavp reads what LeRobot wrote"
+  "$MAVP_PY" "$ROOT/scripts/interop_lerobot.py" mavp "$WORK" || fail=1
+fi
 
 if [ "$BENCH" = 1 ]; then
   B=${MAVP_INTEROP_BATCH:-8} T=${MAVP_INTEROP_THREADS:-1} S=${MAVP_INTEROP_STEPS:-30}
+  rm -rf "$WORK"/mavp_train "$WORK"/bench_lerobot.json
   load=$(cut -d' ' -f1-3 /proc/loadavg)
   echo "== samples/s: LeRobot ACT, then mavp ACT (batch $B, $T thread(s), load average $load)"
   OMP_NUM_THREADS=$T "$SIDE/bin/python" "$ROOT/scripts/interop_lerobot.py" bench-lerobot "$WORK" \
