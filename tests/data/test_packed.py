@@ -484,6 +484,13 @@ def test_a_lerobot_aggregated_mavp_dataset_reads_healthy(unpacked, aggregated):
                                       source.episode(index).frames[F.ACTION])
         np.testing.assert_array_equal(dataset.images(index, "wrist_left"),
                                       source.images(index, "wrist_left"))
+    # Stamped, it is checked by sha256, its stale size columns still unused.
+    from mavp.data.checksums import stamp_dataset
+
+    assert stamp_dataset(aggregated, Dataset(aggregated, verify=False).episode_relpaths())
+    stamped = Dataset(aggregated)
+    assert stamped.file_check == "sha256" and stamped.episode_indices == [0, 1, 2]
+    assert dataset_info(aggregated)["incomplete"] == []
 
 
 @pytest.mark.parametrize("name", ["data", "head_left"])
