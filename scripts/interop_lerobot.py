@@ -148,7 +148,7 @@ def lerobot_side(work: Path) -> None:
 
     def train():
         out = work / "lerobot_train"
-        cmd = [str(Path(sys.executable).parent / "lerobot-train"), f"--dataset.repo_id=mavp/a",
+        cmd = [str(Path(sys.executable).parent / "lerobot-train"), "--dataset.repo_id=mavp/a",
                f"--dataset.root={a}", "--policy.type=act", "--policy.device=cpu", "--policy.push_to_hub=false",
                "--policy.pretrained_backbone_weights=null", "--policy.dim_model=128",
                "--policy.dim_feedforward=512", "--policy.n_heads=4", "--policy.chunk_size=10",
@@ -229,7 +229,7 @@ def mavp_side(work: Path, repo: Path) -> None:
     import numpy as np
     import yaml
 
-    from mavp.data import Dataset, dataset_info
+    from mavp.data import Dataset
     from mavp.data import features as F
 
     n = json.loads((work / "lerobot_side.json").read_text())["episodes"]

@@ -60,9 +60,9 @@ from mavp.data.layout import (
 from mavp.data.meta import (
     FORMAT_NAME,
     FORMAT_VERSION,
+    SIZE_COLUMN_SUFFIX,
     Packing,
     episode_files,
-    SIZE_COLUMN_SUFFIX,
     format_version,
     row_stats,
     spec_from_info,
