@@ -571,7 +571,9 @@ def check_meta(root: Path, sums: DatasetChecksums, cache: VerifiedCache) -> str 
                     "dataset's writer puts under meta/ has one: was it added by hand?); remove it")
         problem = cache.matches(root / rel, expected)
         if problem:
-            return problem + "; restore it, re-record or re-import the dataset"
+            return problem + ("; restore it, re-record or re-import the dataset (an edit in place by "
+                              "another tool, e.g. LeRobot's dataset tools, looks the same as damage: "
+                              "'mavp dataset import' of the edited dataset takes it in)")
     return None
 
 
