@@ -72,8 +72,9 @@ if ! has_lerobot; then
   echo "== side environment: lerobot $LEROBOT_VERSION with $("$PY" --version) in $SIDE (a multi-GB download the first time)"
   start=$(date +%s)
   "$PY" -m venv "$SIDE"
-  "$SIDE/bin/python" -m pip install -q --upgrade pip
-  "$SIDE/bin/python" -m pip install -q "lerobot[dataset,accelerate-dep]==$LEROBOT_VERSION"
+  # without this checkout on PYTHONPATH: pip would see its mavp.egg-info and report mavp's missing dependencies
+  env -u PYTHONPATH "$SIDE/bin/python" -m pip install -q --upgrade pip
+  env -u PYTHONPATH "$SIDE/bin/python" -m pip install -q "lerobot[dataset,accelerate-dep]==$LEROBOT_VERSION"
   echo "   installed in $(( $(date +%s) - start )) s, $(du -sh "$SIDE" | cut -f1)"
 else
   echo "== side environment: $SIDE (lerobot $LEROBOT_VERSION, reused)"
