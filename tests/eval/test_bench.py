@@ -262,11 +262,14 @@ def test_the_longest_chain_starts_first():
 @pytest.mark.slow
 def test_a_record_continues_from_a_copy_of_its_first_episodes(tmp_path):
     """A record whose dependency is a shorter record of the same demos starts from a copy of it
-    (episode k keeps seed k) and records only the rest; the shorter record is left as it was."""
+    (episode k keeps seed k) and records only the rest; the shorter record is left as it was.
+    Recorded with small cameras: the copy and the continuation do not depend on image size."""
     from mavp.data import Dataset
     from mavp.eval.experiments import _sim_params
 
-    cfg = {"task": "drawer_packing", "seed": 0, "sim_params": _sim_params(), "progress": False}
+    sim = _sim_params()
+    sim = sim | {"cameras": sim["cameras"] | {"head_size": [80, 60], "wrist_size": [32, 24]}}
+    cfg = {"task": "drawer_packing", "seed": 0, "sim_params": sim, "progress": False}
     first = U.Unit("record", cfg | {"episodes": 1})
     both = U.Unit("record", cfg | {"episodes": 2}, (first,))
     cache = U.Cache(tmp_path)
@@ -365,12 +368,19 @@ def test_tiny_bench_writes_tables_figures_and_manifest(tiny_q5_local):
 
 
 def test_ray_executor_gives_the_same_cells(tiny_q5_local, tmp_path):
+    """Ray relabels, trains and evaluates from the local run's demos (their copy is the cache's
+    record unit, so the demos are not recorded again) and gives the same cells."""
+    import shutil
+
     pytest.importorskip("ray")
-    _, local = tiny_q5_local
+    bench, local = tiny_q5_local
+    shutil.copytree(bench / "cache" / "record", tmp_path / "cache" / "record")
     res = run_bench("q5", tmp_path, profile="tiny", executor="ray")
     assert _cells(res) == _cells(local)
     m = json.loads((Path(tmp_path) / "manifest.json").read_text())
-    assert m["executor"] == "ray" and not any(e["cached"] for e in m["units"])
+    assert m["executor"] == "ray"
+    assert [e["stage"] for e in m["units"] if e["cached"]] == ["record"]
+    assert {e["stage"] for e in m["units"] if not e["cached"]} == {"relabel", "train", "eval"}
 
 
 def test_report_gathers_every_experiment_in_the_folder(tmp_path):

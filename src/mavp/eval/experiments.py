@@ -370,7 +370,7 @@ _DEMO = dict(episodes=20, steps=1500, rollouts=12, tasks=(GATE_TASK,), max_durat
              relabel_workers=0)
 DEMO_PROFILES = {
     "demo": BenchProfile("demo", **_DEMO),
-    "tiny": BenchProfile("tiny", episodes=2, steps=20, rollouts=2, tasks=(GATE_TASK,), map_episodes=2,
+    "tiny": BenchProfile("tiny", episodes=2, steps=4, rollouts=2, tasks=(GATE_TASK,), map_episodes=1,
                          max_duration_s=3.0, map_threads=-1, relabel_workers=0),
     # the demo as it was before the map: the simulator's true pose as the map-frame pose
     "demo-true-pose": BenchProfile("demo-true-pose", **(_DEMO | dict(map_frame="ground-truth", map_episodes=0))),
