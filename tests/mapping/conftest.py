@@ -1,7 +1,7 @@
 """Shared fixtures: a small recorded dataset and one small map built from it.
 
-The dataset is $MAVP_MAPPING_TEST_DATA when that is set (read only); otherwise two
-demonstrations are recorded with the simulator (about a minute).
+The dataset is $MAVP_MAPPING_TEST_DATA when that is set (read only); otherwise the two
+demonstrations the localisation tests record (``loc_dataset``, tests/helpers/localisation.py).
 """
 
 from __future__ import annotations
@@ -20,16 +20,16 @@ from mavp.mapping import build_map  # noqa: E402
 
 
 @pytest.fixture(scope="session")
-def dataset(tmp_path_factory) -> Dataset:
+def dataset(request) -> Dataset:
     if GATE is not None and (GATE / "meta" / "info.json").exists():
         ds = Dataset(GATE)
         if all(e in ds.episode_indices for e in EPISODES) and ds.has_ground_truth(0):
             return ds
-    from mavp.sim.record import record_dataset
+    # the localisation tests' recording is these demos (same task, seed and episodes): not twice
+    from tests.helpers import localisation as loc
 
-    out = tmp_path_factory.mktemp("mapping_data") / "demo"
-    record_dataset(TASK, len(EPISODES), out, seed=0, workers=1, progress=False)
-    return Dataset(out)
+    assert (loc.TASK, loc.EPISODES) == (TASK, len(EPISODES)), "the shared recording no longer fits"
+    return request.getfixturevalue("loc_dataset")
 
 
 @pytest.fixture(scope="session")
