@@ -208,6 +208,20 @@ def test_lerobot_errors_name_the_feature_and_leave_nothing(source, tmp_path):
     with pytest.raises(DatasetError, match=r"has no component 'heading'"):
         import_dataset(root, bad, tmp_path / "out", progress=False)
     assert not list(tmp_path.iterdir())
+    # a text feature named as a vector signal: refused on opening, naming it and its dtype
+    import shutil
+
+    texts = tmp_path.parent / f"{tmp_path.name}_texts"
+    shutil.copytree(root, texts)
+    info = json.loads((texts / "meta" / "info.json").read_text())
+    info["features"]["language_instruction"] = {"dtype": "string", "shape": [1], "names": None}
+    (texts / "meta" / "info.json").write_text(json.dumps(info))
+    robot["odometry"] = {"feature": "language_instruction"}
+    bad.write_text(yaml.safe_dump(robot))
+    with pytest.raises(DatasetError, match=r"feature 'language_instruction' \(odometry\) has dtype string; "
+                                           r"a vector signal needs a numeric feature"):
+        import_dataset(texts, bad, tmp_path / "out", progress=False)
+    assert not list(tmp_path.iterdir())
 
 
 def test_calib_check_draws_the_robot_over_imported_images(source, tmp_path):

@@ -33,6 +33,14 @@ from mavp.importers.episode import RawEpisode, RawStream, pick_components
 DEFAULT_NAMES = {"odometry": ["x", "y", "yaw"], "base_velocity": ["vx", "vy", "wz"]}
 
 
+def _numeric(dtype) -> bool:
+    """Whether a LeRobot feature dtype holds numbers (LeRobot's vector dtypes are numpy names)."""
+    try:
+        return np.issubdtype(np.dtype(str(dtype)), np.number) or np.dtype(str(dtype)) == np.bool_
+    except TypeError:
+        return False
+
+
 class LeRobotSource:
     """A LeRobot v3 dataset folder, checked against the robot config on opening."""
 
@@ -65,6 +73,9 @@ class LeRobotSource:
             is_image = signal.key.startswith("cameras.")
             if is_image != (dtype in ("video", "image")):
                 raise DatasetError(f"{info_path}: feature {signal.source!r} ({signal.key}) has dtype {dtype}")
+            if not is_image and not _numeric(dtype):
+                raise DatasetError(f"{info_path}: feature {signal.source!r} ({signal.key}) has dtype {dtype}; "
+                                   "a vector signal needs a numeric feature (float*, int*, uint*, bool)")
         self._picked = {s.key: self._pick(s) for s in config.signals() if not s.key.startswith("cameras.")}
         self.episodes_table = self._read_episodes()
 
@@ -123,7 +134,11 @@ class LeRobotSource:
                 streams[signal.key] = RawStream(times)
                 continue
             col = table[signal.source].combine_chunks()
-            values = np.asarray(col.to_pylist(), np.float64).reshape(len(times), -1)
+            try:
+                values = np.asarray(col.to_pylist(), np.float64).reshape(len(times), -1)
+            except (TypeError, ValueError) as e:  # rows of unequal length, nulls, non-numbers
+                raise DatasetError(f"{path}: feature {signal.source!r} ({signal.key}) of episode {index} is not "
+                                   f"a numeric vector of one length per row ({e})") from None
             streams[signal.key] = RawStream(times, values[:, self._picked[signal.key]])
         cameras = {camera: s.source for camera, s in self.config.cameras.items()}
 
