@@ -97,6 +97,12 @@ class PolicyClient:
             raise ServeError(f"{uri} refused the connection: HTTP {exc.response.status_code} {body}") from None
         except (OSError, TimeoutError, WebSocketException) as exc:  # refused, reset or closed mid-handshake
             raise ServeError(f"cannot connect to {uri}: {type(exc).__name__}: {exc}") from None
+        except AssertionError:
+            # websockets' sync client can fail its own internal assertion instead of raising
+            # ConnectionClosed when the server drops the socket during the handshake (a broken
+            # pipe on the handshake's write, e.g. a server over its handshake rate)
+            raise ServeError(f"cannot connect to {uri}: the server dropped the connection during the "
+                             "handshake") from None
         first = self._recv(timeout)
         if first is None:
             self.ws.close()
