@@ -77,7 +77,8 @@ def _left_out(folder: Path, q: dict) -> list[dict]:
 
 
 def main() -> None:
-    from mavp.eval.experiments import DEMO_PROFILES, GATE_TASK as TASK
+    from mavp.eval.experiments import DEMO_PROFILES
+    from mavp.eval.experiments import GATE_TASK as TASK
 
     demo = DEMO_PROFILES["demo"]
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])

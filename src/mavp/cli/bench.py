@@ -14,7 +14,8 @@ from mavp.cli.config import resolve
 
 def _make(name: str, doc: str):
     def command(out: Path = typer.Option(None, help="output folder (tables, figures, manifest)"),
-                profile: str = typer.Option(None, help="quick | quick-frozen (policies on a frozen pretrained encoder) | paper | tiny"),
+                profile: str = typer.Option(
+                    None, help="quick | quick-frozen (policies on a frozen pretrained encoder) | paper | tiny"),
                 executor: str = typer.Option(None, help="local | ray"),
                 tasks: str = typer.Option(None, help="comma-separated tasks for q1, q4, q7 and q8 (default: the "
                                                      "profile's; quick runs q1, q4, q7 on disassemble_and_deliver)"),

@@ -40,7 +40,8 @@ def register(app: typer.Typer, dataset_app: typer.Typer) -> None:
         robot = load_robot_config(config)
         if print_config:
             typer.echo(yaml.safe_dump({"command": "dataset import", "source": str(source), "out": str(out),
-                                       "task": task, "skip_refused": skip_refused, "pack_mb": pack_mb, "robot": robot.to_json()},
+                                       "task": task, "skip_refused": skip_refused, "pack_mb": pack_mb,
+                                       "robot": robot.to_json()},
                                       sort_keys=False), nl=False)
             raise typer.Exit(0)
         if out is None:

@@ -394,7 +394,8 @@ def table_q8(cache: Cache, p: BenchProfile, out: Path) -> dict:
              f"{'' if p.steps is None else f', {p.steps} training steps'}; {n} trials per cell in sessions of "
              f"{p.q8_session_trials}; at run time the head stereo pair localises in that map, "
              f"{_ODOMETRY[p.odometry]} between fixes (Eq. 2-3). Between trials the base drives back to a demo start "
-             "under its own estimate and the scene is reset, odometry and alignment are not. Both modes run the same sessions (the paper "
+             "under its own estimate and the scene is reset, odometry and alignment are not. "
+             "Both modes run the same sessions (the paper "
              "reuses Table II for its ongoing column). Estimate error: the map-frame pose the policy and controller "
              "used against the truth (simulation only), median over steps, then over trials.", "",
              "| task | initial (ours) | ongoing (ours) | paper initial / ongoing | estimate error initial / "
