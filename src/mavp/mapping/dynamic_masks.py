@@ -179,28 +179,36 @@ class StereoFlowMasker:
         g0 = _gray(ref.image)
         h, w = g0.shape
         depth = self.depth(g0, _gray(stereo.image), stereo.partner_from_cam, K)
-        has_depth = depth > 0
         grid = self._grid(K, h, w)
         dynamic = np.zeros((h, w), bool)
         for side in neighbours:
-            # The first candidate (farthest) whose ego-motion can be measured; nearer frames
-            # are the fallback when the camera turns too fast for tracking. A side may be any
-            # iterable: a caller can build its candidates on demand.
-            for nb in side:
-                g1 = _gray(nb.image)
-                if ref.vo_segment is not None and ref.vo_segment == nb.vo_segment:
-                    n_from_t = invert(nb.vo_from_cam) @ ref.vo_from_cam
-                    break
-                prior = None
-                if ref.odom_from_cam is not None and nb.odom_from_cam is not None:
-                    prior = invert(nb.odom_from_cam) @ ref.odom_from_cam
-                n_from_t = self._ego_motion(g0, g1, grid.rays, depth, has_depth & ~ref.robot, K, prior)
-                if n_from_t is not None:
-                    break
-            else:
+            found = self._side_motion(ref, side, g0, K, lambda: (grid.rays, depth))
+            if found is None:
                 continue  # no candidate's motion could be measured
+            nb, g1, n_from_t = found
             dynamic |= self._residual_test(g0, g1, depth, grid, K, n_from_t, ref.robot, nb.robot)
         return self._clean(dynamic)
+
+    def _side_motion(self, ref: FrameView, side, g0: np.ndarray, K: np.ndarray, dense
+                     ) -> tuple[FrameView, np.ndarray, np.ndarray] | None:
+        """(neighbour, its grey image, cam_n_from_cam_t) for the first candidate of one side
+        (the farthest) whose motion from ``ref`` can be measured; nearer frames are the fallback
+        when the camera turns too fast for tracking. None when none can. The VO's motion where
+        both frames lie in one VO segment, else ``_ego_motion`` from the images; ``dense()``
+        gives every pixel's (rays, depth) and is called only then. A side may be any iterable:
+        a caller can build its candidates on demand."""
+        for nb in side:
+            g1 = _gray(nb.image)
+            if ref.vo_segment is not None and ref.vo_segment == nb.vo_segment:
+                return nb, g1, invert(nb.vo_from_cam) @ ref.vo_from_cam
+            prior = None
+            if ref.odom_from_cam is not None and nb.odom_from_cam is not None:
+                prior = invert(nb.odom_from_cam) @ ref.odom_from_cam
+            rays, depth = dense()
+            n_from_t = self._ego_motion(g0, g1, rays, depth, (depth > 0) & ~ref.robot, K, prior)
+            if n_from_t is not None:
+                return nb, g1, n_from_t
+        return None
 
     def _grid(self, K: np.ndarray, h: int, w: int) -> _PixelGrid:
         """The pixel coordinates and rays of an (h, w) image under K, kept for the next call."""
@@ -257,26 +265,20 @@ class StereoFlowMasker:
         depth = self._point_depth(g0, gp, pts, stereo.partner_from_cam, K)
         r0, c0 = _pixel_index(pts, h, w)
         robot0 = ref.robot[r0, c0]
-        dense = None  # (rays, depth) of every pixel, for an ego-motion from the images
+        made: list = []  # (rays, depth) of every pixel, made for the first ego-motion from the images
+
+        def dense():
+            if not made:
+                made.append((self._grid(K, h, w).rays, self.depth(g0, gp, stereo.partner_from_cam, K)))
+            return made[0]
+
         moving = np.zeros(n, bool)
         unreliable = np.ones(n, bool)
         for side in neighbours:
-            for nb in side:
-                g1 = _gray(nb.image)
-                if ref.vo_segment is not None and ref.vo_segment == nb.vo_segment:
-                    n_from_t = invert(nb.vo_from_cam) @ ref.vo_from_cam
-                    break
-                prior = None
-                if ref.odom_from_cam is not None and nb.odom_from_cam is not None:
-                    prior = invert(nb.odom_from_cam) @ ref.odom_from_cam
-                if dense is None:
-                    d = self.depth(g0, gp, stereo.partner_from_cam, K)
-                    dense = (self._grid(K, h, w).rays, d)
-                n_from_t = self._ego_motion(g0, g1, dense[0], dense[1], (dense[1] > 0) & ~ref.robot, K, prior)
-                if n_from_t is not None:
-                    break
-            else:
+            found = self._side_motion(ref, side, g0, K, dense)
+            if found is None:
                 continue  # no candidate's motion could be measured
+            nb, g1, n_from_t = found
             p1, ok = _track(g0, g1, pts, self.s.fb_check_px)
             inside = ok & (p1[:, 0] >= 0) & (p1[:, 0] <= w - 1) & (p1[:, 1] >= 0) & (p1[:, 1] <= h - 1)
             r1, c1 = _pixel_index(p1, h, w)
