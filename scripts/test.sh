@@ -4,6 +4,9 @@
 #   bash scripts/test.sh [PYTEST ARGS]            with the locked dependency set (.venv)
 #   bash scripts/test.sh --latest [PYTEST ARGS]   with the newest allowed versions (.venv-latest)
 #   bash scripts/test.sh -m "not slow"            the fast tier alone (a few minutes)
+# The tests run in one pytest-xdist worker per core, a test file per worker at a time (the
+# recordings and maps they share are made once: tests/helpers/once.py); MAVP_TEST_WORKERS sets
+# the number of workers (0: one process, as plain `pytest` runs).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV=.venv
@@ -14,4 +17,4 @@ else
   bash scripts/setup.sh
 fi
 export MUJOCO_GL=${MUJOCO_GL:-egl}
-"$VENV/bin/python" -m pytest -q "$@"
+"$VENV/bin/python" -m pytest -q -n "${MAVP_TEST_WORKERS:-auto}" --dist loadfile "$@"

@@ -1,9 +1,10 @@
 """Settings and session fixtures shared by the localisation and odometry tests.
 
-Fixtures (registered for the whole suite by tests/conftest.py, so each is made once per
-session): ``loc_dataset``, two recorded demonstrations — $MAVP_LOCALISATION_TEST_DATA when that
-is set (read only), otherwise recorded with the simulator; ``loc_map``, a small map built from
-the first; ``robot``, the dataset's ``RobotModel``.
+Fixtures (registered for the whole suite by tests/conftest.py; the recording and the map are
+made once per run, across pytest-xdist workers too: ``tests.helpers.once``): ``loc_dataset``,
+two recorded demonstrations — $MAVP_LOCALISATION_TEST_DATA when that is set (read only),
+otherwise recorded with the simulator; ``loc_map``, a small map built from the first;
+``robot``, the dataset's ``RobotModel``.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import pytest  # noqa: E402
 
 from mavp.data import Dataset  # noqa: E402
 from mavp.mapping import MapConfig, build_map  # noqa: E402  (mavp.mapping loads cv2 before pycolmap)
+from tests.helpers.once import made_once  # noqa: E402
 
 # A recorded dataset to reuse (read only; at least 2 episodes of TASK), or None: record one.
 GATE = Path(os.environ["MAVP_LOCALISATION_TEST_DATA"]) if os.environ.get("MAVP_LOCALISATION_TEST_DATA") else None
@@ -43,17 +45,17 @@ def loc_dataset(tmp_path_factory) -> Dataset:
             return ds
     from mavp.sim.record import record_dataset
 
-    out = tmp_path_factory.mktemp("loc_data") / "demo"
-    record_dataset(TASK, EPISODES, out, seed=0, workers=1, progress=False)
-    return Dataset(out)
+    root = made_once(tmp_path_factory, "loc_data",
+                     lambda d: record_dataset(TASK, EPISODES, d / "demo", seed=0, workers=1, progress=False))
+    return Dataset(root / "demo")
 
 
 @pytest.fixture(scope="session")
 def loc_map(loc_dataset, tmp_path_factory) -> Path:
     from mavp.mapping import evaluate_reference_poses, load_map
 
-    out = tmp_path_factory.mktemp("loc_maps") / "map"
-    path = build_map(loc_dataset, out, "full", small_config(), progress=False)
+    path = made_once(tmp_path_factory, "loc_maps",
+                     lambda d: build_map(loc_dataset, d / "map", "full", small_config(), progress=False)) / "map"
     # SIMULATION ONLY: every test here measures against this map; say so when it is wrong.
     ev = evaluate_reference_poses(path, loc_dataset)
     assert ev.get("max_position_error_cm", np.inf) < 3.0, (

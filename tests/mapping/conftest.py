@@ -1,4 +1,5 @@
-"""Shared fixtures: a small recorded dataset and one small map built from it.
+"""Shared fixtures: a small recorded dataset and one small map built from it (once per run,
+across pytest-xdist workers too: ``tests.helpers.once``).
 
 The dataset is $MAVP_MAPPING_TEST_DATA when that is set (read only); otherwise the two
 demonstrations the localisation tests record (``loc_dataset``, tests/helpers/localisation.py).
@@ -14,6 +15,7 @@ os.environ.setdefault("GLOG_minloglevel", "2")
 import cv2  # noqa: E402,F401  (before pycolmap: see mavp/mapping/__init__.py)
 import pytest  # noqa: E402
 from tests.helpers.mapping import EPISODES, GATE, TASK, small_config  # noqa: E402
+from tests.helpers.once import made_once  # noqa: E402
 
 from mavp.data import Dataset  # noqa: E402
 from mavp.mapping import build_map  # noqa: E402
@@ -34,5 +36,5 @@ def dataset(request) -> Dataset:
 
 @pytest.fixture(scope="session")
 def full_map(dataset, tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("maps") / "full"
-    return build_map(dataset, out, "full", small_config(), progress=False)
+    return made_once(tmp_path_factory, "maps",
+                     lambda d: build_map(dataset, d / "full", "full", small_config(), progress=False)) / "full"
