@@ -42,8 +42,11 @@ class LocaliserConfig:
     0.3 cm and poses 15 cm off: the fused limit at 0.25 cm would take 26 of 100, at
     0.25 / sqrt(2) none.
     ``require_stereo``: a pair is accepted only when both views pass (False: one view may do,
-    the result then says so). ``max_keypoints`` / ``arm_mask_dilate_px``: None takes the
-    map's build settings (the same extraction and the same robot mask as mapping).
+    the result then says so). ``max_keypoints``: the query's strongest keypoints per view,
+    fewer than a map keeps per reference image (2048 by default), so that extraction, the moving
+    test and matching cost less at the same accuracy (docs/results/mapping_history.md, "Query
+    keypoints"); None takes the map's build setting. ``arm_mask_dilate_px``: None takes the
+    map's (the same robot mask as mapping).
 
     Moving regions at query time: with ``moving_masks="stereo-flow"`` each view also masks
     what moves in the scene (a conveyor belt and what it carries), found as in mapping's
@@ -74,7 +77,7 @@ class LocaliserConfig:
 
     retrieval_top_k: int = 5
     ratio_threshold: float = 0.8
-    max_keypoints: int | None = None
+    max_keypoints: int | None = 640
     arm_mask_dilate_px: int | None = None
     ransac_threshold_px: float = 3.0
     ransac_iterations: int = 1000

@@ -38,11 +38,17 @@ def mutual_nn(d0: np.ndarray, d1: np.ndarray, ratio: float | None) -> np.ndarray
     # formed for the two best of each row only (the same values as over the whole matrix).
     sim = d0 @ d1.T
     nn01 = np.argmax(sim, axis=1)
-    nn10 = np.argmax(sim, axis=0)
     i = np.arange(len(d0))
-    ok = nn10[nn01] == i
+    best = sim[i, nn01]
+    # Row i is mutual when it is column nn01[i]'s argmax. When no column reaches its maximum
+    # twice, that is the row holding the maximum: a column max costs less than a column
+    # argmax on a row-major matrix. Ties take the argmax (its first row), as before.
+    colmax = sim.max(axis=0)
+    if np.count_nonzero(sim == colmax) == sim.shape[1]:
+        ok = best == colmax[nn01]
+    else:
+        ok = np.argmax(sim, axis=0)[nn01] == i
     if ratio is not None and d1.shape[0] >= 2:
-        best = sim[i, nn01]
         sim[i, nn01] = -np.inf
         second = sim.max(axis=1)
         ok &= np.maximum(2.0 - 2.0 * best, 0.0) < (ratio ** 2) * np.maximum(2.0 - 2.0 * second, 0.0)

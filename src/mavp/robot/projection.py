@@ -75,6 +75,12 @@ class ArmMaskProjector:
         prims = model.primitives if links is None else [p for p in model.primitives
                                                         if p.link in links]
         self._geoms = [(p, *primitive_vertices(p)) for p in prims]
+        # Every primitive's vertices in one array, so that one pass poses them all in the camera.
+        sizes = [len(v) for _, v, _ in self._geoms]
+        self._starts = np.cumsum([0, *sizes])
+        self._owner = np.repeat(np.arange(len(sizes)), sizes)
+        self._verts = np.concatenate([v for _, v, _ in self._geoms]) if sizes else np.zeros((0, 3))
+        self._link_from_geom = np.stack([p.link_from_geom for p in prims]) if prims else np.zeros((0, 4, 4))
 
     def project(self, state, camera: str | PinholeCamera, dilate_px: int = 0,
                 poses: dict[str, np.ndarray] | None = None) -> np.ndarray:
@@ -84,10 +90,39 @@ class ArmMaskProjector:
         poses = poses if poses is not None else self.model.link_poses(state)
         cam_from_base = np.linalg.inv(poses[cam.parent_link] @ cam.link_from_cam)
         mask = np.zeros((cam.height, cam.width), np.uint8)
-        for prim, verts, edges in self._geoms:
-            cam_from_geom = cam_from_base @ poses[prim.link] @ prim.link_from_geom
-            rasterise_convex(mask, cam, cam_from_geom, verts, edges)
+        if not self._geoms:
+            return mask.astype(bool)
+        cam_from_geom = cam_from_base @ np.stack([poses[p.link] for p, _, _ in self._geoms]) @ self._link_from_geom
+        R, t = cam_from_geom[self._owner, :3, :3], cam_from_geom[self._owner, :3, 3]
+        pts = np.einsum("nij,nj->ni", R, self._verts) + t
+        z = pts[:, 2]
+        first = self._starts[:-1]
+        z_min, z_max = np.minimum.reduceat(z, first), np.maximum.reduceat(z, first)
+        in_front = z_min >= NEAR_PLANE_M
+        with np.errstate(divide="ignore", invalid="ignore"):  # only in-front solids use these
+            hulls = _fixed_point(pts[:, :2] / pts[:, 2:3], cam)
+        for i, (_, verts, edges) in enumerate(self._geoms):
+            if z_max[i] < NEAR_PLANE_M:
+                continue  # behind the camera
+            if in_front[i]:
+                s, e = self._starts[i], self._starts[i + 1]
+                _fill(mask, hulls[s:e])
+            else:  # crosses the near plane: clipped first
+                rasterise_convex(mask, cam, cam_from_geom[i], verts, edges)
         return dilate(mask, dilate_px).astype(bool)
+
+
+def _fixed_point(xy: np.ndarray, cam: PinholeCamera) -> np.ndarray:
+    """(N, 2) int32 pixels in cv2.fillConvexPoly's fixed point of normalised image points xy."""
+    K = cam.K(opencv=True)
+    uv = xy * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
+    # Far outside the image the hull is still correct; clamp to keep fixed point sane.
+    uv = np.clip(uv, -4 * cam.width, 5 * cam.width)
+    return np.round(uv * float(1 << _SUBPIXEL_BITS)).astype(np.int32)
+
+
+def _fill(mask: np.ndarray, points: np.ndarray) -> None:
+    cv2.fillConvexPoly(mask, cv2.convexHull(points), 1, lineType=cv2.LINE_8, shift=_SUBPIXEL_BITS)
 
 
 def rasterise_convex(mask: np.ndarray, cam: PinholeCamera, cam_from_geom: np.ndarray,
@@ -98,13 +133,7 @@ def rasterise_convex(mask: np.ndarray, cam: PinholeCamera, cam_from_geom: np.nda
     if np.all(pts[:, 2] < NEAR_PLANE_M):
         return
     pts = _clip_near(pts, edges, NEAR_PLANE_M)
-    K = cam.K(opencv=True)
-    uv = pts[:, :2] / pts[:, 2:3] * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
-    # Far outside the image the hull is still correct; clamp to keep fixed point sane.
-    uv = np.clip(uv, -4 * cam.width, 5 * cam.width)
-    scale = float(1 << _SUBPIXEL_BITS)
-    hull = cv2.convexHull(np.round(uv * scale).astype(np.int32))
-    cv2.fillConvexPoly(mask, hull, 1, lineType=cv2.LINE_8, shift=_SUBPIXEL_BITS)
+    _fill(mask, _fixed_point(pts[:, :2] / pts[:, 2:3], cam))
 
 
 def dilate(mask: np.ndarray, px: int) -> np.ndarray:
