@@ -53,6 +53,24 @@ def test_a_query_reports_the_pose_stereo_agreement_and_quality(localiser, loc_da
     assert arm.shape == L.shape[:2]
 
 
+def test_a_query_view_keeps_its_strongest_keypoints_up_to_the_cap(loc_map, robot, loc_dataset):
+    """``max_keypoints`` caps each query view (default 640); None takes the map's build setting."""
+    from mavp.mapping import load_map
+
+    ep = loc_dataset.episode(QUERY_EPISODE)
+    f = ep.length // 2
+    L = loc_dataset.images(QUERY_EPISODE, "head_left", frames=np.array([f]))[0]
+    R = loc_dataset.images(QUERY_EPISODE, "head_right", frames=np.array([f]))[0]
+    state = ep.frames["observation.state"][f]
+    assert LocaliserConfig().max_keypoints == 640
+    full = Localiser(loc_map, LocaliserConfig(max_keypoints=None), robot=robot)
+    assert full.extractor.max_keypoints == load_map(loc_map).meta["build_config"]["max_keypoints"]
+    few = Localiser(loc_map, LocaliserConfig(max_keypoints=120), robot=robot)
+    a, b = full.localise(L, R, state), few.localise(L, R, state)
+    assert a.left.keypoints > 120 and a.right.keypoints > 120
+    assert b.left.keypoints <= 120 and b.right.keypoints <= 120
+
+
 def test_a_stereo_pair_is_gated_on_its_fused_position_sigma(loc_map, robot, loc_dataset):
     """With both views, the two views' fused camera-centre covariance (C_l^-1 + C_r^-1)^-1 is
     held to ``max_position_sigma_cm`` / sqrt(2); a single view (no right image,
