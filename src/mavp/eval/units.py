@@ -29,7 +29,8 @@ from pathlib import Path
 STAGE_VERSIONS = {
     "record": 3,   # 2: disassemble_and_deliver hovers lower and settles before each grasp closes
     #                3: dataset format 2 (one action feature with names, float32 timestamps, LeRobot stats)
-    "relabel": 2,  # 2: query-time moving masks take the camera's motion from the stereo VO (maps with them on)
+    "relabel": 3,  # 2: query-time moving masks take the camera's motion from the stereo VO (maps with them on)
+    #                3: a query view keeps its 640 strongest keypoints (LocaliserConfig.max_keypoints)
     "map": 7,      # 2: dynamic masks: odometry overrules an ego-motion it rules out; moving landmarks deleted
     #                3: bundle adjustment again after the moving landmarks go
     #                4: dynamic masks take the camera's motion from the stereo VO where it tracked
@@ -38,8 +39,9 @@ STAGE_VERSIONS = {
     #                7: frames left out after the checks: the mapper continued from the checked model
     "train": 2,    # 2: dropout masks from FastDropout (the same law, another random stream)
     "encoder": 1,  # a frozen image encoder pretrained on the demos (policy/pretrain.py)
-    "eval": 3,     # 2: integral base feedback, watchdogs; 3: feedforward under temporal ensembling
-    "map_eval": 2,  # 2: as relabel's 2
+    "eval": 4,     # 2: integral base feedback, watchdogs; 3: feedforward under temporal ensembling
+    #                4: on the map, the run-time localiser as relabel's 3
+    "map_eval": 3,  # 2, 3: as relabel's
 }
 
 
