@@ -6,6 +6,8 @@ model, with the step at which each failed rollout stopped.
         [--tasks disassemble_and_deliver,lidded_box_packing] [--variants velocity,map-pose-aug] \
         [--steps 1500,3000,6000,12000] [--base-error on,off] [--profile quick] [--rollouts N] \
         [--executor local|ray] [--dry-run]
+    .venv/bin/python benchmarks/bench_learning_curves.py --out out/curves \
+        --points lidded_box_packing:map-pose-aug:12000:on,disassemble_and_deliver:velocity:12000:off
 
 Every point is its own training (its own cosine schedule to that many steps), so a point answers
 "what does this budget buy", not "where was a longer run at that step". The points are units of
@@ -48,20 +50,31 @@ def _sim_params(base_error: str) -> dict | None:
     return without_base_error(load_sim_params())
 
 
-def points(profile: str, tasks, variants, steps, base_errors, rollouts: int | None):
-    """[(task, variant, steps, base_error, eval unit)] of every point asked for."""
-    p = PROFILES[profile]
+def grid(tasks, variants, steps, base_errors) -> list[tuple[str, str, int, str]]:
+    """Every (task, variant, steps, base_error) of the cross product, in that order."""
+    return [(t, v, n, be) for t in tasks for v in variants for n in steps for be in base_errors]
+
+
+def parse_points(text: str) -> list[tuple[str, str, int, str]]:
+    """``task:variant:steps:on|off`` comma-separated -> [(task, variant, steps, base_error)]."""
+    out = []
+    for item in (x.strip() for x in text.split(",") if x.strip()):
+        parts = item.split(":")
+        if len(parts) != 4 or parts[3] not in ("on", "off") or not parts[2].isdigit():
+            raise ValueError(f"a point is task:variant:steps:on|off, got {item!r}")
+        out.append((parts[0], parts[1], int(parts[2]), parts[3]))
+    return out
+
+
+def points(profile: str, wanted, rollouts: int | None):
+    """[(task, variant, steps, base_error, eval unit)] of every (task, variant, steps,
+    base_error) in ``wanted``, on the simulator's true pose (``map_frame="ground-truth"``)."""
+    p = replace(PROFILES[profile], map_frame="ground-truth")
     if rollouts:
         p = replace(p, rollouts=rollouts)
-    p = replace(p, tasks=tuple(dict.fromkeys(p.tasks + tuple(tasks))))
-    out = []
-    for task in tasks:
-        for variant in variants:
-            for n in steps:
-                for be in base_errors:
-                    q = replace(p, steps=n)
-                    out.append((task, variant, n, be, eval_unit(q, task, variant, sim_params=_sim_params(be))))
-    return out
+    p = replace(p, tasks=tuple(dict.fromkeys(p.tasks + tuple(t for t, *_ in wanted))))
+    return [(task, variant, n, be, eval_unit(replace(p, steps=n), task, variant, sim_params=_sim_params(be)))
+            for task, variant, n, be in wanted]
 
 
 def _failed_at(rollouts: list[dict], step_names: list[str]) -> dict[str, int]:
@@ -142,6 +155,8 @@ def main() -> None:
     ap.add_argument("--variants", default="velocity,map-pose-aug")
     ap.add_argument("--steps", default="1500,3000,6000,12000")
     ap.add_argument("--base-error", default="on,off", help="on, off or both (on,off)")
+    ap.add_argument("--points", default=None,
+                    help="task:variant:steps:on|off,... instead of the grid of --tasks/--variants/--steps/--base-error")
     ap.add_argument("--profile", default="quick", choices=sorted(PROFILES))
     ap.add_argument("--rollouts", type=int, default=None, help="rollouts per point (default: the profile's)")
     ap.add_argument("--executor", default="local", choices=("local", "ray"))
@@ -156,7 +171,13 @@ def main() -> None:
         steps = [int(s) for s in split(args.steps)]
     except ValueError:
         ap.error(f"--steps takes comma-separated integers, got {args.steps!r}")
-    pts = points(args.profile, split(args.tasks), split(args.variants), steps, base_errors, args.rollouts)
+    wanted = grid(split(args.tasks), split(args.variants), steps, base_errors)
+    if args.points:
+        try:
+            wanted = parse_points(args.points)
+        except ValueError as exc:
+            ap.error(str(exc))
+    pts = points(args.profile, wanted, args.rollouts)
     cache = Cache(args.out / "cache")
     units = closure([u for *_, u in pts])
     todo = [u for u in units if not cache.done(u)]

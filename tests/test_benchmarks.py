@@ -134,8 +134,8 @@ def test_learning_curves(tiny_q5_local, tmp_path):
     """One point, which the tiny bench's q5 already computed: nothing is recorded or trained."""
     bench, _ = tiny_q5_local
     shutil.copytree(bench / "cache", tmp_path / "cache")
-    out = _run("bench_learning_curves.py", "--out", tmp_path, "--profile", "tiny", "--tasks", "conveyor_picking",
-               "--variants", "map-pose-aug", "--steps", 4, "--base-error", "on")
+    out = _run("bench_learning_curves.py", "--out", tmp_path, "--profile", "tiny",
+               "--points", "conveyor_picking:map-pose-aug:4:on")
     assert "0 to compute" in out, out  # the point is q5's ff+fb cell, computed once per session
     doc = _json(tmp_path / "learning_curves.json", "mavp.bench_learning_curves")
     assert [(p["task"], p["variant"], p["steps"]) for p in doc["points"]] == [("conveyor_picking", "map-pose-aug", 4)]

@@ -16,6 +16,7 @@ from mavp.mapping import MapError, build_map, evaluate_reference_poses, load_map
 from mavp.mapping.features import load_features
 from mavp.mapping.layout import read_mask
 from mavp.mapping.reconstruction import (
+    colmap_log_level,
     moving_view_fraction,
     odometry_outliers,
     odometry_residuals,
@@ -105,6 +106,21 @@ def test_rebundle_pulls_a_displaced_frame_back(full_map):
                       with_scale=False)
     back = np.linalg.norm(R @ after[moved] + t - before[moved])
     assert back < 0.005, f"the displaced frame is still {back * 100:.2f} cm off after rebundle"
+
+
+def test_rebundle_logs_nothing_and_keeps_the_level_when_colmap_is_quiet(full_map, capfd):
+    """pycolmap's bundle adjustment resets COLMAP's log level to INFO and logs a heading: under
+    ``colmap_log_level(quiet=True)`` neither reaches the terminal nor outlives the call."""
+    import pycolmap
+
+    rec = pycolmap.Reconstruction(str(load_map(full_map).layout.sparse_dir))
+    capfd.readouterr()
+    with colmap_log_level(quiet=True):
+        rebundle(rec, num_threads=1)
+        level = pycolmap.logging.minloglevel
+    err = capfd.readouterr().err
+    assert level == 2, f"COLMAP's log level is {level} after rebundle, not 2 (errors only)"
+    assert "bundle adjustment" not in err.lower(), err[-2000:]
 
 
 def _frame_centres(rec) -> dict[int, np.ndarray]:

@@ -10,7 +10,10 @@ of the calibrated baseline.
 
 from __future__ import annotations
 
+import os
 import shutil
+import sys
+import tempfile
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -37,6 +40,38 @@ def colmap_log_level(quiet: bool):
         yield
     finally:
         pc.logging.minloglevel = before
+
+
+@contextmanager
+def _keep_log_level(pc):
+    """Around a pycolmap call that resets COLMAP's log level: ``bundle_adjustment`` sets it
+    back to INFO (its option manager re-initialises glog's flags) and logs at INFO before it
+    returns. Afterwards the level is the caller's again; while that level hides INFO, the
+    call's stderr (file descriptor 2) goes to a temporary file and every line but glog's
+    INFO lines is passed on after it, so warnings and errors still show."""
+    level = pc.logging.minloglevel
+    if level < 1:
+        try:
+            yield
+        finally:
+            pc.logging.minloglevel = level
+        return
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as held:
+        os.dup2(held.fileno(), 2)
+        try:
+            yield
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            pc.logging.minloglevel = level
+            held.seek(0)
+            shown = [line for line in held.read().decode(errors="replace").splitlines(keepends=True)
+                     if not (line[:1] == "I" and line[1:5].isdigit())]  # glog INFO: I<yyyymmdd> ...
+            if shown:
+                sys.stderr.write("".join(shown))
+                sys.stderr.flush()
 
 
 def _pycolmap():
@@ -557,7 +592,8 @@ def rebundle(rec, num_threads: int = -1) -> int:
     opts.print_summary = False
     if num_threads > 0:
         opts.ceres.solver_options.num_threads = num_threads
-    pc.bundle_adjustment(rec, opts)
+    with _keep_log_level(pc):
+        pc.bundle_adjustment(rec, opts)
     mapper = pc.IncrementalPipelineOptions().mapper
     filtered = int(pc.ObservationManager(rec).filter_all_points3D(mapper.filter_max_reproj_error,
                                                                   mapper.filter_min_tri_angle))
