@@ -152,6 +152,32 @@ def test_a_failed_unit_keeps_its_output_and_is_redone(tmp_path, monkeypatch):
     assert log.entries[0]["cached"] is True and len(calls) == 2
 
 
+def test_local_runs_the_records_first_so_that_trainings_start_together(tmp_path, monkeypatch):
+    """Two tasks' record -> train chains: both records are made before either training, and the
+    two trainings run side by side (one worker each), not one after the other."""
+    import contextlib
+
+    import mavp.parallel
+
+    made = []
+
+    def stage(cfg, deps, out, threads):
+        out.mkdir(parents=True, exist_ok=True)
+        made.append((cfg["name"], threads))
+
+    class InProcess:  # the pool's map, in this process, so that the patched stages run
+        def map(self, fn, items):
+            made.append(("pool", len(items)))
+            return [fn(i) for i in items]
+
+    monkeypatch.setitem(U.STAGES, "record", stage)
+    monkeypatch.setitem(U.STAGES, "train", stage)
+    monkeypatch.setattr(mavp.parallel, "worker_pool", lambda n: contextlib.nullcontext(InProcess()))
+    trains = [U.Unit("train", {"name": f"train {t}"}, (U.Unit("record", {"name": f"record {t}"}),)) for t in "ab"]
+    U.run_local(trains, U.Cache(tmp_path))
+    assert made == [("record a", 1), ("record b", 1), ("pool", 2), ("train a", 1), ("train b", 1)], made
+
+
 def test_unknown_experiments_are_clear_errors():
     with pytest.raises(ValueError, match="unknown experiment"):
         units_for("q9", PROFILES["tiny"])

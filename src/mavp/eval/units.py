@@ -321,7 +321,9 @@ def _train_job(args) -> tuple[bool, float]:
 
 
 def run_local(units: Iterable[Unit], cache: Cache, log: RunLog | None = None, parallel_trainings: int = 2) -> RunLog:
-    """Make every unit in dependency order; ready trainings run ``parallel_trainings`` at a time."""
+    """Make every unit in dependency order; ready trainings run ``parallel_trainings`` at a time.
+    While fewer trainings than that are ready, the other ready units go first (a record or a
+    relabel that another training waits on), so that trainings start together."""
     from mavp.parallel import worker_pool
 
     log = log or RunLog()
@@ -334,6 +336,10 @@ def run_local(units: Iterable[Unit], cache: Cache, log: RunLog | None = None, pa
     while pending:
         ready = [u for u in pending if all(d.key in done for d in u.deps)]
         trainings = [u for u in ready if u.stage == "train"][:parallel_trainings]
+        others = [u for u in ready if u.stage != "train"]
+        if len(trainings) < parallel_trainings and others:
+            trainings = []
+            ready = others
         if len(trainings) > 1:
             _log(f"training {', '.join(u.label or u.key for u in trainings)} in parallel (1 thread each)")
             with worker_pool(len(trainings)) as pool:
