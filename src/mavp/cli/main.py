@@ -406,6 +406,32 @@ def policy_pretrain(data: list[Path] = typer.Argument(..., help="dataset folder(
                + f"{info['wall_s']['total'] / 60:.1f} min)")
 
 
+@policy_app.command("replay")
+def policy_replay(run: Path = typer.Argument(..., help="training run folder"),
+                  data: Path = typer.Argument(..., help="dataset with the features the run's variant reads "
+                                                        "(its training data, relabelled)"),
+                  episode: int = typer.Option(..., help="episode to replay (e.g. a validation episode: the run's "
+                                                        "config.json lists them)"),
+                  every: int = typer.Option(5, help="replay every K-th frame"),
+                  out: Path = typer.Option(None, help="output folder (default RUN/replay_EPISODE)")):
+    """Open loop: feed RUN the recorded frames of one episode and set its chunks beside the episode's labels
+    (error and motion per action part and task step; replay.json, replay.png)."""
+    from mavp.data import Dataset
+    from mavp.eval.replay import replay, write_replay
+
+    res = replay(run, Dataset(data), episode, every=every)
+    folder = write_replay(res, out or Path(run) / f"replay_{episode}")
+    typer.echo(f"{res['policy']} {res['variant']} ({res['step_trained']} steps), episode {episode}, "
+               f"{len(res['frames'])} frames replayed:")
+    for name, s in res["summary"].items():
+        if name == "frames":
+            continue
+        ratio = "-" if s["motion_ratio"] is None else f"{s['motion_ratio']:.2f}"
+        typer.echo(f"  {name:8s} chunk mae {s['mae']:.4f}, motion predicted / label {s['motion_pred']:.4f} / "
+                   f"{s['motion_label']:.4f} (ratio {ratio})")
+    typer.echo(f"wrote {folder / 'replay.json'} and {folder / 'replay.png'}")
+
+
 # ------------------------------------------------------------------------------ eval
 # mavp eval's options in --print-config's order; their defaults are EvalConfig's
 _EVAL_OPTIONS = ("run", "task", "rollouts", "seed", "out", "map", "pose_noise", "pose_noise_model", "controller",
