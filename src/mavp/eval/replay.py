@@ -10,8 +10,9 @@ that training would ask for at t (``per_frame_actions`` / ``target_chunk``), bot
 units. Per action part (base, torso, arm, gripper), the mean absolute error of the chunk and
 the **motion** over the chunk (last step minus first, summed over the part's dimensions):
 a policy that underfits predicts less motion than the labels (it keeps still where the demo
-moves). A simulated episode (its ``steps_done`` ground truth) also gets the figures per task
-step: the step each replayed frame was working on.
+moves). A simulated episode (its ``steps_done`` ground truth, or that of the recording a
+relabelled dataset was derived from) also gets the figures per task step: the step each
+replayed frame was working on.
 """
 
 from __future__ import annotations
@@ -89,8 +90,9 @@ def replay(run: str | Path, dataset, episode: int, every: int = 5, checkpoint: s
             parts[name]["motion_label"].append(float(np.abs(move_l).sum()))
     summary = _summary(parts, np.ones(len(picks), bool))
     by_step = {}
-    if F.GT_STEPS_DONE in frames:
-        done = np.asarray(frames[F.GT_STEPS_DONE])[picks] > 0.5
+    steps_done = _steps_done(dataset, episode, frames)
+    if steps_done is not None:
+        done = steps_done[picks] > 0.5
         working = np.where(done.all(1), done.shape[1], np.argmin(done, axis=1))  # first undone step
         names = _step_names(dataset, done.shape[1])
         by_step = {names[k]: _summary(parts, working == k) for k in np.unique(working)}
@@ -108,6 +110,35 @@ def _summary(parts: dict, sel: np.ndarray) -> dict:
         out[name] = {"mae": float(np.mean(np.asarray(p["mae"])[sel])), "motion_pred": mp, "motion_label": ml,
                      "motion_ratio": mp / ml if ml > 1e-9 else None}
     return out
+
+
+def _steps_done(dataset, episode: int, frames: dict) -> np.ndarray | None:
+    """(T, n_steps) task-step ground truth of the episode: in its frames, its ground-truth file
+    (``Dataset.ground_truth``), or that of the recording it was relabelled from
+    (meta/mavp/derived_from.json); None where there is none (not simulated)."""
+    n = len(frames[F.STATE])
+
+    def of(ds, index: int) -> np.ndarray | None:
+        gt = ds.ground_truth(index) if hasattr(ds, "ground_truth") else None
+        got = None if gt is None else gt.get(F.GT_STEPS_DONE)
+        return None if got is None or len(got) != n else np.asarray(got)
+
+    if F.GT_STEPS_DONE in frames:
+        return np.asarray(frames[F.GT_STEPS_DONE])
+    own = of(dataset, episode)
+    if own is not None:
+        return own
+    src = dataset.mavp_meta("derived_from") if hasattr(dataset, "mavp_meta") else None
+    if not src or not Path(src.get("path", "")).is_dir():
+        return None
+    from mavp.data import Dataset, DatasetError
+
+    try:
+        source = Dataset(src["path"])
+        eps = src.get("episodes") or source.episode_indices
+        return of(source, eps[episode] if episode < len(eps) else episode)
+    except (DatasetError, OSError, IndexError, KeyError, ValueError):
+        return None
 
 
 def _step_names(dataset, n: int) -> list[str]:
