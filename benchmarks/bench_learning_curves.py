@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from mavp.eval.experiments import PROFILES, eval_unit
-from mavp.eval.units import Cache, closure, run_local, run_ray
+from mavp.eval.units import Cache, Unit, closure, run_local, run_ray
 from mavp.provenance import dependency_versions, machine_info
 
 SCHEMA = "mavp.bench_learning_curves/1"
@@ -94,6 +94,60 @@ def _val_curve(metrics: Path) -> list[dict]:
     return [{"step": r["step"], "val_l1": r["val_l1"]} for r in rows if "val_l1" in r]
 
 
+def first_stop(poses: np.ndarray, hz: float, within_m: float = 0.015, hold_s: float = 1.0,
+               moving_mps: float = 0.05) -> int | None:
+    """Index of the first frame from which the base, once it has moved (faster than
+    ``moving_mps``), stays within ``within_m`` of where it is for ``hold_s``: where it first
+    parks (a pose controller's corrections of 1-3 cm/s while parked do not count as driving)."""
+    v = np.r_[np.hypot(*np.diff(poses[:, :2], axis=0).T) * hz, 0.0]
+    moved = np.cumsum(v > moving_mps) > 0
+    n = max(1, int(round(hold_s * hz)))
+    for k in range(len(poses) - n):
+        if moved[k] and np.hypot(*(poses[k:k + n + 1, :2] - poses[k, :2]).T).max() < within_m:
+            return k
+    return None
+
+
+def first_park(cache: Cache, labels: Unit, rollouts: list[dict]) -> dict:
+    """Where each rollout first parks against where the demos first park (the median of their
+    first stops, by the simulator's true base pose): forward and left offsets (cm) in the frame
+    of that pose, and the yaw offset (deg). A velocity policy that cannot park precisely shows
+    here before anything else."""
+    from mavp.data import Dataset
+    from mavp.data import features as F
+    from mavp.geometry import wrap_angle
+
+    ds = Dataset(cache.path(labels))
+    stops = []
+    for i in ds.episode_indices:
+        p = np.asarray(ds.episode(i).frames[F.BASE_POSE_MAP], float)
+        k = first_stop(p, float(ds.fps))
+        if k is not None:
+            stops.append(p[k])
+    if not stops:
+        return {}
+    s = np.array(stops)
+    ref = np.array([np.median(s[:, 0]), np.median(s[:, 1]), np.arctan2(np.sin(s[:, 2]).mean(), np.cos(s[:, 2]).mean())])
+    c, sn = np.cos(ref[2]), np.sin(ref[2])
+    offsets = []
+    for r in rollouts:
+        tr = np.asarray(r["trajectory"], float)
+        k = first_stop(tr, float(r.get("control_hz") or 10.0)) if len(tr) else None
+        if k is None:
+            offsets.append(None)
+            continue
+        d = tr[k, :2] - ref[:2]
+        offsets.append([round(100 * float(c * d[0] + sn * d[1]), 2), round(100 * float(-sn * d[0] + c * d[1]), 2),
+                        round(float(np.degrees(wrap_angle(tr[k, 2] - ref[2]))), 2)])
+    got = np.array([o for o in offsets if o is not None]).reshape(-1, 3)
+    demo = np.c_[100 * ((s[:, :2] - ref[:2]) @ np.array([[c, -sn], [sn, c]])), np.degrees(wrap_angle(s[:, 2] - ref[2]))]
+    return {"reference": ref.round(4).tolist(), "demos": len(s),
+            "demo_spread_median_abs": np.median(np.abs(demo), 0).round(2).tolist(),
+            "rollouts": offsets, "parked": int(len(got)),
+            "median_abs_forward_left_cm_yaw_deg": np.median(np.abs(got), 0).round(2).tolist() if len(got) else None,
+            "within_2cm_2deg": int(((np.hypot(got[:, 0], got[:, 1]) <= 2) & (np.abs(got[:, 2]) <= 2)).sum())}
+
+
 def summarise(cache: Cache, pts) -> list[dict]:
     rows = []
     for task, variant, n, be, u in pts:
@@ -108,6 +162,7 @@ def summarise(cache: Cache, pts) -> list[dict]:
                      "success_ci95": res["success_ci95"], "per_step_success": res["per_step_success"],
                      "failed_at": _failed_at(rollouts, names), "position_rmse_cm": res.get("position_rmse_cm"),
                      "val_l1_final": curve[-1]["val_l1"] if curve else None, "val_curve": curve,
+                     "first_park": first_park(cache, train.deps[0], rollouts),
                      "train_wall_s": wall, "eval_unit": u.key})
     return rows
 
@@ -197,14 +252,19 @@ def main() -> None:
               "versions": dependency_versions()}
     (args.out / "learning_curves.json").write_text(json.dumps(result, indent=1))
     plot(rows, args.out / "learning_curves.png")
-    print("| task | variant | base error | steps | success | val L1 | failed at (step: rollouts) | train min |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| task | variant | base error | steps | success | val L1 | failed at (step: rollouts) | first park: "
+          "median abs forward / left cm, yaw deg (within 2 cm, 2 deg) | train min |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in sorted(rows, key=lambda r: (r["task"], r["variant"], r["base_error"], r["steps"])):
         lo, hi = r["success_ci95"]
         fails = ", ".join(f"{k}: {v}" for k, v in r["failed_at"].items() if v) or "-"
         val = "-" if r["val_l1_final"] is None else f"{r['val_l1_final']:.4f}"
+        fp = r["first_park"]
+        med = fp.get("median_abs_forward_left_cm_yaw_deg")
+        park = "-" if not med else (f"{med[0]:.1f} / {med[1]:.1f}, {med[2]:.1f} ({fp['within_2cm_2deg']}/"
+                                    f"{len(fp['rollouts'])}; parked {fp['parked']})")
         print(f"| {r['task']} | {r['variant']} | {r['base_error']} | {r['steps']} | "
-              f"{r['successes']}/{r['n']} [{100 * lo:.0f}-{100 * hi:.0f}%] | {val} | {fails} | "
+              f"{r['successes']}/{r['n']} [{100 * lo:.0f}-{100 * hi:.0f}%] | {val} | {fails} | {park} | "
               f"{r['train_wall_s'] / 60:.1f} |")
     print(f"wrote {args.out / 'learning_curves.json'} and {args.out / 'learning_curves.png'} "
           f"in {(time.time() - t0) / 60:.1f} min", flush=True)

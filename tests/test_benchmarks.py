@@ -17,6 +17,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import mavp
@@ -139,6 +140,22 @@ def test_learning_curves(tiny_q5_local, tmp_path):
     assert "0 to compute" in out, out  # the point is q5's ff+fb cell, computed once per session
     doc = _json(tmp_path / "learning_curves.json", "mavp.bench_learning_curves")
     assert [(p["task"], p["variant"], p["steps"]) for p in doc["points"]] == [("conveyor_picking", "map-pose-aug", 4)]
+
+
+def test_learning_curves_first_park_ignores_a_pose_controllers_jitter():
+    """``first_stop``: the first frame after driving from which the base stays within 1.5 cm
+    for a second; 2 cm/s corrections while parked do not count as driving on."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("blc", BENCHMARKS / "bench_learning_curves.py")
+    blc = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(blc)
+    t = np.arange(60)
+    x = np.minimum(t, 20) * 0.03 + np.where(t > 20, 0.002 * np.sin(t), 0.0)  # drive 3 cm/step, then jitter
+    poses = np.c_[x, np.zeros(60), np.zeros(60)]
+    assert blc.first_stop(poses, 10.0) == 20
+    assert blc.first_stop(poses[:15], 10.0) is None  # still driving
+    assert blc.first_stop(np.zeros((30, 3)), 10.0) is None  # never moved
 
 
 @pytest.mark.slow
