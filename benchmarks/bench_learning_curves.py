@@ -18,6 +18,10 @@ Every point is its own training (its own cosine schedule to that many steps), so
 ``OUT/learning_curves.png``, and prints a table. The pose source of every point is the
 simulator's true base pose (``map_frame: ground-truth``), as in the quick bench's q1.
 
+Each point also says where its rollouts first park against where the demos first park
+(``first_park``: forward / left cm and yaw deg in the frame of the demos' median first stop, by
+the simulator's true base pose), which is what a base that cannot park precisely shows first.
+
 Reading the curves: a floor that rises with steps is training budget; one that stays flat while
 the validation loss falls is capacity or the task (failures stopping at the same step say which
 step); the same curve with and without the base error says whether the error model is what
@@ -173,7 +177,7 @@ def plot(rows: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (ax_s, ax_v) = plt.subplots(1, 2, figsize=(11, 4))
+    fig, (ax_s, ax_p, ax_v) = plt.subplots(1, 3, figsize=(15, 4))
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
         groups.setdefault((r["task"], r["variant"], r["base_error"]), []).append(r)
@@ -187,14 +191,24 @@ def plot(rows: list[dict], path: Path) -> None:
         label = f"{task} {variant} (base error {be})"
         line, = ax_s.plot(x, y, style, marker="o", label=label)
         ax_s.fill_between(x, lo, hi, color=line.get_color(), alpha=0.12)
+        parks = [(r["steps"], r["first_park"]["median_abs_forward_left_cm_yaw_deg"]) for r in rs
+                 if r.get("first_park", {}).get("median_abs_forward_left_cm_yaw_deg")]
+        if parks:
+            ax_p.plot([n for n, _ in parks], [np.hypot(m[0], m[1]) for _, m in parks], style, marker="o",
+                      color=line.get_color(), label=f"{task} {variant}: position")
+            ax_p.plot([n for n, _ in parks], [m[2] for _, m in parks], style, marker="x", color=line.get_color(),
+                      alpha=0.6, label=f"{task} {variant}: yaw (deg)")
         longest = rs[-1]["val_curve"]
         if longest:
             ax_v.plot([c["step"] for c in longest], [c["val_l1"] for c in longest], style, color=line.get_color(),
                       label=f"{label}, {rs[-1]['steps']}-step run")
     ax_s.set(xscale="log", xlabel="training steps (one training per point)", ylabel="success % [95% Wilson]",
              ylim=(-2, 102), title="success vs training budget")
+    ax_p.set(xscale="log", xlabel="training steps", ylabel="cm (o) / deg (x), median over rollouts",
+             title="first park against the demos' (forward, left; yaw)")
     ax_v.set(xlabel="step", ylabel="validation L1 (normalised)", yscale="log", title="validation loss")
-    for ax in (ax_s, ax_v):
+    ax_p.legend(fontsize=6)
+    for ax in (ax_s, ax_p, ax_v):
         ax.grid(alpha=0.3)
     ax_s.legend(fontsize=7)
     fig.suptitle("pose source: simulator true base pose; ACT cpu preset", fontsize=9)
