@@ -45,7 +45,9 @@ def test_torchrun_with_two_gloo_processes_trains_and_resumes(tmp_path):
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node",
            "2", str(script), str(run), "2,4"]
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    # the first failing rank's traceback comes first in stderr, torchrun's summary last
+    first = [ln for ln in proc.stderr.splitlines() if ln.startswith("[rank")][:60]
+    assert proc.returncode == 0, "\n".join(first) + "\n...\n" + proc.stdout[-2000:] + proc.stderr[-2000:]
     rows = [json.loads(ln) for ln in (run / "metrics.jsonl").read_text().splitlines()]
     assert [r["step"] for r in rows] == [1, 2, 3, 4]
     assert all(r["world_size"] == 2 and np.isfinite(r["loss"]) for r in rows)
