@@ -119,7 +119,7 @@ def first_park(cache: Cache, labels: Unit, rollouts: list[dict]) -> dict:
     here before anything else."""
     from mavp.data import Dataset
     from mavp.data import features as F
-    from mavp.geometry import wrap_angle
+    from mavp.geometry import se2_relative
 
     ds = Dataset(cache.path(labels))
     stops = []
@@ -132,7 +132,11 @@ def first_park(cache: Cache, labels: Unit, rollouts: list[dict]) -> dict:
         return {}
     s = np.array(stops)
     ref = np.array([np.median(s[:, 0]), np.median(s[:, 1]), np.arctan2(np.sin(s[:, 2]).mean(), np.cos(s[:, 2]).mean())])
-    c, sn = np.cos(ref[2]), np.sin(ref[2])
+
+    def ref_from(pose) -> list[float]:  # forward, left (cm) and yaw (deg) of pose in the reference's frame
+        d = se2_relative(ref, np.asarray(pose, float))
+        return [100 * float(d[0]), 100 * float(d[1]), float(np.degrees(d[2]))]
+
     offsets = []
     for r in rollouts:
         tr = np.asarray(r["trajectory"], float)
@@ -140,11 +144,9 @@ def first_park(cache: Cache, labels: Unit, rollouts: list[dict]) -> dict:
         if k is None:
             offsets.append(None)
             continue
-        d = tr[k, :2] - ref[:2]
-        offsets.append([round(100 * float(c * d[0] + sn * d[1]), 2), round(100 * float(-sn * d[0] + c * d[1]), 2),
-                        round(float(np.degrees(wrap_angle(tr[k, 2] - ref[2]))), 2)])
+        offsets.append([round(v, 2) for v in ref_from(tr[k])])
     got = np.array([o for o in offsets if o is not None]).reshape(-1, 3)
-    demo = np.c_[100 * ((s[:, :2] - ref[:2]) @ np.array([[c, -sn], [sn, c]])), np.degrees(wrap_angle(s[:, 2] - ref[2]))]
+    demo = np.array([ref_from(p) for p in s])
     return {"reference": ref.round(4).tolist(), "demos": len(s),
             "demo_spread_median_abs": np.median(np.abs(demo), 0).round(2).tolist(),
             "rollouts": offsets, "parked": int(len(got)),
