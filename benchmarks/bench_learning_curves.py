@@ -8,6 +8,8 @@ model, with the step at which each failed rollout stopped.
         [--executor local|ray] [--dry-run]
     .venv/bin/python benchmarks/bench_learning_curves.py --out out/curves \
         --points lidded_box_packing:map-pose-aug:12000:on,disassemble_and_deliver:velocity:12000:off
+    .venv/bin/python benchmarks/bench_learning_curves.py --out out/curves \
+        --points lidded_box_packing:map-pose-aug:1500:on --overrides lr=3e-4
 
 Every point is its own training (its own cosine schedule to that many steps), so a point answers
 "what does this budget buy", not "where was a longer run at that step". The points are units of
@@ -21,6 +23,10 @@ simulator's true base pose (``map_frame: ground-truth``), as in the quick bench'
 Each point also says where its rollouts first park against where the demos first park
 (``first_park``: forward / left cm and yaw deg in the frame of the demos' median first stop, by
 the simulator's true base pose), which is what a base that cannot park precisely shows first.
+
+``--overrides KEY=VALUE,...`` trains every point with those training overrides (``train_policy``'s
+keys, e.g. ``lr=3e-4``, ``batch_size=64``, ``act.d_model=192``): a recipe, which gets its own
+units beside the default recipe's and is named in the JSON (``overrides``) and the plot.
 
 Reading the curves: a floor that rises with steps is training budget; one that stays flat while
 the validation loss falls is capacity or the task (failures stopping at the same step say which
@@ -38,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mavp.eval.experiments import PROFILES, eval_unit
+from mavp.eval.experiments import PROFILES, eval_unit, train_unit
 from mavp.eval.units import Cache, Unit, closure, run_local, run_ray
 from mavp.provenance import dependency_versions, machine_info
 
@@ -70,15 +76,39 @@ def parse_points(text: str) -> list[tuple[str, str, int, str]]:
     return out
 
 
-def points(profile: str, wanted, rollouts: int | None):
+def parse_overrides(text: str | None) -> dict:
+    """``key=value,...`` -> {key: value} with numbers, true/false and null parsed (JSON), other
+    values kept as strings."""
+    out: dict = {}
+    for item in (x.strip() for x in (text or "").split(",") if x.strip()):
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ValueError(f"an override is key=value, got {item!r}")
+        try:
+            out[key.strip()] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key.strip()] = value.strip()
+    return out
+
+
+def points(profile: str, wanted, rollouts: int | None, overrides: dict | None = None):
     """[(task, variant, steps, base_error, eval unit)] of every (task, variant, steps,
-    base_error) in ``wanted``, on the simulator's true pose (``map_frame="ground-truth"``)."""
+    base_error) in ``wanted``, on the simulator's true pose (``map_frame="ground-truth"``),
+    each trained with ``overrides`` on top of what the profile gives it."""
     p = replace(PROFILES[profile], map_frame="ground-truth")
     if rollouts:
         p = replace(p, rollouts=rollouts)
     p = replace(p, tasks=tuple(dict.fromkeys(p.tasks + tuple(t for t, *_ in wanted))))
-    return [(task, variant, n, be, eval_unit(replace(p, steps=n), task, variant, sim_params=_sim_params(be)))
-            for task, variant, n, be in wanted]
+    out = []
+    for task, variant, n, be in wanted:
+        pn, sim = replace(p, steps=n), _sim_params(be)
+        train = train_unit(pn, task, variant, sim_params=sim)
+        if overrides:  # without any, the bench's own units (and their cache keys) stay as they are
+            tag = ", ".join(f"{k}={v}" for k, v in overrides.items())
+            train = Unit("train", train.config | {"overrides": train.config["overrides"] | overrides},
+                         train.deps, label=f"{train.label} ({tag})")
+        out.append((task, variant, n, be, eval_unit(pn, task, variant, sim_params=sim, train=train)))
+    return out
 
 
 def _failed_at(rollouts: list[dict], step_names: list[str]) -> dict[str, int]:
@@ -173,7 +203,7 @@ def summarise(cache: Cache, pts) -> list[dict]:
     return rows
 
 
-def plot(rows: list[dict], path: Path) -> None:
+def plot(rows: list[dict], path: Path, overrides: dict | None = None) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -213,7 +243,8 @@ def plot(rows: list[dict], path: Path) -> None:
     for ax in (ax_s, ax_p, ax_v):
         ax.grid(alpha=0.3)
     ax_s.legend(fontsize=7)
-    fig.suptitle("pose source: simulator true base pose; ACT cpu preset", fontsize=9)
+    recipe = "ACT cpu preset" + (" with " + ", ".join(f"{k}={v}" for k, v in overrides.items()) if overrides else "")
+    fig.suptitle(f"pose source: simulator true base pose; {recipe}", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -228,6 +259,8 @@ def main() -> None:
     ap.add_argument("--base-error", default="on,off", help="on, off or both (on,off)")
     ap.add_argument("--points", default=None,
                     help="task:variant:steps:on|off,... instead of the grid of --tasks/--variants/--steps/--base-error")
+    ap.add_argument("--overrides", default=None,
+                    help="key=value,... training overrides for every point (a recipe), e.g. lr=3e-4")
     ap.add_argument("--profile", default="quick", choices=sorted(PROFILES))
     ap.add_argument("--rollouts", type=int, default=None, help="rollouts per point (default: the profile's)")
     ap.add_argument("--executor", default="local", choices=("local", "ray"))
@@ -248,7 +281,11 @@ def main() -> None:
             wanted = parse_points(args.points)
         except ValueError as exc:
             ap.error(str(exc))
-    pts = points(args.profile, wanted, args.rollouts)
+    try:
+        overrides = parse_overrides(args.overrides)
+    except ValueError as exc:
+        ap.error(str(exc))
+    pts = points(args.profile, wanted, args.rollouts, overrides)
     cache = Cache(args.out / "cache")
     units = closure([u for *_, u in pts])
     todo = [u for u in units if not cache.done(u)]
@@ -263,11 +300,11 @@ def main() -> None:
     rows = summarise(cache, pts)
     args.out.mkdir(parents=True, exist_ok=True)
     result = {"schema": SCHEMA, "profile": args.profile, "map_frame": "ground-truth", "odometry": "wheel",
-              "policy": "act", "points": rows, "wall_s": time.time() - t0, "units": log.entries,
+              "policy": "act", "overrides": overrides, "points": rows, "wall_s": time.time() - t0, "units": log.entries,
               "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "machine": machine_info(),
               "versions": dependency_versions()}
     (args.out / "learning_curves.json").write_text(json.dumps(result, indent=1))
-    plot(rows, args.out / "learning_curves.png")
+    plot(rows, args.out / "learning_curves.png", overrides)
     print("| task | variant | base error | steps | success | val L1 | failed at (step: rollouts) | first park: "
           "median abs forward / left cm, yaw deg (within 2 cm, 2 deg) | train min |")
     print("|---|---|---|---|---|---|---|---|---|")

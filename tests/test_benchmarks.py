@@ -158,6 +158,29 @@ def test_learning_curves_first_park_ignores_a_pose_controllers_jitter():
     assert blc.first_stop(np.zeros((30, 3)), 10.0) is None  # never moved
 
 
+def test_learning_curves_overrides_name_a_recipe_apart_from_the_default():
+    """``--overrides``: values parsed as JSON where they are JSON; the points' training units get
+    new keys and labels, the default recipe's keep theirs (the cache of earlier runs stays valid)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("blc", BENCHMARKS / "bench_learning_curves.py")
+    blc = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(blc)
+    assert blc.parse_overrides("lr=3e-4, act.d_model=192,encoder.frozen=null,schedule=cosine") == {
+        "lr": 3e-4, "act.d_model": 192, "encoder.frozen": None, "schedule": "cosine"}
+    assert blc.parse_overrides(None) == {}
+    with pytest.raises(ValueError, match="key=value"):
+        blc.parse_overrides("lr")
+    wanted = [("disassemble_and_deliver", "map-pose-aug", 4, "on")]
+    (*_, plain), = blc.points("tiny", wanted, None)
+    (*_, again), = blc.points("tiny", wanted, None, {})
+    (*_, fast), = blc.points("tiny", wanted, None, {"lr": 3e-4})
+    assert plain.key == again.key and fast.key != plain.key
+    train = fast.deps[0]
+    assert train.config["overrides"]["lr"] == 3e-4 and "pose_noise_sigma" in train.config["overrides"]
+    assert train.label.endswith("(lr=0.0003)") and train.deps == plain.deps[0].deps
+
+
 @pytest.mark.slow
 def test_encoder(loc_dataset, tmp_path):
     """Two pretraining steps on 16 frames of the session's recording, then both recipes 4 steps."""
