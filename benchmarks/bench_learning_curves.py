@@ -77,10 +77,20 @@ def parse_points(text: str) -> list[tuple[str, str, int, str]]:
 
 
 def parse_overrides(text: str | None) -> dict:
-    """``key=value,...`` -> {key: value} with numbers, true/false and null parsed (JSON), other
-    values kept as strings."""
+    """``key=value,...`` -> {key: value} with values parsed as JSON where they are (numbers,
+    true/false, null, lists such as ``cameras=["head_left","head_right"]``, whose commas do not
+    split), other values kept as strings."""
+    items, depth, cur = [], 0, ""
+    for ch in text or "":
+        depth += (ch in "[{") - (ch in "]}")
+        if ch == "," and depth == 0:
+            items.append(cur)
+            cur = ""
+        else:
+            cur += ch
+    items.append(cur)
     out: dict = {}
-    for item in (x.strip() for x in (text or "").split(",") if x.strip()):
+    for item in (x.strip() for x in items if x.strip()):
         key, sep, value = item.partition("=")
         if not sep or not key.strip():
             raise ValueError(f"an override is key=value, got {item!r}")

@@ -168,6 +168,8 @@ def test_learning_curves_overrides_name_a_recipe_apart_from_the_default():
     spec.loader.exec_module(blc)
     assert blc.parse_overrides("lr=3e-4, act.d_model=192,encoder.frozen=null,schedule=cosine") == {
         "lr": 3e-4, "act.d_model": 192, "encoder.frozen": None, "schedule": "cosine"}
+    assert blc.parse_overrides('cameras=["head_left","head_right"],lr=1e-3') == {
+        "cameras": ["head_left", "head_right"], "lr": 1e-3}
     assert blc.parse_overrides(None) == {}
     with pytest.raises(ValueError, match="key=value"):
         blc.parse_overrides("lr")
