@@ -22,7 +22,9 @@ simulator's true base pose (``map_frame: ground-truth``), as in the quick bench'
 
 Each point also says where its rollouts first park against where the demos first park
 (``first_park``: forward / left cm and yaw deg in the frame of the demos' median first stop, by
-the simulator's true base pose), which is what a base that cannot park precisely shows first.
+the simulator's true base pose), which is what a base that cannot park precisely shows first,
+and how much of its start heading error each point keeps at that park (``start_yaw_kept``: 1
+= none of it corrected).
 
 ``--overrides KEY=VALUE,...`` trains every point with those training overrides (``train_policy``'s
 keys, e.g. ``lr=3e-4``, ``batch_size=64``, ``act.d_model=192``): a recipe, which gets its own
@@ -152,6 +154,16 @@ def first_stop(poses: np.ndarray, hz: float, within_m: float = 0.015, hold_s: fl
     return None
 
 
+def start_yaw_kept(start_deg: np.ndarray, park_deg: np.ndarray) -> float | None:
+    """Least-squares slope of the first park's yaw offset on the start's (both in degrees against
+    the demos' park heading): 1 when a policy parks with the heading error it started with, 0
+    when it corrects it as the demos do. None under 3 parked rollouts or without start spread."""
+    if len(start_deg) < 3 or np.ptp(start_deg) < 1.0:
+        return None
+    a = np.c_[start_deg, np.ones(len(start_deg))]
+    return round(float(np.linalg.lstsq(a, park_deg, rcond=None)[0][0]), 3)
+
+
 def first_park(cache: Cache, labels: Unit, rollouts: list[dict]) -> dict:
     """Where each rollout first parks against where the demos first park (the median of their
     first stops, by the simulator's true base pose): forward and left offsets (cm) in the frame
@@ -177,7 +189,7 @@ def first_park(cache: Cache, labels: Unit, rollouts: list[dict]) -> dict:
         d = se2_relative(ref, np.asarray(pose, float))
         return [100 * float(d[0]), 100 * float(d[1]), float(np.degrees(d[2]))]
 
-    offsets = []
+    offsets, start_yaw = [], []
     for r in rollouts:
         tr = np.asarray(r["trajectory"], float)
         k = first_stop(tr, float(r.get("control_hz") or 10.0)) if len(tr) else None
@@ -185,11 +197,13 @@ def first_park(cache: Cache, labels: Unit, rollouts: list[dict]) -> dict:
             offsets.append(None)
             continue
         offsets.append([round(v, 2) for v in ref_from(tr[k])])
+        start_yaw.append(ref_from(tr[0])[2])
     got = np.array([o for o in offsets if o is not None]).reshape(-1, 3)
     demo = np.array([ref_from(p) for p in s])
     return {"reference": ref.round(4).tolist(), "demos": len(s),
             "demo_spread_median_abs": np.median(np.abs(demo), 0).round(2).tolist(),
             "rollouts": offsets, "parked": int(len(got)),
+            "start_yaw_kept": start_yaw_kept(np.array(start_yaw), got[:, 2]),
             "median_abs_forward_left_cm_yaw_deg": np.median(np.abs(got), 0).round(2).tolist() if len(got) else None,
             "within_2cm_2deg": int(((np.hypot(got[:, 0], got[:, 1]) <= 2) & (np.abs(got[:, 2]) <= 2)).sum())}
 
@@ -324,8 +338,10 @@ def main() -> None:
         val = "-" if r["val_l1_final"] is None else f"{r['val_l1_final']:.4f}"
         fp = r["first_park"]
         med = fp.get("median_abs_forward_left_cm_yaw_deg")
+        kept = fp.get("start_yaw_kept")
         park = "-" if not med else (f"{med[0]:.1f} / {med[1]:.1f}, {med[2]:.1f} ({fp['within_2cm_2deg']}/"
-                                    f"{len(fp['rollouts'])}; parked {fp['parked']})")
+                                    f"{len(fp['rollouts'])}; parked {fp['parked']})"
+                                    + ("" if kept is None else f"; start yaw kept {kept:.2f}"))
         print(f"| {r['task']} | {r['variant']} | {r['base_error']} | {r['steps']} | "
               f"{r['successes']}/{r['n']} [{100 * lo:.0f}-{100 * hi:.0f}%] | {val} | {fails} | {park} | "
               f"{r['train_wall_s'] / 60:.1f} |")

@@ -158,6 +158,19 @@ def test_learning_curves_first_park_ignores_a_pose_controllers_jitter():
     assert blc.first_stop(np.zeros((30, 3)), 10.0) is None  # never moved
 
 
+def test_start_yaw_kept_is_one_for_a_base_that_never_turns_and_zero_for_one_that_corrects():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("blc", BENCHMARKS / "bench_learning_curves.py")
+    blc = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(blc)
+    start = np.array([-9.0, -4.0, 0.5, 3.0, 8.0])
+    assert blc.start_yaw_kept(start, start + 0.3) == pytest.approx(1.0)
+    assert blc.start_yaw_kept(start, np.full(5, 0.4)) == pytest.approx(0.0, abs=1e-9)
+    assert blc.start_yaw_kept(start, 0.5 * start) == pytest.approx(0.5)
+    assert blc.start_yaw_kept(start[:2], start[:2]) is None and blc.start_yaw_kept(np.zeros(5), start) is None
+
+
 def test_learning_curves_overrides_name_a_recipe_apart_from_the_default():
     """``--overrides``: values parsed as JSON where they are JSON; the points' training units get
     new keys and labels, the default recipe's keep theirs (the cache of earlier runs stays valid)."""
