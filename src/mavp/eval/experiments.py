@@ -162,8 +162,14 @@ def record_unit(p: BenchProfile, task: str, episodes: int | None = None, seed: i
     if task in p.tasks and seed == 0 and sim_params is None and 0 < p.map_episodes < n:
         deps = (record_unit(p, task, p.map_episodes),)
         what += f", continuing the x{p.map_episodes} record"
-    return Unit("record", {"task": task, "episodes": n, "seed": seed, "sim_params": sim_params or _sim_params(),
-                           "progress": p.progress}, deps, label=f"{task} x{n} demos (seed {seed}){what}")
+    cfg = {"task": task, "episodes": n, "seed": seed, "sim_params": sim_params or _sim_params(),
+           "progress": p.progress}
+    from mavp.sim.tasks import get_task
+
+    revision = get_task(task).revision
+    if revision:  # revision 0 adds nothing, so the records of unchanged tasks keep their keys
+        cfg["task_revision"] = revision
+    return Unit("record", cfg, deps, label=f"{task} x{n} demos (seed {seed}){what}")
 
 
 def relabel_unit(p: BenchProfile, task: str, frame: str | None = None, sim_params: dict | None = None) -> Unit:

@@ -107,7 +107,8 @@ def _init_worker() -> None:
     os.environ.setdefault("MUJOCO_GL", "egl")
 
 
-def check_record_target(out: str | Path, task: str, seed: int, sim_params_hash: str, resume: bool) -> None:
+def check_record_target(out: str | Path, task: str, seed: int, sim_params_hash: str, resume: bool,
+                        task_revision: int = 0) -> None:
     """Before any work: ``out`` is writable and new, empty, or (with ``resume``) a recording of
     the same task, seed and simulator parameters; else an error naming the folder or field."""
     from mavp.data import DatasetError
@@ -128,10 +129,11 @@ def check_record_target(out: str | Path, task: str, seed: int, sim_params_hash: 
     except (OSError, ValueError):
         raise DatasetError(f"{sim_path}: missing or unreadable; {out} is not a simulated recording "
                            "that --resume can continue") from None
-    given = {"task": task, "seed": seed, "params_hash": sim_params_hash}
-    option = {"task": "--task", "seed": "--seed", "params_hash": "--sim-params / --no-base-error"}
+    given = {"task": task, "seed": seed, "params_hash": sim_params_hash, "task_revision": task_revision}
+    option = {"task": "--task", "seed": "--seed", "params_hash": "--sim-params / --no-base-error",
+              "task_revision": "mavp version (the task's demonstration changed since)"}
     for key, value in given.items():
-        if recorded.get(key) != value:
+        if recorded.get(key, 0 if key == "task_revision" else None) != value:
             raise DatasetError(f"{out}: cannot resume, the recording has {key} {recorded.get(key)!r} "
                                f"({sim_path}) and this call gives {value!r}; resume with the same "
                                f"{option[key]}, or record into a new folder")
@@ -154,13 +156,17 @@ def record_dataset(task: str, episodes: int, out: str | Path, seed: int = 0, par
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
     params = params if params is not None else load_sim_params()
-    check_record_target(out, task, seed, params_hash(params), resume)
     probe = SimEnv(task, params=params, render=False)
+    try:
+        check_record_target(out, task, seed, params_hash(params), resume, probe.task.revision)
+    except Exception:
+        probe.close()
+        raise
     cameras = {name: (spec.height, spec.width) for name, spec in probe.camera_specs.items()}
     sim_meta = {"schema": "mavp.sim/1", "task": task, "params": params, "params_hash": params_hash(params),
                 "steps": [{"name": s.name, "description": s.description, "tolerance_m": s.tolerance_m,
                            "tolerance_deg": s.tolerance_deg} for s in probe.task.steps],
-                "seed": seed, "qpos_dim": int(probe.model.nq)}
+                "seed": seed, "qpos_dim": int(probe.model.nq), "task_revision": probe.task.revision}
     writer = DatasetWriter(out, fps=probe.control_hz, cameras=cameras, vector_features=F.VECTOR_FEATURES,
                            mavp_meta={"calibration": calibration_dict(probe), "sim": sim_meta},
                            mavp_files={"robot.urdf": probe.robot.to_urdf()}, append=resume, packing=packing)

@@ -29,6 +29,10 @@ class Task:
     max_duration_s: float = 60.0
     initially_active_welds: tuple[str, ...] = ()
     home_torso: tuple[float, float] = (0.05, 0.0)
+    # Bumped when the task's scene or demonstration changes, so that recordings of another
+    # revision are told apart: written to meta/mavp/sim.json, keyed into the bench's record
+    # units, and a recording of another revision cannot be resumed.
+    revision: int = 0
 
     # ---------------------------------------------------------------- scene
     def build_scene(self, builder) -> None:

@@ -23,7 +23,6 @@ from mavp.sim.tasks.common import (
     base_pose_for,
     held_and_lifted,
     in_body_box,
-    pick,
     place,
     turn_lid,
 )
@@ -41,6 +40,11 @@ BOX_CENTER = (BENCH[0], BENCH[1] + BENCH_SIZE[1] / 2 - BOX_INNER[0] - BOX_WALL -
               BENCH_H + BOX_WALL)
 BOX_YAW = math.pi / 2  # the box's front (and the lid handle) faces +y
 CAN_R, CAN_HALF = 0.024, 0.035
+# The can's pick: hover this far above the grasp point, descend over DESCENT_S, rest SETTLE_S,
+# close over CLOSE_S. A policy trained on the quick profile's budget replayed the old pick
+# (9 cm hover, 0.6 s descent, immediate 0.4 s close) at a quarter of its gripper motion; the
+# rest makes "hand at the bottom and still" what precedes closing.
+HOVER, HOVER_S, DESCENT_S, SETTLE_S, CLOSE_S, LIFT_S = 0.07, 1.4, 0.9, 0.3, 0.5, 0.9
 OPEN_LIMIT_DEG = 95.0
 
 
@@ -55,6 +59,9 @@ class LiddedBoxPacking(Task):
     )
     nominal_start = (-0.45, -0.20, 0.0)
     max_duration_s = 50.0
+    # 1: the can is picked like disassemble_and_deliver's peg: hover low, slow descent, a rest
+    #    at the grasp point, a slower close (docs/results/results.md, "The lidded box's pick")
+    revision = 1
 
     can_nominal = (0.92, 0.46)
 
@@ -124,7 +131,13 @@ class LiddedBoxPacking(Task):
         yield from op.random_pause(0.2, 0.8)
         yield from op.drive_to(self.table_pose() + jitter(), via_offset_sigma=0.08)
         yield from op.random_pause(0.1, 0.5)
-        yield from pick(op, env, "right", "can", op.hand_yaw())
+        yaw = op.hand_yaw()
+        can = env.grasp_point("can")
+        yield from op.move_hand("right", can + [0, 0, HOVER], yaw, HOVER_S)
+        yield from op.move_hand("right", can, yaw, DESCENT_S)
+        yield from op.pause(SETTLE_S)
+        yield from op.gripper("right", 1.0, CLOSE_S)
+        yield from op.move_hand("right", can + [0, 0, 0.12], yaw, LIFT_S)
         yield from op.random_pause(0.0, 0.4)
         yield from op.drive_to(self.bench_pose() + jitter(), via_offset_sigma=0.10)
         yield from op.random_pause(0.1, 0.5)
