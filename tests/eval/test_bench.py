@@ -29,6 +29,21 @@ def test_keys_follow_config_deps_and_stage_version(monkeypatch):
         U.Unit("record", {"bad": object()})
 
 
+def test_a_task_revision_keys_that_tasks_records_only(monkeypatch):
+    """``Task.revision`` enters the record units of its task (revision 0 adds nothing), so a
+    changed demonstration is recorded anew and no other task's cache is touched."""
+    from mavp.eval.experiments import record_unit
+    from mavp.sim.tasks.lidded_box_packing import LiddedBoxPacking
+
+    p = PROFILES["quick"]
+    dd, lbp = record_unit(p, "disassemble_and_deliver"), record_unit(p, "lidded_box_packing")
+    assert "task_revision" not in dd.config and lbp.config["task_revision"] == LiddedBoxPacking.revision >= 1
+    assert all(d.config["task_revision"] == LiddedBoxPacking.revision for d in lbp.deps)
+    monkeypatch.setattr(LiddedBoxPacking, "revision", LiddedBoxPacking.revision + 1)
+    assert record_unit(p, "lidded_box_packing").key != lbp.key
+    assert record_unit(p, "disassemble_and_deliver").key == dd.key
+
+
 def test_shared_units_are_made_once():
     p = PROFILES["tiny"]
     us = U.closure(units_for("q1", p))

@@ -30,6 +30,27 @@ def test_resume_refuses_another_task_seed_or_simulator(change, field, recording,
     assert _state(data) == before                      # nothing appended, provenance kept
 
 
+def test_resume_refuses_a_recording_of_another_task_revision(recording, tmp_path, monkeypatch, capsys):
+    """A task whose demonstration changed (``Task.revision``) does not continue its old demos."""
+    import json
+
+    data = tmp_path / "data"
+    shutil.copytree(recording, data)
+    sim = data / "meta" / "mavp" / "sim.json"
+    doc = json.loads(sim.read_text())
+    assert doc["task_revision"] == 0
+    sim.write_text(json.dumps(doc | {"task_revision": 7}))
+
+    def files():
+        return sorted((str(p.relative_to(data)), p.read_bytes()) for p in data.rglob("*") if p.is_file())
+
+    before = files()
+    code, _, err = run_mavp(monkeypatch, capsys, "sim", "record", "--out", data, "--episodes", "2", "--resume",
+                            "--workers", "1")
+    one_line_error(code, err, str(data), "cannot resume, the recording has task_revision 7", "meta/mavp/sim.json")
+    assert files() == before
+
+
 def test_resume_refuses_a_dataset_it_did_not_record(tmp_path, monkeypatch, capsys):
     data = tmp_path / "lerobot"
     (data / "meta").mkdir(parents=True)
