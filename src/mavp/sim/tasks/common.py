@@ -155,13 +155,20 @@ def move_hand_along(op, side: str, path, yaw: float, nominal_s: float) -> Iterat
         yield op.command()
 
 
+# How a hand closes on a lid's handle: hover low above it, descend slowly, rest, then close,
+# so that "hand at the handle and still" is what precedes closing (the quick profile's policies
+# did not learn a 0.6 s descent followed at once by the close).
+LID_HOVER, LID_HOVER_S, LID_DESCENT_S, LID_SETTLE_S, LID_CLOSE_S = 0.07, 1.4, 0.9, 0.3, 0.5
+
+
 def turn_lid(op, env, side: str, lid, to_angle: float, yaw: float,
              nominal_s: float = 1.6) -> Iterator:
     """Grasp a hinged lid's handle, swing it about the hinge to ``to_angle`` (rad), let go."""
     handle = env.grasp_point(lid.name)
-    yield from op.move_hand(side, handle + [0, 0, 0.07], yaw, 1.0)
-    yield from op.move_hand(side, handle, yaw, 0.6)
-    yield from op.gripper(side, 1.0, 0.4)
+    yield from op.move_hand(side, handle + [0, 0, LID_HOVER], yaw, LID_HOVER_S)
+    yield from op.move_hand(side, handle, yaw, LID_DESCENT_S)
+    yield from op.pause(LID_SETTLE_S)
+    yield from op.gripper(side, 1.0, LID_CLOSE_S)
     hinge = env.body_pos(lid.name)  # the lid's frame sits on the hinge axis
     a = env.body_xmat(lid.box) @ np.array([0.0, -1.0, 0.0])
     r0 = handle - hinge

@@ -60,8 +60,10 @@ class LiddedBoxPacking(Task):
     nominal_start = (-0.45, -0.20, 0.0)
     max_duration_s = 50.0
     # 1: the can is picked like disassemble_and_deliver's peg: hover low, slow descent, a rest
-    #    at the grasp point, a slower close (docs/results/results.md, "The lidded box's pick")
-    revision = 1
+    #    at the grasp point, a slower close
+    # 2: the lid's handle is grasped the same way (common.turn_lid)
+    # (docs/results/results.md, "Lidded box packing, revisions 1 and 2")
+    revision = 2
 
     can_nominal = (0.92, 0.46)
 
