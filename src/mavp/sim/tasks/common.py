@@ -155,20 +155,28 @@ def move_hand_along(op, side: str, path, yaw: float, nominal_s: float) -> Iterat
         yield op.command()
 
 
-# How a hand closes on a lid's handle: hover low above it, descend slowly, rest, then close,
-# so that "hand at the handle and still" is what precedes closing (the quick profile's policies
-# did not learn a 0.6 s descent followed at once by the close).
-LID_HOVER, LID_HOVER_S, LID_DESCENT_S, LID_SETTLE_S, LID_CLOSE_S = 0.07, 1.4, 0.9, 0.3, 0.5
+# A grasp a policy of the quick profile's size learns: hover low above the point, descend
+# slowly, rest, then close, so that "hand at the point and still" is what precedes closing. A
+# 0.6 s descent followed at once by a 0.4 s close was not learnt (lidded_box_packing revisions 1
+# and 2, docs/results/results.md).
+SLOW_HOVER, SLOW_HOVER_S, SLOW_DESCENT_S, SLOW_SETTLE_S, SLOW_CLOSE_S = 0.07, 1.4, 0.9, 0.3, 0.5
+
+
+def slow_grasp(op, side: str, point, yaw: float) -> Iterator:
+    """Hover ``SLOW_HOVER`` above ``point``, descend, rest and close (see above)."""
+    point = np.asarray(point, float)
+    yield from op.move_hand(side, point + [0, 0, SLOW_HOVER], yaw, SLOW_HOVER_S)
+    yield from op.move_hand(side, point, yaw, SLOW_DESCENT_S)
+    yield from op.pause(SLOW_SETTLE_S)
+    yield from op.gripper(side, 1.0, SLOW_CLOSE_S)
 
 
 def turn_lid(op, env, side: str, lid, to_angle: float, yaw: float,
              nominal_s: float = 1.6) -> Iterator:
-    """Grasp a hinged lid's handle, swing it about the hinge to ``to_angle`` (rad), let go."""
+    """Grasp a hinged lid's handle (``slow_grasp``), swing it about the hinge to ``to_angle``
+    (rad), let go."""
     handle = env.grasp_point(lid.name)
-    yield from op.move_hand(side, handle + [0, 0, LID_HOVER], yaw, LID_HOVER_S)
-    yield from op.move_hand(side, handle, yaw, LID_DESCENT_S)
-    yield from op.pause(LID_SETTLE_S)
-    yield from op.gripper(side, 1.0, LID_CLOSE_S)
+    yield from slow_grasp(op, side, handle, yaw)
     hinge = env.body_pos(lid.name)  # the lid's frame sits on the hinge axis
     a = env.body_xmat(lid.box) @ np.array([0.0, -1.0, 0.0])
     r0 = handle - hinge

@@ -24,6 +24,7 @@ from mavp.sim.tasks.common import (
     held_and_lifted,
     in_body_box,
     place,
+    slow_grasp,
     turn_lid,
 )
 
@@ -40,11 +41,6 @@ BOX_CENTER = (BENCH[0], BENCH[1] + BENCH_SIZE[1] / 2 - BOX_INNER[0] - BOX_WALL -
               BENCH_H + BOX_WALL)
 BOX_YAW = math.pi / 2  # the box's front (and the lid handle) faces +y
 CAN_R, CAN_HALF = 0.024, 0.035
-# The can's pick: hover this far above the grasp point, descend over DESCENT_S, rest SETTLE_S,
-# close over CLOSE_S. A policy trained on the quick profile's budget replayed the old pick
-# (9 cm hover, 0.6 s descent, immediate 0.4 s close) at a quarter of its gripper motion; the
-# rest makes "hand at the bottom and still" what precedes closing.
-HOVER, HOVER_S, DESCENT_S, SETTLE_S, CLOSE_S, LIFT_S = 0.07, 1.4, 0.9, 0.3, 0.5, 0.9
 OPEN_LIMIT_DEG = 95.0
 
 
@@ -59,8 +55,9 @@ class LiddedBoxPacking(Task):
     )
     nominal_start = (-0.45, -0.20, 0.0)
     max_duration_s = 50.0
-    # 1: the can is picked like disassemble_and_deliver's peg: hover low, slow descent, a rest
-    #    at the grasp point, a slower close
+    # 1: the can is picked like disassemble_and_deliver's peg (common.slow_grasp: hover 7 cm
+    #    over it, descend over 0.9 s, rest 0.3 s, close over 0.5 s; before: 9 cm, 0.6 s, no
+    #    rest, 0.4 s)
     # 2: the lid's handle is grasped the same way (common.turn_lid)
     # (docs/results/results.md, "Lidded box packing, revisions 1 and 2")
     revision = 2
@@ -135,11 +132,8 @@ class LiddedBoxPacking(Task):
         yield from op.random_pause(0.1, 0.5)
         yaw = op.hand_yaw()
         can = env.grasp_point("can")
-        yield from op.move_hand("right", can + [0, 0, HOVER], yaw, HOVER_S)
-        yield from op.move_hand("right", can, yaw, DESCENT_S)
-        yield from op.pause(SETTLE_S)
-        yield from op.gripper("right", 1.0, CLOSE_S)
-        yield from op.move_hand("right", can + [0, 0, 0.12], yaw, LIFT_S)
+        yield from slow_grasp(op, "right", can, yaw)
+        yield from op.move_hand("right", can + [0, 0, 0.12], yaw, 0.9)
         yield from op.random_pause(0.0, 0.4)
         yield from op.drive_to(self.bench_pose() + jitter(), via_offset_sigma=0.10)
         yield from op.random_pause(0.1, 0.5)
