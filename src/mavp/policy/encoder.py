@@ -6,8 +6,6 @@ It turns one observation into a sequence of d-dimensional tokens::
                                       ->  N_cam * (H/16) * (W/16) spatial tokens
     state  (B, 18) normalised         ->  1 token
     pose   (B, 4)  normalised (x, y, cos, sin), only for pose-input variants -> 1 token
-                   (with ``pose_frequencies = K``: the 4 values and their sin / cos at
-                   pi * 2^0 .. pi * 2^(K-1), 4 * (1 + 2K) inputs to the token's MLP)
 
 Tokens carry learned position embeddings (camera x location for image tokens), so the
 transformer that reads them needs none of its own. The CNN is written here (no torchvision
@@ -45,10 +43,6 @@ class EncoderConfig:
     # With frozen: average-pool each camera's (h, w) feature map to feature_pool = (h', w')
     # before it becomes tokens (fewer tokens, a cheaper transformer); None keeps (h, w).
     feature_pool: tuple[int, int] | None = None
-    # Fourier features of the pose input (0: the normalised pose as it is). A pose target must
-    # follow its pose input to the centimetre, a few thousandths of the range the pose is
-    # normalised over; sin / cos at octave frequencies make such differences large inputs.
-    pose_frequencies: int = 0
 
     def __post_init__(self):
         if not self.cameras:
@@ -60,8 +54,6 @@ class EncoderConfig:
                                               or min(self.feature_pool) < 1):
             raise ValueError(f"feature_pool must be (h, w) >= 1 and needs frozen, got "
                              f"{self.feature_pool}")
-        if not (isinstance(self.pose_frequencies, int) and 0 <= self.pose_frequencies <= 16):
-            raise ValueError(f"pose_frequencies must be an int in 0..16, got {self.pose_frequencies!r}")
         w, h = self.image_size
         f = 2 ** len(self.channels)
         if w % f or h % f:
@@ -118,7 +110,7 @@ class ObservationEncoder(nn.Module):
         self.image_pos = nn.Parameter(
             torch.randn(len(cfg.cameras) * self._tokens_per_camera, d_model) * 0.02)
         self.state_proj = _mlp(state_dim, d_model)
-        self.pose_proj = _mlp(pose_dim * (1 + 2 * cfg.pose_frequencies), d_model) if pose_dim else None
+        self.pose_proj = _mlp(pose_dim, d_model) if pose_dim else None
         self.low_dim_pos = nn.Parameter(torch.randn(1 + (pose_dim > 0), d_model) * 0.02)
         self.register_buffer("pixel_mean", torch.tensor([0.5, 0.5, 0.5]).view(1, 3, 1, 1),
                              persistent=False)
@@ -162,18 +154,9 @@ class ObservationEncoder(nn.Module):
         if self.pose_proj is not None:
             if pose is None:
                 raise ValueError("this encoder was built with a pose input; pass pose")
-            low.append(self.pose_proj(fourier_features(pose, self.cfg.pose_frequencies)))
+            low.append(self.pose_proj(pose))
         low = torch.stack(low, dim=1) + self.low_dim_pos
         return torch.cat([low, self.image_tokens(images)], dim=1)
-
-
-def fourier_features(x: torch.Tensor, k: int) -> torch.Tensor:
-    """x (B, P) -> (B, P * (1 + 2k)): x, sin(pi 2^j x), cos(pi 2^j x) for j < k (x itself for k = 0)."""
-    if k == 0:
-        return x
-    freqs = torch.pi * 2.0 ** torch.arange(k, device=x.device, dtype=x.dtype)
-    angles = (x[..., None] * freqs).flatten(-2)                          # (B, P * k)
-    return torch.cat([x, torch.sin(angles), torch.cos(angles)], dim=-1)
 
 
 def _mlp(d_in: int, d_out: int) -> nn.Sequential:
