@@ -152,16 +152,13 @@ def record_dataset(task: str, episodes: int, out: str | Path, seed: int = 0, par
     from mavp.data import DatasetWriter
     from mavp.sim.env import SimEnv
     from mavp.sim.params import load_sim_params, params_hash
+    from mavp.sim.tasks import get_task
 
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
     params = params if params is not None else load_sim_params()
+    check_record_target(out, task, seed, params_hash(params), resume, get_task(task).revision)
     probe = SimEnv(task, params=params, render=False)
-    try:
-        check_record_target(out, task, seed, params_hash(params), resume, probe.task.revision)
-    except Exception:
-        probe.close()
-        raise
     cameras = {name: (spec.height, spec.width) for name, spec in probe.camera_specs.items()}
     sim_meta = {"schema": "mavp.sim/1", "task": task, "params": params, "params_hash": params_hash(params),
                 "steps": [{"name": s.name, "description": s.description, "tolerance_m": s.tolerance_m,
