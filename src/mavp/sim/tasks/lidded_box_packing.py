@@ -59,7 +59,7 @@ class LiddedBoxPacking(Task):
     #    over it, descend over 0.9 s, rest 0.3 s, close over 0.5 s; before: 9 cm, 0.6 s, no
     #    rest, 0.4 s)
     # 2: the lid's handle is grasped the same way (common.turn_lid)
-    # (docs/results/results.md, "Lidded box packing, revisions 1 and 2")
+    # (measured: docs/results/results.md, "Velocity keeps its start heading; ... LBP's grasps")
     revision = 2
 
     can_nominal = (0.92, 0.46)
