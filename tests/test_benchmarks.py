@@ -142,14 +142,20 @@ def test_learning_curves(tiny_q5_local, tmp_path):
     assert [(p["task"], p["variant"], p["steps"]) for p in doc["points"]] == [("conveyor_picking", "map-pose-aug", 4)]
 
 
-def test_learning_curves_first_park_ignores_a_pose_controllers_jitter():
-    """``first_stop``: the first frame after driving from which the base stays within 1.5 cm
-    for a second; 2 cm/s corrections while parked do not count as driving on."""
+def _learning_curves_module():
+    """benchmarks/bench_learning_curves.py as a module (benchmarks/ is not a package)."""
     import importlib.util
 
     spec = importlib.util.spec_from_file_location("blc", BENCHMARKS / "bench_learning_curves.py")
     blc = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(blc)
+    return blc
+
+
+def test_learning_curves_first_park_ignores_a_pose_controllers_jitter():
+    """``first_stop``: the first frame after driving from which the base stays within 1.5 cm
+    for a second; 2 cm/s corrections while parked do not count as driving on."""
+    blc = _learning_curves_module()
     t = np.arange(60)
     x = np.minimum(t, 20) * 0.03 + np.where(t > 20, 0.002 * np.sin(t), 0.0)  # drive 3 cm/step, then jitter
     poses = np.c_[x, np.zeros(60), np.zeros(60)]
@@ -159,11 +165,7 @@ def test_learning_curves_first_park_ignores_a_pose_controllers_jitter():
 
 
 def test_start_yaw_kept_is_one_for_a_base_that_never_turns_and_zero_for_one_that_corrects():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("blc", BENCHMARKS / "bench_learning_curves.py")
-    blc = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(blc)
+    blc = _learning_curves_module()
     start = np.array([-9.0, -4.0, 0.5, 3.0, 8.0])
     assert blc.start_yaw_kept(start, start + 0.3) == pytest.approx(1.0)
     assert blc.start_yaw_kept(start, np.full(5, 0.4)) == pytest.approx(0.0, abs=1e-9)
@@ -174,11 +176,7 @@ def test_start_yaw_kept_is_one_for_a_base_that_never_turns_and_zero_for_one_that
 def test_learning_curves_overrides_name_a_recipe_apart_from_the_default():
     """``--overrides``: values parsed as JSON where they are JSON; the points' training units get
     new keys and labels, the default recipe's keep theirs (the cache of earlier runs stays valid)."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("blc", BENCHMARKS / "bench_learning_curves.py")
-    blc = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(blc)
+    blc = _learning_curves_module()
     assert blc.parse_overrides("lr=3e-4, act.d_model=192,encoder.frozen=null,schedule=cosine") == {
         "lr": 3e-4, "act.d_model": 192, "encoder.frozen": None, "schedule": "cosine"}
     assert blc.parse_overrides('cameras=["head_left","head_right"],lr=1e-3') == {

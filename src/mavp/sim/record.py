@@ -126,14 +126,17 @@ def check_record_target(out: str | Path, task: str, seed: int, sim_params_hash: 
     sim_path = out / MAVP_DIR / "sim.json"
     try:
         recorded = json.loads(sim_path.read_text())
+        if not isinstance(recorded, dict):
+            raise ValueError("not a JSON object")
     except (OSError, ValueError):
         raise DatasetError(f"{sim_path}: missing or unreadable; {out} is not a simulated recording "
                            "that --resume can continue") from None
     given = {"task": task, "seed": seed, "params_hash": sim_params_hash, "task_revision": task_revision}
     option = {"task": "--task", "seed": "--seed", "params_hash": "--sim-params / --no-base-error",
               "task_revision": "mavp version (the task's demonstration changed since)"}
+    recorded = {"task_revision": 0} | recorded  # recordings from before revisions were written
     for key, value in given.items():
-        if recorded.get(key, 0 if key == "task_revision" else None) != value:
+        if recorded.get(key) != value:
             raise DatasetError(f"{out}: cannot resume, the recording has {key} {recorded.get(key)!r} "
                                f"({sim_path}) and this call gives {value!r}; resume with the same "
                                f"{option[key]}, or record into a new folder")
