@@ -13,6 +13,9 @@ def test_presets_resolve_to_full_validated_sections():
     assert cpu["train"]["weight_decay"] == 1e-4                # a default filled in
     paper = resolve("act", "paper", steps=10)
     assert (paper["train"]["batch_size"], paper["train"]["lr"]) == (32, 3e-5)
+    # a family's own train fields (FAMILY_TRAIN) win over the preset's, and only for that family
+    assert cpu["train"]["lr"] == 3e-4 and resolve("dp", "cpu")["train"]["lr"] == 1e-4
+    assert resolve("fm", "cpu", overrides={"lr": 5e-4})["train"]["lr"] == 5e-4
     assert paper["act"]["chunk_size"] == 30 and paper["train"]["steps"] == 10
 
 

@@ -85,6 +85,32 @@ def test_grasp_needs_the_gripper_at_the_object(envs):
     assert env.held["right"] == "peg"
 
 
+def _arrival_heading_deg(env, seed: int, approach_m: float) -> float:
+    """Direction of the base's world-frame motion over its last 8 cm before stopping at the
+    lidded box task's table pose, against the pose's heading (deg)."""
+    env.reset(seed)
+    op = Teleoperator(env, np.random.default_rng(seed))
+    target = env.task.table_pose()
+    path = [env.base_pose()]
+    for cmd in op.drive_to(target, via_offset_sigma=0.08, approach_m=approach_m):
+        env.apply(cmd)
+        path.append(env.base_pose())
+    path = np.array(path)
+    assert np.hypot(*(path[-1, :2] - target[:2])) < 0.01
+    dist = np.hypot(*(path[:, :2] - path[-1, :2]).T)
+    before = path[np.nonzero(dist > 0.08)[0][-1], :2]
+    step = path[-1, :2] - before
+    return float(np.degrees(abs(np.arctan2(step[1], step[0]) - target[2])))
+
+
+def test_approach_m_arrives_driving_straight_ahead(envs):
+    # lidded_box_packing's table lies ahead-left of the start: a plain drive comes in diagonally
+    env = envs["lidded_box_packing"]
+    for seed in (0, 1):
+        assert _arrival_heading_deg(env, seed, 0.0) > 25.0
+        assert _arrival_heading_deg(env, seed, 0.15) < 10.0
+
+
 @pytest.mark.slow
 def test_same_seed_same_episode(envs):
     env = envs["disassemble_and_deliver"]

@@ -11,8 +11,9 @@ steps, mixed precision; d = 512 and 4 encoder / 7 decoder layers as in ACT.
 
 ``cpu``: sized to train on ~20 demos x ~300 frames in about ten minutes on two CPU cores:
 d = 128, 2 + 2 layers (+ 2 CVAE encoder layers), 3 cameras at 64 x 48, 1.65 M parameters,
-chunk 30 as in the paper; lr 1e-4 (a higher rate fit the training set faster but validated no
-better). bf16 autocast where the CPU computes it (``autocast: auto``, ``resolve_autocast``): it
+chunk 30 as in the paper; lr 3e-4 for ACT: measured in closed loop at 1500 steps it fits as 1e-4
+does in 3000, parks closer, and is the rate at which lidded_box_packing is learnt at all (DP and
+FM keep 1e-4, ``FAMILY_TRAIN``: not measured at the higher rate). bf16 autocast where the CPU computes it (``autocast: auto``, ``resolve_autocast``): it
 validated as well as fp32 and trains faster there, while a CPU that only emulates bf16 trains
 far slower than in fp32. ``dropout.FastDropout`` draws its masks four to a 64-bit number:
 torch's one draw per element was a visible part of the fp32 step.
@@ -136,7 +137,7 @@ PRESETS: dict[str, dict[str, dict]] = {
                 "latent_dim": 32, "dropout": 0.1, "kl_weight": 10.0, "base_loss_weight": 3.0},
         "dp": {**_CPU_DIT, "num_train_timesteps": 100, "prediction_type": "sample"},
         "fm": {**_CPU_DIT, "integrator": "euler", "prediction_type": "sample"},
-        "train": {"steps": 3000, "batch_size": 32, "lr": 1e-4, "warmup_steps": 100,
+        "train": {"steps": 3000, "batch_size": 32, "lr": 3e-4, "warmup_steps": 100,
                   "schedule": "cosine", "autocast": "auto", "device": "cpu",
                   "checkpoint_every": 500, "eval_every": 250},
     },
@@ -155,9 +156,9 @@ PRESETS: dict[str, dict[str, dict]] = {
 }
 # Train fields of one family that differ from its preset's ``train`` section.
 # cpu DP / FM train in fp32: bf16 autocast gave them no speed, so there is no reason to risk
-# the precision.
+# the precision; and at lr 1e-4, the rate they were measured at (ACT's 3e-4 was not tried on them).
 FAMILY_TRAIN: dict[str, dict[str, dict]] = {
-    "cpu": {"dp": {"autocast": "none"}, "fm": {"autocast": "none"}},
+    "cpu": {"dp": {"autocast": "none", "lr": 1e-4}, "fm": {"autocast": "none", "lr": 1e-4}},
     "paper": {"dp": {"batch_size": 64, "lr": 2e-5}, "fm": {"batch_size": 64, "lr": 2e-5}},
 }
 

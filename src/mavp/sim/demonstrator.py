@@ -58,9 +58,25 @@ class Teleoperator:
 
     # ------------------------------------------------------------------ base
     def drive_to(self, target, via_offset_sigma: float = 0.0, tol_m: float = 0.005,
-                 tol_rad: float = math.radians(0.4), timeout_s: float = 30.0) -> Iterator[Command]:
-        """Drive the base to a world pose (x, y, yaw) under visual feedback (true pose)."""
+                 tol_rad: float = math.radians(0.4), timeout_s: float = 30.0,
+                 approach_m: float = 0.0) -> Iterator[Command]:
+        """Drive the base to a world pose (x, y, yaw) under visual feedback (true pose).
+
+        ``approach_m`` > 0: the base first passes (without stopping) a point that far behind the
+        target along the target's heading, so that it arrives driving straight ahead, as a person
+        lines a base up before creeping in; the detour of ``via_offset_sigma`` lies before it."""
         target = np.asarray(target, float)
+        if approach_m > 0:
+            heading = np.array([math.cos(target[2]), math.sin(target[2])])
+            lined_up = np.r_[target[:2] - approach_m * heading, target[2]]
+            yield from self._via(lined_up, via_offset_sigma, timeout_s)
+            yield from self._drive(lined_up, tol_m=0.02, tol_rad=math.radians(3), timeout_s=timeout_s, stop=False)
+        else:
+            yield from self._via(target, via_offset_sigma, timeout_s)
+        yield from self._drive(target, tol_m, tol_rad, timeout_s, stop=True)
+
+    def _via(self, target: np.ndarray, via_offset_sigma: float, timeout_s: float) -> Iterator[Command]:
+        """Through a point halfway to ``target``, pushed sideways by N(0, via_offset_sigma) m."""
         if via_offset_sigma > 0:
             start = self.env.base_pose()
             mid = 0.5 * (start + target)
@@ -69,7 +85,6 @@ class Teleoperator:
             mid[:2] += n * self.rng.normal(0.0, via_offset_sigma)
             mid[2] = start[2] + 0.5 * wrap_angle(target[2] - start[2])
             yield from self._drive(mid, tol_m=0.08, tol_rad=math.radians(8), timeout_s=timeout_s, stop=False)
-        yield from self._drive(target, tol_m, tol_rad, timeout_s, stop=True)
 
     def _drive(self, target, tol_m, tol_rad, timeout_s, stop: bool) -> Iterator[Command]:
         vmax = float(self.rng.uniform(0.22, 0.38)) * self.speed

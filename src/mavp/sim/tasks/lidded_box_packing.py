@@ -60,7 +60,10 @@ class LiddedBoxPacking(Task):
     #    rest, 0.4 s)
     # 2: the lid's handle is grasped the same way (common.turn_lid)
     # (measured: docs/results/results.md, "Velocity keeps its start heading; ... LBP's grasps")
-    revision = 2
+    # 3: the base arrives at the table driving straight ahead for its last 15 cm (it came in
+    #    diagonally, and the policies parked 2-3 cm further along its sideways motion)
+    revision = 3
+    table_approach_m = 0.15
 
     can_nominal = (0.92, 0.46)
 
@@ -128,7 +131,8 @@ class LiddedBoxPacking(Task):
     def demonstration(self, env, op):
         jitter = lambda: np.r_[op.rng.normal(0, 0.004, 2), 0.0]  # noqa: E731
         yield from op.random_pause(0.2, 0.8)
-        yield from op.drive_to(self.table_pose() + jitter(), via_offset_sigma=0.08)
+        yield from op.drive_to(self.table_pose() + jitter(), via_offset_sigma=0.08,
+                               approach_m=self.table_approach_m)
         yield from op.random_pause(0.1, 0.5)
         yaw = op.hand_yaw()
         can = env.grasp_point("can")
