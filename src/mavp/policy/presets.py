@@ -11,12 +11,12 @@ steps, mixed precision; d = 512 and 4 encoder / 7 decoder layers as in ACT.
 
 ``cpu``: sized to train on ~20 demos x ~300 frames in about ten minutes on two CPU cores:
 d = 128, 2 + 2 layers (+ 2 CVAE encoder layers), 3 cameras at 64 x 48, 1.65 M parameters,
-chunk 30 as in the paper; lr 3e-4 for ACT: measured in closed loop at 1500 steps it fits as 1e-4
-does in 3000, parks closer, and is the rate at which lidded_box_packing is learnt at all (DP and
-FM keep 1e-4, ``FAMILY_TRAIN``: not measured at the higher rate). bf16 autocast where the CPU computes it (``autocast: auto``, ``resolve_autocast``): it
-validated as well as fp32 and trains faster there, while a CPU that only emulates bf16 trains
-far slower than in fp32. ``dropout.FastDropout`` draws its masks four to a 64-bit number:
-torch's one draw per element was a visible part of the fp32 step.
+chunk 30 as in the paper; lr 3e-4 for ACT, the rate at which lidded_box_packing is learnt in this
+budget (docs/results/policy_recipe.md; DP and FM keep 1e-4, ``FAMILY_TRAIN``, not having been
+tried at the higher rate). bf16 autocast where the CPU computes it (``autocast: auto``,
+``resolve_autocast``): it validated as well as fp32 and trains faster there, while a CPU that
+only emulates bf16 trains far slower than in fp32. ``dropout.FastDropout`` draws its masks four
+to a 64-bit number: torch's one draw per element was a visible part of the fp32 step.
 
 DP / FM (``dp``, ``fm``: the same DiT, see ``generative.GenerativeConfig``):
 ``paper``: the paper's DP / FM setup (Sec. IV): batch 64, lr 2e-5, 2 observation steps,

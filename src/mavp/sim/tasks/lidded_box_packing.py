@@ -60,8 +60,9 @@ class LiddedBoxPacking(Task):
     #    rest, 0.4 s)
     # 2: the lid's handle is grasped the same way (common.turn_lid)
     # (measured: docs/results/results.md, "Velocity keeps its start heading; ... LBP's grasps")
-    # 3: the base arrives at the table driving straight ahead for its last 15 cm (it came in
-    #    diagonally, and the policies parked 2-3 cm further along its sideways motion)
+    # 3: the base arrives at the table driving straight ahead for its last 15 cm, its heading
+    #    set (it came in diagonally; the policies stopped past the park along that motion with
+    #    their heading 1-1.6 deg off; results.md, "LBP revision 3")
     revision = 3
     table_approach_m = 0.15
 
