@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from mavp.data import features as F
+from mavp.geometry import wrap_angle
 from mavp.robot.interface import Command
 from mavp.sim.demonstrator import Teleoperator, run_demonstration
 from mavp.sim.env import SimEnv
@@ -100,7 +101,7 @@ def _arrival_heading_deg(env, seed: int, approach_m: float) -> float:
     dist = np.hypot(*(path[:, :2] - path[-1, :2]).T)
     before = path[np.nonzero(dist > 0.08)[0][-1], :2]
     step = path[-1, :2] - before
-    return float(np.degrees(abs(np.arctan2(step[1], step[0]) - target[2])))
+    return float(np.degrees(abs(wrap_angle(np.arctan2(step[1], step[0]) - target[2]))))
 
 
 def test_approach_m_arrives_driving_straight_ahead(envs):
