@@ -10,6 +10,8 @@ model, with the step at which each failed rollout stopped.
         --points lidded_box_packing:map-pose-aug:12000:on,disassemble_and_deliver:velocity:12000:off
     .venv/bin/python benchmarks/bench_learning_curves.py --out out/curves \
         --points lidded_box_packing:map-pose-aug:1500:on --overrides lr=3e-4
+    .venv/bin/python benchmarks/bench_learning_curves.py --out out/curves \
+        --points disassemble_and_deliver:map-pose-aug:1500:on:dp,disassemble_and_deliver:map-pose-aug:1500:on:fm
 
 Every point is its own training (its own cosine schedule to that many steps), so a point answers
 "what does this budget buy", not "where was a longer run at that step". The points are units of
@@ -34,6 +36,9 @@ Reading the curves: a floor that rises with steps is training budget; one that s
 the validation loss falls is capacity or the task (failures stopping at the same step say which
 step); the same curve with and without the base error says whether the error model is what
 costs success.
+
+A point's optional fifth field is the policy family (``act``, the default, ``dp`` or ``fm``),
+trained with its preset as ``mavp bench q7`` trains it.
 """
 
 from __future__ import annotations
@@ -62,19 +67,24 @@ def _sim_params(base_error: str) -> dict | None:
     return without_base_error(load_sim_params())
 
 
-def grid(tasks, variants, steps, base_errors) -> list[tuple[str, str, int, str]]:
-    """Every (task, variant, steps, base_error) of the cross product, in that order."""
-    return [(t, v, n, be) for t in tasks for v in variants for n in steps for be in base_errors]
+POLICIES = ("act", "dp", "fm")
 
 
-def parse_points(text: str) -> list[tuple[str, str, int, str]]:
-    """``task:variant:steps:on|off`` comma-separated -> [(task, variant, steps, base_error)]."""
+def grid(tasks, variants, steps, base_errors, policy: str = "act") -> list[tuple[str, str, int, str, str]]:
+    """Every (task, variant, steps, base_error, policy) of the cross product, in that order."""
+    return [(t, v, n, be, policy) for t in tasks for v in variants for n in steps for be in base_errors]
+
+
+def parse_points(text: str) -> list[tuple[str, str, int, str, str]]:
+    """``task:variant:steps:on|off[:act|dp|fm]`` comma-separated -> [(task, variant, steps,
+    base_error, policy)]."""
     out = []
     for item in (x.strip() for x in text.split(",") if x.strip()):
         parts = item.split(":")
-        if len(parts) != 4 or parts[3] not in ("on", "off") or not parts[2].isdigit():
-            raise ValueError(f"a point is task:variant:steps:on|off, got {item!r}")
-        out.append((parts[0], parts[1], int(parts[2]), parts[3]))
+        if (len(parts) not in (4, 5) or parts[3] not in ("on", "off") or not parts[2].isdigit()
+                or (len(parts) == 5 and parts[4] not in POLICIES)):
+            raise ValueError(f"a point is task:variant:steps:on|off[:{'|'.join(POLICIES)}], got {item!r}")
+        out.append((parts[0], parts[1], int(parts[2]), parts[3], parts[4] if len(parts) == 5 else "act"))
     return out
 
 
@@ -104,22 +114,24 @@ def parse_overrides(text: str | None) -> dict:
 
 
 def points(profile: str, wanted, rollouts: int | None, overrides: dict | None = None):
-    """[(task, variant, steps, base_error, eval unit)] of every (task, variant, steps,
-    base_error) in ``wanted``, on the simulator's true pose (``map_frame="ground-truth"``),
-    each trained with ``overrides`` on top of what the profile gives it."""
+    """[(task, variant, steps, base_error, policy, eval unit)] of every (task, variant, steps,
+    base_error[, policy]) in ``wanted`` (policy: "act" when left out), on the simulator's true
+    pose (``map_frame="ground-truth"``), each trained with ``overrides`` on top of what the
+    profile gives it."""
     p = replace(PROFILES[profile], map_frame="ground-truth")
     if rollouts:
         p = replace(p, rollouts=rollouts)
     p = replace(p, tasks=tuple(dict.fromkeys(p.tasks + tuple(t for t, *_ in wanted))))
     out = []
-    for task, variant, n, be in wanted:
+    for task, variant, n, be, *rest in wanted:
+        policy = rest[0] if rest else "act"
         pn, sim = replace(p, steps=n), _sim_params(be)
-        train = train_unit(pn, task, variant, sim_params=sim)
+        train = train_unit(pn, task, variant, policy, sim_params=sim)
         if overrides:  # without any, the bench's own units (and their cache keys) stay as they are
             tag = ", ".join(f"{k}={v}" for k, v in overrides.items())
             train = Unit("train", train.config | {"overrides": train.config["overrides"] | overrides},
                          train.deps, label=f"{train.label} ({tag})")
-        out.append((task, variant, n, be, eval_unit(pn, task, variant, sim_params=sim, train=train)))
+        out.append((task, variant, n, be, policy, eval_unit(pn, task, variant, policy, sim_params=sim, train=train)))
     return out
 
 
@@ -210,14 +222,14 @@ def first_park(cache: Cache, labels: Unit, rollouts: list[dict]) -> dict:
 
 def summarise(cache: Cache, pts) -> list[dict]:
     rows = []
-    for task, variant, n, be, u in pts:
+    for task, variant, n, be, policy, u in pts:
         res = json.loads((cache.path(u) / "eval.json").read_text())
         train = u.deps[0]
         rollouts = json.loads((cache.path(u) / "rollouts.json").read_text())["rollouts"]
         names = list(res["per_step_success"])
         curve = _val_curve(cache.path(train) / "run" / "metrics.jsonl")
         wall = json.loads((cache.path(train) / "train_time.json").read_text())["wall_s"]
-        rows.append({"task": task, "variant": variant, "steps": n, "base_error": be,
+        rows.append({"task": task, "variant": variant, "policy": policy, "steps": n, "base_error": be,
                      "n": res["rollouts"], "successes": res["successes"], "success_rate": res["success_rate"],
                      "success_ci95": res["success_ci95"], "per_step_success": res["per_step_success"],
                      "failed_at": _failed_at(rollouts, names), "position_rmse_cm": res.get("position_rmse_cm"),
@@ -236,8 +248,9 @@ def plot(rows: list[dict], path: Path, overrides: dict | None = None) -> None:
     fig, (ax_s, ax_p, ax_v) = plt.subplots(1, 3, figsize=(15, 4))
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
-        groups.setdefault((r["task"], r["variant"], r["base_error"]), []).append(r)
-    for (task, variant, be), rs in sorted(groups.items()):
+        groups.setdefault((r["task"], r["policy"], r["variant"], r["base_error"]), []).append(r)
+    for (task, policy, variant, be), rs in sorted(groups.items()):
+        variant = variant if policy == "act" else f"{policy} {variant}"
         rs = sorted(rs, key=lambda r: r["steps"])
         x = [r["steps"] for r in rs]
         y = [100 * r["success_rate"] for r in rs]
@@ -267,7 +280,7 @@ def plot(rows: list[dict], path: Path, overrides: dict | None = None) -> None:
     for ax in (ax_s, ax_p, ax_v):
         ax.grid(alpha=0.3)
     ax_s.legend(fontsize=7)
-    recipe = "ACT cpu preset" + (" with " + ", ".join(f"{k}={v}" for k, v in overrides.items()) if overrides else "")
+    recipe = "cpu preset" + (" with " + ", ".join(f"{k}={v}" for k, v in overrides.items()) if overrides else "")
     fig.suptitle(f"pose source: simulator true base pose; {recipe}", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -282,7 +295,9 @@ def main() -> None:
     ap.add_argument("--steps", default="1500,3000,6000,12000")
     ap.add_argument("--base-error", default="on,off", help="on, off or both (on,off)")
     ap.add_argument("--points", default=None,
-                    help="task:variant:steps:on|off,... instead of the grid of --tasks/--variants/--steps/--base-error")
+                    help="task:variant:steps:on|off[:act|dp|fm],... instead of the grid of "
+                         "--tasks/--variants/--steps/--base-error/--policy")
+    ap.add_argument("--policy", default="act", choices=POLICIES, help="the grid's policy family")
     ap.add_argument("--overrides", default=None,
                     help="key=value,... training overrides for every point (a recipe), e.g. lr=3e-4")
     ap.add_argument("--profile", default="quick", choices=sorted(PROFILES))
@@ -299,7 +314,7 @@ def main() -> None:
         steps = [int(s) for s in split(args.steps)]
     except ValueError:
         ap.error(f"--steps takes comma-separated integers, got {args.steps!r}")
-    wanted = grid(split(args.tasks), split(args.variants), steps, base_errors)
+    wanted = grid(split(args.tasks), split(args.variants), steps, base_errors, args.policy)
     if args.points:
         try:
             wanted = parse_points(args.points)
@@ -324,15 +339,16 @@ def main() -> None:
     rows = summarise(cache, pts)
     args.out.mkdir(parents=True, exist_ok=True)
     result = {"schema": SCHEMA, "profile": args.profile, "map_frame": "ground-truth", "odometry": "wheel",
-              "policy": "act", "overrides": overrides, "points": rows, "wall_s": time.time() - t0, "units": log.entries,
+              "policies": sorted({r["policy"] for r in rows}), "overrides": overrides, "points": rows,
+              "wall_s": time.time() - t0, "units": log.entries,
               "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "machine": machine_info(),
               "versions": dependency_versions()}
     (args.out / "learning_curves.json").write_text(json.dumps(result, indent=1))
     plot(rows, args.out / "learning_curves.png", overrides)
-    print("| task | variant | base error | steps | success | val L1 | failed at (step: rollouts) | first park: "
-          "median abs forward / left cm, yaw deg (within 2 cm, 2 deg) | train min |")
-    print("|---|---|---|---|---|---|---|---|---|")
-    for r in sorted(rows, key=lambda r: (r["task"], r["variant"], r["base_error"], r["steps"])):
+    print("| task | policy | variant | base error | steps | success | val L1 | failed at (step: rollouts) | "
+          "first park: median abs forward / left cm, yaw deg (within 2 cm, 2 deg) | train min |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for r in sorted(rows, key=lambda r: (r["task"], r["policy"], r["variant"], r["base_error"], r["steps"])):
         lo, hi = r["success_ci95"]
         fails = ", ".join(f"{k}: {v}" for k, v in r["failed_at"].items() if v) or "-"
         val = "-" if r["val_l1_final"] is None else f"{r['val_l1_final']:.4f}"
@@ -342,7 +358,7 @@ def main() -> None:
         park = "-" if not med else (f"{med[0]:.1f} / {med[1]:.1f}, {med[2]:.1f} ({fp['within_2cm_2deg']}/"
                                     f"{len(fp['rollouts'])}; parked {fp['parked']})"
                                     + ("" if kept is None else f"; start yaw kept {kept:.2f}"))
-        print(f"| {r['task']} | {r['variant']} | {r['base_error']} | {r['steps']} | "
+        print(f"| {r['task']} | {r['policy']} | {r['variant']} | {r['base_error']} | {r['steps']} | "
               f"{r['successes']}/{r['n']} [{100 * lo:.0f}-{100 * hi:.0f}%] | {val} | {fails} | {park} | "
               f"{r['train_wall_s'] / 60:.1f} |")
     print(f"wrote {args.out / 'learning_curves.json'} and {args.out / 'learning_curves.png'} "

@@ -194,6 +194,25 @@ def test_learning_curves_overrides_name_a_recipe_apart_from_the_default():
     assert train.label.endswith("(lr=0.0003)") and train.deps == plain.deps[0].deps
 
 
+def test_learning_curves_points_name_their_policy_family():
+    """A point's fifth field picks DP or FM (default ACT); the family's training unit is the one
+    ``mavp bench q7`` trains (same key), and an unknown family is refused with the valid ones."""
+    from mavp.eval.experiments import PROFILES, train_unit
+
+    blc = _learning_curves_module()
+    wanted = blc.parse_points("disassemble_and_deliver:map-pose-aug:4:on:fm,disassemble_and_deliver:velocity:4:on")
+    assert [w[4] for w in wanted] == ["fm", "act"]
+    (*fm, fm_eval), (*act, _) = blc.points("tiny", wanted, None)
+    assert fm[4] == "fm" and act[4] == "act" and fm_eval.deps[0].config["policy"] == "fm"
+    from dataclasses import replace
+
+    q7 = train_unit(replace(PROFILES["tiny"], map_frame="ground-truth", steps=4), "disassemble_and_deliver",
+                    "map-pose-aug", "fm")
+    assert fm_eval.deps[0].key == q7.key
+    with pytest.raises(ValueError, match=r"act\|dp\|fm"):
+        blc.parse_points("disassemble_and_deliver:velocity:4:on:diffusion")
+
+
 @pytest.mark.slow
 def test_encoder(loc_dataset, tmp_path):
     """Two pretraining steps on 16 frames of the session's recording, then both recipes 4 steps."""
