@@ -169,3 +169,37 @@ def test_reset_scene_keeps_the_robot_and_its_odometry(envs):
             fresh.reset_scene(0)
     finally:
         fresh.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", TASKS)
+def test_every_demonstrated_grasp_rests_at_its_object_before_closing(envs, task):
+    """Each grasp of every task's demonstration holds the open hand still at the object's grasp
+    point (within 1 cm, relative to the object: the conveyor's parcel moves) for
+    ``common.SLOW_SETTLE_S`` before the gripper closes, and then holds the object: what a policy
+    of the quick profile's size learns to close on (results.md, "Slow grasps on the other tasks")."""
+    from mavp.sim.tasks.common import SLOW_SETTLE_S
+
+    env = envs[task]
+    g = env.params["grasp"]
+    log = []
+
+    def record(obs, cmd):
+        rel = {(s, o): env.pinch_pos(s) - env.grasp_point(o) for s in ("left", "right") for o in env.objects}
+        log.append((np.asarray(cmd.gripper, float).copy(), rel, dict(env.held)))
+
+    ok, _ = run_demonstration(env, 0, record=record)
+    assert ok
+    rest = int(round(SLOW_SETTLE_S * env.control_hz))
+    closes = 0
+    for k in range(1, len(log) - 3):
+        for i, side in enumerate(("left", "right")):
+            if not (log[k][0][i] > g["close_threshold"] >= log[k - 1][0][i]):
+                continue
+            closes += 1
+            held = log[k + 3][2][side]
+            assert held is not None, f"{task}: the {side} hand closed at step {k} on nothing"
+            before = np.array([log[j][1][(side, held)] for j in range(k - rest, k + 1)])
+            assert np.linalg.norm(before - before[-1], axis=1).max() < 0.01, \
+                f"{task}: the {side} hand moved against {held} in the {SLOW_SETTLE_S} s before closing at step {k}"
+    assert closes > 0

@@ -94,24 +94,37 @@ class HingeFollower:
 
 
 # ---------------------------------------------------------------------- teleoperator motions
-def pick(op, env, side: str, obj: str, yaw: float, lift: float = 0.12, above: float = 0.09,
-         point=None) -> Iterator:
-    """Hover over the object's grasp point, descend, close and lift."""
+# A grasp a policy of the quick profile's size learns: hover low above the point, descend
+# slowly, rest, then close, so that "hand at the point and still" is what precedes closing. A
+# 0.6 s descent followed at once by a 0.4 s close was not learnt (lidded_box_packing revisions 1
+# and 2, docs/results/results.md).
+SLOW_HOVER, SLOW_HOVER_S, SLOW_DESCENT_S, SLOW_SETTLE_S, SLOW_CLOSE_S = 0.07, 1.4, 0.9, 0.3, 0.5
+
+
+def slow_grasp(op, side: str, point, yaw: float) -> Iterator:
+    """Hover ``SLOW_HOVER`` above ``point``, descend, rest and close (see above)."""
+    point = np.asarray(point, float)
+    yield from op.move_hand(side, point + [0, 0, SLOW_HOVER], yaw, SLOW_HOVER_S)
+    yield from op.move_hand(side, point, yaw, SLOW_DESCENT_S)
+    yield from op.pause(SLOW_SETTLE_S)
+    yield from op.gripper(side, 1.0, SLOW_CLOSE_S)
+
+
+def pick(op, env, side: str, obj: str, yaw: float, lift: float = 0.12, point=None) -> Iterator:
+    """Grasp the object's grasp point (``slow_grasp``) and lift."""
     g = env.grasp_point(obj) if point is None else np.asarray(point, float)
-    yield from op.move_hand(side, g + [0, 0, above], yaw, 1.1)
-    yield from op.move_hand(side, g, yaw, 0.6)
-    yield from op.gripper(side, 1.0, 0.4)
-    yield from op.move_hand(side, g + [0, 0, lift], yaw, 0.7)
+    yield from slow_grasp(op, side, g, yaw)
+    yield from op.move_hand(side, g + [0, 0, lift], yaw, 0.9)
 
 
-def pick_pair(op, env, objects: dict[str, str], yaw: float, lift: float = 0.12,
-              above: float = 0.09) -> Iterator:
-    """Both hands at once (``objects``: side -> object): hover, descend, close and lift."""
+def pick_pair(op, env, objects: dict[str, str], yaw: float, lift: float = 0.12) -> Iterator:
+    """Both hands at once (``objects``: side -> object), each as ``slow_grasp``, then lift."""
     g = {side: env.grasp_point(obj) for side, obj in objects.items()}
-    yield from op.move_hands({s: (p + [0, 0, above], yaw) for s, p in g.items()}, 1.2)
-    yield from op.move_hands({s: (p, yaw) for s, p in g.items()}, 0.6)
-    yield from op.grippers(1.0, 0.4)
-    yield from op.move_hands({s: (p + [0, 0, lift], yaw) for s, p in g.items()}, 0.7)
+    yield from op.move_hands({s: (p + [0, 0, SLOW_HOVER], yaw) for s, p in g.items()}, SLOW_HOVER_S)
+    yield from op.move_hands({s: (p, yaw) for s, p in g.items()}, SLOW_DESCENT_S)
+    yield from op.pause(SLOW_SETTLE_S)
+    yield from op.grippers(1.0, SLOW_CLOSE_S)
+    yield from op.move_hands({s: (p + [0, 0, lift], yaw) for s, p in g.items()}, 0.9)
 
 
 def place(op, side: str, point, yaw: float, above: float = 0.07, retreat: float = 0.10,
@@ -125,12 +138,10 @@ def place(op, side: str, point, yaw: float, above: float = 0.07, retreat: float 
 
 
 def slide_drawer(op, env, side: str, drawer, to_q: float, yaw: float, cabinet: str) -> Iterator:
-    """Grasp the drawer's knob, move it along the slide to ``to_q`` (m), let go and lift."""
+    """Grasp the drawer's knob (``slow_grasp``), move it along the slide to ``to_q`` (m), let go and lift."""
     knob = env.grasp_point(drawer.name)
     axis = env.body_xmat(cabinet)[:, 0]
-    yield from op.move_hand(side, knob + [0, 0, 0.08], yaw, 0.9)
-    yield from op.move_hand(side, knob, yaw, 0.6)
-    yield from op.gripper(side, 1.0, 0.4)
+    yield from slow_grasp(op, side, knob, yaw)
     dq = to_q - env.joint_qpos(drawer.joint)
     end = knob + axis * dq
     yield from op.move_hand(side, end, yaw, 0.5 + 3.5 * abs(dq))
@@ -153,22 +164,6 @@ def move_hand_along(op, side: str, path, yaw: float, nominal_s: float) -> Iterat
         if k == n:
             op.max_ik_error = max(op.max_ik_error, err)
         yield op.command()
-
-
-# A grasp a policy of the quick profile's size learns: hover low above the point, descend
-# slowly, rest, then close, so that "hand at the point and still" is what precedes closing. A
-# 0.6 s descent followed at once by a 0.4 s close was not learnt (lidded_box_packing revisions 1
-# and 2, docs/results/results.md).
-SLOW_HOVER, SLOW_HOVER_S, SLOW_DESCENT_S, SLOW_SETTLE_S, SLOW_CLOSE_S = 0.07, 1.4, 0.9, 0.3, 0.5
-
-
-def slow_grasp(op, side: str, point, yaw: float) -> Iterator:
-    """Hover ``SLOW_HOVER`` above ``point``, descend, rest and close (see above)."""
-    point = np.asarray(point, float)
-    yield from op.move_hand(side, point + [0, 0, SLOW_HOVER], yaw, SLOW_HOVER_S)
-    yield from op.move_hand(side, point, yaw, SLOW_DESCENT_S)
-    yield from op.pause(SLOW_SETTLE_S)
-    yield from op.gripper(side, 1.0, SLOW_CLOSE_S)
 
 
 def turn_lid(op, env, side: str, lid, to_angle: float, yaw: float,

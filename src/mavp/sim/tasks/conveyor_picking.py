@@ -20,7 +20,15 @@ import mujoco
 import numpy as np
 
 from mavp.sim.tasks.base import Step, Task
-from mavp.sim.tasks.common import base_pose_for, in_body_box, move_hand_along, place, robot_point
+from mavp.sim.tasks.common import (
+    SLOW_CLOSE_S,
+    SLOW_SETTLE_S,
+    base_pose_for,
+    in_body_box,
+    move_hand_along,
+    place,
+    robot_point,
+)
 
 BELT_CENTER = (0.90, 1.90)
 BELT_LEN, BELT_W, BELT_H = 2.4, 0.34, 0.72
@@ -43,6 +51,10 @@ class ConveyorPicking(Task):
     )
     nominal_start = (0.30, -0.60, 0.0)
     max_duration_s = 50.0
+    # 1: the hand rides on the parcel's grasp point for 0.3 s before it closes, and closes over
+    #    0.5 s (common.slow_grasp's rest and close; before: closed as soon as it was down, over
+    #    0.4 s), as the other tasks' grasps became (results.md, "Slow grasps on the other tasks")
+    revision = 1
 
     def __init__(self):
         self.speed = 0.05
@@ -177,8 +189,10 @@ class ConveyorPicking(Task):
         lead = 0.15
         yield from self._follow(op, env, lead, lambda s: 0.10, blend_from=env.pinch_pos("right"))
         yield from self._follow(op, env, lead, lambda s: 0.10 * (1 - s), nominal_s=0.9)
+        # as common.slow_grasp: ride on the grasp point for a moment, then close (still riding)
+        yield from self._follow(op, env, lead, lambda s: 0.0, nominal_s=SLOW_SETTLE_S)
         op.grip[1] = 1.0
-        yield from self._follow(op, env, lead, lambda s: 0.0, nominal_s=0.4)
+        yield from self._follow(op, env, lead, lambda s: 0.0, nominal_s=SLOW_CLOSE_S)
         start = env.pinch_pos("right")
         yield from op.move_hand("right", start + [0.02, 0.0, 0.14], yaw, 0.8)
         yield from op.random_pause(0.0, 0.4)

@@ -51,6 +51,11 @@ class DrawerPacking(Task):
     )
     nominal_start = (-0.40, -0.30, 0.0)
     max_duration_s = 60.0
+    # 1: the eraser's and both toys' picks and the drawer knob's grasps are slow
+    #    (common.slow_grasp: hover 7 cm over the point, descend over 0.9 s, rest 0.3 s, close
+    #    over 0.5 s), as lidded_box_packing's became; before: hover 5-9 cm, descend over
+    #    0.5-0.6 s, no rest, close over 0.4 s (results.md, "Slow grasps on the other tasks")
+    revision = 1
 
     eraser_nominal = (0.84, -0.42)
     toy_nominal = {"toy_a": -0.22, "toy_b": 0.32}  # cabinet-frame y of each toy (the top's front)

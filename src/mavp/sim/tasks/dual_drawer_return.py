@@ -50,6 +50,11 @@ class DualDrawerReturn(Task):
     )
     nominal_start = (-0.10, -0.55, 0.0)
     max_duration_s = 55.0
+    # 1: both objects' pick and the drawer knobs' grasps are slow
+    #    (common.slow_grasp: hover 7 cm over the point, descend over 0.9 s, rest 0.3 s, close
+    #    over 0.5 s), as lidded_box_packing's became; before: hover 5-9 cm, descend over
+    #    0.5-0.6 s, no rest, close over 0.4 s (results.md, "Slow grasps on the other tasks")
+    revision = 1
 
     object_nominal = {"red": (1.02, -0.76), "blue": (1.02, -1.04)}
 
