@@ -11,11 +11,11 @@ steps, mixed precision; d = 512 and 4 encoder / 7 decoder layers as in ACT.
 
 ``cpu``: sized to train on ~20 demos x ~300 frames in about ten minutes on two CPU cores:
 d = 128, 2 + 2 layers (+ 2 CVAE encoder layers), 3 cameras at 64 x 48, 1.65 M parameters,
-chunk 30 as in the paper; lr 3e-4 for ACT, the rate at which lidded_box_packing is learnt in this
-budget (docs/results/policy_recipe.md; DP and FM keep 1e-4, ``FAMILY_TRAIN``, not having been
-tried at the higher rate). bf16 autocast where the CPU computes it (``autocast: auto``,
-``resolve_autocast``): it validated as well as fp32 and trains faster there, while a CPU that
-only emulates bf16 trains far slower than in fp32. ``dropout.FastDropout`` draws its masks four
+chunk 30 as in the paper; lr 3e-4, the rate at which lidded_box_packing is learnt in this budget
+and at which DP and FM learn disassemble_and_deliver (docs/results/policy_recipe.md). bf16
+autocast where the CPU computes it (``autocast: auto``, ``resolve_autocast``): it validated as
+well as fp32 and trains faster there, while a CPU that only emulates bf16 trains far slower
+than in fp32. ``dropout.FastDropout`` draws its masks four
 to a 64-bit number: torch's one draw per element was a visible part of the fp32 step.
 
 DP / FM (``dp``, ``fm``: the same DiT, see ``generative.GenerativeConfig``):
@@ -156,9 +156,9 @@ PRESETS: dict[str, dict[str, dict]] = {
 }
 # Train fields of one family that differ from its preset's ``train`` section.
 # cpu DP / FM train in fp32: bf16 autocast gave them no speed, so there is no reason to risk
-# the precision; and at lr 1e-4, the rate they were measured at (ACT's 3e-4 was not tried on them).
+# the precision.
 FAMILY_TRAIN: dict[str, dict[str, dict]] = {
-    "cpu": {"dp": {"autocast": "none", "lr": 1e-4}, "fm": {"autocast": "none", "lr": 1e-4}},
+    "cpu": {"dp": {"autocast": "none"}, "fm": {"autocast": "none"}},
     "paper": {"dp": {"batch_size": 64, "lr": 2e-5}, "fm": {"batch_size": 64, "lr": 2e-5}},
 }
 
