@@ -26,7 +26,9 @@ Each point also says where its rollouts first park against where the demos first
 (``first_park``: forward / left cm and yaw deg in the frame of the demos' median first stop, by
 the simulator's true base pose), which is what a base that cannot park precisely shows first,
 and how much of its start heading error each point keeps at that park (``start_yaw_kept``: 1
-= none of it corrected).
+= none of it corrected), and where the hand was at each failed rollout's first gripper close
+that held nothing (``missed_close``: forward / left / up cm from the nearest object's grasp
+point, in the base frame).
 
 ``--overrides KEY=VALUE,...`` trains every point with those training overrides (``train_policy``'s
 keys, e.g. ``lr=3e-4``, ``batch_size=64``, ``act.d_model=192``): a recipe, which gets its own
@@ -220,6 +222,21 @@ def first_park(cache: Cache, labels: Unit, rollouts: list[dict]) -> dict:
             "within_2cm_2deg": int(((np.hypot(got[:, 0], got[:, 1]) <= 2) & (np.abs(got[:, 2]) <= 2)).sum())}
 
 
+def missed_closes(rollouts: list[dict]) -> dict:
+    """Where the hand was at each failed rollout's first gripper close that held nothing (the
+    rollouts' ``closes``, SimEnv's close events): its offset from the nearest object's grasp
+    point (forward / left / up cm in the base frame) and the median over those rollouts. {} for
+    rollouts recorded before close events were."""
+    if not rollouts or "closes" not in rollouts[0]:
+        return {}
+    firsts = [None if r["success"] else next((c for c in r["closes"] if c["held"] is None and c["offset_cm"]), None)
+              for r in rollouts]
+    got = [c for c in firsts if c is not None]
+    return {"rollouts": firsts, "missed": len(got),
+            "median_offset_cm": np.median([c["offset_cm"] for c in got], 0).round(2).tolist() if got else None,
+            "median_distance_cm": round(float(np.median([c["distance_cm"] for c in got])), 2) if got else None}
+
+
 def summarise(cache: Cache, pts) -> list[dict]:
     rows = []
     for task, variant, n, be, policy, u in pts:
@@ -235,6 +252,7 @@ def summarise(cache: Cache, pts) -> list[dict]:
                      "failed_at": _failed_at(rollouts, names), "position_rmse_cm": res.get("position_rmse_cm"),
                      "val_l1_final": curve[-1]["val_l1"] if curve else None, "val_curve": curve,
                      "first_park": first_park(cache, train.deps[0], rollouts),
+                     "missed_close": missed_closes(rollouts),
                      "train_wall_s": wall, "eval_unit": u.key})
     return rows
 
@@ -346,8 +364,9 @@ def main() -> None:
     (args.out / "learning_curves.json").write_text(json.dumps(result, indent=1))
     plot(rows, args.out / "learning_curves.png", overrides)
     print("| task | policy | variant | base error | steps | success | val L1 | failed at (step: rollouts) | "
-          "first park: median abs forward / left cm, yaw deg (within 2 cm, 2 deg) | train min |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "first park: median abs forward / left cm, yaw deg (within 2 cm, 2 deg) | first missed close: median "
+          "forward / left / up cm from the object (rollouts) | train min |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in sorted(rows, key=lambda r: (r["task"], r["policy"], r["variant"], r["base_error"], r["steps"])):
         lo, hi = r["success_ci95"]
         fails = ", ".join(f"{k}: {v}" for k, v in r["failed_at"].items() if v) or "-"
@@ -358,8 +377,11 @@ def main() -> None:
         park = "-" if not med else (f"{med[0]:.1f} / {med[1]:.1f}, {med[2]:.1f} ({fp['within_2cm_2deg']}/"
                                     f"{len(fp['rollouts'])}; parked {fp['parked']})"
                                     + ("" if kept is None else f"; start yaw kept {kept:.2f}"))
+        mc = r["missed_close"]
+        miss = "-" if not mc.get("missed") else \
+            "{:.1f} / {:.1f} / {:.1f} ({})".format(*mc["median_offset_cm"], mc["missed"])
         print(f"| {r['task']} | {r['policy']} | {r['variant']} | {r['base_error']} | {r['steps']} | "
-              f"{r['successes']}/{r['n']} [{100 * lo:.0f}-{100 * hi:.0f}%] | {val} | {fails} | {park} | "
+              f"{r['successes']}/{r['n']} [{100 * lo:.0f}-{100 * hi:.0f}%] | {val} | {fails} | {park} | {miss} | "
               f"{r['train_wall_s'] / 60:.1f} |")
     print(f"wrote {args.out / 'learning_curves.json'} and {args.out / 'learning_curves.png'} "
           f"in {(time.time() - t0) / 60:.1f} min", flush=True)

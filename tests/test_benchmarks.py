@@ -194,6 +194,26 @@ def test_learning_curves_overrides_name_a_recipe_apart_from_the_default():
     assert train.label.endswith("(lr=0.0003)") and train.deps == plain.deps[0].deps
 
 
+def test_missed_closes_take_each_failed_rollouts_first_close_that_held_nothing():
+    blc = _learning_curves_module()
+
+    def close(held, off):
+        return {"t": 1.0, "side": "right", "object": "peg", "held": held, "distance_cm": float(np.linalg.norm(off)),
+                "offset_cm": off}
+
+    rollouts = [
+        {"success": True, "closes": [close("peg", [0, 0, 0])]},
+        {"success": False, "closes": [close("peg", [0, 0, 0]), close(None, [0, -3, 2]), close(None, [9, 9, 9])]},
+        {"success": False, "closes": [close(None, [1, -5, 2])]},
+        {"success": False, "closes": []},  # never closed
+    ]
+    out = blc.missed_closes(rollouts)
+    assert out["missed"] == 2 and out["rollouts"][0] is None and out["rollouts"][3] is None
+    assert out["rollouts"][1]["offset_cm"] == [0, -3, 2]
+    assert out["median_offset_cm"] == [0.5, -4.0, 2.0]
+    assert blc.missed_closes([{"success": False, "trajectory": []}]) == {}  # recorded before close events
+
+
 def test_learning_curves_points_name_their_policy_family():
     """A point's fifth field picks DP or FM (default ACT); the family's training unit is the one
     ``mavp bench q7`` trains (same key), and an unknown family is refused with the valid ones."""

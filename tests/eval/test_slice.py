@@ -164,3 +164,4 @@ def test_rollouts_are_the_same_in_one_process_and_in_two(tiny, tmp_path):
     a, b = (json.loads((tmp_path / n / "rollouts.json").read_text())["rollouts"] for n in ("one", "two"))
     for ra, rb in zip(a, b, strict=True):
         assert ra["seed"] == rb["seed"] and ra["trajectory"] == rb["trajectory"] and ra["targets"] == rb["targets"]
+        assert ra["closes"] == rb["closes"] and isinstance(ra["closes"], list)  # the simulator's close events

@@ -84,6 +84,17 @@ def test_grasp_needs_the_gripper_at_the_object(envs):
     for cmd in op.gripper("right", 1.0, 0.5):
         env.apply(cmd)
     assert env.held["right"] == "peg"
+    # each close is an event: where the hand was against the nearest object, and what it held
+    far, beside, onto = env.closes
+    assert all(c["side"] == "right" for c in env.closes) and far["held"] is None and beside["held"] is None
+    assert beside["object"] == "peg" and beside["distance_cm"] == pytest.approx(6.0, abs=0.8)
+    # the world's -y is the base's right at the table (the base faces +x): 6 cm to the right
+    yaw = env.base_pose()[2]
+    assert abs(yaw) < 0.1 and beside["offset_cm"][1] == pytest.approx(-6.0, abs=0.8)
+    assert onto["held"] == "peg" and onto["distance_cm"] < 1.0
+    assert far["t"] < beside["t"] < onto["t"]
+    env.reset(0)
+    assert env.closes == []
 
 
 def _arrival_heading_deg(env, seed: int, approach_m: float) -> float:

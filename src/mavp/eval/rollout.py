@@ -236,6 +236,7 @@ def _worker(args) -> list[dict]:
             "session_ended": source.session_ended,
             "estimate_error_cm": {"p50": 100 * float(np.median(est_err)), "max": 100 * float(np.max(est_err))}
             if est_err else None,
+            "closes": env.closes,  # SIMULATION ONLY: each gripper close against the nearest object (SimEnv)
         })
     return out
 

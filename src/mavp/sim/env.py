@@ -82,6 +82,7 @@ class SimEnv:
         self.held: dict[str, str | None] = {s: None for s in SIDES}
         self._grip_cmd = np.zeros(2)
         self._close_window = {s: 0 for s in SIDES}
+        self.closes: list[dict] = []  # every gripper close of the episode (``_close_event``)
         self.steps_done = np.zeros(len(self.task.steps), bool)
         self.episode_params: dict = {}
 
@@ -125,6 +126,7 @@ class SimEnv:
                 self.held[side] = obj
         self._grip_cmd = np.zeros(2)
         self._close_window = {s: 0 for s in SIDES}
+        self.closes = []
         self._executed = np.zeros(3)
         self.steps_done = np.zeros(len(self.task.steps), bool)
         self._update_steps()
@@ -213,7 +215,8 @@ class SimEnv:
         return {"qpos": d.qpos.copy(), "qvel": d.qvel.copy(), "ctrl": d.ctrl.copy(), "act": d.act.copy(),
                 "eq_active": d.eq_active.copy(), "eq_data": m.eq_data.copy(), "time": self.time,
                 "held": dict(self.held), "grip_cmd": self._grip_cmd.copy(), "close_window": dict(self._close_window),
-                "steps_done": self.steps_done.copy(), "executed": self._executed.copy(),
+                "closes": [dict(c) for c in self.closes], "steps_done": self.steps_done.copy(),
+                "executed": self._executed.copy(),
                 "base": copy.deepcopy(self.base), "odometry": copy.deepcopy(self.odometry)}
 
     def restore(self, snap: dict) -> None:
@@ -227,6 +230,7 @@ class SimEnv:
         self.held = dict(snap["held"])
         self._grip_cmd = snap["grip_cmd"].copy()
         self._close_window = dict(snap["close_window"])
+        self.closes = [dict(c) for c in snap["closes"]]
         self.steps_done = snap["steps_done"].copy()
         self._executed = snap["executed"].copy()
         self.base = copy.deepcopy(snap["base"])
@@ -308,6 +312,7 @@ class SimEnv:
             was_closing = self._grip_cmd[k] > g["close_threshold"]
             if closing and not was_closing:
                 self._close_window[side] = 4  # a grasp can engage while the fingers close
+                self.closes.append(self._close_event(side))
             if not closing:
                 self._close_window[side] = 0
                 if self.held[side] is not None:
@@ -321,7 +326,25 @@ class SimEnv:
                     self.activate_weld(f"grasp_{side}_{obj}")
                     self.held[side] = obj
                     self.task.on_grasp(self, side, obj)
+                    last = next(c for c in reversed(self.closes) if c["side"] == side)
+                    last["held"] = obj
         self._grip_cmd = np.asarray(gripper_cmd, float).copy()
+
+    def _close_event(self, side: str) -> dict:
+        """A gripper starts to close: when, and where the hand is against the nearest object it
+        could hold (``held`` is filled in if the grasp engages). ``offset_cm``: the pinch point
+        minus the object's grasp point, forward / left / up in the base's frame; what a missed
+        grasp shows (``mavp eval``'s rollouts.json, ``closes``)."""
+        other = self.held["left" if side == "right" else "right"]
+        near = min((o for o in self.objects if o != other), key=lambda o: self.grasp_distance(side, o), default=None)
+        event = {"t": round(self.time, 3), "side": side, "object": near, "held": None, "distance_cm": None,
+                 "offset_cm": None}
+        if near is not None:
+            d = self.pinch_pos(side) - self.grasp_point(near)
+            c, s = math.cos(self.base_pose()[2]), math.sin(self.base_pose()[2])
+            event["distance_cm"] = round(100 * self.grasp_distance(side, near), 2)
+            event["offset_cm"] = [round(100 * v, 2) for v in (c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2])]
+        return event
 
     def grasp_distance(self, side: str, obj: str) -> float:
         """Distance (m) from the pinch point to the object's grasp region: its grasp point, or
