@@ -139,7 +139,10 @@ def encode_video(path: Path, images: np.ndarray, fps: float, config: VideoConfig
             f"{config.pix_fmt} needs an even width and height, got {width}x{height}; "
             "use yuv444p or crop the image"
         )
-    options = {"g": str(config.gop)}
+    # One encoder thread: with its default threads x264 gave other bytes for the same frames now
+    # and then on a loaded machine (1 of 640 encodes of a 32x24 clip), and a resumed recording
+    # must write the bytes an uninterrupted one does. Recordings encode in several processes.
+    options = {"g": str(config.gop), "threads": "1"}
     if config.crf is not None:
         options["crf"] = str(config.crf)
     if config.preset is not None:
