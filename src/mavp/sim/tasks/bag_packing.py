@@ -56,7 +56,10 @@ class BagPacking(Task):
     #    (common.slow_grasp: hover 7 cm over the point, descend over 0.9 s, rest 0.3 s, close
     #    over 0.5 s), as lidded_box_packing's became; before: hover 5-9 cm, descend over
     #    0.5-0.6 s, no rest, close over 0.4 s (results.md, "Slow grasps on the other tasks")
-    revision = 1
+    # 2: when it takes the bag, the hand holds its closed grip on the handle for 0.5 s and lifts
+    #    over 0.9 s (was at once, over 0.6 s): the policies' ensembled gripper closed after the
+    #    hand had begun to lift (results.md, "Slow grasps on the other tasks")
+    revision = 2
     initially_active_welds = ("bag_hung",)
 
     object_nominal = {"sponge": (2.14, 0.64), "tape": (2.14, 0.14)}
@@ -144,7 +147,8 @@ class BagPacking(Task):
         bag_yaw = op.hand_yaw(math.pi / 2)  # fingers across the handle bar
         handle = env.grasp_point("bag")
         yield from slow_grasp(op, "right", handle, bag_yaw)
-        yield from op.move_hand("right", handle + [0, 0, LIFT], bag_yaw, 0.6)
+        yield from op.pause(0.5)  # hold the closed grip on the handle before lifting
+        yield from op.move_hand("right", handle + [0, 0, LIFT], bag_yaw, 0.9)
         yield from op.drive_to(self.rack_pose(back=0.18), tol_m=0.02)  # off the hook arm
         yield from op.drive_to(self.table_pose() + jitter(), via_offset_sigma=0.06)
         yield from op.random_pause(0.1, 0.4)
