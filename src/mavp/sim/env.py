@@ -18,7 +18,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco  # noqa: E402
 
 from mavp.data import features as F  # noqa: E402
-from mavp.geometry import wrap_angle  # noqa: E402
+from mavp.geometry import world_to_body_velocity, wrap_angle  # noqa: E402
 from mavp.robot.interface import Command, Observation  # noqa: E402
 from mavp.sim.base_model import BaseExecution, OdometryModel  # noqa: E402
 from mavp.sim.cameras import CameraRig  # noqa: E402
@@ -335,15 +335,14 @@ class SimEnv:
         could hold (``held`` is filled in if the grasp engages). ``offset_cm``: the pinch point
         minus the object's grasp point, forward / left / up in the base's frame; what a missed
         grasp shows (``mavp eval``'s rollouts.json, ``closes``)."""
-        other = self.held["left" if side == "right" else "right"]
-        near = min((o for o in self.objects if o != other), key=lambda o: self.grasp_distance(side, o), default=None)
+        near, dist = self._nearest_graspable(side)
         event = {"t": round(self.time, 3), "side": side, "object": near, "held": None, "distance_cm": None,
                  "offset_cm": None}
         if near is not None:
-            d = self.pinch_pos(side) - self.grasp_point(near)
-            c, s = math.cos(self.base_pose()[2]), math.sin(self.base_pose()[2])
-            event["distance_cm"] = round(100 * self.grasp_distance(side, near), 2)
-            event["offset_cm"] = [round(100 * v, 2) for v in (c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2])]
+            # the world offset turned into the base's frame (x, y rotate by -yaw; z passes through)
+            base_from_world = world_to_body_velocity(self.pinch_pos(side) - self.grasp_point(near), self.base_pose()[2])
+            event["distance_cm"] = round(100 * dist, 2)
+            event["offset_cm"] = [round(100 * float(v), 2) for v in base_from_world]
         return event
 
     def grasp_distance(self, side: str, obj: str) -> float:
@@ -356,18 +355,23 @@ class SimEnv:
         local = self.data.site_xmat[sid].reshape(3, 3).T @ d
         return float(np.linalg.norm(np.maximum(np.abs(local) - self.model.site_size[sid], 0.0)))
 
-    def graspable_near(self, side: str) -> str | None:
-        """The object whose grasp region is nearest the pinch point, if within the radius."""
-        radius = self.params["grasp"]["radius_m"]
-        best, best_d = None, radius
+    def _nearest_graspable(self, side: str) -> tuple[str | None, float]:
+        """(object, m): the object whose grasp region is nearest the pinch point, leaving out the
+        one the other hand holds; (None, inf) when there is none."""
         other = self.held["left" if side == "right" else "right"]
+        best, best_d = None, math.inf
         for name in self.objects:
             if name == other:
                 continue
             dist = self.grasp_distance(side, name)
             if dist <= best_d:
                 best, best_d = name, dist
-        return best
+        return best, best_d
+
+    def graspable_near(self, side: str) -> str | None:
+        """The object whose grasp region is nearest the pinch point, if within the radius."""
+        best, dist = self._nearest_graspable(side)
+        return best if dist <= self.params["grasp"]["radius_m"] else None
 
     # ------------------------------------------------------------------ task steps
     def _update_steps(self) -> None:

@@ -103,11 +103,18 @@ SLOW_HOVER, SLOW_HOVER_S, SLOW_DESCENT_S, SLOW_SETTLE_S, SLOW_CLOSE_S = 0.07, 1.
 
 def slow_grasp(op, side: str, point, yaw: float) -> Iterator:
     """Hover ``SLOW_HOVER`` above ``point``, descend, rest and close (see above)."""
-    point = np.asarray(point, float)
-    yield from op.move_hand(side, point + [0, 0, SLOW_HOVER], yaw, SLOW_HOVER_S)
-    yield from op.move_hand(side, point, yaw, SLOW_DESCENT_S)
+    yield from slow_grasps(op, {side: point}, yaw)
+
+
+def slow_grasps(op, points: dict, yaw: float) -> Iterator:
+    """``slow_grasp`` with several hands at once (``points``: side -> world point)."""
+    pts = {side: np.asarray(p, float) for side, p in points.items()}
+    yield from op.move_hands({s: (p + [0, 0, SLOW_HOVER], yaw) for s, p in pts.items()}, SLOW_HOVER_S)
+    yield from op.move_hands({s: (p, yaw) for s, p in pts.items()}, SLOW_DESCENT_S)
     yield from op.pause(SLOW_SETTLE_S)
-    yield from op.gripper(side, 1.0, SLOW_CLOSE_S)
+    for side in pts:
+        op.grip[SIDES.index(side)] = 1.0
+    yield from op.pause(SLOW_CLOSE_S)
 
 
 def pick(op, env, side: str, obj: str, yaw: float, lift: float = 0.12, point=None) -> Iterator:
@@ -118,12 +125,9 @@ def pick(op, env, side: str, obj: str, yaw: float, lift: float = 0.12, point=Non
 
 
 def pick_pair(op, env, objects: dict[str, str], yaw: float, lift: float = 0.12) -> Iterator:
-    """Both hands at once (``objects``: side -> object), each as ``slow_grasp``, then lift."""
+    """Both hands at once (``objects``: side -> object), as ``slow_grasps``, then lift."""
     g = {side: env.grasp_point(obj) for side, obj in objects.items()}
-    yield from op.move_hands({s: (p + [0, 0, SLOW_HOVER], yaw) for s, p in g.items()}, SLOW_HOVER_S)
-    yield from op.move_hands({s: (p, yaw) for s, p in g.items()}, SLOW_DESCENT_S)
-    yield from op.pause(SLOW_SETTLE_S)
-    yield from op.grippers(1.0, SLOW_CLOSE_S)
+    yield from slow_grasps(op, g, yaw)
     yield from op.move_hands({s: (p + [0, 0, lift], yaw) for s, p in g.items()}, 0.9)
 
 
