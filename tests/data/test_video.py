@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import multiprocessing as mp
+import os
+
 import numpy as np
 import pytest
-from tests.helpers.dataset import psnr, textured_images
+from tests.helpers.dataset import make_episode, psnr, textured_images
 
 from mavp.data import Dataset, DatasetWriter, VideoConfig
 from mavp.data.features import VECTOR_FEATURES
@@ -61,3 +64,33 @@ def test_video_configs_per_camera_group_are_recorded(tmp_path):
     assert dataset.video_configs == writer.spec.video
     np.testing.assert_array_equal(dataset.images(0, "head_left"), images["head_left"])
     assert dataset.info["features"]["observation.images.head_left"]["info"]["video.codec"] == "ffv1"
+
+
+def _encoded_hashes(directory: str, simulator: bool) -> list[str]:
+    """sha256 of each camera's clip of the dataset tests' episodes 0-6, encoded here, in a
+    process that has loaded the simulator and torch (as a recording's) or not."""
+    import hashlib
+    from pathlib import Path
+
+    if simulator:
+        import mujoco  # noqa: F401
+        import torch  # noqa: F401
+
+    hashes = []
+    for seed in range(7):
+        for camera, images in make_episode(seed)["images"].items():
+            path = Path(directory) / f"{os.getpid()}_{seed}_{camera}.mp4"
+            encode_video(path, images, 10.0, VideoConfig())
+            hashes.append(hashlib.sha256(path.read_bytes()).hexdigest())
+    return hashes
+
+
+def test_the_same_frames_encode_to_the_same_bytes_in_every_process(tmp_path):
+    # A resumed recording writes what an uninterrupted one does only if they do; on AVX-512
+    # CPUs x264's own assembly gave other bytes in about one process of five.
+    context = mp.get_context("spawn")
+    with context.Pool(2, maxtasksperchild=1) as pool:
+        runs = pool.starmap(_encoded_hashes, [(str(tmp_path), i % 2 == 1) for i in range(8)])
+    assert all(run == runs[0] for run in runs), [sum(a != b for a, b in zip(run, runs[0],
+                                                                           strict=True))
+                                                  for run in runs]

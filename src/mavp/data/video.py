@@ -15,6 +15,7 @@ crf 18 (~37 dB); at 128x96 they are ~1.3 KB per frame either way.
 
 from __future__ import annotations
 
+import functools
 import os
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass
@@ -139,10 +140,12 @@ def encode_video(path: Path, images: np.ndarray, fps: float, config: VideoConfig
             f"{config.pix_fmt} needs an even width and height, got {width}x{height}; "
             "use yuv444p or crop the image"
         )
-    # One encoder thread: with its default threads x264 gave other bytes for the same frames now
-    # and then on a loaded machine (1 of 640 encodes of a 32x24 clip), and a resumed recording
-    # must write the bytes an uninterrupted one does. Recordings encode in several processes.
+    # A resumed recording must write the bytes an uninterrupted one does, and recordings encode
+    # in several processes: so one encoder thread, and x264's assembly capped below AVX-512,
+    # whose routines gave other bytes for the same frames in some processes (docs/dataset.md).
     options = {"g": str(config.gop), "threads": "1"}
+    if config.codec == "libx264" and _has_avx512():
+        options["x264-params"] = "asm=AVX2"
     if config.crf is not None:
         options["crf"] = str(config.crf)
     if config.preset is not None:
@@ -161,6 +164,16 @@ def encode_video(path: Path, images: np.ndarray, fps: float, config: VideoConfig
         container.mux(stream.encode(None))
     fsync_file(path)
     return os.path.getsize(path)
+
+
+@functools.cache
+def _has_avx512() -> bool:
+    """Whether this CPU has AVX-512 (Linux's /proc/cpuinfo; elsewhere assumed not)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            return any(line.startswith("flags") and " avx512f" in line for line in f)
+    except OSError:
+        return False
 
 
 def _rate(fps: float):
