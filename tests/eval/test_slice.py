@@ -165,3 +165,4 @@ def test_rollouts_are_the_same_in_one_process_and_in_two(tiny, tmp_path):
     for ra, rb in zip(a, b, strict=True):
         assert ra["seed"] == rb["seed"] and ra["trajectory"] == rb["trajectory"] and ra["targets"] == rb["targets"]
         assert ra["closes"] == rb["closes"] and isinstance(ra["closes"], list)  # the simulator's close events
+        assert ra["releases"] == rb["releases"] and isinstance(ra["releases"], list)

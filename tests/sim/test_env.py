@@ -93,8 +93,16 @@ def test_grasp_needs_the_gripper_at_the_object(envs):
     assert abs(yaw) < 0.1 and beside["offset_cm"][1] == pytest.approx(-6.0, abs=0.8)
     assert onto["held"] == "peg" and onto["distance_cm"] < 1.0
     assert far["t"] < beside["t"] < onto["t"]
+    # letting it go is an event too: where the peg was; D&D names no release point
+    assert env.releases == []
+    for cmd in op.gripper("right", 0.0, 0.3):
+        env.apply(cmd)
+    (release,) = env.releases
+    assert release["object"] == "peg" and release["side"] == "right" and release["t"] > onto["t"]
+    assert release["position_m"] == pytest.approx(env.grasp_point("peg").tolist(), abs=0.02)
+    assert release["target"] is None and release["offset_cm"] is None
     env.reset(0)
-    assert env.closes == []
+    assert env.closes == [] and env.releases == []
 
 
 def _arrival_heading_deg(env, seed: int, approach_m: float) -> float:
@@ -214,3 +222,16 @@ def test_every_demonstrated_grasp_rests_at_its_object_before_closing(envs, task)
             assert np.linalg.norm(before - before[-1], axis=1).max() < 0.01, \
                 f"{task}: the {side} hand moved against {held} in the {SLOW_SETTLE_S} s before closing at step {k}"
     assert closes > 0
+
+
+def test_a_demonstrated_hang_lets_the_bag_go_at_the_hook(envs):
+    # bag_packing names the hook as the bag's release point once the bag is packed: the demo's
+    # first release (set down at the table) has no target, its last is at the hook
+    env = envs["bag_packing"]
+    ok, _ = run_demonstration(env, 0)
+    assert ok
+    bag = [r for r in env.releases if r["object"] == "bag"]
+    assert len(bag) == 2 and bag[0]["target"] is None
+    assert bag[-1]["target"] == "hook" and bag[-1]["target_cm"] < 1.0
+    assert np.linalg.norm(bag[-1]["offset_cm"]) == pytest.approx(bag[-1]["target_cm"], abs=0.02)
+    assert {r["object"] for r in env.releases} == {"bag", "sponge", "tape"}

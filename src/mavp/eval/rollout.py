@@ -237,6 +237,7 @@ def _worker(args) -> list[dict]:
             "estimate_error_cm": {"p50": 100 * float(np.median(est_err)), "max": 100 * float(np.max(est_err))}
             if est_err else None,
             "closes": env.closes,  # SIMULATION ONLY: each gripper close against the nearest object (SimEnv)
+            "releases": env.releases,  # SIMULATION ONLY: each object let go, against its target
         })
     return out
 

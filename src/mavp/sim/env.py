@@ -83,6 +83,7 @@ class SimEnv:
         self._grip_cmd = np.zeros(2)
         self._close_window = {s: 0 for s in SIDES}
         self.closes: list[dict] = []  # every gripper close of the episode (``_close_event``)
+        self.releases: list[dict] = []  # every object let go (``_release_event``)
         self.steps_done = np.zeros(len(self.task.steps), bool)
         self.episode_params: dict = {}
 
@@ -127,6 +128,7 @@ class SimEnv:
         self._grip_cmd = np.zeros(2)
         self._close_window = {s: 0 for s in SIDES}
         self.closes = []
+        self.releases = []
         self._executed = np.zeros(3)
         self.steps_done = np.zeros(len(self.task.steps), bool)
         self._update_steps()
@@ -215,7 +217,8 @@ class SimEnv:
         return {"qpos": d.qpos.copy(), "qvel": d.qvel.copy(), "ctrl": d.ctrl.copy(), "act": d.act.copy(),
                 "eq_active": d.eq_active.copy(), "eq_data": m.eq_data.copy(), "time": self.time,
                 "held": dict(self.held), "grip_cmd": self._grip_cmd.copy(), "close_window": dict(self._close_window),
-                "closes": [dict(c) for c in self.closes], "steps_done": self.steps_done.copy(),
+                "closes": [dict(c) for c in self.closes], "releases": [dict(r) for r in self.releases],
+                "steps_done": self.steps_done.copy(),
                 "executed": self._executed.copy(),
                 "base": copy.deepcopy(self.base), "odometry": copy.deepcopy(self.odometry)}
 
@@ -231,6 +234,7 @@ class SimEnv:
         self._grip_cmd = snap["grip_cmd"].copy()
         self._close_window = dict(snap["close_window"])
         self.closes = [dict(c) for c in snap["closes"]]
+        self.releases = [dict(r) for r in snap["releases"]]
         self.steps_done = snap["steps_done"].copy()
         self._executed = snap["executed"].copy()
         self.base = copy.deepcopy(snap["base"])
@@ -316,6 +320,7 @@ class SimEnv:
             if not closing:
                 self._close_window[side] = 0
                 if self.held[side] is not None:
+                    self.releases.append(self._release_event(side, self.held[side]))
                     self.deactivate_weld(f"grasp_{side}_{self.held[side]}")
                     self.task.on_release(self, side, self.held[side])
                     self.held[side] = None
@@ -343,6 +348,23 @@ class SimEnv:
             base_from_world = world_to_body_velocity(self.pinch_pos(side) - self.grasp_point(near), self.base_pose()[2])
             event["distance_cm"] = round(100 * dist, 2)
             event["offset_cm"] = [round(100 * float(v), 2) for v in base_from_world]
+        return event
+
+    def _release_event(self, side: str, obj: str) -> dict:
+        """A gripper lets ``obj`` go: when, where its grasp point is (world, m), and, where the
+        task names a point it should be let go at (``Task.release_target``), that point and the
+        offset from it, forward / left / up cm in the base's frame: what a missed place shows."""
+        at = self.grasp_point(obj)
+        event = {"t": round(self.time, 3), "side": side, "object": obj,
+                 "position_m": [round(float(v), 4) for v in at], "target": None, "target_cm": None,
+                 "offset_cm": None}
+        target = self.task.release_target(self, obj)
+        if target is not None:
+            name, point = target
+            d = at - np.asarray(point, float)
+            event["target"], event["target_cm"] = name, round(100 * float(np.linalg.norm(d)), 2)
+            event["offset_cm"] = [round(100 * float(v), 2)
+                                  for v in world_to_body_velocity(d, self.base_pose()[2])]
         return event
 
     def grasp_distance(self, side: str, obj: str) -> float:

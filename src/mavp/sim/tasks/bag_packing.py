@@ -109,6 +109,10 @@ class BagPacking(Task):
         if obj == "bag" and np.linalg.norm(env.grasp_point("bag") - self.hook) <= HANG_RADIUS:
             env.data.eq_active[env.eq_ids["bag_hung"]] = 1
 
+    def release_target(self, env, obj: str):
+        # the bag goes back on the hook once it is packed (set down at the table before that)
+        return ("hook", self.hook) if obj == "bag" and env.steps_done[1] else None
+
     # ---------------------------------------------------------------- success
     def in_bag(self, env, obj: str) -> bool:
         center = (0.0, 0.0, BAG_WALL + BAG_H / 2)

@@ -62,6 +62,11 @@ class Task:
     def on_release(self, env, side: str, obj: str) -> None:
         """A gripper released ``obj``."""
 
+    def release_target(self, env, obj: str) -> tuple[str, np.ndarray] | None:
+        """(name, world point) where ``obj`` should be let go, for the release events
+        (``SimEnv.releases``); None where the task names none (e.g. anywhere inside a drawer)."""
+        return None
+
     # ---------------------------------------------------------------- success
     def step_done(self, env, k: int) -> bool:
         raise NotImplementedError
