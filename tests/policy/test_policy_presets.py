@@ -57,3 +57,32 @@ def test_odometry_pose_without_pose_input(tmp_path):
     out = policy.predict({"images": {c: eps[0].images[c][0] for c in policy.cameras},
                           "state": eps[0].frames["observation.state"][0], "base_pose": None})
     assert out["base"].shape == (6, 3)
+
+
+def test_state_parts_hide_the_rest_of_the_joint_state(tmp_path):
+    import numpy as np
+
+    from mavp.data.features import STATE, STATE_SLICES
+
+    with pytest.raises(ValueError, match="state_parts"):
+        resolve("act", "cpu", overrides={"encoder.state_parts": ["arm"]})
+    eps = make_episodes(2, length=8, seed=9)
+    run = train_policy(eps, tmp_path / "run", variant="map-pose", steps=2,
+                       overrides={**TINY, "encoder.state_parts": ["gripper", "torso"]})
+    policy = load_policy(run)  # the parts come back with the run's config
+    assert policy.config["hyper"]["encoder"]["state_parts"] == ["gripper", "torso"]
+    obs = {"images": {c: eps[0].images[c][0] for c in policy.cameras},
+           "state": eps[0].frames[STATE][0].copy(), "base_pose": np.zeros(3)}
+
+    def predict(state):
+        policy.reset()
+        return policy.predict(obs | {"state": state})["base"]
+
+    seen = predict(obs["state"])
+    arms = obs["state"].copy()
+    arms[STATE_SLICES["left_arm"]] += 0.7
+    arms[STATE_SLICES["right_arm"]] -= 0.5
+    np.testing.assert_array_equal(predict(arms), seen)       # the arms are not seen
+    grip = obs["state"].copy()
+    grip[STATE_SLICES["gripper"]] = 1.0 - grip[STATE_SLICES["gripper"]]
+    assert not np.array_equal(predict(grip), seen)           # the grippers are

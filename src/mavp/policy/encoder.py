@@ -4,7 +4,7 @@ It turns one observation into a sequence of d-dimensional tokens::
 
     images (B, N_cam, 3, H, W) float in [0, 1] (``images_to_float`` of the stored uint8)
                                       ->  N_cam * (H/16) * (W/16) spatial tokens
-    state  (B, 18) normalised         ->  1 token
+    state  (B, 18) normalised         ->  1 token (only the parts in ``state_parts``)
     pose   (B, 4)  normalised (x, y, cos, sin), only for pose-input variants -> 1 token
 
 Tokens carry learned position embeddings (camera x location for image tokens), so the
@@ -27,6 +27,7 @@ import torch
 import torch.nn.functional as nnf
 from torch import nn
 
+from mavp.data.features import STATE_SLICES
 from mavp.policy.frozen import mavp_cnn
 
 
@@ -43,10 +44,18 @@ class EncoderConfig:
     # With frozen: average-pool each camera's (h, w) feature map to feature_pool = (h', w')
     # before it becomes tokens (fewer tokens, a cheaper transformer); None keeps (h, w).
     feature_pool: tuple[int, int] | None = None
+    # The parts of the joint state the policy sees (names of features.STATE_SLICES: left_arm,
+    # right_arm, gripper, torso); the others are zeroed before the state token. None: all.
+    state_parts: tuple[str, ...] | None = None
 
     def __post_init__(self):
         if not self.cameras:
             raise ValueError("EncoderConfig.cameras is empty; name at least one camera")
+        if self.state_parts is not None:
+            bad = [p for p in self.state_parts if p not in STATE_SLICES]
+            if bad or len(set(self.state_parts)) != len(self.state_parts):
+                raise ValueError(f"EncoderConfig.state_parts {list(self.state_parts)}: name each "
+                                 f"once, from {sorted(STATE_SLICES)} (or None: all)")
         if self.frozen is not None and not (isinstance(self.frozen, str) and self.frozen):
             raise ValueError(f"EncoderConfig.frozen must be a path to a frozen encoder file "
                              f"or None, got {self.frozen!r}")
@@ -110,6 +119,12 @@ class ObservationEncoder(nn.Module):
         self.image_pos = nn.Parameter(
             torch.randn(len(cfg.cameras) * self._tokens_per_camera, d_model) * 0.02)
         self.state_proj = _mlp(state_dim, d_model)
+        mask = torch.ones(state_dim)
+        if cfg.state_parts is not None:
+            mask.zero_()
+            for part in cfg.state_parts:
+                mask[STATE_SLICES[part]] = 1.0
+        self.register_buffer("state_mask", mask, persistent=False)
         self.pose_proj = _mlp(pose_dim, d_model) if pose_dim else None
         self.low_dim_pos = nn.Parameter(torch.randn(1 + (pose_dim > 0), d_model) * 0.02)
         self.register_buffer("pixel_mean", torch.tensor([0.5, 0.5, 0.5]).view(1, 3, 1, 1),
@@ -150,7 +165,7 @@ class ObservationEncoder(nn.Module):
                 pose: torch.Tensor | None = None) -> torch.Tensor:
         """images (B, N_cam, 3, H, W) float [0, 1] (or frozen features (B, N_cam, C, h, w));
         state (B, S); pose (B, P) or None."""
-        low = [self.state_proj(state)]
+        low = [self.state_proj(state * self.state_mask)]
         if self.pose_proj is not None:
             if pose is None:
                 raise ValueError("this encoder was built with a pose input; pass pose")
