@@ -93,6 +93,29 @@ def test_augmentation_changes_only_the_pose_input():
     np.testing.assert_array_equal(table.pose[:12, 2], eps[0].frames[F.BASE_POSE_MAP][:, 2])
 
 
+def test_arm_state_noise_changes_only_the_arm_joints_of_the_state_input():
+    eps = make_episodes(2, length=12)
+    spec = get_variant("map-pose", relative_targets=False)
+    table = FrameTable(ArrayDataset(eps), [0, 1], spec, CAMS, (32, 24), progress=False)
+    norm = table.compute_stats()
+    clean = BatchMaker(table, norm, horizon=4)
+    noisy = BatchMaker(table, norm, horizon=4, arm_state_noise=0.05)
+    frames = np.arange(len(table))
+    a, b = clean(frames, np.random.default_rng(0)), noisy(frames, np.random.default_rng(0))
+    for key in ("images", "pose", "action", "action_pad"):
+        assert torch.equal(a[key], b[key]), key
+    state = norm.decode("state", b["state"].double()).numpy()
+    diff = state - table.state
+    arms = np.r_[np.arange(*F.STATE_SLICES["left_arm"].indices(18)),
+                 np.arange(*F.STATE_SLICES["right_arm"].indices(18))]
+    rest = np.setdiff1d(np.arange(18), arms)
+    assert np.abs(diff[:, rest]).max() < 1e-5
+    assert 0.03 < diff[:, arms].std() < 0.07
+    assert torch.equal(noisy(frames)["state"], a["state"])  # no rng (validation): no noise
+    with pytest.raises(ValueError, match="arm_state_noise"):
+        BatchMaker(table, norm, horizon=4, arm_state_noise=-1.0)
+
+
 def test_random_shift_is_a_seeded_translation():
     img = torch.arange(2 * 3 * 6 * 8, dtype=torch.float32).reshape(2, 3, 6, 8)
     a = random_shift(img, 2, torch.Generator().manual_seed(0))

@@ -71,6 +71,7 @@ class TrainConfig:
     include_failed: bool = False
     mask_padded_steps: bool = False     # drop chunk steps past the episode end from the loss
     pose_noise_sigma: tuple[float, float, float] | None = None  # (m, m, rad); else dataset's
+    arm_state_noise: float = 0.0        # rad, std of noise on the arm joints' state input
     min_std: float = 1e-2
     progress: bool = True
     # With a frozen encoder (encoder.frozen): where features are cached (None: RUN/features),
@@ -93,6 +94,8 @@ class TrainConfig:
                                             and self.image_shift_px < 1):
             raise ValueError(f"feature_shift_views must be >= 0 and needs image_shift_px >= 1,"
                              f" got {self.feature_shift_views}, {self.image_shift_px}")
+        if not self.arm_state_noise >= 0:
+            raise ValueError(f"arm_state_noise must be >= 0 rad, got {self.arm_state_noise}")
         if self.pose_noise_sigma is not None and len(self.pose_noise_sigma) != 3:
             raise ValueError("pose_noise_sigma must be (sigma_x_m, sigma_y_m, sigma_yaw_rad)")
 

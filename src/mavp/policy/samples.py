@@ -215,12 +215,19 @@ class BatchMaker:
     """
 
     def __init__(self, table: FrameTable, normalizer: Normalizer, horizon: int,
-                 pose_noise: PoseNoise | None = None, n_obs_steps: int = 1):
+                 pose_noise: PoseNoise | None = None, n_obs_steps: int = 1,
+                 arm_state_noise: float = 0.0):
         if n_obs_steps < 1:
             raise ValueError(f"n_obs_steps must be >= 1, got {n_obs_steps}")
+        if not arm_state_noise >= 0:
+            raise ValueError(f"arm_state_noise must be >= 0 rad, got {arm_state_noise}")
         self.table, self.norm, self.horizon, self.pose_noise = (table, normalizer, horizon,
                                                                 pose_noise)
         self.n_obs_steps = n_obs_steps
+        # std (rad) of the noise on the arm joints' state input (training only), per dimension
+        self.state_noise = np.zeros(table.state.shape[1], np.float32)
+        for part in ("left_arm", "right_arm"):
+            self.state_noise[F.STATE_SLICES[part]] = arm_state_noise
         self.state = normalizer.encode("state", table.state)
         self.relative = table.spec.relative_targets
         self.actions = None if self.relative else normalizer.encode("action", table.actions)
@@ -238,8 +245,11 @@ class BatchMaker:
             cam = torch.arange(n_cam).expand_as(view)
             frame = torch.from_numpy(obs)[..., None].expand_as(view)
             batch = {"features": self.table.features[view, frame, cam]}
-        batch |= {"state": torch.from_numpy(self.state[obs]),
-                  "action_pad": torch.from_numpy(pad)}
+        state = self.state[obs]
+        if rng is not None and self.state_noise.any():
+            noisy = self.table.state[obs] + rng.normal(size=state.shape) * self.state_noise
+            state = self.norm.encode("state", noisy.astype(np.float32))
+        batch |= {"state": torch.from_numpy(state), "action_pad": torch.from_numpy(pad)}
         pose = None
         if self.table.pose is not None:
             pose = self.table.pose[obs]

@@ -182,7 +182,7 @@ def _train(out, ds, config, tcfg, enc, spec, policy, hyper, train_eps, val_eps, 
     if ctx.is_main:
         norm.save(out / "stats.json")
     n_obs = obs_steps(policy, hyper)
-    make_batch = BatchMaker(table, norm, horizon, noise, n_obs)
+    make_batch = BatchMaker(table, norm, horizon, noise, n_obs, tcfg.arm_state_noise)
     val_batch = BatchMaker(val_table, norm, horizon, None, n_obs) if val_table is not None else None
 
     threads = torch.get_num_threads()
