@@ -28,7 +28,8 @@ the simulator's true base pose), which is what a base that cannot park precisely
 and how much of its start heading error each point keeps at that park (``start_yaw_kept``: 1
 = none of it corrected), and where the hand was at each failed rollout's first gripper close
 that held nothing (``missed_close``: forward / left / up cm from the nearest object's grasp
-point, in the base frame).
+point, in the base frame), and where each failed rollout last let an object go against the
+point the task names for it (``missed_release``, e.g. bag_packing's hook).
 
 ``--overrides KEY=VALUE,...`` trains every point with those training overrides (``train_policy``'s
 keys, e.g. ``lr=3e-4``, ``batch_size=64``, ``act.d_model=192``): a recipe, which gets its own
@@ -237,6 +238,21 @@ def missed_closes(rollouts: list[dict]) -> dict:
             "median_distance_cm": round(float(np.median([c["distance_cm"] for c in got])), 2) if got else None}
 
 
+def missed_releases(rollouts: list[dict]) -> dict:
+    """Where each failed rollout last let go of an object that has a release point (the
+    rollouts' ``releases``, SimEnv's release events): the object's offset from that point
+    (forward / left / up cm in the base frame) and the median over those rollouts. {} for
+    rollouts recorded before release events were."""
+    if not rollouts or "releases" not in rollouts[0]:
+        return {}
+    lasts = [None if r["success"] else next((e for e in reversed(r["releases"]) if e["target"]), None)
+             for r in rollouts]
+    got = [e for e in lasts if e is not None]
+    return {"rollouts": lasts, "missed": len(got),
+            "median_offset_cm": np.median([e["offset_cm"] for e in got], 0).round(2).tolist() if got else None,
+            "median_distance_cm": round(float(np.median([e["target_cm"] for e in got])), 2) if got else None}
+
+
 def summarise(cache: Cache, pts) -> list[dict]:
     rows = []
     for task, variant, n, be, policy, u in pts:
@@ -252,7 +268,7 @@ def summarise(cache: Cache, pts) -> list[dict]:
                      "failed_at": _failed_at(rollouts, names), "position_rmse_cm": res.get("position_rmse_cm"),
                      "val_l1_final": curve[-1]["val_l1"] if curve else None, "val_curve": curve,
                      "first_park": first_park(cache, train.deps[0], rollouts),
-                     "missed_close": missed_closes(rollouts),
+                     "missed_close": missed_closes(rollouts), "missed_release": missed_releases(rollouts),
                      "train_wall_s": wall, "eval_unit": u.key})
     return rows
 
@@ -365,8 +381,9 @@ def main() -> None:
     plot(rows, args.out / "learning_curves.png", overrides)
     print("| task | policy | variant | base error | steps | success | val L1 | failed at (step: rollouts) | "
           "first park: median abs forward / left cm, yaw deg (within 2 cm, 2 deg) | first missed close: median "
-          "forward / left / up cm from the object (rollouts) | train min |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "forward / left / up cm from the object (rollouts) | last release off its point: median forward / left / "
+          "up cm (rollouts) | train min |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in sorted(rows, key=lambda r: (r["task"], r["policy"], r["variant"], r["base_error"], r["steps"])):
         lo, hi = r["success_ci95"]
         fails = ", ".join(f"{k}: {v}" for k, v in r["failed_at"].items() if v) or "-"
@@ -380,9 +397,12 @@ def main() -> None:
         mc = r["missed_close"]
         miss = "-" if not mc.get("missed") else \
             "{:.1f} / {:.1f} / {:.1f} ({})".format(*mc["median_offset_cm"], mc["missed"])
+        mr = r.get("missed_release", {})
+        rel = "-" if not mr.get("missed") else \
+            "{:.1f} / {:.1f} / {:.1f} ({})".format(*mr["median_offset_cm"], mr["missed"])
         print(f"| {r['task']} | {r['policy']} | {r['variant']} | {r['base_error']} | {r['steps']} | "
               f"{r['successes']}/{r['n']} [{100 * lo:.0f}-{100 * hi:.0f}%] | {val} | {fails} | {park} | {miss} | "
-              f"{r['train_wall_s'] / 60:.1f} |")
+              f"{rel} | {r['train_wall_s'] / 60:.1f} |")
     print(f"wrote {args.out / 'learning_curves.json'} and {args.out / 'learning_curves.png'} "
           f"in {(time.time() - t0) / 60:.1f} min", flush=True)
 

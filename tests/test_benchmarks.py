@@ -214,6 +214,26 @@ def test_missed_closes_take_each_failed_rollouts_first_close_that_held_nothing()
     assert blc.missed_closes([{"success": False, "trajectory": []}]) == {}  # recorded before close events
 
 
+def test_missed_releases_take_each_failed_rollouts_last_release_at_a_named_point():
+    blc = _learning_curves_module()
+
+    def release(target, off):
+        return {"t": 1.0, "side": "right", "object": "bag", "position_m": [0, 0, 1], "target": target,
+                "target_cm": None if off is None else float(np.linalg.norm(off)), "offset_cm": off}
+
+    rollouts = [
+        {"success": True, "releases": [release("hook", [0, 0, 0])]},
+        {"success": False, "releases": [release("hook", [9, 9, 9]), release("hook", [3, 0, 2]), release(None, None)]},
+        {"success": False, "releases": [release("hook", [1, -1, 4])]},
+        {"success": False, "releases": [release(None, None)]},  # let go only where the task names no point
+    ]
+    out = blc.missed_releases(rollouts)
+    assert out["missed"] == 2 and out["rollouts"][0] is None and out["rollouts"][3] is None
+    assert out["rollouts"][1]["offset_cm"] == [3, 0, 2]
+    assert out["median_offset_cm"] == [2.0, -0.5, 3.0]
+    assert blc.missed_releases([{"success": False, "closes": []}]) == {}  # recorded before release events
+
+
 def test_learning_curves_points_name_their_policy_family():
     """A point's fifth field picks DP or FM (default ACT); the family's training unit is the one
     ``mavp bench q7`` trains (same key), and an unknown family is refused with the valid ones."""
