@@ -116,11 +116,12 @@ def parse_overrides(text: str | None) -> dict:
     return out
 
 
-def points(profile: str, wanted, rollouts: int | None, overrides: dict | None = None):
+def points(profile: str, wanted, rollouts: int | None, overrides: dict | None = None,
+           park_hold_m: float = 0.0):
     """[(task, variant, steps, base_error, policy, eval unit)] of every (task, variant, steps,
     base_error[, policy]) in ``wanted`` (policy: "act" when left out), on the simulator's true
     pose (``map_frame="ground-truth"``), each trained with ``overrides`` on top of what the
-    profile gives it."""
+    profile gives it, and rolled out with the runtime's park hold where ``park_hold_m`` > 0."""
     p = replace(PROFILES[profile], map_frame="ground-truth")
     if rollouts:
         p = replace(p, rollouts=rollouts)
@@ -134,7 +135,9 @@ def points(profile: str, wanted, rollouts: int | None, overrides: dict | None = 
             tag = ", ".join(f"{k}={v}" for k, v in overrides.items())
             train = Unit("train", train.config | {"overrides": train.config["overrides"] | overrides},
                          train.deps, label=f"{train.label} ({tag})")
-        out.append((task, variant, n, be, policy, eval_unit(pn, task, variant, policy, sim_params=sim, train=train)))
+        hold = {"park_hold_m": park_hold_m} if park_hold_m else {}  # off: the bench's own eval keys
+        out.append((task, variant, n, be, policy,
+                    eval_unit(pn, task, variant, policy, sim_params=sim, train=train, **hold)))
     return out
 
 
@@ -332,6 +335,8 @@ def main() -> None:
                     help="task:variant:steps:on|off[:act|dp|fm],... instead of the grid of "
                          "--tasks/--variants/--steps/--base-error/--policy")
     ap.add_argument("--policy", default="act", choices=POLICIES, help="the grid's policy family")
+    ap.add_argument("--park-hold", type=float, default=0.0, metavar="M",
+                    help="roll out with the runtime's park hold (RuntimeConfig.park_hold_m, m; 0: off)")
     ap.add_argument("--overrides", default=None,
                     help="key=value,... training overrides for every point (a recipe), e.g. lr=3e-4")
     ap.add_argument("--profile", default="quick", choices=sorted(PROFILES))
@@ -358,7 +363,7 @@ def main() -> None:
         overrides = parse_overrides(args.overrides)
     except ValueError as exc:
         ap.error(str(exc))
-    pts = points(args.profile, wanted, args.rollouts, overrides)
+    pts = points(args.profile, wanted, args.rollouts, overrides, args.park_hold)
     cache = Cache(args.out / "cache")
     units = closure([u for *_, u in pts])
     todo = [u for u in units if not cache.done(u)]
@@ -373,7 +378,8 @@ def main() -> None:
     rows = summarise(cache, pts)
     args.out.mkdir(parents=True, exist_ok=True)
     result = {"schema": SCHEMA, "profile": args.profile, "map_frame": "ground-truth", "odometry": "wheel",
-              "policies": sorted({r["policy"] for r in rows}), "overrides": overrides, "points": rows,
+              "policies": sorted({r["policy"] for r in rows}), "overrides": overrides,
+              "park_hold_m": args.park_hold, "points": rows,
               "wall_s": time.time() - t0, "units": log.entries,
               "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "machine": machine_info(),
               "versions": dependency_versions()}

@@ -192,6 +192,11 @@ def test_learning_curves_overrides_name_a_recipe_apart_from_the_default():
     train = fast.deps[0]
     assert train.config["overrides"]["lr"] == 3e-4 and "pose_noise_sigma" in train.config["overrides"]
     assert train.label.endswith("(lr=0.0003)") and train.deps == plain.deps[0].deps
+    # the park hold is an eval setting: same training, its own eval key; off keeps the key
+    (*_, held), = blc.points("tiny", wanted, None, None, 0.04)
+    (*_, off), = blc.points("tiny", wanted, None, None, 0.0)
+    assert off.key == plain.key and held.key != plain.key and held.deps[0].key == plain.deps[0].key
+    assert held.config["park_hold_m"] == 0.04
 
 
 def test_missed_closes_take_each_failed_rollouts_first_close_that_held_nothing():

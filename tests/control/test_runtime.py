@@ -96,6 +96,26 @@ def test_target_hysteresis_follows_real_motion():
         np.testing.assert_allclose(log.target, base[k])
 
 
+def test_park_hold_keeps_a_parked_base_against_slow_creep_and_lets_it_drive_off():
+    # the target stands for 3 steps, then creeps 6 mm a step for 6 steps (3.6 cm in all: past
+    # the 1 cm deadband, inside a 4 cm hold), then drives off 10 cm a step
+    xs = [0.0] * 3 + [0.006 * (k + 1) for k in range(6)] + [0.036 + 0.1 * (k + 1) for k in range(3)]
+    base = np.array([[x, 0.0, 0.0] for x in xs])
+
+    def targets(cfg):
+        runner = PolicyRunner(ChunkTable("map-pose", base), FixedPose([0, 0, 0]), cfg, np.random.default_rng(0))
+        runner.reset(_obs())
+        return [runner.act(_obs())[1].target[0] for _ in xs]
+
+    plain = targets(RuntimeConfig(replan_every=len(xs)))
+    assert plain[8] == pytest.approx(0.036)                   # without the hold it creeps along
+    held = targets(RuntimeConfig(replan_every=len(xs), park_hold_m=0.04, park_hold_steps=2))
+    assert held[:9] == pytest.approx([0.0] * 9)               # parked: the creep is held off
+    assert held[9:] == pytest.approx(xs[9:])                  # a real drive releases it at once
+    with pytest.raises(ValueError, match="park_hold_m"):
+        RuntimeConfig(park_hold_m=-0.01)
+
+
 @pytest.mark.parametrize("level", ["low", "high"])
 def test_pose_noise_reaches_only_the_policy_input(level):
     pose = np.array([1.0, 2.0, np.pi - 0.001])

@@ -436,7 +436,7 @@ def policy_replay(run: Path = typer.Argument(..., help="training run folder"),
 # mavp eval's options in --print-config's order; their defaults are EvalConfig's
 _EVAL_OPTIONS = ("run", "task", "rollouts", "seed", "out", "map", "pose_noise", "pose_noise_model", "controller",
                  "localisation", "odometry", "pose_source", "localise_every", "video", "workers", "replan_every",
-                 "temporal_ensemble", "session_trials", "rerun")
+                 "temporal_ensemble", "session_trials", "rerun", "park_hold_m")
 
 
 def _eval_defaults() -> dict:
@@ -469,6 +469,8 @@ def eval_cmd(run: Path = typer.Argument(..., help="training run folder"),
                                                   "the first N rollouts; needs rerun-sdk (mavp[viz])"),
              session_trials: int = typer.Option(None, help="trials per session without resetting the robot: between "
                                                            "trials the base drives back under its own estimate (Q8)"),
+             park_hold_m: float = typer.Option(None, "--park-hold", help="m: once parked, the base holds against "
+                                                                         "targets that creep less than this (0: off)"),
              workers: int = typer.Option(None), as_json: bool = typer.Option(False, "--json"),
              config: Path = ConfigOpt, print_config: bool = PrintOpt):
     """Closed-loop rollouts of a trained policy in the simulator."""
@@ -477,7 +479,7 @@ def eval_cmd(run: Path = typer.Argument(..., help="training run folder"),
                        pose_noise_model=pose_noise_model, controller=controller, localisation=localisation,
                        odometry=odometry, pose_source=pose_source,
                        localise_every=localise_every, video=video, workers=workers, session_trials=session_trials,
-                       rerun=rerun),
+                       rerun=rerun, park_hold_m=park_hold_m),
                   config, print_config, types={"replan_every": int})
     from mavp.eval.rollout import EvalConfig, claim_eval_dir, evaluate
 
@@ -499,7 +501,7 @@ def eval_cmd(run: Path = typer.Argument(..., help="training run folder"),
                       video=int(cfg["video"]),
                       replan_every=None if cfg["replan_every"] is None else int(cfg["replan_every"]),
                       temporal_ensemble=bool(cfg["temporal_ensemble"]), session_trials=int(cfg["session_trials"]),
-                      rerun=int(cfg["rerun"]))
+                      rerun=int(cfg["rerun"]), park_hold_m=float(cfg["park_hold_m"]))
     result = evaluate(ecfg, out_dir=out_dir, progress=not as_json)
     save_config(Path(out_dir) / "eval_config.json", "eval", cfg)
     lo, hi = result["success_ci95"]

@@ -55,6 +55,12 @@ class RuntimeConfig:
     # more than this, so a parked base does not creep on the policy's regression noise.
     target_deadband_m: float = 0.01
     target_deadband_rad: float = float(np.radians(1.0))
+    # Park hold (0: off): once the active target has stood for park_hold_steps control steps,
+    # a new one replaces it only when it differs by more than park_hold_m / park_hold_rad, so a
+    # base parked for the arms does not creep on targets that drift slowly while they work.
+    park_hold_m: float = 0.0
+    park_hold_rad: float = float(np.radians(3.0))
+    park_hold_steps: int = 5
     # The same for velocity variants: predicted velocities below this are sent as zero.
     velocity_deadband_m_s: float = 0.01
     velocity_deadband_rad_s: float = float(np.radians(1.0))
@@ -64,7 +70,10 @@ class RuntimeConfig:
     def __post_init__(self):
         if not self.odom_timeout_s > 0:
             raise ValueError(f"odom_timeout_s must be > 0, got {self.odom_timeout_s}")
-        for name in ("target_deadband_m", "target_deadband_rad", "velocity_deadband_m_s", "velocity_deadband_rad_s"):
+        if self.park_hold_steps < 1:
+            raise ValueError(f"park_hold_steps must be >= 1, got {self.park_hold_steps}")
+        for name in ("target_deadband_m", "target_deadband_rad", "velocity_deadband_m_s", "velocity_deadband_rad_s",
+                     "park_hold_m", "park_hold_rad"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.replan_every < 1:
@@ -117,6 +126,7 @@ class PolicyRunner:
         self.chunk: dict[str, np.ndarray] | None = None
         self.k = 0
         self.active_target: np.ndarray | None = None
+        self._held_steps = 0  # control steps the active target has stood (the park hold)
         self.latencies_ms: list[float] = []
         self.last_command: Command | None = None
         self.watchdog_stops = 0
@@ -130,6 +140,7 @@ class PolicyRunner:
         self.chunk = None
         self.k = 0
         self.active_target = None
+        self._held_steps = 0
         self.last_command = None
         self._last_raw_target = None
         self._pose_offset = None  # a held pose-noise offset is drawn again for every rollout
@@ -165,9 +176,14 @@ class PolicyRunner:
         if self.active_target is not None:
             d = float(np.hypot(*(candidate[:2] - self.active_target[:2])))
             dyaw = abs(float(wrap_angle(candidate[2] - self.active_target[2])))
-            if d <= cfg.target_deadband_m and dyaw <= cfg.target_deadband_rad:
+            parked = cfg.park_hold_m > 0 and self._held_steps >= cfg.park_hold_steps
+            radius, radius_yaw = ((cfg.park_hold_m, cfg.park_hold_rad) if parked
+                                  else (cfg.target_deadband_m, cfg.target_deadband_rad))
+            if d <= radius and dyaw <= radius_yaw:
+                self._held_steps += 1
                 return self.active_target, None
         self.active_target = np.asarray(candidate, float).copy()
+        self._held_steps = 0
         return self.active_target, following
 
     def _velocity(self, v: np.ndarray) -> np.ndarray:

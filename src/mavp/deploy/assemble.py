@@ -36,7 +36,8 @@ class RuntimeOptions:
     ACT ``ACT_REPLAN_EVERY``, DP / FM their ``action_steps``); ``temporal_ensemble``: query
     every step, ACT's ensembling; ``pose_noise`` / ``pose_noise_model``: Q4's pose-input noise
     (``mavp.control.runtime``); ``max_speed_xy`` (m/s), ``max_yaw_rate`` (rad/s): the caps of
-    the base command; ``policy_seed``: the policy's sampler's (DP / FM)."""
+    the base command; ``policy_seed``: the policy's sampler's (DP / FM); ``park_hold_m``: the
+    runtime's park hold (``RuntimeConfig.park_hold_m``; 0: off)."""
 
     pose_source: str = "auto"
     odometry: str = "wheel"
@@ -51,6 +52,7 @@ class RuntimeOptions:
     max_speed_xy: float = BaseControllerConfig.max_speed_xy
     max_yaw_rate: float = BaseControllerConfig.max_yaw_rate
     policy_seed: int = 0
+    park_hold_m: float = 0.0
 
     def __post_init__(self):
         if self.pose_source not in POSE_SOURCES:
@@ -60,6 +62,8 @@ class RuntimeOptions:
             raise ValueError(f"localisation must be one of {list(LOCALISATION_MODES)}, got {self.localisation!r}")
         if self.localise_every < 1:
             raise ValueError(f"localise_every must be >= 1, got {self.localise_every}")
+        if not self.park_hold_m >= 0:
+            raise ValueError(f"park_hold_m must be >= 0 (0: off), got {self.park_hold_m}")
         if self.controller not in CONTROLLERS:
             raise ValueError(f"controller must be one of {list(CONTROLLERS)} (feedforward, with pose-error "
                              f"feedback), got {self.controller!r}")
@@ -126,7 +130,7 @@ class Runtime:
         """The runtime loop's config at a control period of ``dt`` seconds."""
         o = self.options
         return RuntimeConfig(replan_every=self.replan_every, temporal_ensemble=o.temporal_ensemble,
-                             pose_noise=o.pose_noise, pose_noise_model=o.pose_noise_model,
+                             pose_noise=o.pose_noise, pose_noise_model=o.pose_noise_model, park_hold_m=o.park_hold_m,
                              controller=BaseControllerConfig(mode=o.controller, dt=dt, max_speed_xy=o.max_speed_xy,
                                                              max_yaw_rate=o.max_yaw_rate))
 

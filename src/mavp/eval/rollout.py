@@ -47,6 +47,7 @@ class EvalConfig:
     localise_every: int = RuntimeOptions.localise_every  # control steps between map queries (pose_source="map")
     replan_every: int | None = None  # None: ACT 10, DP / FM their action_steps (24 in the paper)
     temporal_ensemble: bool = False
+    park_hold_m: float = RuntimeOptions.park_hold_m  # > 0: a parked base holds against targets that creep
     workers: int = 0  # 0: mavp.parallel.default_workers()
     max_duration_s: float | None = None
     sim_params: dict | None = None  # None: the simulator parameters of the run's dataset
@@ -71,7 +72,7 @@ class EvalConfig:
                               map=self.map, localisation=self.localisation, localise_every=self.localise_every,
                               controller=self.controller, replan_every=self.replan_every,
                               temporal_ensemble=self.temporal_ensemble, pose_noise=self.pose_noise,
-                              pose_noise_model=self.pose_noise_model)
+                              pose_noise_model=self.pose_noise_model, park_hold_m=self.park_hold_m)
 
 
 def resolve_map(cfg: EvalConfig, run_config: dict) -> str:
