@@ -99,28 +99,39 @@ class HingeFollower:
 # 0.6 s descent followed at once by a 0.4 s close was not learnt (lidded_box_packing revisions 1
 # and 2, docs/results/results.md).
 SLOW_HOVER, SLOW_HOVER_S, SLOW_DESCENT_S, SLOW_SETTLE_S, SLOW_CLOSE_S = 0.07, 1.4, 0.9, 0.3, 0.5
+# m, spread (sigma, x and y) of the demonstrator's park before a pick that the policies missed
+# with the base 1-4 cm off (drawer_packing, dual_drawer_return): the hand reaches from parks this
+# far apart, so the demos show the reach that makes up for a base that is off. The other parks
+# spread by PARK_SIGMA.
+PICK_PARK_SIGMA, PARK_SIGMA = 0.015, 0.004
 
 
-def slow_grasp(op, side: str, point, yaw: float) -> Iterator:
-    """Hover ``SLOW_HOVER`` above ``point``, descend, rest and close (see above)."""
-    yield from slow_grasps(op, {side: point}, yaw)
+def park_jitter(op, sigma: float = PARK_SIGMA) -> np.ndarray:
+    """(dx, dy, 0): a random offset of a demonstrated park from its nominal pose."""
+    return np.r_[op.rng.normal(0, sigma, 2), 0.0]
 
 
-def slow_grasps(op, points: dict, yaw: float) -> Iterator:
+def slow_grasp(op, side: str, point, yaw: float, settle_s: float = SLOW_SETTLE_S) -> Iterator:
+    """Hover ``SLOW_HOVER`` above ``point``, descend, rest ``settle_s`` and close (see above)."""
+    yield from slow_grasps(op, {side: point}, yaw, settle_s)
+
+
+def slow_grasps(op, points: dict, yaw: float, settle_s: float = SLOW_SETTLE_S) -> Iterator:
     """``slow_grasp`` with several hands at once (``points``: side -> world point)."""
     pts = {side: np.asarray(p, float) for side, p in points.items()}
     yield from op.move_hands({s: (p + [0, 0, SLOW_HOVER], yaw) for s, p in pts.items()}, SLOW_HOVER_S)
     yield from op.move_hands({s: (p, yaw) for s, p in pts.items()}, SLOW_DESCENT_S)
-    yield from op.pause(SLOW_SETTLE_S)
+    yield from op.pause(settle_s)
     for side in pts:
         op.grip[SIDES.index(side)] = 1.0
     yield from op.pause(SLOW_CLOSE_S)
 
 
-def pick(op, env, side: str, obj: str, yaw: float, lift: float = 0.12, point=None) -> Iterator:
+def pick(op, env, side: str, obj: str, yaw: float, lift: float = 0.12, point=None,
+         settle_s: float = SLOW_SETTLE_S) -> Iterator:
     """Grasp the object's grasp point (``slow_grasp``) and lift."""
     g = env.grasp_point(obj) if point is None else np.asarray(point, float)
-    yield from slow_grasp(op, side, g, yaw)
+    yield from slow_grasp(op, side, g, yaw, settle_s)
     yield from op.move_hand(side, g + [0, 0, lift], yaw, 0.9)
 
 
@@ -141,14 +152,18 @@ def place(op, side: str, point, yaw: float, above: float = 0.07, retreat: float 
     yield from op.move_hand(side, point + [0, 0, retreat], yaw, 0.6)
 
 
-def slide_drawer(op, env, side: str, drawer, to_q: float, yaw: float, cabinet: str) -> Iterator:
-    """Grasp the drawer's knob (``slow_grasp``), move it along the slide to ``to_q`` (m), let go and lift."""
+def slide_drawer(op, env, side: str, drawer, to_q: float, yaw: float, cabinet: str,
+                 settle_s: float = 0.0) -> Iterator:
+    """Grasp the drawer's knob (``slow_grasp``), move it along the slide to ``to_q`` (m), rest
+    ``settle_s`` there, let go and lift."""
     knob = env.grasp_point(drawer.name)
     axis = env.body_xmat(cabinet)[:, 0]
     yield from slow_grasp(op, side, knob, yaw)
     dq = to_q - env.joint_qpos(drawer.joint)
     end = knob + axis * dq
     yield from op.move_hand(side, end, yaw, 0.5 + 3.5 * abs(dq))
+    if settle_s > 0:
+        yield from op.pause(settle_s)
     yield from op.gripper(side, 0.0, 0.35)
     yield from op.move_hand(side, end + [0, 0, 0.09], yaw, 0.6)
 

@@ -18,10 +18,12 @@ import numpy as np
 
 from mavp.sim.tasks.base import Step, Task
 from mavp.sim.tasks.common import (
+    PICK_PARK_SIGMA,
     base_pose_for,
     drawer_front_pose,
     held_and_lifted,
     in_body_box,
+    park_jitter,
     pick,
     place,
     robot_point,
@@ -37,6 +39,8 @@ ERASER_HALF = (0.03, 0.014, 0.011)
 TOY_R = 0.024
 OPEN_Q = 0.20  # m, how far the demonstrator opens the drawer
 ITEMS = ("eraser", "toy_a", "toy_b")
+TOY_A_SETTLE_S = 0.8  # s the left hand rests at toy_a before closing (common.SLOW_SETTLE_S elsewhere)
+CLOSE_SETTLE_S = 0.6  # s the left hand holds the pushed-shut drawer's knob before letting go
 
 
 class DrawerPacking(Task):
@@ -55,7 +59,15 @@ class DrawerPacking(Task):
     #    (common.slow_grasp: hover 7 cm over the point, descend over 0.9 s, rest 0.3 s, close
     #    over 0.5 s), as lidded_box_packing's became; before: hover 5-9 cm, descend over
     #    0.5-0.6 s, no rest, close over 0.4 s (results.md, "Slow grasps on the other tasks")
-    revision = 1
+    # 2: the park at the eraser's table spreads by common.PICK_PARK_SIGMA (was 0.4 cm, as at
+    #    the cabinet): the policies parked 1-2 cm off and their hands did not make up for it
+    #    (results.md, "Where the base creeps")
+    # 3: the left hand rests TOY_A_SETTLE_S at toy_a before closing (was SLOW_SETTLE_S): the
+    #    policies' left hand closed 2.5-2.7 cm above it (results.md, "Where the base creeps")
+    # 4: the left hand holds the knob of the pushed-shut drawer CLOSE_SETTLE_S before it lets
+    #    go (was at once): the policies let go 1.3-3.3 cm before the drawer was shut
+    #    (results.md, "Where the base creeps")
+    revision = 4
 
     eraser_nominal = (0.84, -0.42)
     toy_nominal = {"toy_a": -0.22, "toy_b": 0.32}  # cabinet-frame y of each toy (the top's front)
@@ -132,13 +144,12 @@ class DrawerPacking(Task):
         return drawer_front_pose(CABINET, CABINET_YAW, CABINET_SIZE[0], left=0.05)
 
     def demonstration(self, env, op):
-        jitter = lambda: np.r_[op.rng.normal(0, 0.004, 2), 0.0]  # noqa: E731
         yield from op.random_pause(0.2, 0.8)
-        yield from op.drive_to(self.table_pose() + jitter(), via_offset_sigma=0.08)
+        yield from op.drive_to(self.table_pose() + park_jitter(op, PICK_PARK_SIGMA), via_offset_sigma=0.08)
         yield from op.random_pause(0.1, 0.5)
         yield from pick(op, env, "right", "eraser", op.hand_yaw())
         yield from op.random_pause(0.0, 0.4)
-        yield from op.drive_to(self.cabinet_pose() + jitter(), via_offset_sigma=0.10)
+        yield from op.drive_to(self.cabinet_pose() + park_jitter(op), via_offset_sigma=0.10)
         yield from op.random_pause(0.1, 0.5)
         yaw = op.hand_yaw()
         yield from slide_drawer(op, env, "left", self.drawer, OPEN_Q, yaw, "cabinet")
@@ -149,7 +160,7 @@ class DrawerPacking(Task):
         yield from pick(op, env, "right", "toy_b", yaw)
         yield from place(op, "right", drop(0.0, 0.05), yaw)
         yield from op.arms_home(0.8, sides=("right",))
-        yield from pick(op, env, "left", "toy_a", yaw)
+        yield from pick(op, env, "left", "toy_a", yaw, settle_s=TOY_A_SETTLE_S)
         yield from place(op, "left", drop(0.10, 0.05), yaw)
-        yield from slide_drawer(op, env, "left", self.drawer, 0.0, yaw, "cabinet")
+        yield from slide_drawer(op, env, "left", self.drawer, 0.0, yaw, "cabinet", settle_s=CLOSE_SETTLE_S)
         yield from op.arms_home(1.0)
