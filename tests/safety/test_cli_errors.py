@@ -31,6 +31,7 @@ CASES = [  # (command, config file text, what the one line must name)
     (["sim", "record", "--out", "{out}"], "resume: maybe", ["option resume: expected true or false"]),
     (["eval", "{data}", "--out", "{out}"], "rollouts: [3]", ["option rollouts: expected an integer"]),
     (["eval", "{data}", "--out", "{out}"], "replan_every: soon", ["option replan_every: expected an integer"]),
+    (["eval", "{data}", "--out", "{out}"], "park_hold_m: far", ["option park_hold_m: expected"]),
 ]
 
 

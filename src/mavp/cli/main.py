@@ -469,6 +469,8 @@ def eval_cmd(run: Path = typer.Argument(..., help="training run folder"),
                                                   "the first N rollouts; needs rerun-sdk (mavp[viz])"),
              session_trials: int = typer.Option(None, help="trials per session without resetting the robot: between "
                                                            "trials the base drives back under its own estimate (Q8)"),
+             temporal_ensemble: bool = typer.Option(None, "--temporal-ensemble", help="query every step, ACT "
+                                                                                        "ensembling (as mavp bench)"),
              park_hold_m: float = typer.Option(None, "--park-hold", help="m: once parked, the base holds against "
                                                                          "targets that creep less than this (0: off)"),
              workers: int = typer.Option(None), as_json: bool = typer.Option(False, "--json"),
@@ -479,7 +481,7 @@ def eval_cmd(run: Path = typer.Argument(..., help="training run folder"),
                        pose_noise_model=pose_noise_model, controller=controller, localisation=localisation,
                        odometry=odometry, pose_source=pose_source,
                        localise_every=localise_every, video=video, workers=workers, session_trials=session_trials,
-                       rerun=rerun, park_hold_m=park_hold_m),
+                       rerun=rerun, temporal_ensemble=temporal_ensemble, park_hold_m=park_hold_m),
                   config, print_config, types={"replan_every": int})
     from mavp.eval.rollout import EvalConfig, claim_eval_dir, evaluate
 
