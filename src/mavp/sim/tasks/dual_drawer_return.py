@@ -19,10 +19,12 @@ import numpy as np
 
 from mavp.sim.tasks.base import Step, Task
 from mavp.sim.tasks.common import (
+    PICK_PARK_SIGMA,
     base_pose_for,
     drawer_front_pose,
     held_and_lifted,
     in_body_box,
+    park_jitter,
     pick_pair,
     place,
     robot_point,
@@ -38,6 +40,7 @@ HAND = {"red": "left", "blue": "right"}
 KNOB_LEFT = {"left": 0.05, "right": -0.05}  # m, the knob beside the base centre, on the hand's side
 START_OPEN = 0.20  # m, how far both drawers are pulled out at the start
 OBJ_HALF = 0.022
+CLOSE_SETTLE_S = 0.6  # s a hand holds the knob of a pushed-shut drawer before letting go
 
 
 class DualDrawerReturn(Task):
@@ -54,7 +57,11 @@ class DualDrawerReturn(Task):
     #    (common.slow_grasp: hover 7 cm over the point, descend over 0.9 s, rest 0.3 s, close
     #    over 0.5 s), as lidded_box_packing's became; before: hover 5-9 cm, descend over
     #    0.5-0.6 s, no rest, close over 0.4 s (results.md, "Slow grasps on the other tasks")
-    revision = 1
+    # 2: the park before the picks spreads by common.PICK_PARK_SIGMA (was 0.4 cm, as at the
+    #    cabinets), and a hand holds the knob of the drawer it pushed shut CLOSE_SETTLE_S before
+    #    letting go (was at once), as drawer_packing's revisions 2 and 4 (results.md, "Where the
+    #    base creeps")
+    revision = 2
 
     object_nominal = {"red": (1.02, -0.76), "blue": (1.02, -1.04)}
 
@@ -127,19 +134,18 @@ class DualDrawerReturn(Task):
         return drawer_front_pose(xy, yaw, CABINET_SIZE[0], left=KNOB_LEFT[HAND[colour]])
 
     def demonstration(self, env, op):
-        jitter = lambda: np.r_[op.rng.normal(0, 0.004, 2), 0.0]  # noqa: E731
         yield from op.random_pause(0.2, 0.8)
-        yield from op.drive_to(self.table_pose() + jitter(), via_offset_sigma=0.08)
+        yield from op.drive_to(self.table_pose() + park_jitter(op, PICK_PARK_SIGMA), via_offset_sigma=0.08)
         yield from op.random_pause(0.1, 0.5)
         yield from pick_pair(op, env, {HAND[c]: self.object_of(c) for c in HAND}, op.hand_yaw())
         for colour in ("red", "blue"):
             side, drawer = HAND[colour], self.drawers[colour]
             yield from op.random_pause(0.0, 0.4)
-            yield from op.drive_to(self.cabinet_pose(colour) + jitter(), via_offset_sigma=0.08)
+            yield from op.drive_to(self.cabinet_pose(colour) + park_jitter(op), via_offset_sigma=0.08)
             yield from op.random_pause(0.1, 0.4)
             yaw, pose = op.hand_yaw(), env.base_pose()
             floor = env.body_pos(drawer.name)[2] + 0.01
             drop = robot_point(pose, 0.37, KNOB_LEFT[side], floor + 2 * OBJ_HALF + 0.017)
             yield from place(op, side, drop, yaw)
-            yield from slide_drawer(op, env, side, drawer, 0.0, yaw, f"cab_{colour}")
+            yield from slide_drawer(op, env, side, drawer, 0.0, yaw, f"cab_{colour}", settle_s=CLOSE_SETTLE_S)
             yield from op.arms_home(0.8, sides=(side,))
