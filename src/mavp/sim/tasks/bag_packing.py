@@ -24,6 +24,7 @@ from mavp.sim.tasks.common import (
     base_pose_for,
     held_and_lifted,
     in_body_box,
+    park_jitter,
     pick_pair,
     robot_point,
     slow_grasp,
@@ -144,9 +145,8 @@ class BagPacking(Task):
         return base_pose_for(mid, 0.0, 0.50)
 
     def demonstration(self, env, op):
-        jitter = lambda: np.r_[op.rng.normal(0, 0.004, 2), 0.0]  # noqa: E731
         yield from op.random_pause(0.2, 0.8)
-        yield from op.drive_to(self.rack_pose() + jitter(), via_offset_sigma=0.08)
+        yield from op.drive_to(self.rack_pose() + park_jitter(op), via_offset_sigma=0.08)
         yield from op.random_pause(0.1, 0.4)
         bag_yaw = op.hand_yaw(math.pi / 2)  # fingers across the handle bar
         handle = env.grasp_point("bag")
@@ -154,7 +154,7 @@ class BagPacking(Task):
         yield from op.pause(0.5)  # hold the closed grip on the handle before lifting
         yield from op.move_hand("right", handle + [0, 0, LIFT], bag_yaw, 0.9)
         yield from op.drive_to(self.rack_pose(back=0.18), tol_m=0.02)  # off the hook arm
-        yield from op.drive_to(self.table_pose() + jitter(), via_offset_sigma=0.06)
+        yield from op.drive_to(self.table_pose() + park_jitter(op), via_offset_sigma=0.06)
         yield from op.random_pause(0.1, 0.4)
         pose, bag_yaw, yaw = env.base_pose(), op.hand_yaw(math.pi / 2), op.hand_yaw()
         bag_at = robot_point(pose, 0.50, -0.02, TABLE_H + BAG_H + HANDLE_H + 0.006)
@@ -179,7 +179,7 @@ class BagPacking(Task):
         # carry it the way it was taken: handle 0.52 m ahead, 10 cm right, above the hook
         carry = robot_point(pose, 0.52, -0.10, HOOK_H + LIFT)
         yield from op.move_hand("right", carry, bag_yaw, 1.0)
-        yield from op.drive_to(self.rack_pose(back=0.18) + jitter(), via_offset_sigma=0.06)
+        yield from op.drive_to(self.rack_pose(back=0.18) + park_jitter(op), via_offset_sigma=0.06)
         yield from op.drive_to(self.rack_pose(), tol_m=0.004)
         yield from op.random_pause(0.1, 0.3)
         yield from op.move_hand("right", self.hook, op.hand_yaw(math.pi / 2), 0.8)

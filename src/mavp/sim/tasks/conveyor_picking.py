@@ -26,6 +26,7 @@ from mavp.sim.tasks.common import (
     base_pose_for,
     in_body_box,
     move_hand_along,
+    park_jitter,
     place,
     robot_point,
 )
@@ -171,9 +172,8 @@ class ConveyorPicking(Task):
         yield from move_hand_along(op, "right", path, op.hand_yaw(), nominal_s)
 
     def demonstration(self, env, op):
-        jitter = lambda: np.r_[op.rng.normal(0, 0.004, 2), 0.0]  # noqa: E731
         yield from op.random_pause(0.2, 0.8)
-        yield from op.drive_to(self.belt_pose() + jitter(), via_offset_sigma=0.08)
+        yield from op.drive_to(self.belt_pose() + park_jitter(op), via_offset_sigma=0.08)
         yield from op.random_pause(0.1, 0.4)
         pose, yaw = env.base_pose(), op.hand_yaw()
         grasp_z = BELT_H + 2 * PARCEL_HALF[2] - 0.008
@@ -196,7 +196,7 @@ class ConveyorPicking(Task):
         start = env.pinch_pos("right")
         yield from op.move_hand("right", start + [0.02, 0.0, 0.14], yaw, 0.8)
         yield from op.random_pause(0.0, 0.4)
-        yield from op.drive_to(self.bin_pose() + jitter(), via_offset_sigma=0.08)
+        yield from op.drive_to(self.bin_pose() + park_jitter(op), via_offset_sigma=0.08)
         yield from op.random_pause(0.1, 0.4)
         # let go with the parcel just above the rim
         grasp_h = 2 * PARCEL_HALF[2] - 0.008

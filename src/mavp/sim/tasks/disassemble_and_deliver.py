@@ -16,6 +16,7 @@ import math
 import numpy as np
 
 from mavp.sim.tasks.base import Step, Task, inside_box, work_pose
+from mavp.sim.tasks.common import park_jitter
 
 TABLE_A = (1.05, 0.0)
 TABLE_B = (0.30, 1.78)
@@ -119,7 +120,7 @@ class DisassembleAndDeliver(Task):
 
     def demonstration(self, env, op):
         yield from op.random_pause(0.2, 0.8)
-        yield from op.drive_to(self.table_pose() + np.r_[op.rng.normal(0, 0.004, 2), 0.0], via_offset_sigma=0.08)
+        yield from op.drive_to(self.table_pose() + park_jitter(op), via_offset_sigma=0.08)
         yield from op.random_pause(0.1, 0.6)
         yaw = op.hand_yaw()
         # Each grasp: hover low above the grasp point, descend, settle for a fixed moment and
@@ -138,7 +139,7 @@ class DisassembleAndDeliver(Task):
         yield from op.gripper("left", 1.0, 0.5)
         yield from op.move_hands({"left": (blk + [0, 0, 0.12], yaw), "right": (env.pinch_pos("right"), yaw)}, 0.8)
         yield from op.random_pause(0.0, 0.5)
-        park = self.box_pose() + np.r_[op.rng.normal(0, 0.004, 2), 0.0]
+        park = self.box_pose() + park_jitter(op)
         yield from op.drive_to(park, via_offset_sigma=0.10)
         yield from op.random_pause(0.1, 0.6)
         yaw = op.hand_yaw()

@@ -23,6 +23,7 @@ from mavp.sim.tasks.common import (
     base_pose_for,
     held_and_lifted,
     in_body_box,
+    park_jitter,
     place,
     slow_grasp,
     turn_lid,
@@ -130,9 +131,8 @@ class LiddedBoxPacking(Task):
         return base_pose_for(BOX_CENTER[:2], -math.pi / 2, 0.44, left=0.08)
 
     def demonstration(self, env, op):
-        jitter = lambda: np.r_[op.rng.normal(0, 0.004, 2), 0.0]  # noqa: E731
         yield from op.random_pause(0.2, 0.8)
-        yield from op.drive_to(self.table_pose() + jitter(), via_offset_sigma=0.08,
+        yield from op.drive_to(self.table_pose() + park_jitter(op), via_offset_sigma=0.08,
                                approach_m=self.table_approach_m)
         yield from op.random_pause(0.1, 0.5)
         yaw = op.hand_yaw()
@@ -140,7 +140,7 @@ class LiddedBoxPacking(Task):
         yield from slow_grasp(op, "right", can, yaw)
         yield from op.move_hand("right", can + [0, 0, 0.12], yaw, 0.9)
         yield from op.random_pause(0.0, 0.4)
-        yield from op.drive_to(self.bench_pose() + jitter(), via_offset_sigma=0.10)
+        yield from op.drive_to(self.bench_pose() + park_jitter(op), via_offset_sigma=0.10)
         yield from op.random_pause(0.1, 0.5)
         yaw = op.hand_yaw()
         yield from turn_lid(op, env, "left", self.lid, self.lid.open_limit + 0.05, yaw, 1.8)
