@@ -142,7 +142,7 @@ def encode_video(path: Path, images: np.ndarray, fps: float, config: VideoConfig
         )
     # A resumed recording must write the bytes an uninterrupted one does, and recordings encode
     # in several processes: so one encoder thread, and x264's assembly capped below AVX-512,
-    # whose routines gave other bytes for the same frames in some processes (docs/dataset.md).
+    # whose routines gave other bytes for the same frames in some processes (docs/platform_notes.md).
     options = {"g": str(config.gop), "threads": "1"}
     if config.codec == "libx264" and _has_avx512():
         options["x264-params"] = "asm=AVX2"

@@ -344,10 +344,8 @@ class SimEnv:
         event = {"t": round(self.time, 3), "side": side, "object": near, "held": None, "distance_cm": None,
                  "offset_cm": None}
         if near is not None:
-            # the world offset turned into the base's frame (x, y rotate by -yaw; z passes through)
-            base_from_world = world_to_body_velocity(self.pinch_pos(side) - self.grasp_point(near), self.base_pose()[2])
             event["distance_cm"] = round(100 * dist, 2)
-            event["offset_cm"] = [round(100 * float(v), 2) for v in base_from_world]
+            event["offset_cm"] = self._base_frame_cm(self.pinch_pos(side) - self.grasp_point(near))
         return event
 
     def _release_event(self, side: str, obj: str) -> dict:
@@ -363,9 +361,13 @@ class SimEnv:
             name, point = target
             d = at - np.asarray(point, float)
             event["target"], event["target_cm"] = name, round(100 * float(np.linalg.norm(d)), 2)
-            event["offset_cm"] = [round(100 * float(v), 2)
-                                  for v in world_to_body_velocity(d, self.base_pose()[2])]
+            event["offset_cm"] = self._base_frame_cm(d)
         return event
+
+    def _base_frame_cm(self, offset_world) -> list[float]:
+        """A world-frame offset (x, y, z m) as forward / left / up cm in the base's frame (x, y
+        rotate by -yaw; z passes through), rounded for the event records."""
+        return [round(100 * float(v), 2) for v in world_to_body_velocity(offset_world, self.base_pose()[2])]
 
     def grasp_distance(self, side: str, obj: str) -> float:
         """Distance (m) from the pinch point to the object's grasp region: its grasp point, or

@@ -162,8 +162,7 @@ def slide_drawer(op, env, side: str, drawer, to_q: float, yaw: float, cabinet: s
     dq = to_q - env.joint_qpos(drawer.joint)
     end = knob + axis * dq
     yield from op.move_hand(side, end, yaw, 0.5 + 3.5 * abs(dq))
-    if settle_s > 0:
-        yield from op.pause(settle_s)
+    yield from op.pause(settle_s)
     yield from op.gripper(side, 0.0, 0.35)
     yield from op.move_hand(side, end + [0, 0, 0.09], yaw, 0.6)
 
