@@ -129,7 +129,7 @@ def points(profile: str, wanted, rollouts: int | None, overrides: dict | None = 
     out = []
     for task, variant, n, be, *rest in wanted:
         policy = rest[0] if rest else "act"
-        pn, sim = replace(p, steps=n), _sim_params(be)
+        pn, sim = replace(p, steps=n, family_steps={}), _sim_params(be)
         train = train_unit(pn, task, variant, policy, sim_params=sim)
         if overrides:  # without any, the bench's own units (and their cache keys) stay as they are
             tag = ", ".join(f"{k}={v}" for k, v in overrides.items())

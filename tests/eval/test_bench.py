@@ -79,6 +79,25 @@ def test_quick_runs_the_policy_tables_on_dd_and_tasks_adds_lbp_without_changing_
         run_bench("q1", "/nonexistent", profile="quik")
 
 
+def test_quick_trains_dp_and_fm_for_their_own_steps_and_says_so():
+    from dataclasses import replace
+
+    from mavp.eval.experiments import BenchProfile
+    from mavp.eval.tables import _header
+
+    quick = PROFILES["quick"]
+    trains = {u.config["policy"]: u for u in U.closure(units_for("q7", quick)) if u.stage == "train"}
+    assert {f: u.config["steps"] for f, u in trains.items()} == {"act": quick.steps, **quick.family_steps}
+    assert "3000 steps" in trains["dp"].label and f"{quick.steps} steps" in trains["act"].label
+    # q1's ACT cells are the same units whatever DP and FM train for
+    same = replace(quick, family_steps={})
+    assert {u.key for u in units_for("q1", quick)} == {u.key for u in units_for("q1", same)}
+    assert "1500 training steps (DP 3000, FM 3000)" in _header("q7", quick, "x")[2]
+    assert "(DP" not in _header("q7", same, "x")[2]
+    with pytest.raises(ValueError, match="family_steps names families"):
+        BenchProfile("x", episodes=1, steps=1, rollouts=1, families=("act",), family_steps={"dp": 2})
+
+
 def test_quick_puts_the_map_in_the_loop_with_the_true_pose_as_a_control():
     """The quick profile is the paper's method: map-frame variants train on map-localised labels
     (map-pose-aug with Sigma from that localisation) and localise in the map at run time over

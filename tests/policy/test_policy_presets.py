@@ -15,7 +15,7 @@ def test_presets_resolve_to_full_validated_sections():
     assert (paper["train"]["batch_size"], paper["train"]["lr"]) == (32, 3e-5)
     # a family's own train fields (FAMILY_TRAIN) win over the preset's, and only for that family
     assert resolve("dp", "paper")["train"]["lr"] == 2e-5 and paper["train"]["lr"] == 3e-5
-    assert resolve("fm", "cpu")["train"]["autocast"] == "none" and cpu["train"]["autocast"] == "auto"
+    assert resolve("fm", "cpu")["train"]["autocast"] == cpu["train"]["autocast"] == "auto"
     # the cpu preset's rate is every family's (docs/results/policy_recipe.md)
     assert cpu["train"]["lr"] == resolve("dp", "cpu")["train"]["lr"] == resolve("fm", "cpu")["train"]["lr"] == 3e-4
     assert resolve("fm", "cpu", overrides={"lr": 5e-4})["train"]["lr"] == 5e-4

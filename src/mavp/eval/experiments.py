@@ -52,6 +52,8 @@ class BenchProfile:
     episodes: int
     steps: int | None
     rollouts: int
+    # training steps of a policy family where they differ from ``steps`` (e.g. {"dp": 3000})
+    family_steps: dict[str, int] = field(default_factory=dict)
     preset: str = "cpu"
     tasks: tuple[str, ...] = TWO_TASKS  # the policy tasks: their records continue their maps' (record_unit)
     q1_tasks: tuple[str, ...] | None = None  # None: ``tasks``
@@ -91,9 +93,20 @@ class BenchProfile:
         from mavp.localisation.online import check_odometry
 
         check_odometry(self.odometry)
+        unknown = sorted(set(self.family_steps) - set(self.families))
+        if unknown:
+            raise ValueError(f"family_steps names families {unknown} the profile does not train "
+                             f"(its families: {list(self.families)})")
+
+    def steps_of(self, policy: str) -> int | None:
+        """Training steps of ``policy``'s trainings (None: the preset's)."""
+        return self.family_steps.get(policy, self.steps)
 
 
 QUICK_TASKS = ("disassemble_and_deliver",)
+# DP and FM train twice ACT's steps in the quick profiles: at 1500 steps their trainings were
+# the long tasks' floor (docs/results/results.md, "DP and FM need twice ACT's steps")
+QUICK_FAMILY_STEPS = {"dp": 3000, "fm": 3000}
 # Training on frozen features: each camera's feature map pooled to 1x2 tokens and no image shift,
 # the recipe that learned fastest per CPU-minute in benchmarks/bench_encoder.py
 # (docs/results/policy_recipe.md)
@@ -107,12 +120,13 @@ PROFILES = {
     # take 4 demos per map. The wall times behind this: docs/results/results.md, "Quick-profile
     # experiments".
     "quick": BenchProfile("quick", episodes=20, steps=1500, rollouts=10, q6_episodes=4, q1_tasks=QUICK_TASKS,
-                          q4_tasks=QUICK_TASKS, q7_tasks=QUICK_TASKS),
+                          q4_tasks=QUICK_TASKS, q7_tasks=QUICK_TASKS, family_steps=QUICK_FAMILY_STEPS),
     "paper": BenchProfile("paper", episodes=50, steps=None, rollouts=50, preset="paper", q7_tasks=ALL_TASKS,
                           map_episodes=20, q6_episodes=20, queries=152),
     # quick with the frozen-encoder recipe (docs/results/policy_recipe.md); its own cache keys
     "quick-frozen": BenchProfile("quick-frozen", episodes=20, steps=1500, rollouts=10, q6_episodes=4,
-                                 q1_tasks=QUICK_TASKS, q4_tasks=QUICK_TASKS, q7_tasks=QUICK_TASKS, encoder={}),
+                                 q1_tasks=QUICK_TASKS, q4_tasks=QUICK_TASKS, q7_tasks=QUICK_TASKS, encoder={},
+                                 family_steps=QUICK_FAMILY_STEPS),
     "tiny": BenchProfile("tiny", episodes=2, steps=4, rollouts=1, tasks=("disassemble_and_deliver",),
                          q8_session_trials=2, q8_rollouts=2,
                          q6_tasks=("disassemble_and_deliver",), q7_tasks=("disassemble_and_deliver",),
@@ -233,13 +247,14 @@ def train_unit(p: BenchProfile, task: str, variant: str, policy: str = "act", fr
         overrides = {"pose_noise_sigma": list(p.pose_noise_sigma)} if fixed_sigma else {}
     what = ((" (map labels)" if (frame or p.map_frame) == "map" else " (true-pose labels)")
             + (" (other sim params)" if sim_params is not None else ""))
-    cfg = {"policy": policy, "variant": variant, "preset": p.preset, "steps": p.steps, "seed": 0,
+    steps = p.steps_of(policy)
+    cfg = {"policy": policy, "variant": variant, "preset": p.preset, "steps": steps, "seed": 0,
            "overrides": overrides}
     deps = (labels or relabel_unit(p, task, frame, sim_params),)
     if p.encoder is not None:  # units._train reads the encoder from the last dependency
         cfg = cfg | {"encoder": True, "overrides": FROZEN_TRAIN_OVERRIDES | overrides}
         deps, what = deps + (encoder_unit(p),), what + " (frozen encoder)"
-    return Unit("train", cfg, deps, label=f"{policy} {variant} on {task}, {p.steps or 'preset'} steps{what}")
+    return Unit("train", cfg, deps, label=f"{policy} {variant} on {task}, {steps or 'preset'} steps{what}")
 
 
 def eval_unit(p: BenchProfile, task: str, variant: str, policy: str = "act", frame: str | None = None,

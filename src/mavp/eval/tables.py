@@ -88,10 +88,19 @@ def _pose_source(p: BenchProfile) -> str:
             f"run time: the head stereo pair localised in that map, {_ODOMETRY[p.odometry]} between fixes)")
 
 
+def _steps_text(p: BenchProfile) -> str:
+    """', 1500 training steps (DP, FM 3000)': the profile's training steps, or '' for the preset's."""
+    if p.steps is None and not p.family_steps:
+        return ""
+    own = ", ".join(f"{f.upper()} {n}" for f, n in p.family_steps.items() if n != p.steps and f in p.families)
+    base = "the preset's" if p.steps is None else str(p.steps)
+    return f", {base} training steps" + (f" ({own})" if own else "")
+
+
 def _header(q: str, p: BenchProfile, what: str) -> list[str]:
     return [f"# {q}: {what}", "",
             f"Profile `{p.name}`: {p.episodes} demos per task, ACT/DP/FM `{p.preset}` preset"
-            f"{'' if p.steps is None else f', {p.steps} training steps'}, {p.rollouts} rollouts per cell from "
+            f"{_steps_text(p)}, {p.rollouts} rollouts per cell from "
             f"held-out seeds {HELD_OUT_SEED}+. Cells: success rate [95% Wilson interval] (successes/rollouts). "
             f"Map-frame pose: {_pose_source(p)}.",
             ""]

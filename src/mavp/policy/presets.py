@@ -26,7 +26,7 @@ observation step: a second step doubles the image-encoder cost of every training
 every chunk, and the eval loop queries the policy only every ``replan_every`` frames, so a
 second observation would come from the previous query, not the previous frame
 (``LoadedPolicy.observe`` keeps the history right where the caller feeds it every
-frame). d = 128, 4 blocks, 10 sampling steps, fp32 (``FAMILY_TRAIN``). ``paper`` keeps the
+frame). d = 128, 4 blocks, 10 sampling steps, bf16 autocast as ACT's. ``paper`` keeps the
 published objectives (epsilon for DP, velocity for FM); ``cpu`` has both predict the clean chunk
 ("sample"), which learns far faster in a short CPU budget: the target is easy at every noise
 level, while DDIM's first step from an epsilon prediction divides by sqrt(abar) ~ 0.
@@ -157,11 +157,10 @@ PRESETS: dict[str, dict[str, dict]] = {
                   "checkpoint_every": 2000, "eval_every": 1000},
     },
 }
-# Train fields of one family that differ from its preset's ``train`` section.
-# cpu DP / FM train in fp32: bf16 autocast gave them no speed, so there is no reason to risk
-# the precision.
+# Train fields of one family that differ from its preset's ``train`` section. (cpu DP / FM
+# take the preset's bf16 autocast where the CPU has bf16: faster, validation L1 and success as
+# in fp32; docs/results/results.md, "DP and FM need twice ACT's steps".)
 FAMILY_TRAIN: dict[str, dict[str, dict]] = {
-    "cpu": {"dp": {"autocast": "none"}, "fm": {"autocast": "none"}},
     "paper": {"dp": {"batch_size": 64, "lr": 2e-5}, "fm": {"batch_size": 64, "lr": 2e-5}},
 }
 

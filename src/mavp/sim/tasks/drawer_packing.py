@@ -41,6 +41,7 @@ OPEN_Q = 0.20  # m, how far the demonstrator opens the drawer
 ITEMS = ("eraser", "toy_a", "toy_b")
 TOY_A_SETTLE_S = 0.8  # s the left hand rests at toy_a before closing (common.SLOW_SETTLE_S elsewhere)
 CLOSE_SETTLE_S = 0.6  # s the left hand holds the pushed-shut drawer's knob before letting go
+CLOSE_PRESS_M = 0.015  # m the left hand pushes the knob past shut (the slide's stop holds the drawer)
 
 
 class DrawerPacking(Task):
@@ -67,7 +68,10 @@ class DrawerPacking(Task):
     # 4: the left hand holds the knob of the pushed-shut drawer CLOSE_SETTLE_S before it lets
     #    go (was at once): the policies let go 1.3-3.3 cm before the drawer was shut
     #    (results.md, "Where the base creeps")
-    revision = 4
+    # 5: the left hand pushes the knob CLOSE_PRESS_M past shut, against the slide's stop (was to
+    #    shut): DP's and FM's left hands let go 1.4-2.4 cm before shut (results.md, "DP and FM
+    #    need twice ACT's steps")
+    revision = 5
 
     eraser_nominal = (0.84, -0.42)
     toy_nominal = {"toy_a": -0.22, "toy_b": 0.32}  # cabinet-frame y of each toy (the top's front)
@@ -162,5 +166,6 @@ class DrawerPacking(Task):
         yield from op.arms_home(0.8, sides=("right",))
         yield from pick(op, env, "left", "toy_a", yaw, settle_s=TOY_A_SETTLE_S)
         yield from place(op, "left", drop(0.10, 0.05), yaw)
-        yield from slide_drawer(op, env, "left", self.drawer, 0.0, yaw, "cabinet", settle_s=CLOSE_SETTLE_S)
+        yield from slide_drawer(op, env, "left", self.drawer, -CLOSE_PRESS_M, yaw, "cabinet",
+                                settle_s=CLOSE_SETTLE_S)
         yield from op.arms_home(1.0)
