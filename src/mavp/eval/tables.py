@@ -89,7 +89,7 @@ def _pose_source(p: BenchProfile) -> str:
 
 
 def _steps_text(p: BenchProfile) -> str:
-    """', 1500 training steps (DP, FM 3000)': the profile's training steps, or '' for the preset's."""
+    """', 1500 training steps (DP 3000, FM 3000)': the profile's training steps, '' for the preset's."""
     if p.steps is None and not p.family_steps:
         return ""
     own = ", ".join(f"{f.upper()} {n}" for f, n in p.family_steps.items() if n != p.steps and f in p.families)
