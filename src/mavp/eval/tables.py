@@ -92,7 +92,7 @@ def _steps_text(p: BenchProfile) -> str:
     """', 1500 training steps (DP 3000, FM 3000)': the profile's training steps, '' for the preset's."""
     if p.steps is None and not p.family_steps:
         return ""
-    own = ", ".join(f"{f.upper()} {n}" for f, n in p.family_steps.items() if n != p.steps and f in p.families)
+    own = ", ".join(f"{f.upper()} {n}" for f, n in p.family_steps.items() if n != p.steps)
     base = "the preset's" if p.steps is None else str(p.steps)
     return f", {base} training steps" + (f" ({own})" if own else "")
 

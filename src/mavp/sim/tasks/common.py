@@ -154,8 +154,9 @@ def place(op, side: str, point, yaw: float, above: float = 0.07, retreat: float 
 
 def slide_drawer(op, env, side: str, drawer, to_q: float, yaw: float, cabinet: str,
                  settle_s: float = 0.0) -> Iterator:
-    """Grasp the drawer's knob (``slow_grasp``), move it along the slide to ``to_q`` (m), rest
-    ``settle_s`` there, let go and lift."""
+    """Grasp the drawer's knob (``slow_grasp``), move it along the slide to ``to_q`` (m; a
+    ``to_q`` past the slide's range presses the drawer against its stop), rest ``settle_s``
+    there, let go and lift."""
     knob = env.grasp_point(drawer.name)
     axis = env.body_xmat(cabinet)[:, 0]
     yield from slow_grasp(op, side, knob, yaw)
