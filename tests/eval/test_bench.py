@@ -98,6 +98,30 @@ def test_quick_trains_dp_and_fm_for_their_own_steps_and_says_so():
         BenchProfile("x", episodes=1, steps=1, rollouts=1, families=("act",), family_steps={"dp": 2})
 
 
+def test_bench_ensembles_the_rollouts_of_the_families_it_names_and_says_so():
+    from dataclasses import replace
+
+    from mavp.eval.experiments import BenchProfile
+    from mavp.eval.tables import _header
+
+    def ensembled(p):
+        return {u.deps[0].config["policy"]: u.config["temporal_ensemble"] for u in units_for("q7", p)
+                if u.stage == "eval" and u.deps[0].config["variant"] == "map-pose-aug"}
+
+    quick = PROFILES["quick"]
+    assert ensembled(quick) == ensembled(PROFILES["paper"]) == {"act": True, "dp": False, "fm": False}
+    # naming FM changes FM's evaluations only; ACT's and DP's cells keep their keys
+    with_fm = replace(quick, temporal_ensemble=("act", "fm"))
+    assert ensembled(with_fm) == {"act": True, "dp": False, "fm": True}
+    changed = {u.deps[0].config["policy"] for u, v in zip(units_for("q7", quick), units_for("q7", with_fm), strict=True)
+               if u.key != v.key}
+    assert changed == {"fm"}
+    assert "(ACT temporally ensembled, DP and FM on their open-loop chunks)" in _header("q7", quick, "x")[2]
+    assert "(ACT and FM temporally ensembled, DP on its open-loop chunks)" in _header("q7", with_fm, "x")[2]
+    with pytest.raises(ValueError, match="temporal_ensemble names families"):
+        BenchProfile("x", episodes=1, steps=1, rollouts=1, families=("act",), temporal_ensemble=("fm",))
+
+
 def test_quick_puts_the_map_in_the_loop_with_the_true_pose_as_a_control():
     """The quick profile is the paper's method: map-frame variants train on map-localised labels
     (map-pose-aug with Sigma from that localisation) and localise in the map at run time over

@@ -66,7 +66,10 @@ class BenchProfile:
     queries: int = 100
     max_duration_s: float | None = None
     eval_workers: int = 0
-    temporal_ensemble: bool = True
+    # the families whose rollouts query the policy every step and average the overlapping chunks
+    # (ACT's temporal ensembling); the others execute their chunks open loop, as in the paper (DP
+    # and FM ensembled as well: docs/results/results.md, "Temporal ensembling for DP and FM")
+    temporal_ensemble: tuple[str, ...] = ("act",)
     map_frame: str = "map"  # "map": the paper's method (module docstring); "ground-truth": the true pose
     odometry: str = "vo"  # Eq. 2-3's local odometry at run time on the map: head stereo VO or "wheel"
     # map-pose-aug's Sigma where there is no localisation to estimate it from (ground-truth frame)
@@ -93,10 +96,11 @@ class BenchProfile:
         from mavp.localisation.online import check_odometry
 
         check_odometry(self.odometry)
-        unknown = sorted(set(self.family_steps) - set(self.families))
-        if unknown:
-            raise ValueError(f"family_steps names families {unknown} the profile does not train "
-                             f"(its families: {list(self.families)})")
+        for name, named in (("family_steps", self.family_steps), ("temporal_ensemble", self.temporal_ensemble)):
+            unknown = sorted(set(named) - set(self.families))
+            if unknown:
+                raise ValueError(f"{name} names families {unknown} the profile does not train "
+                                 f"(its families: {list(self.families)})")
 
     def steps_of(self, policy: str) -> int | None:
         """Training steps of ``policy``'s trainings (None: the preset's)."""
@@ -265,7 +269,7 @@ def eval_unit(p: BenchProfile, task: str, variant: str, policy: str = "act", fra
     # what the cache key holds of EvalConfig's defaults (changing one of them changes the keys)
     cfg = {"task": task, "rollouts": p.rollouts, "seed": EvalConfig.seed, "controller": EvalConfig.controller,
            "pose_noise": EvalConfig.pose_noise, "localisation": EvalConfig.localisation,
-           "temporal_ensemble": p.temporal_ensemble and policy == "act",
+           "temporal_ensemble": policy in p.temporal_ensemble,
            "max_duration_s": p.max_duration_s, "workers": p.eval_workers, "progress": p.progress} | settings
     cfg = cfg | run_time_pose(p, variant, frame) | settings
     tag = ", ".join(f"{k}={v}" for k, v in settings.items())

@@ -97,11 +97,23 @@ def _steps_text(p: BenchProfile) -> str:
     return f", {base} training steps" + (f" ({own})" if own else "")
 
 
+def _ensemble_text(p: BenchProfile) -> str:
+    """'ACT and FM temporally ensembled, DP on its open-loop chunks': how the rollouts query each family."""
+    on = [f.upper() for f in p.families if f in p.temporal_ensemble]
+    off = [f.upper() for f in p.families if f not in p.temporal_ensemble]
+    text = " and ".join(on) + " temporally ensembled" if on else ""
+    if off:
+        its = "its" if len(off) == 1 else "their"
+        text += (", " if text else "") + " and ".join(off) + f" on {its} open-loop chunks"
+    return text
+
+
 def _header(q: str, p: BenchProfile, what: str) -> list[str]:
     return [f"# {q}: {what}", "",
             f"Profile `{p.name}`: {p.episodes} demos per task, ACT/DP/FM `{p.preset}` preset"
             f"{_steps_text(p)}, {p.rollouts} rollouts per cell from "
-            f"held-out seeds {HELD_OUT_SEED}+. Cells: success rate [95% Wilson interval] (successes/rollouts). "
+            f"held-out seeds {HELD_OUT_SEED}+ ({_ensemble_text(p)}). "
+            f"Cells: success rate [95% Wilson interval] (successes/rollouts). "
             f"Map-frame pose: {_pose_source(p)}.",
             ""]
 
