@@ -68,7 +68,8 @@ class BenchProfile:
     eval_workers: int = 0
     # the families whose rollouts query the policy every step and average the overlapping chunks
     # (ACT's temporal ensembling); the others execute their chunks open loop, as in the paper (DP
-    # and FM ensembled as well: docs/results/results.md, "Temporal ensembling for DP and FM")
+    # and FM ensembled as well: docs/results/results.md, "DP and FM on bag_packing; temporal
+    # ensembling for DP and FM")
     temporal_ensemble: tuple[str, ...] = ("act",)
     map_frame: str = "map"  # "map": the paper's method (module docstring); "ground-truth": the true pose
     odometry: str = "vo"  # Eq. 2-3's local odometry at run time on the map: head stereo VO or "wheel"
