@@ -155,6 +155,25 @@ def test_held_pose_noise_is_one_offset_per_rollout():
         RuntimeConfig(pose_noise="low", pose_noise_model="sometimes")
 
 
+def test_an_explicit_pose_noise_sigma_replaces_the_level():
+    pose = np.array([1.0, 2.0, 0.5])
+    sigma = (0.03, 0.003, 0.02)  # x, y and yaw each their own
+    pol = ChunkTable("map-pose", np.array([[1.0, 2.0, 0.5]] * 2))
+    runner = PolicyRunner(pol, FixedPose(pose), RuntimeConfig(replan_every=1, pose_noise_sigma=list(sigma)),
+                          np.random.default_rng(0))
+    runner.reset(_obs())
+    for _ in range(400):
+        runner.act(_obs())
+    std = np.std(np.array(pol.inputs) - pose, axis=0)
+    np.testing.assert_allclose(std, sigma, rtol=0.15)
+    with pytest.raises(ValueError, match="not both"):
+        RuntimeConfig(pose_noise="low", pose_noise_sigma=sigma)
+    with pytest.raises(ValueError, match="three finite values"):
+        RuntimeConfig(pose_noise_sigma=(0.01, float("nan"), 0.0))
+    with pytest.raises(ValueError, match="three finite values"):
+        RuntimeConfig(pose_noise_sigma=(0.01, 0.01))
+
+
 def test_stale_odometry_stops_the_base_and_holds_the_arms():
     base = np.array([[0.1, 0.0, 0.0]] * 10)
     pol = ChunkTable("velocity", base)

@@ -188,6 +188,23 @@ def test_q4_adds_held_noise_cells_without_touching_the_papers():
     assert {u.key for u in fresh if u.config["pose_noise"] == "none"} <= {u.key for u in units_for("q1", p)}
 
 
+def test_q4_on_the_map_adds_multiples_of_the_localisation_sigma():
+    from mavp.eval.experiments import SIGMA_MULTIPLES
+
+    p = PROFILES["quick"]
+    assert p.map_frame == "map"
+    evals = [u for u in units_for("q4", p) if u.stage == "eval"]
+    scaled = [u for u in evals if u.config.get("pose_noise_scale")]
+    assert len(scaled) == len(SIGMA_MULTIPLES) * len(p.q4_tasks) * 2
+    assert {u.config["pose_noise_scale"] for u in scaled} == set(SIGMA_MULTIPLES)
+    assert all(u.config["pose_noise"] == "none" and u.config["pose_noise_model"] == "held" for u in scaled)
+    assert all(u.config["pose_source"] == "map" for u in scaled)  # localised at run time, as the other cells
+    assert len({u.key for u in scaled}) == len(scaled) and not {u.key for u in scaled} & {u.key for u in evals
+                                                                                             if u not in scaled}
+    # on the true pose the demos carry no localisation Sigma: no such cells
+    assert not [u for u in units_for("q4", PROFILES["tiny"]) if u.config.get("pose_noise_scale")]
+
+
 def test_a_failed_unit_keeps_its_output_and_is_redone(tmp_path, monkeypatch):
     calls = []
 

@@ -166,3 +166,27 @@ def test_rollouts_are_the_same_in_one_process_and_in_two(tiny, tmp_path):
         assert ra["seed"] == rb["seed"] and ra["trajectory"] == rb["trajectory"] and ra["targets"] == rb["targets"]
         assert ra["closes"] == rb["closes"] and isinstance(ra["closes"], list)  # the simulator's close events
         assert ra["releases"] == rb["releases"] and isinstance(ra["releases"], list)
+
+
+def test_pose_noise_as_a_multiple_of_the_localisation_sigma(tiny, tmp_path):
+    """pose_noise_scale K perturbs the pose input by K x the Sigma the demos' relabel estimated
+    (demos without one: tests/safety/test_cli_errors.py)."""
+    from mavp.data.derive import derive_dataset
+    from mavp.eval.rollout import EvalConfig, check_sources
+    from mavp.policy.runtime import load_policy
+
+    sigma = {"sigma_x_m": 0.006, "sigma_y_m": 0.007, "sigma_yaw_rad": 0.0004, "samples": 40}
+    src = Dataset(tiny["data_map"])
+    same = {i: {"observation.base_pose_map": src.episode(i).frames["observation.base_pose_map"]}
+            for i in src.episode_indices}
+    data = derive_dataset(src, tmp_path / "data", same, {"observation.base_pose_map": (3, ["x", "y", "yaw"])},
+                          mavp_meta={"localisation_noise": sigma})
+    cfg = tmp_path / "train.yaml"
+    cfg.write_text("overrides:\n  progress: false\n  d_model: 32\n  ff_dim: 64\n")
+    _ok(["train", str(data), "--variant", "map-pose", "--steps", "2", "--out", str(tmp_path / "run"),
+         "--config", str(cfg)])
+    policy = load_policy(tmp_path / "run")
+    options = check_sources(EvalConfig(run=str(tmp_path / "run"), pose_noise_scale=2.0), policy)
+    assert options.pose_noise_sigma == pytest.approx((0.012, 0.014, 0.0008))
+    assert options.pose_noise == "none"
+    assert check_sources(EvalConfig(run=str(tmp_path / "run")), policy).pose_noise_sigma is None

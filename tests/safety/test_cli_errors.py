@@ -160,6 +160,9 @@ def test_pool_workers_print_no_traceback_on_ctrl_c(tmp_path):
 @pytest.mark.parametrize("args, expected", [
     (["eval", "{run}", "--rollouts", "1", "--pose-noise", "bogus"], "pose_noise must be one of"),
     (["eval", "{run}", "--rollouts", "1", "--pose-noise-model", "bogus"], "pose_noise_model must be one of"),
+    (["eval", "{run}", "--rollouts", "1", "--pose-noise-scale", "-1"], "pose_noise_scale must be finite and >= 0"),
+    (["eval", "{run}", "--rollouts", "1", "--pose-noise", "low", "--pose-noise-scale", "1"], "not both"),
+    (["eval", "{run}", "--rollouts", "1", "--pose-noise-scale", "2"], "not relabelled by map localisation"),
     (["eval", "{run}", "--rollouts", "1", "--workers", "-1"], "workers must be >= 0"),
     (["sim", "record", "--out", "{out}", "--workers", "-3"], "--workers must be >= 0"),
     (["relabel", "{data}", "--ground-truth", "--out", "{out}", "--every", "0"], "--every and --workers must be >= 1"),

@@ -434,9 +434,9 @@ def policy_replay(run: Path = typer.Argument(..., help="training run folder"),
 
 # ------------------------------------------------------------------------------ eval
 # mavp eval's options in --print-config's order; their defaults are EvalConfig's
-_EVAL_OPTIONS = ("run", "task", "rollouts", "seed", "out", "map", "pose_noise", "pose_noise_model", "controller",
-                 "localisation", "odometry", "pose_source", "localise_every", "video", "workers", "replan_every",
-                 "temporal_ensemble", "session_trials", "rerun", "park_hold_m")
+_EVAL_OPTIONS = ("run", "task", "rollouts", "seed", "out", "map", "pose_noise", "pose_noise_model", "pose_noise_scale",
+                 "controller", "localisation", "odometry", "pose_source", "localise_every", "video", "workers",
+                 "replan_every", "temporal_ensemble", "session_trials", "rerun", "park_hold_m")
 
 
 def _eval_defaults() -> dict:
@@ -458,6 +458,8 @@ def eval_cmd(run: Path = typer.Argument(..., help="training run folder"),
              pose_noise: str = typer.Option(None, help="none | low | medium | high"),
              pose_noise_model: str = typer.Option(None, help="fresh (drawn at every policy query) | held (one "
                                                              "offset per rollout, like a localisation bias)"),
+             pose_noise_scale: float = typer.Option(None, help="pose-input noise of this many times the localisation "
+                                                               "Sigma of the run's demos (in place of --pose-noise)"),
              controller: str = typer.Option(None, help="ff | ff+fb"),
              localisation: str = typer.Option(None, help="ongoing | initial"),
              odometry: str = typer.Option(None, help="wheel | vo"),
@@ -478,7 +480,8 @@ def eval_cmd(run: Path = typer.Argument(..., help="training run folder"),
     """Closed-loop rollouts of a trained policy in the simulator."""
     cfg = resolve("eval", _eval_defaults(),
                   dict(run=str(run), task=task, rollouts=rollouts, seed=seed, out=out, map=map, pose_noise=pose_noise,
-                       pose_noise_model=pose_noise_model, controller=controller, localisation=localisation,
+                       pose_noise_model=pose_noise_model, pose_noise_scale=pose_noise_scale, controller=controller,
+                       localisation=localisation,
                        odometry=odometry, pose_source=pose_source,
                        localise_every=localise_every, video=video, workers=workers, session_trials=session_trials,
                        rerun=rerun, temporal_ensemble=temporal_ensemble, park_hold_m=park_hold_m),
@@ -497,7 +500,8 @@ def eval_cmd(run: Path = typer.Argument(..., help="training run folder"),
         source = "map" if cfg["map"] is not None or trained_on == "map-localisation" else "ground-truth"
     ecfg = EvalConfig(run=cfg["run"], task=cfg["task"], rollouts=int(cfg["rollouts"]), seed=int(cfg["seed"]),
                       controller=cfg["controller"], pose_noise=cfg["pose_noise"],
-                      pose_noise_model=cfg["pose_noise_model"], workers=int(cfg["workers"]),
+                      pose_noise_model=cfg["pose_noise_model"], pose_noise_scale=float(cfg["pose_noise_scale"]),
+                      workers=int(cfg["workers"]),
                       localisation=cfg["localisation"], pose_source=source, odometry=cfg["odometry"],
                       map=None if cfg["map"] is None else str(cfg["map"]), localise_every=int(cfg["localise_every"]),
                       video=int(cfg["video"]),

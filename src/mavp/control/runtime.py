@@ -39,17 +39,45 @@ POSE_NOISE_LEVELS = {
 POSE_NOISE_MODELS = ("fresh", "held")
 
 
+def check_pose_noise(level: str, model: str, sigma=None) -> tuple[float, float, float] | None:
+    """Validate a pose-input noise setting: ``level`` of ``POSE_NOISE_LEVELS``, ``model`` of
+    ``POSE_NOISE_MODELS``, and ``sigma``, an explicit (x m, y m, yaw rad) std in place of the
+    level (None: the level's). Returns ``sigma`` as a tuple of floats (or None)."""
+    if level not in POSE_NOISE_LEVELS:
+        raise ValueError(f"pose_noise must be one of {list(POSE_NOISE_LEVELS)}, got {level!r}")
+    if model not in POSE_NOISE_MODELS:
+        raise ValueError(f"pose_noise_model must be one of {list(POSE_NOISE_MODELS)}, got {model!r}")
+    if sigma is None:
+        return None
+    values = np.asarray(sigma, float).ravel()
+    if values.shape != (3,) or not (np.isfinite(values).all() and (values >= 0).all()):
+        raise ValueError(f"pose_noise_sigma must be three finite values >= 0 (x m, y m, yaw rad), got {sigma!r}")
+    if level != "none":
+        raise ValueError(f"give either a pose_noise level or pose_noise_sigma, not both (got {level!r} and {sigma!r})")
+    return tuple(float(v) for v in values)
+
+
+def pose_noise_std(level: str, sigma=None) -> np.ndarray:
+    """(3,) std (x m, y m, yaw rad) of the pose-input noise: ``sigma`` when given, else the level's."""
+    if sigma is not None:
+        return np.asarray(sigma, float)
+    s_xy, s_yaw = POSE_NOISE_LEVELS[level]
+    return np.array([s_xy, s_xy, s_yaw])
+
+
 @dataclass(frozen=True)
 class RuntimeConfig:
     """``replan_every``: control steps executed from a chunk before the policy is queried
     again (1 with temporal ensembling); ``temporal_ensemble``: query every step and average
     overlapping chunks (ACT); ``pose_noise``: a level of ``POSE_NOISE_LEVELS``;
-    ``pose_noise_model``: one of ``POSE_NOISE_MODELS``."""
+    ``pose_noise_model``: one of ``POSE_NOISE_MODELS``; ``pose_noise_sigma``: an explicit
+    (x m, y m, yaw rad) std in place of the level (``check_pose_noise``)."""
 
     replan_every: int = 10
     temporal_ensemble: bool = False
     pose_noise: str = "none"
     pose_noise_model: str = "fresh"
+    pose_noise_sigma: tuple[float, float, float] | None = None
     controller: BaseControllerConfig = field(default_factory=BaseControllerConfig)
     # Target hysteresis: a new base target replaces the active one only when it differs by
     # more than this, so a parked base does not creep on the policy's regression noise.
@@ -78,11 +106,8 @@ class RuntimeConfig:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.replan_every < 1:
             raise ValueError(f"replan_every must be >= 1, got {self.replan_every}")
-        if self.pose_noise not in POSE_NOISE_LEVELS:
-            raise ValueError(f"pose_noise must be one of {list(POSE_NOISE_LEVELS)}, got {self.pose_noise!r}")
-        if self.pose_noise_model not in POSE_NOISE_MODELS:
-            raise ValueError(f"pose_noise_model must be one of {list(POSE_NOISE_MODELS)}, "
-                             f"got {self.pose_noise_model!r}")
+        object.__setattr__(self, "pose_noise_sigma",
+                           check_pose_noise(self.pose_noise, self.pose_noise_model, self.pose_noise_sigma))
 
 
 class GroundTruthPose(PoseSource):
@@ -205,12 +230,12 @@ class PolicyRunner:
             return None
         if pose is None:
             raise RuntimeError("the policy needs a base pose but the pose source has none")
-        s_xy, s_yaw = POSE_NOISE_LEVELS[self.config.pose_noise]
-        if s_xy == 0 and s_yaw == 0:
+        std = pose_noise_std(self.config.pose_noise, self.config.pose_noise_sigma)
+        if not std.any():
             return pose
         held = self.config.pose_noise_model == "held"
         if not held or self._pose_offset is None:
-            self._pose_offset = self.rng.normal(0.0, 1.0, 3) * np.array([s_xy, s_xy, s_yaw])
+            self._pose_offset = self.rng.normal(0.0, 1.0, 3) * std
         noisy = pose + self._pose_offset
         noisy[2] = wrap_angle(noisy[2])
         return noisy

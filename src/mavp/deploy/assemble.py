@@ -16,7 +16,7 @@ from pathlib import Path
 
 from mavp.control.base_controller import MODES as CONTROLLERS
 from mavp.control.base_controller import BaseControllerConfig
-from mavp.control.runtime import POSE_NOISE_LEVELS, POSE_NOISE_MODELS, RuntimeConfig
+from mavp.control.runtime import RuntimeConfig, check_pose_noise
 from mavp.localisation.config import LOCALISATION_MODES
 from mavp.localisation.online import ODOMETRY, check_odometry
 from mavp.robot.interface import PoseSource
@@ -34,10 +34,11 @@ class RuntimeOptions:
     the alignment mode (``LOCALISATION_MODES``); ``localise_every``: control steps between map
     queries; ``controller``: ff | ff+fb; ``replan_every``: control steps run from a chunk (None:
     ACT ``ACT_REPLAN_EVERY``, DP / FM their ``action_steps``); ``temporal_ensemble``: query
-    every step, ACT's ensembling; ``pose_noise`` / ``pose_noise_model``: Q4's pose-input noise
-    (``mavp.control.runtime``); ``max_speed_xy`` (m/s), ``max_yaw_rate`` (rad/s): the caps of
-    the base command; ``policy_seed``: the policy's sampler's (DP / FM); ``park_hold_m``: the
-    runtime's park hold (``RuntimeConfig.park_hold_m``; 0: off)."""
+    every step, ACT's ensembling; ``pose_noise`` / ``pose_noise_model`` / ``pose_noise_sigma``:
+    Q4's pose-input noise (``mavp.control.runtime.check_pose_noise``); ``max_speed_xy`` (m/s),
+    ``max_yaw_rate`` (rad/s): the caps of the base command; ``policy_seed``: the policy's
+    sampler's (DP / FM); ``park_hold_m``: the runtime's park hold (``RuntimeConfig.park_hold_m``;
+    0: off)."""
 
     pose_source: str = "auto"
     odometry: str = "wheel"
@@ -49,6 +50,7 @@ class RuntimeOptions:
     temporal_ensemble: bool = False
     pose_noise: str = "none"
     pose_noise_model: str = "fresh"
+    pose_noise_sigma: tuple[float, float, float] | None = None
     max_speed_xy: float = BaseControllerConfig.max_speed_xy
     max_yaw_rate: float = BaseControllerConfig.max_yaw_rate
     policy_seed: int = 0
@@ -69,11 +71,9 @@ class RuntimeOptions:
                              f"feedback), got {self.controller!r}")
         if self.replan_every is not None and self.replan_every < 1:
             raise ValueError(f"replan_every must be >= 1 or None, got {self.replan_every}")
-        if self.pose_noise not in POSE_NOISE_LEVELS:
-            raise ValueError(f"pose_noise must be one of {list(POSE_NOISE_LEVELS)}, got {self.pose_noise!r}")
-        if self.pose_noise_model not in POSE_NOISE_MODELS:
-            raise ValueError(f"pose_noise_model must be one of {list(POSE_NOISE_MODELS)}, "
-                             f"got {self.pose_noise_model!r}")
+        # a list (from JSON or YAML) becomes a tuple of floats
+        object.__setattr__(self, "pose_noise_sigma",
+                           check_pose_noise(self.pose_noise, self.pose_noise_model, self.pose_noise_sigma))
         for name in ("max_speed_xy", "max_yaw_rate"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
@@ -130,7 +130,8 @@ class Runtime:
         """The runtime loop's config at a control period of ``dt`` seconds."""
         o = self.options
         return RuntimeConfig(replan_every=self.replan_every, temporal_ensemble=o.temporal_ensemble,
-                             pose_noise=o.pose_noise, pose_noise_model=o.pose_noise_model, park_hold_m=o.park_hold_m,
+                             pose_noise=o.pose_noise, pose_noise_model=o.pose_noise_model,
+                             pose_noise_sigma=o.pose_noise_sigma, park_hold_m=o.park_hold_m,
                              controller=BaseControllerConfig(mode=o.controller, dt=dt, max_speed_xy=o.max_speed_xy,
                                                              max_yaw_rate=o.max_yaw_rate))
 

@@ -34,6 +34,9 @@ VARIANT_ROWS = (  # Table II's rows, in its order
     ("map-pose", "Map-frame pose (w/ pose)"), ("map-pose-aug", "Map-frame pose (w/ pose + aug.)"),
 )
 NOISE_LEVELS = ("none", "low", "medium", "high")
+# Q4 on the map also perturbs the pose input by multiples of the localisation Sigma the relabel
+# estimated (held over each rollout, like a localisation bias), beside the paper's absolute levels
+SIGMA_MULTIPLES = (1.0, 2.0, 4.0)
 
 
 # map-pose-aug's pose-input noise Sigma (m, m, rad: 1 cm, 0.5 deg) where no localisation
@@ -290,6 +293,18 @@ def run_time_pose(p: BenchProfile, variant: str, frame: str | None = None) -> di
     return {"pose_source": "map", "odometry": p.odometry}
 
 
+def sigma_multiples(p: BenchProfile) -> tuple[float, ...]:
+    """Q4's multiples of the localisation Sigma: ``SIGMA_MULTIPLES`` on the map, none on the true
+    pose (whose demos carry no localisation estimate)."""
+    return SIGMA_MULTIPLES if p.map_frame == "map" else ()
+
+
+def sigma_noise_unit(p: BenchProfile, task: str, variant: str, multiple: float) -> Unit:
+    """Q4: the policy's pose input perturbed by ``multiple`` x the localisation Sigma of its demos,
+    one offset held over each rollout."""
+    return eval_unit(p, task, variant, pose_noise_scale=multiple, pose_noise_model="held")
+
+
 def control_unit(p: BenchProfile, task: str, variant: str = "map-pose-aug") -> Unit:
     """The same cell on the simulator's true pose (trained and run on it): q1's control."""
     return eval_unit(replace(p, map_frame="ground-truth"), task, variant)
@@ -342,11 +357,13 @@ def units_for(q: str, p: BenchProfile) -> list[Unit]:
         control = [control_unit(p, t) for t in tasks] if p.map_frame == "map" else []
         return ([eval_unit(p, t, v) for t in tasks for v, _ in VARIANT_ROWS] + control
                 + [relabel_unit(p, t, "map") for t in tasks])
-    if q == "q4":  # the paper's table (noise drawn at every query), then the same levels held per rollout
-        tasks = experiment_tasks(p, q)
-        return [eval_unit(p, t, v, pose_noise=n) for t in tasks for v in ("map-pose", "map-pose-aug")
-                for n in NOISE_LEVELS] + [eval_unit(p, t, v, pose_noise=n, pose_noise_model="held") for t in tasks
-                                          for v in ("map-pose", "map-pose-aug") for n in NOISE_LEVELS[1:]]
+    if q == "q4":  # the paper's table (noise drawn at every query), the same levels held per rollout, and
+        # on the map multiples of the localisation Sigma held per rollout
+        tasks, variants = experiment_tasks(p, q), ("map-pose", "map-pose-aug")
+        return ([eval_unit(p, t, v, pose_noise=n) for t in tasks for v in variants for n in NOISE_LEVELS]
+                + [eval_unit(p, t, v, pose_noise=n, pose_noise_model="held") for t in tasks for v in variants
+                   for n in NOISE_LEVELS[1:]]
+                + [sigma_noise_unit(p, t, v, k) for t in tasks for v in variants for k in sigma_multiples(p)])
     if q == "q5":
         return [eval_unit(p, Q5_TASK, "map-pose-aug", controller=c) for c in ("ff", "ff+fb")]
     if q == "q6":

@@ -40,6 +40,9 @@ class EvalConfig:
     controller: str = RuntimeOptions.controller
     pose_noise: str = RuntimeOptions.pose_noise
     pose_noise_model: str = RuntimeOptions.pose_noise_model  # "held": one pose-input offset per rollout
+    # > 0: pose-input noise of this many times the localisation Sigma the run's demos were
+    # relabelled with (their localisation_noise), in place of pose_noise's level
+    pose_noise_scale: float = 0.0
     localisation: str = RuntimeOptions.localisation
     odometry: str = RuntimeOptions.odometry
     pose_source: str = "ground-truth"  # map-frame pose: "ground-truth" (simulation only) or "map"
@@ -64,15 +67,22 @@ class EvalConfig:
             raise ValueError(f"pose_source must be 'ground-truth' or 'map', got {self.pose_source!r}")
         if self.session_trials < 1:
             raise ValueError(f"session_trials must be >= 1, got {self.session_trials}")
+        if not (math.isfinite(self.pose_noise_scale) and self.pose_noise_scale >= 0):
+            raise ValueError(f"pose_noise_scale must be finite and >= 0 (0: off), got {self.pose_noise_scale}")
+        if self.pose_noise_scale and self.pose_noise != "none":
+            raise ValueError(f"give either a pose_noise level or pose_noise_scale, not both "
+                             f"(got {self.pose_noise!r} and {self.pose_noise_scale})")
         self.runtime_options(None)  # the options the runtime shares with mavp serve: checked there
 
-    def runtime_options(self, frame: str | None) -> RuntimeOptions:
-        """The runtime's options for a variant whose pose is in ``frame`` (``VariantSpec.pose_frame``)."""
+    def runtime_options(self, frame: str | None, pose_noise_sigma=None) -> RuntimeOptions:
+        """The runtime's options for a variant whose pose is in ``frame`` (``VariantSpec.pose_frame``);
+        ``pose_noise_sigma``: the pose-input noise ``pose_noise_scale`` resolves to (``check_sources``)."""
         return RuntimeOptions(pose_source=self.pose_source if frame == "map" else "auto", odometry=self.odometry,
                               map=self.map, localisation=self.localisation, localise_every=self.localise_every,
                               controller=self.controller, replan_every=self.replan_every,
                               temporal_ensemble=self.temporal_ensemble, pose_noise=self.pose_noise,
-                              pose_noise_model=self.pose_noise_model, park_hold_m=self.park_hold_m)
+                              pose_noise_model=self.pose_noise_model, pose_noise_sigma=pose_noise_sigma,
+                              park_hold_m=self.park_hold_m)
 
 
 def resolve_map(cfg: EvalConfig, run_config: dict) -> str:
@@ -258,12 +268,32 @@ def check_sources(cfg: EvalConfig, policy) -> RuntimeOptions:
     from mavp.deploy.assemble import choose_pose_source
 
     frame = policy.spec.pose_frame
-    options = cfg.runtime_options(frame)
+    sigma = None
+    if cfg.pose_noise_scale:
+        sigma = tuple(cfg.pose_noise_scale * localisation_sigma(policy.config))
+    options = cfg.runtime_options(frame, sigma)
     choose_pose_source(policy.spec, options)
     if cfg.session_trials > 1 and frame != "map":
         raise ValueError(f"sessions of trials need a map-frame variant (the base drives back to the demos' "
                          f"map-frame start poses); {policy.variant} has no map-frame pose")
     return options
+
+
+def localisation_sigma(run_config: dict) -> np.ndarray:
+    """(3,) the localisation noise (x m, y m, yaw rad) the run's demos were relabelled with (their
+    ``localisation_noise``); a clear error for demos that were not localised in a map."""
+    from mavp.data import Dataset
+    from mavp.localisation.online import run_dataset_path
+    from mavp.policy.augment import PoseNoise
+
+    path = run_dataset_path(run_config)
+    if not path or not Path(path).is_dir():
+        raise ValueError(f"pose_noise_scale needs the run's dataset (its localisation_noise); {path!r} is not a folder")
+    meta = Dataset(path).mavp_meta("localisation_noise")
+    if meta is None:
+        raise ValueError(f"pose_noise_scale is a multiple of the localisation Sigma, which {path} does not have: its "
+                         f"demos were not relabelled by map localisation; use a pose_noise level instead")
+    return PoseNoise.from_meta(meta).sigma
 
 
 EVAL_MARKERS = ("eval.json", "rollouts.json", "eval_config.json")
@@ -337,7 +367,7 @@ def evaluate(cfg: EvalConfig, out_dir: str | Path | None = None, progress: bool 
                 bar.set_postfix(success=f"{sum(r['success'] for r in records)}/{len(records)}")
     bar.close()
     records.sort(key=lambda r: r["seed"])
-    result = summarise(cfg, records, steps, policy)
+    result = summarise(cfg, records, steps, policy, options)
     if out_dir is not None:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
@@ -355,7 +385,7 @@ def _task_steps(task: str) -> list[str]:
     return [s.name for s in get_task(task).steps]
 
 
-def summarise(cfg: EvalConfig, records: list[dict], steps: list[str], policy) -> dict:
+def summarise(cfg: EvalConfig, records: list[dict], steps: list[str], policy, options: RuntimeOptions) -> dict:
     n = len(records)
     succ = sum(int(r["success"]) for r in records)
     lat = np.concatenate([r["latency_ms"] for r in records]) if records else np.zeros(0)
@@ -368,7 +398,8 @@ def summarise(cfg: EvalConfig, records: list[dict], steps: list[str], policy) ->
         "schema": SCHEMA, "run": str(cfg.run), "task": cfg.task, "policy": policy.policy,
         "variant": policy.variant, "controller": cfg.controller if policy.spec.base_is_pose else "none",
         "localisation_mode": cfg.localisation, "pose_noise": cfg.pose_noise,
-        "pose_noise_model": cfg.pose_noise_model, "odometry": cfg.odometry,
+        "pose_noise_model": cfg.pose_noise_model, "pose_noise_scale": cfg.pose_noise_scale,
+        "pose_noise_sigma": options.pose_noise_sigma, "odometry": cfg.odometry,
         "pose_source": cfg.pose_source,
         "rollouts": n, "successes": succ, "success_rate": succ / n if n else 0.0,
         "success_ci95": list(wilson_interval(succ, n)), "ci_method": "wilson",

@@ -11,6 +11,7 @@ and any extra fields of its results.json, writing its figures into ``folder``
 from __future__ import annotations
 
 import json
+import math
 import re
 from pathlib import Path
 
@@ -30,6 +31,8 @@ from mavp.eval.experiments import (
     map_unit,
     q8_eval_unit,
     relabel_unit,
+    sigma_multiples,
+    sigma_noise_unit,
     train_unit,
     wrong_scene_task,
 )
@@ -134,6 +137,18 @@ def pose_noise_record(cache: Cache, p: BenchProfile, tasks) -> dict:
         per_task[t] = None if noise is None else [noise["sigma_x_m"], noise["sigma_y_m"], noise["sigma_yaw_rad"]]
     first = next((s for s in per_task.values() if s is not None), None)
     return {"source": "localisation" if p.map_frame == "map" else "fixed", "sigma": first, "per_task": per_task}
+
+
+def _multiple_name(k: float) -> str:
+    """'2 Sigma': a column of Q4's multiples of the localisation Sigma."""
+    return f"{k:g} Sigma"
+
+
+def _sigma_text(sigma) -> str:
+    """'0.63 / 0.73 / 0.021': a Sigma (x m, y m, yaw rad) in cm, cm and deg ('-' unknown)."""
+    if sigma is None:
+        return "-"
+    return f"{100 * sigma[0]:.2f} / {100 * sigma[1]:.2f} / {math.degrees(sigma[2]):.3f}"
 
 
 def table_q1(cache: Cache, p: BenchProfile, out: Path) -> dict:
@@ -248,6 +263,23 @@ def table_q4(cache: Cache, p: BenchProfile, out: Path) -> dict:
                 cells[t][v][f"{n} held"] = c
                 row.append(_fmt(c))
             lines.append("| " + " | ".join(row) + " |")
+    noise = pose_noise_record(cache, p, experiment_tasks(p, "q4"))
+    multiples = sigma_multiples(p)
+    if multiples:
+        names = [_multiple_name(k) for k in multiples]
+        lines += ["", "Multiples of the localisation Sigma that the relabel estimated on each task's demos (x cm, "
+                  "y cm, yaw deg: " + "; ".join(f"{t} {_sigma_text(s)}" for t, s in noise["per_task"].items())
+                  + "), held over each rollout (not in the paper):", "",
+                  "| task | variant | " + " | ".join(f"{n} held" for n in names) + " |",
+                  "|---|---|" + "---|" * len(names)]
+        for t in experiment_tasks(p, "q4"):
+            for v in ("map-pose", "map-pose-aug"):
+                row = [t, v]
+                for k, n in zip(multiples, names, strict=True):
+                    c = _cell(_eval_result(cache, sigma_noise_unit(p, t, v, k)), None)
+                    cells[t][v][f"{n} held"] = c
+                    row.append(_fmt(c))
+                lines.append("| " + " | ".join(row) + " |")
     from mavp.data import Dataset
     from mavp.eval import sensitivity
 
@@ -267,7 +299,7 @@ def table_q4(cache: Cache, p: BenchProfile, out: Path) -> dict:
             lines.append(f"| {t} | {v} | " + " | ".join(vals) + " |")
     lines += ["", "![pose sensitivity](pose_sensitivity.png)", ""]
     return {"cells": cells, "lines": lines,
-            "extra": {"pose_sensitivity": sens, "pose_noise": pose_noise_record(cache, p, experiment_tasks(p, "q4"))}}
+            "extra": {"pose_sensitivity": sens, "pose_noise": noise}}
 
 
 def table_q5(cache: Cache, p: BenchProfile, out: Path) -> dict:
