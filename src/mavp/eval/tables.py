@@ -235,6 +235,21 @@ def _label_variation(cache: Cache, p: BenchProfile, task: str, out: Path) -> dic
     return {k: v for k, v in lv.items() if k != "data"}
 
 
+def _held_rows(cache: Cache, p: BenchProfile, cells: dict, columns: dict) -> list[str]:
+    """A q4 table without paper columns: a row per task and variant, a column per name of
+    ``columns`` (name -> unit of (task, variant)); each cell also lands in ``cells[task][variant][name]``."""
+    lines = ["| task | variant | " + " | ".join(columns) + " |", "|---|---|" + "---|" * len(columns)]
+    for t in experiment_tasks(p, "q4"):
+        for v in ("map-pose", "map-pose-aug"):
+            row = [t, v]
+            for name, unit in columns.items():
+                c = _cell(_eval_result(cache, unit(t, v)), None)
+                cells[t][v][name] = c
+                row.append(_fmt(c))
+            lines.append("| " + " | ".join(row) + " |")
+    return lines
+
+
 def table_q4(cache: Cache, p: BenchProfile, out: Path) -> dict:
     cells: dict = {}
     lines = _header("q4", p, "success under pose-input noise (paper Table III)")
@@ -251,35 +266,17 @@ def table_q4(cache: Cache, p: BenchProfile, out: Path) -> dict:
                 cells.setdefault(t, {}).setdefault(v, {})[n] = c
                 row += [_fmt(c), _paper(c["paper_value"])]
             lines.append("| " + " | ".join(row) + " |")
-    held = NOISE_LEVELS[1:]
+    held = {f"{n} held": (lambda t, v, n=n: eval_unit(p, t, v, pose_noise=n, pose_noise_model="held"))
+            for n in NOISE_LEVELS[1:]}
     lines += ["", "The same levels held over each rollout (one offset drawn per rollout, like a localisation bias "
-              "that persists over a trial; not in the paper):", "",
-              "| task | variant | " + " | ".join(f"{n} held" for n in held) + " |", "|---|---|" + "---|" * len(held)]
-    for t in experiment_tasks(p, "q4"):
-        for v in ("map-pose", "map-pose-aug"):
-            row = [t, v]
-            for n in held:
-                c = _cell(_eval_result(cache, eval_unit(p, t, v, pose_noise=n, pose_noise_model="held")), None)
-                cells[t][v][f"{n} held"] = c
-                row.append(_fmt(c))
-            lines.append("| " + " | ".join(row) + " |")
+              "that persists over a trial; not in the paper):", ""] + _held_rows(cache, p, cells, held)
     noise = pose_noise_record(cache, p, experiment_tasks(p, "q4"))
-    multiples = sigma_multiples(p)
+    multiples = {f"{_multiple_name(k)} held": (lambda t, v, k=k: sigma_noise_unit(p, t, v, k))
+                 for k in sigma_multiples(p)}
     if multiples:
-        names = [_multiple_name(k) for k in multiples]
         lines += ["", "Multiples of the localisation Sigma that the relabel estimated on each task's demos (x cm, "
                   "y cm, yaw deg: " + "; ".join(f"{t} {_sigma_text(s)}" for t, s in noise["per_task"].items())
-                  + "), held over each rollout (not in the paper):", "",
-                  "| task | variant | " + " | ".join(f"{n} held" for n in names) + " |",
-                  "|---|---|" + "---|" * len(names)]
-        for t in experiment_tasks(p, "q4"):
-            for v in ("map-pose", "map-pose-aug"):
-                row = [t, v]
-                for k, n in zip(multiples, names, strict=True):
-                    c = _cell(_eval_result(cache, sigma_noise_unit(p, t, v, k)), None)
-                    cells[t][v][f"{n} held"] = c
-                    row.append(_fmt(c))
-                lines.append("| " + " | ".join(row) + " |")
+                  + "), held over each rollout (not in the paper):", ""] + _held_rows(cache, p, cells, multiples)
     from mavp.data import Dataset
     from mavp.eval import sensitivity
 
