@@ -55,17 +55,18 @@ def test_shared_units_are_made_once():
     assert {u.key for u in q4 if u.stage == "train"} <= {u.key for u in us if u.stage == "train"}
 
 
-def test_quick_runs_the_policy_tables_on_dd_and_tasks_adds_lbp_without_changing_its_units():
+def test_quick_runs_q1_on_both_tasks_q4_q7_on_dd_and_tasks_adds_lbp_without_changing_its_units():
     quick = PROFILES["quick"]
     dd, lbp = "disassemble_and_deliver", "lidded_box_packing"
-    for q in ("q1", "q4", "q7"):
+    q1 = units_for("q1", quick)
+    assert [u.config["task"] for u in q1 if u.stage == "eval"] == [dd] * 6 + [lbp] * 6 + [dd, lbp]  # + controls
+    for q in ("q4", "q7"):
         assert {u.config["task"] for u in units_for(q, quick) if u.stage == "eval"} == {dd}
     assert {u.config["task"] for u in units_for("q8", quick)} == {dd, lbp}
     both = with_tasks(quick, f"{dd}, {lbp}")
     assert both.tasks == quick.tasks  # the policy tasks' records and maps are keyed as before
-    q1 = units_for("q1", both)
-    assert [u.config["task"] for u in q1 if u.stage == "eval"] == [dd] * 6 + [lbp] * 6 + [dd, lbp]  # + controls
-    assert {u.key for u in units_for("q1", quick)} < {u.key for u in q1}
+    assert {u.key for u in units_for("q1", both)} == {u.key for u in q1}
+    assert {u.key for u in units_for("q4", quick)} < {u.key for u in units_for("q4", both)}
     assert {u.key for u in units_for("q8", quick)} == {u.key for u in units_for("q8", both)}
     # a task outside the profile's policy tasks becomes one (its record continues its map's)
     bag = with_tasks(quick, ["bag_packing"])
@@ -144,7 +145,7 @@ def test_quick_puts_the_map_in_the_loop_with_the_true_pose_as_a_control():
     gt_keys = {u.key for u in units_for("q1", gt)}
     for v in ("velocity", "odometry-pose"):
         assert "pose_source" not in by_variant[v].config and by_variant[v].key in gt_keys, v
-    control = q1[6]
+    control = q1[12]  # D&D's, after the six variants of each task
     assert control.key in gt_keys and "pose_source" not in control.config
     assert control.deps[0].config["overrides"] == {"pose_noise_sigma": list(quick.pose_noise_sigma)}
     assert all(u.config["odometry"] == "vo" for u in units_for("q8", quick))

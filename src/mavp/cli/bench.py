@@ -18,7 +18,8 @@ def _make(name: str, doc: str):
                     None, help="quick | quick-frozen (policies on a frozen pretrained encoder) | paper | tiny"),
                 executor: str = typer.Option(None, help="local | ray"),
                 tasks: str = typer.Option(None, help="comma-separated tasks for q1, q4, q7 and q8 (default: the "
-                                                     "profile's; quick runs q1, q4, q7 on disassemble_and_deliver)"),
+                                                     "profile's; quick runs q1 on both Table II tasks, q4 and q7 on "
+                                                     "disassemble_and_deliver)"),
                 map_frame: str = typer.Option(None, help="map (the paper's method: map labels, map localisation over "
                                                          "the odometry at run time; quick and paper) | ground-truth "
                                                          "(the simulator's true pose; tiny)"),

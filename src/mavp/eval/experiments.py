@@ -122,18 +122,18 @@ FROZEN_TRAIN_OVERRIDES = {"feature_pool": [1, 2], "image_shift_px": 0}
 Q5_TASK = "conveyor_picking"  # Q5 (Fig. 9) is the feedback ablation on the conveyor
 
 PROFILES = {
-    # Sized so that each experiment fits its 90 minutes on a 2-core host that trains in fp32:
-    # q1, q4 and q7 take disassemble_and_deliver only (both tasks do not fit, and at 1500 steps
-    # no lidded_box_packing cell picks the can; ``--tasks`` adds it back); q6's other four tasks
-    # take 4 demos per map. The wall times behind this: docs/results/results.md, "Quick-profile
-    # experiments".
-    "quick": BenchProfile("quick", episodes=20, steps=1500, rollouts=10, q6_episodes=4, q1_tasks=QUICK_TASKS,
-                          q4_tasks=QUICK_TASKS, q7_tasks=QUICK_TASKS, family_steps=QUICK_FAMILY_STEPS),
+    # Sized so that each experiment fits its 90 minutes on a 2-core host: q1 takes both of
+    # Table II's tasks (73 min from an empty cache on the bf16 host), q4 and q7 take
+    # disassemble_and_deliver only (``--tasks`` adds lidded_box_packing back); q6's other four
+    # tasks take 4 demos per map. The wall times behind this: docs/results/results.md,
+    # "Quick-profile experiments".
+    "quick": BenchProfile("quick", episodes=20, steps=1500, rollouts=10, q6_episodes=4, q4_tasks=QUICK_TASKS,
+                          q7_tasks=QUICK_TASKS, family_steps=QUICK_FAMILY_STEPS),
     "paper": BenchProfile("paper", episodes=50, steps=None, rollouts=50, preset="paper", q7_tasks=ALL_TASKS,
                           map_episodes=20, q6_episodes=20, queries=152),
     # quick with the frozen-encoder recipe (docs/results/policy_recipe.md); its own cache keys
     "quick-frozen": BenchProfile("quick-frozen", episodes=20, steps=1500, rollouts=10, q6_episodes=4,
-                                 q1_tasks=QUICK_TASKS, q4_tasks=QUICK_TASKS, q7_tasks=QUICK_TASKS, encoder={},
+                                 q4_tasks=QUICK_TASKS, q7_tasks=QUICK_TASKS, encoder={},
                                  family_steps=QUICK_FAMILY_STEPS),
     "tiny": BenchProfile("tiny", episodes=2, steps=4, rollouts=1, tasks=("disassemble_and_deliver",),
                          q8_session_trials=2, q8_rollouts=2,
