@@ -123,10 +123,9 @@ Q5_TASK = "conveyor_picking"  # Q5 (Fig. 9) is the feedback ablation on the conv
 
 PROFILES = {
     # Sized so that each experiment fits its 90 minutes on a 2-core host: q1 takes both of
-    # Table II's tasks (73 min from an empty cache on the bf16 host), q4 and q7 take
-    # disassemble_and_deliver only (``--tasks`` adds lidded_box_packing back); q6's other four
-    # tasks take 4 demos per map. The wall times behind this: docs/results/results.md,
-    # "Quick-profile experiments".
+    # Table II's tasks, q4 and q7 take disassemble_and_deliver only (``--tasks`` adds
+    # lidded_box_packing back); q6's other four tasks take 4 demos per map. The wall times
+    # behind this: docs/results/results.md, "Quick-profile experiments".
     "quick": BenchProfile("quick", episodes=20, steps=1500, rollouts=10, q6_episodes=4, q4_tasks=QUICK_TASKS,
                           q7_tasks=QUICK_TASKS, family_steps=QUICK_FAMILY_STEPS),
     "paper": BenchProfile("paper", episodes=50, steps=None, rollouts=50, preset="paper", q7_tasks=ALL_TASKS,
