@@ -145,7 +145,8 @@ def test_quick_puts_the_map_in_the_loop_with_the_true_pose_as_a_control():
     gt_keys = {u.key for u in units_for("q1", gt)}
     for v in ("velocity", "odometry-pose"):
         assert "pose_source" not in by_variant[v].config and by_variant[v].key in gt_keys, v
-    control = q1[12]  # D&D's, after the six variants of each task
+    control, = [u for u in q1 if u.config["task"] == "disassemble_and_deliver" and "pose_source" not in u.config
+                and u.deps[0].config["variant"] == "map-pose-aug"]
     assert control.key in gt_keys and "pose_source" not in control.config
     assert control.deps[0].config["overrides"] == {"pose_noise_sigma": list(quick.pose_noise_sigma)}
     assert all(u.config["odometry"] == "vo" for u in units_for("q8", quick))
