@@ -197,6 +197,31 @@ def test_samplers_match_a_plain_reference():
     torch.testing.assert_close(got, x)
 
 
+def test_cpu_training_attention_equals_scaled_dot_product_attention():
+    # Training on a CPU takes the explicit softmax (dit._Attention); inference takes torch's
+    # kernel. Both must be the same attention, in value and in gradient.
+    from mavp.policy.dit import _Attention
+
+    torch.manual_seed(0)
+    att = _Attention(32, 4, dropout=0.0)
+    x, mem = torch.randn(3, 7, 32), torch.randn(3, 5, 32)
+    for context in (None, mem):
+        with torch.no_grad():
+            ref = att(x, context)
+        xg = x.clone().requires_grad_(True)
+        got = att(xg, context)
+        torch.testing.assert_close(got, ref, rtol=1e-5, atol=1e-6)
+        got.square().sum().backward()
+        ctx = x if context is None else context
+        xr = x.clone().requires_grad_(True)
+        with torch.nn.attention.sdpa_kernel(torch.nn.attention.SDPBackend.MATH):
+            q = att.q(xr).view(3, 7, 4, 8).transpose(1, 2)
+            kv = att.kv(xr if context is None else ctx).view(3, ctx.shape[1], 2, 4, 8).permute(2, 0, 3, 1, 4)
+            y = torch.nn.functional.scaled_dot_product_attention(q, kv[0], kv[1])
+            att.out(y.transpose(1, 2).reshape(3, 7, 32)).square().sum().backward()
+        torch.testing.assert_close(xg.grad, xr.grad, rtol=1e-4, atol=1e-5)
+
+
 def test_presets_follow_the_paper():
     for family in FAMILIES:
         paper = resolve(family, "paper")

@@ -37,10 +37,11 @@ STAGE_VERSIONS = {
     #                5: frames the wheel odometry contradicts are re-seated or dropped; verification seeded
     #                6: no re-seat tried after 3 that failed (a broken model's outliers are dropped)
     #                7: frames left out after the checks: the mapper continued from the checked model
-    "train": 5,    # 2: dropout masks from FastDropout (the same law, another random stream)
+    "train": 6,    # 2: dropout masks from FastDropout (the same law, another random stream)
     #                3: the cpu preset trains ACT at lr 3e-4 (was 1e-4)
     #                4: ... and DP and FM (were 1e-4)
     #                5: cpu DP and FM autocast to bf16 where the CPU has it (were fp32)
+    #                6: DP and FM train their attention through the explicit softmax on a CPU
     "encoder": 1,  # a frozen image encoder pretrained on the demos (policy/pretrain.py)
     "eval": 4,     # 2: integral base feedback, watchdogs; 3: feedforward under temporal ensembling
     #                4: on the map, the run-time localiser as relabel's 3

@@ -40,7 +40,13 @@ def timestep_embedding(t: torch.Tensor, dim: int, scale: float = 1000.0) -> torc
 
 
 class _Attention(nn.Module):
-    """Multi-head attention of queries x (B, N, d) over context (B, M, d) (itself if None)."""
+    """Multi-head attention of queries x (B, N, d) over context (B, M, d) (itself if None).
+
+    Training on a CPU takes the explicit softmax(QK^T / sqrt(dh)) V (the softmax in float32),
+    whose backward is plain matrix products: PyTorch's CPU flash-attention kernel, which
+    ``scaled_dot_product_attention`` picks there, has a backward many times its forward at
+    these sizes (a 32-step chunk, 4 heads of 32), and under bf16 autocast it took half of a
+    training step. Inference and other devices keep ``scaled_dot_product_attention``."""
 
     def __init__(self, d: int, n_heads: int, dropout: float):
         super().__init__()
@@ -54,8 +60,12 @@ class _Attention(nn.Module):
         b, n, d = x.shape
         q = self.q(x).view(b, n, self.n_heads, -1).transpose(1, 2)
         k, v = self.kv(ctx).view(b, ctx.shape[1], 2, self.n_heads, -1).permute(2, 0, 3, 1, 4)
-        y = nnf.scaled_dot_product_attention(q, k, v,
-                                             dropout_p=self.dropout if self.training else 0.0)
+        p = self.dropout if self.training else 0.0
+        if x.device.type == "cpu" and torch.is_grad_enabled():
+            w = torch.softmax((q @ k.transpose(-1, -2)) * q.shape[-1] ** -0.5, -1, dtype=torch.float32)
+            y = nnf.dropout(w, p, self.training).to(v.dtype) @ v
+        else:
+            y = nnf.scaled_dot_product_attention(q, k, v, dropout_p=p)
         return self.out(y.transpose(1, 2).reshape(b, n, d))
 
 

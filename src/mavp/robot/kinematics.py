@@ -30,8 +30,79 @@ class Primitive:
     link_from_geom: np.ndarray
 
 
+@dataclass(frozen=True)
+class _Joint:
+    """One URDF joint as the forward kinematics uses it: child_from_parent motion
+    ``origin @ motion(q)``; q is cfg[name], or for a mimic joint cfg[mimic[0]] * mimic[1] +
+    mimic[2]."""
+
+    name: str
+    kind: str            # "revolute" | "continuous" | "prismatic" | "fixed"
+    parent: str
+    child: str
+    origin: np.ndarray   # (4, 4) parent_from_joint
+    axis: np.ndarray     # (3,) unit, in the joint frame
+    mimic: tuple[str, float, float] | None
+
+
+class _Chain:
+    """Forward kinematics of a URDF tree (revolute, continuous, prismatic and fixed joints, mimic
+    joints included) from its root, in numpy: the transforms of yourdfpy's scene graph at a
+    fraction of its cost, which the localiser pays for every query and earlier frame."""
+
+    def __init__(self, urdf):
+        joints = []
+        for j in urdf.robot.joints:
+            if j.type not in ("revolute", "continuous", "prismatic", "fixed"):
+                raise RobotModelError(f"joint {j.name!r}: type {j.type!r} is not supported "
+                                      "(revolute, continuous, prismatic or fixed)")
+            axis = np.asarray(j.axis if j.axis is not None else (1.0, 0.0, 0.0), float)
+            mimic = None if j.mimic is None else (j.mimic.joint, float(j.mimic.multiplier or 1.0),
+                                                  float(j.mimic.offset or 0.0))
+            joints.append(_Joint(j.name, j.type, j.parent, j.child,
+                                 np.eye(4) if j.origin is None else np.asarray(j.origin, float),
+                                 axis / np.linalg.norm(axis), mimic))
+        self.root = urdf.base_link
+        children: dict[str, list[_Joint]] = {}
+        for j in joints:
+            children.setdefault(j.parent, []).append(j)
+        self.order: list[_Joint] = []   # parents before children
+        todo = [self.root]
+        while todo:
+            for j in children.get(todo.pop(), []):
+                self.order.append(j)
+                todo.append(j.child)
+        self.links = {self.root} | {j.child for j in self.order}
+
+    def poses(self, cfg: dict[str, float]) -> dict[str, np.ndarray]:
+        """link -> root_from_link (4, 4) for every link; cfg: joint name -> position (rad, m),
+        0 for a joint it does not name."""
+        out = {self.root: np.eye(4)}
+        for j in self.order:
+            m = j.origin
+            if j.kind != "fixed":
+                q = cfg.get(j.name, 0.0) if j.mimic is None else \
+                    cfg.get(j.mimic[0], 0.0) * j.mimic[1] + j.mimic[2]
+                motion = np.eye(4)
+                if j.kind == "prismatic":
+                    motion[:3, 3] = q * j.axis
+                else:
+                    motion[:3, :3] = _axis_angle(j.axis, q)
+                m = m @ motion
+            out[j.child] = out[j.parent] @ m
+        return out
+
+
+def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
+    """(3, 3) rotation by ``angle`` rad about the unit ``axis`` (Rodrigues)."""
+    x, y, z = axis
+    K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * (K @ K)
+
+
 class RobotModel:
-    """URDF kinematics (yourdfpy) driven by ``observation.state`` vectors.
+    """URDF kinematics driven by ``observation.state`` vectors (the URDF read by yourdfpy, the
+    forward kinematics by ``_Chain``).
 
     ``state``: (18,) float, the layout of ``mavp.data.features.STATE_NAMES`` (arm joints rad,
     grippers 0 open .. 1 closed, torso lift m and yaw rad)."""
@@ -62,6 +133,13 @@ class RobotModel:
             raise RobotModelError(f"{urdf_path}: joints {missing} named in calibration.json "
                                   "robot.state_joints are not in the URDF")
         self.primitives = self._read_primitives()
+        self._chain = _Chain(self.urdf)
+        self._posed_links = sorted({p.link for p in self.primitives}
+                                   | {c["parent_link"] for c in calibration["cameras"].values()})
+        unknown = [n for n in [self.base_link, *self._posed_links] if n not in self._chain.links]
+        if unknown:
+            raise RobotModelError(f"{urdf_path}: links {unknown} (base, visuals or camera parents) are "
+                                  f"not connected to the URDF's root link {self._chain.root!r}")
 
     def __reduce__(self):  # the parsed URDF does not pickle: a worker process reads the file again
         return (type(self), (self._urdf_path, self.calibration))
@@ -96,11 +174,11 @@ class RobotModel:
 
     def link_poses(self, state) -> dict[str, np.ndarray]:
         """link -> base_from_link (4, 4) for every link with visual geometry or a camera."""
-        self.urdf.update_cfg(self.joint_config(state))
-        links = {p.link for p in self.primitives}
-        links |= {c["parent_link"] for c in self.calibration["cameras"].values()}
-        return {name: np.asarray(self.urdf.get_transform(name, self.base_link), float)
-                for name in links}
+        poses = self._chain.poses(self.joint_config(state))
+        if self.base_link == self._chain.root:
+            return {name: poses[name] for name in self._posed_links}
+        base_from_root = invert(poses[self.base_link])
+        return {name: base_from_root @ poses[name] for name in self._posed_links}
 
     def base_from_cam(self, state, camera: str, poses: dict[str, np.ndarray] | None = None):
         """(4, 4) pose of ``camera`` (OpenCV axes) in ``base_link``."""
