@@ -101,6 +101,37 @@ def test_cached_features_equal_the_runtime_features(encoder_file, episodes, tmp_
         assert torch.allclose(live, cached, rtol=1e-5, atol=1e-6)
 
 
+def test_a_checksummed_dataset_hits_the_cache_without_decoding(encoder_file, tmp_path, monkeypatch):
+    from tests.helpers.dataset import write_dataset
+
+    from mavp.data import Dataset
+
+    write_dataset(tmp_path / "ds", 3)
+    ds = Dataset(tmp_path / "ds")
+    assert ds.checksummed
+    enc, spec, cams = load_frozen_encoder(encoder_file), get_variant("velocity"), ["head_left", "wrist_left"]
+    cache = FeatureCache(tmp_path / "features")
+    first = FrameTable(ds, [0, 1, 2], spec, cams, (64, 48), progress=False, frozen=enc, cache=cache)
+    assert (cache.hits, cache.misses) == (0, 6)
+    # the features are those of the decoded images, as the content-keyed path gives them
+    content = FeatureCache(None).features(enc, ds.images(1, "wrist_left", size=enc.image_size))
+    assert torch.equal(first.features[0, first.episode_start == 20, 1], content)
+
+    def no_decoding(*args, **kwargs):
+        raise AssertionError("decoded images on a cache hit")
+
+    monkeypatch.setattr(Dataset, "images", no_decoding)
+    again = FrameTable(Dataset(tmp_path / "ds"), [0, 1, 2], spec, cams, (64, 48), progress=False,
+                       frozen=enc, cache=cache)
+    assert (cache.hits, cache.misses) == (6, 6)
+    assert torch.equal(again.features, first.features)
+    # another recorded sha256 (other video content) is another entry
+    monkeypatch.setattr(Dataset, "checksum", lambda self, i, name: "0" * 64)
+    with pytest.raises(AssertionError, match="decoded images on a cache hit"):
+        FrameTable(Dataset(tmp_path / "ds"), [0], spec, cams, (64, 48), progress=False,
+                   frozen=enc, cache=cache)
+
+
 def test_cache_is_invalidated_when_the_encoder_changes(encoder_file, episodes, tmp_path):
     frames = episodes[0].images["head_left"][:, :24, :32].copy()
     cache = FeatureCache(tmp_path / "features")

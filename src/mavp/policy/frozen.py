@@ -32,6 +32,7 @@ import dataclasses
 import hashlib
 import json
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -341,11 +342,14 @@ def load_run_encoder(run_dir, record: dict) -> FrozenEncoder:
 class FeatureCache:
     """Features of image sequences, on disk, keyed by encoder and image content::
 
-        ROOT/<encoder.key>/<sha256 of the uint8 images, 24 hex>.safetensors   "features"
+        ROOT/<encoder.key>/<sha256 of the uint8 images, 24 hex>.safetensors       "features"
+        ROOT/<encoder.key>/src-<sha256 of a source description, 24 hex>.safetensors
 
     A changed encoder has another key, so its features are recomputed, never mixed up; the
     content hash means any run (or dataset) with the same frames at the same size shares
-    them. ``root`` None keeps nothing on disk."""
+    them. ``features_of`` keys by where the images come from instead (a video file's recorded
+    sha256, the episode's part of it, the size and the decoder), so that a hit decodes
+    nothing. ``root`` None keeps nothing on disk."""
 
     def __init__(self, root: str | Path | None):
         self.root = Path(root) if root is not None else None
@@ -360,14 +364,40 @@ class FeatureCache:
         h = hashlib.sha256(repr(images_u8.shape).encode())
         h.update(memoryview(images_u8).cast("B"))
         path = self.root / encoder.key / f"{h.hexdigest()[:24]}.safetensors"
+        hit = self._read(path, len(images_u8), encoder)
+        return hit if hit is not None else self._compute(path, encoder, images_u8)
+
+    def features_of(self, encoder: FrozenEncoder, source: str, frames: int,
+                    load: Callable[[], np.ndarray]) -> torch.Tensor:
+        """The features of the ``frames`` images that ``load()`` returns ((T, H, W, 3) uint8 at
+        the encoder's size), keyed by ``source``: a description that names that content
+        wherever it lies (e.g. a video file's sha256, the span, the size and the decoder's
+        version); ``load`` runs only on a miss. -> (T, C, h, w) float32."""
+        if self.root is None:
+            self.misses += 1
+            return encoder.features(np.ascontiguousarray(load()))
+        digest = hashlib.sha256(source.encode()).hexdigest()[:24]
+        path = self.root / encoder.key / f"src-{digest}.safetensors"
+        hit = self._read(path, frames, encoder)
+        if hit is not None:
+            return hit
+        images_u8 = np.ascontiguousarray(load())
+        if len(images_u8) != frames:
+            raise ValueError(f"{source}: {len(images_u8)} images, expected {frames}")
+        return self._compute(path, encoder, images_u8)
+
+    def _read(self, path: Path, frames: int, encoder: FrozenEncoder) -> torch.Tensor | None:
         if path.is_file():
             try:
                 feats = load_file(path)["features"]
-                if tuple(feats.shape) == (len(images_u8), *encoder.feature_shape):
+                if tuple(feats.shape) == (frames, *encoder.feature_shape):
                     self.hits += 1
                     return feats
             except (SafetensorError, OSError, KeyError):
                 pass  # a damaged entry is recomputed
+        return None
+
+    def _compute(self, path: Path, encoder: FrozenEncoder, images_u8: np.ndarray) -> torch.Tensor:
         self.misses += 1
         feats = encoder.features(images_u8)
         path.parent.mkdir(parents=True, exist_ok=True)

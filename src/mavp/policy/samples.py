@@ -79,6 +79,22 @@ class ArrayDataset:
         return self.meta.get(key)
 
 
+def _video_source(ds, index: int, camera: str, size: tuple[int, int]) -> str | None:
+    """What names one episode's images of ``camera`` decoded at ``size`` (W, H) without
+    decoding them: its video file's recorded sha256, the episode's span of it, the size and the
+    decoder's and resizer's versions; None for a dataset without checksums (in-memory arrays,
+    another tool's dataset), whose images are then keyed by their content."""
+    checksum = getattr(ds, "checksum", None)
+    sha = checksum(index, camera) if checksum is not None else None
+    if not sha:
+        return None
+    import av
+
+    start, end = ds.video_span(index, camera)
+    return (f"video {sha}; span {start!r}-{end!r} s; frames {ds.length(index)}; size "
+            f"{size[0]}x{size[1]}; av {av.__version__}; opencv {cv2.__version__}")
+
+
 class FrameTable:
     """Every frame of the chosen episodes, concatenated, with images decoded once.
 
@@ -128,10 +144,19 @@ class FrameTable:
                 poses.append(np.asarray(ep.frames[spec.pose_input_key], dtype=np.float32))
             actions.append(per_frame_actions(ep.frames, spec))
             for c, cam in enumerate(cameras):
-                frames = ds.images(i, cam, size=(w, h))
-                if frames.shape != (t_len, h, w, 3):
-                    raise ValueError(f"episode {i} camera {cam}: images {frames.shape}, "
-                                     f"expected {(t_len, h, w, 3)}")
+                def load(i=i, cam=cam, t_len=t_len):
+                    frames = ds.images(i, cam, size=(w, h))
+                    if frames.shape != (t_len, h, w, 3):
+                        raise ValueError(f"episode {i} camera {cam}: images {frames.shape}, "
+                                         f"expected {(t_len, h, w, 3)}")
+                    return frames
+
+                source = _video_source(ds, i, cam, (w, h)) if frozen is not None and not shifted_views else None
+                if source is not None:   # a cache hit decodes nothing
+                    self.features[0, o:o + t_len, c] = cache.features_of(frozen, source, t_len, load)
+                    bar.update()
+                    continue
+                frames = load()
                 if frozen is None:
                     self.images[o:o + t_len, c] = frames
                 else:
