@@ -43,10 +43,11 @@ class _Attention(nn.Module):
     """Multi-head attention of queries x (B, N, d) over context (B, M, d) (itself if None).
 
     Training on a CPU takes the explicit softmax(QK^T / sqrt(dh)) V (the softmax in float32),
-    whose backward is plain matrix products: PyTorch's CPU flash-attention kernel, which
-    ``scaled_dot_product_attention`` picks there, has a backward many times its forward at
-    these sizes (a 32-step chunk, 4 heads of 32), and under bf16 autocast it took half of a
-    training step. Inference and other devices keep ``scaled_dot_product_attention``."""
+    whose backward is plain matrix products: the backward of PyTorch's CPU flash-attention
+    kernel, which ``scaled_dot_product_attention`` picks there, is many times slower than its
+    forward at these sizes under bf16 autocast (docs/results/policy_recipe.md, "DP and FM
+    train 1.6-2.2x faster on a CPU"). Inference and other devices keep
+    ``scaled_dot_product_attention``."""
 
     def __init__(self, d: int, n_heads: int, dropout: float):
         super().__init__()
