@@ -32,9 +32,8 @@ class Primitive:
 
 @dataclass(frozen=True)
 class _Joint:
-    """One URDF joint as the forward kinematics uses it: child_from_parent motion
-    ``origin @ motion(q)``; q is cfg[name], or for a mimic joint cfg[mimic[0]] * mimic[1] +
-    mimic[2]."""
+    """One URDF joint as the forward kinematics uses it: parent_from_child = ``origin @
+    motion(q)``; q is cfg[name], or for a mimic joint cfg[mimic[0]] * mimic[1] + mimic[2]."""
 
     name: str
     kind: str            # "revolute" | "continuous" | "prismatic" | "fixed"
@@ -57,11 +56,16 @@ class _Chain:
                 raise RobotModelError(f"joint {j.name!r}: type {j.type!r} is not supported "
                                       "(revolute, continuous, prismatic or fixed)")
             axis = np.asarray(j.axis if j.axis is not None else (1.0, 0.0, 0.0), float)
-            mimic = None if j.mimic is None else (j.mimic.joint, float(j.mimic.multiplier or 1.0),
-                                                  float(j.mimic.offset or 0.0))
+            norm = float(np.linalg.norm(axis))
+            if j.type != "fixed" and not (np.isfinite(norm) and norm > 0):
+                raise RobotModelError(f"joint {j.name!r}: axis {axis.tolist()} has no direction")
+            mimic = None
+            if j.mimic is not None:
+                mimic = (j.mimic.joint, 1.0 if j.mimic.multiplier is None else float(j.mimic.multiplier),
+                         0.0 if j.mimic.offset is None else float(j.mimic.offset))
             joints.append(_Joint(j.name, j.type, j.parent, j.child,
                                  np.eye(4) if j.origin is None else np.asarray(j.origin, float),
-                                 axis / np.linalg.norm(axis), mimic))
+                                 axis / norm if norm > 0 else axis, mimic))
         self.root = urdf.base_link
         children: dict[str, list[_Joint]] = {}
         for j in joints:
