@@ -25,8 +25,11 @@ def _model(tmp_path: Path, urdf: str | None = None, drop_joint: str | None = Non
 
 
 def _scene_graph_poses(model: RobotModel, state) -> dict[str, np.ndarray]:
-    model.urdf.update_cfg(model.joint_config(state))
-    return {name: np.asarray(model.urdf.get_transform(name, model.base_link), float)
+    import yourdfpy
+
+    urdf = yourdfpy.URDF.load(model._urdf_path, build_scene_graph=True, load_meshes=False)
+    urdf.update_cfg(model.joint_config(state))
+    return {name: np.asarray(urdf.get_transform(name, model.base_link), float)
             for name in model.link_poses(state)}
 
 
@@ -65,3 +68,12 @@ def test_an_unsupported_joint_type_is_named(tmp_path):
     text = (EXAMPLE / "robot.urdf").read_text().replace('type="revolute"', 'type="planar"', 1)
     with pytest.raises(RobotModelError, match="type 'planar' is not supported"):
         _model(tmp_path, text)
+
+
+def test_a_moving_joint_without_an_axis_direction_is_named(tmp_path):
+    text = (EXAMPLE / "robot.urdf").read_text()
+    start = text.index('type="revolute"')
+    axis = text.index("<axis", start)
+    end = text.index("/>", axis)
+    with pytest.raises(RobotModelError, match="has no direction"):
+        _model(tmp_path, text[:axis] + '<axis xyz="0 0 0"' + text[end:])

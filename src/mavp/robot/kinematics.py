@@ -66,7 +66,11 @@ class _Chain:
             joints.append(_Joint(j.name, j.type, j.parent, j.child,
                                  np.eye(4) if j.origin is None else np.asarray(j.origin, float),
                                  axis / norm if norm > 0 else axis, mimic))
-        self.root = urdf.base_link
+        children_of_joints = {j.child for j in joints}
+        roots = [link.name for link in urdf.robot.links if link.name not in children_of_joints]
+        if len(roots) != 1:
+            raise RobotModelError(f"the URDF must be one tree with one root link, found roots {roots}")
+        self.root = roots[0]
         children: dict[str, list[_Joint]] = {}
         for j in joints:
             children.setdefault(j.parent, []).append(j)
@@ -125,7 +129,7 @@ class RobotModel:
         self._state_joints = joints
         self._gripper_travel = float(robot.get("gripper_travel_m", 0.04))
         try:
-            self.urdf = yourdfpy.URDF.load(str(urdf_path), build_scene_graph=True,
+            self.urdf = yourdfpy.URDF.load(str(urdf_path), build_scene_graph=False,
                                            load_meshes=False)
         except Exception as e:  # yourdfpy raises assorted XML / value errors
             raise RobotModelError(f"{urdf_path}: not a readable URDF ({e})") from None
