@@ -77,3 +77,10 @@ def test_a_moving_joint_without_an_axis_direction_is_named(tmp_path):
     end = text.index("/>", axis)
     with pytest.raises(RobotModelError, match="has no direction"):
         _model(tmp_path, text[:axis] + '<axis xyz="0 0 0"' + text[end:])
+
+
+def test_a_urdf_of_two_trees_is_refused(tmp_path):
+    text = (EXAMPLE / "robot.urdf").read_text()
+    end = text.rindex("</robot>")
+    with pytest.raises(RobotModelError, match="one tree with one root link"):
+        _model(tmp_path, text[:end] + '<link name="stray"/>\n' + text[end:])
