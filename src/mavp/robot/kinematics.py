@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from mavp.data import features as F
-from mavp.geometry import invert
+from mavp.geometry import invert, so3_exp
 from mavp.robot.cameras import PinholeCamera, RobotModelError, camera_from_calibration
 
 
@@ -95,17 +95,10 @@ class _Chain:
                 if j.kind == "prismatic":
                     motion[:3, 3] = q * j.axis
                 else:
-                    motion[:3, :3] = _axis_angle(j.axis, q)
+                    motion[:3, :3] = so3_exp(q * j.axis)
                 m = m @ motion
             out[j.child] = out[j.parent] @ m
         return out
-
-
-def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
-    """(3, 3) rotation by ``angle`` rad about the unit ``axis`` (Rodrigues)."""
-    x, y, z = axis
-    K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * (K @ K)
 
 
 class RobotModel:
