@@ -4,6 +4,7 @@ end — locally and through a local Ray instance with two CPUs, which must give 
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -324,7 +325,7 @@ def test_quick_q6_maps_the_other_tasks_from_fewer_demos_and_keeps_q8s_maps():
     """In the quick profile the four tasks only q6 records take q6_episodes demos per map; the two
     policy tasks keep map_episodes, so their q6 full map is still the map q8 and relabel use."""
     from mavp.eval.experiments import map_unit
-    from mavp.eval.tables import _q6_demos
+    from mavp.eval.tables import _header, _q6_demos
 
     p = PROFILES["quick"]
     assert p.q6_episodes < p.map_episodes
@@ -344,6 +345,11 @@ def test_quick_q6_maps_the_other_tasks_from_fewer_demos_and_keeps_q8s_maps():
     q6_records = [u for u in U.closure(units_for("q6", p)) if u.stage == "record"]
     assert all(u.config["episodes"] in (2, p.map_episodes, p.q6_episodes) for u in q6_records)
     assert "8 demos for" in _q6_demos(p) and "4 for the other tasks" in _q6_demos(p)
+    # and the tables' headers name the map each experiment's labels came from
+    assert "a map of the first 4;" in " ".join(_header("q5", p, "feedback"))
+    assert "a map of the first 8;" in " ".join(_header("q1-q3", p, "variants"))
+    mixed = " ".join(_header("q7", replace(p, q7_tasks=("lidded_box_packing", "bag_packing")), "families"))
+    assert "a map of the first 8 (lidded_box_packing), 4 (bag_packing);" in mixed
     assert _q6_demos(PROFILES["tiny"]) == "2 demos per task"
 
 

@@ -84,10 +84,14 @@ def _eval_result(cache: Cache, u: Unit) -> dict:
 _ODOMETRY = {"vo": "the head stereo VO", "wheel": "the base (wheel) odometry"}
 
 
-def _pose_source(p: BenchProfile) -> str:
+def _pose_source(p: BenchProfile, tasks: tuple[str, ...]) -> str:
+    """How the map-frame pose of ``tasks``' cells was obtained, with the demos each map holds."""
     if p.map_frame == "ground-truth":
         return "the simulator TRUE base pose (labels and run time)"
-    return (f"map localisation (labels: the demos localised in a map of the first {min(p.map_episodes, p.episodes)}; "
+    counts = {t: min(p.map_episodes, p.episodes) if t in p.tasks else p.q6_episodes for t in tasks}
+    first = (str(next(iter(counts.values()))) if len(set(counts.values())) <= 1
+             else ", ".join(f"{n} ({t})" for t, n in counts.items()))
+    return (f"map localisation (labels: the demos localised in a map of the first {first}; "
             f"run time: the head stereo pair localised in that map, {_ODOMETRY[p.odometry]} between fixes)")
 
 
@@ -117,7 +121,7 @@ def _header(q: str, p: BenchProfile, what: str) -> list[str]:
             f"{_steps_text(p)}, {p.rollouts} rollouts per cell from "
             f"held-out seeds {HELD_OUT_SEED}+ ({_ensemble_text(p)}). "
             f"Cells: success rate [95% Wilson interval] (successes/rollouts). "
-            f"Map-frame pose: {_pose_source(p)}.",
+            f"Map-frame pose: {_pose_source(p, experiment_tasks(p, q.split('-')[0]))}.",
             ""]
 
 
