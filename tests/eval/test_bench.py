@@ -342,6 +342,11 @@ def test_quick_q6_maps_the_other_tasks_from_fewer_demos_and_keeps_q8s_maps():
         policy_record, m = relabel.deps
         assert policy_record.config["episodes"] == p.episodes
         assert policy_record.deps == (m.deps[0],) and m.deps[0].config["episodes"] == p.map_episodes
+    # so does q5's conveyor record, from its q6 map's fewer demos: q5 records 20 demos, not 24
+    q5_records = [u for u in U.closure(units_for("q5", p)) if u.stage == "record"]
+    assert sorted(u.config["episodes"] for u in q5_records) == [p.q6_episodes, p.episodes]
+    assert [u.deps for u in q5_records if u.config["episodes"] == p.episodes] == [
+        tuple(u for u in q5_records if u.config["episodes"] == p.q6_episodes)]
     q6_records = [u for u in U.closure(units_for("q6", p)) if u.stage == "record"]
     assert all(u.config["episodes"] in (2, p.map_episodes, p.q6_episodes) for u in q6_records)
     assert "8 demos for" in _q6_demos(p) and "4 for the other tasks" in _q6_demos(p)

@@ -173,16 +173,23 @@ def _sim_params(no_base_error: bool = False) -> dict:
     return without_base_error(p) if no_base_error else p
 
 
+def map_demos(p: BenchProfile, task: str) -> int:
+    """How many of ``task``'s first demos its map is built from: ``map_episodes`` for a policy
+    task of the profile (``tasks``), ``q6_episodes`` for the tasks only q6 maps (0: no map)."""
+    return min(p.map_episodes, p.episodes) if task in p.tasks else p.q6_episodes
+
+
 def record_unit(p: BenchProfile, task: str, episodes: int | None = None, seed: int = 0,
                 sim_params: dict | None = None, what: str = "") -> Unit:
-    """``episodes`` demos of ``task`` (episode k has seed ``seed + k``). A policy task's full record
-    continues from a copy of its map's record (its first ``map_episodes``), so an experiment that
+    """``episodes`` demos of ``task`` (episode k has seed ``seed + k``). A task's full record
+    continues from a copy of its map's record (its first ``map_demos``), so an experiment that
     needs only the map (q6) records only those, and the two never record an episode twice."""
     n = episodes or p.episodes
     deps: tuple[Unit, ...] = ()
-    if task in p.tasks and seed == 0 and sim_params is None and 0 < p.map_episodes < n:
-        deps = (record_unit(p, task, p.map_episodes),)
-        what += f", continuing the x{p.map_episodes} record"
+    first = map_demos(p, task)
+    if seed == 0 and sim_params is None and 0 < first < n:
+        deps = (record_unit(p, task, first),)
+        what += f", continuing the x{first} record"
     cfg = {"task": task, "episodes": n, "seed": seed, "sim_params": sim_params or _sim_params(),
            "progress": p.progress}
     from mavp.sim.tasks import get_task
@@ -214,7 +221,7 @@ def map_unit(p: BenchProfile, task: str, variant: str, rec: Unit | None = None, 
     q6's ``full`` map is the very map relabelling and q8 localise in; ``q6_episodes`` for the
     others."""
     if rec is None:
-        rec = record_unit(p, task, min(p.map_episodes, p.episodes) if task in p.tasks else p.q6_episodes)
+        rec = record_unit(p, task, map_demos(p, task))
     episodes = episodes or rec.config["episodes"]
     cfg = {"variant": variant, "progress": p.progress, "episodes": list(range(episodes))}
     if p.map_threads is not None:
@@ -230,8 +237,7 @@ def map_unit(p: BenchProfile, task: str, variant: str, rec: Unit | None = None, 
 def encoder_unit(p: BenchProfile) -> Unit:
     """One frozen image encoder for every policy of ``p``, pretrained (``p.encoder``: PretrainConfig
     fields) on the frames of the map demos of all six tasks: the records maps and q6 use."""
-    recs = tuple(record_unit(p, t, min(p.map_episodes, p.episodes) if t in p.tasks else p.q6_episodes)
-                 for t in ALL_TASKS)
+    recs = tuple(record_unit(p, t, map_demos(p, t)) for t in ALL_TASKS)
     return Unit("encoder", dict(p.encoder or {}) | {"progress": p.progress}, recs,
                 label=f"image encoder pretrained on {len(recs)} tasks' map demos")
 

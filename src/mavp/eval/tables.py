@@ -27,6 +27,7 @@ from mavp.eval.experiments import (
     control_unit,
     eval_unit,
     experiment_tasks,
+    map_demos,
     map_eval_unit,
     map_unit,
     q8_eval_unit,
@@ -88,7 +89,7 @@ def _pose_source(p: BenchProfile, tasks: tuple[str, ...]) -> str:
     """How the map-frame pose of ``tasks``' cells was obtained, with the demos each map holds."""
     if p.map_frame == "ground-truth":
         return "the simulator TRUE base pose (labels and run time)"
-    counts = {t: min(p.map_episodes, p.episodes) if t in p.tasks else p.q6_episodes for t in tasks}
+    counts = {t: map_demos(p, t) for t in tasks}
     first = (str(next(iter(counts.values()))) if len(set(counts.values())) <= 1
              else ", ".join(f"{n} ({t})" for t, n in counts.items()))
     return (f"map localisation (labels: the demos localised in a map of the first {first}; "
