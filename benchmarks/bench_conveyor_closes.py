@@ -98,9 +98,9 @@ def main() -> None:
         list(out["rollouts"].items())
     for name, v in rows:
         rng = v["close_t_range_s"]
-        print(f"{name[:58]:58s} {str(v['successes']) + '/' + str(v['n']):>8s} "
-              f"{(f'{rng[0]:.1f}-{rng[1]:.1f}s' if rng else '-'):>10s} {v['slope'] if v['slope'] is not None else '-':>6} "
-              f"{v['r'] if v['r'] is not None else '-':>6}")
+        closes = f"{rng[0]:.1f}-{rng[1]:.1f}s" if rng else "-"
+        slope, r = ("-" if v[k] is None else v[k] for k in ("slope", "r"))
+        print(f"{name[:58]:58s} {str(v['successes']) + '/' + str(v['n']):>8s} {closes:>10s} {slope:>6} {r:>6}")
     print(f"wrote {args.out}")
 
 
