@@ -453,7 +453,7 @@ def _cells(res: dict) -> dict:
     return out
 
 
-def test_tiny_bench_writes_tables_figures_and_manifest(tiny_q5_local):
+def test_tiny_bench_writes_tables_figures_and_manifest(tiny_q5_local, monkeypatch):
     out, res = tiny_q5_local
     r = json.loads((out / "q5" / "results.json").read_text())
     assert r["schema"] == "mavp.bench/q5/1" and r["map_frame"] == "ground-truth" and r["odometry"] == "wheel"
@@ -475,10 +475,17 @@ def test_tiny_bench_writes_tables_figures_and_manifest(tiny_q5_local):
     assert not any(line.startswith("# q5") for line in report.splitlines())
     assert "## q5: feedforward" in report and "| ff+fb |" in report
     assert "](q5/feedback_ablation.png)" in report and "units computed" in report
-    # run again: everything comes from the cache and the tables are the same
+    assert "commit_at_end" not in m
+    # run again: everything comes from the cache and the tables are the same; the checkout moves
+    # during the run, so the manifest names the commit it started from and the one it ended on
+    from mavp.eval import bench
+
+    commits = iter(["a" * 40, "b" * 40, "b" * 40])
+    monkeypatch.setattr(bench, "_git_commit", lambda: next(commits))
     res2 = run_bench("q5", out, profile="tiny")
     m2 = json.loads((out / "manifest.json").read_text())
     assert all(e["cached"] for e in m2["units"]) and _cells(res2) == _cells(res)
+    assert m2["commit"] == "a" * 40 and m2["commit_at_end"] == "b" * 40
 
 
 def test_ray_executor_gives_the_same_cells(tiny_q5_local, tmp_path):

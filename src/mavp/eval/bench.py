@@ -107,6 +107,7 @@ def run_bench(experiment: str, out: str | Path, profile: str | BenchProfile = "q
     out = claim_output_dir(out, is_bench_folder, "bench output (manifest.json, cache/ or <q>/results.json)")
     p, units, skipped = _bench_units(experiment, profile, tasks, map_frame, odometry)
     cache = Cache(cache_dir or out / "cache")
+    commit = _git_commit()  # the code the run starts with (a checkout can move while it runs)
     t0 = time.time()
     wanted = [u for us in units.values() for u in us]
     if executor == "local":
@@ -132,11 +133,13 @@ def run_bench(experiment: str, out: str | Path, profile: str | BenchProfile = "q
         (qdir / "results.json").write_text(json.dumps(res, indent=2))
         (qdir / "table.md").write_text("\n".join(table["lines"]) + "\n")
         results[q] = res
-    manifest = {"schema": "mavp.bench/manifest/1", "experiment": experiment, "commit": _git_commit(),
+    manifest = {"schema": "mavp.bench/manifest/1", "experiment": experiment, "commit": commit,
                 "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
                 "machine": machine_info(), "versions": dependency_versions(),
                 "profile": p.name, "executor": executor, "sim_params_sha256": params_hash(_sim_params()),
                 "wall_s": time.time() - t0, "units": log.entries, "skipped": skipped}
+    if _git_commit() != commit:  # units that started after the checkout moved may have run its code
+        manifest["commit_at_end"] = _git_commit()
     out.mkdir(parents=True, exist_ok=True)
     (out / "manifest.json").write_text(json.dumps(manifest, indent=2))
     for q in units:  # each experiment keeps its own, so a later bench into the same OUT loses nothing
