@@ -514,7 +514,11 @@ def test_report_gathers_every_experiment_in_the_folder(tmp_path):
         "commit": "0123456789abcdef", "date": "2026-12-18", "profile": "quick", "executor": "ray", "wall_s": 600,
         "bench": "all", "units": [{"cached": True}, {"cached": False}]}))
     (tmp_path / "q7" / "manifest.json").write_text("{truncated")
+    (tmp_path / "q1" / "manifest_empty_cache.json").write_text(json.dumps({
+        "commit": "fedcba9876543210", "date": "2026-12-17", "profile": "quick", "executor": "ray", "wall_s": 1800,
+        "bench": "q1", "units": [{"cached": False}] * 3}))
     text = write_report(tmp_path).read_text()
+    assert "From an empty cache: commit fedcba9876, 2026-12-17" in text and "3 units computed, 0 taken" in text
     assert text.index("## q1-q3: variants") < text.index("## q7: families")  # the paper's order
     assert "commit 0123456789, 2026-12-18" in text and "10.0 min wall for `mavp bench all`" in text
     assert "1 units computed, 1 taken from the cache" in text and "no readable manifest" in text

@@ -507,6 +507,18 @@ TABLES = {"q1": table_q1, "q4": table_q4, "q5": table_q5, "q6": table_q6, "q7": 
 _LINK = re.compile(r"\]\((?![a-z]+:|/|#)([^)]+)\)")
 
 
+def _run_line(what: str, path: Path, q: str) -> str:
+    """'Run: commit ..., date, profile, executor, wall time; units computed / cached' of a manifest."""
+    try:
+        m = json.loads(path.read_text())
+        return (f"{what}: commit {(m.get('commit') or 'unknown')[:10]}, {m.get('date')}, profile `{m.get('profile')}`, "
+                f"executor `{m.get('executor')}`, {m.get('wall_s', 0) / 60:.1f} min wall for "
+                f"`mavp bench {m.get('bench', q)}`; {sum(not e['cached'] for e in m.get('units', []))} units "
+                f"computed, {sum(bool(e['cached']) for e in m.get('units', []))} taken from the cache.")
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        return f"{what}: no readable manifest ({exc.__class__.__name__})."
+
+
 def write_report(out: str | Path) -> Path:
     """``OUT/report.md``: the table of every experiment in ``OUT`` (benches run one at a time into
     the same folder add up), in the paper's order, each headed by the commit, date, profile and
@@ -519,14 +531,9 @@ def write_report(out: str | Path) -> Path:
         table = out / q / "table.md"
         if not table.exists():
             continue
-        try:
-            m = json.loads((out / q / "manifest.json").read_text())
-            run = (f"Run: commit {(m.get('commit') or 'unknown')[:10]}, {m.get('date')}, profile `{m.get('profile')}`, "
-                   f"executor `{m.get('executor')}`, {m.get('wall_s', 0) / 60:.1f} min wall for "
-                   f"`mavp bench {m.get('bench', q)}`; {sum(not e['cached'] for e in m.get('units', []))} units "
-                   f"computed, {sum(bool(e['cached']) for e in m.get('units', []))} taken from the cache.")
-        except (OSError, ValueError, KeyError, TypeError) as exc:
-            run = f"Run: no readable manifest ({exc.__class__.__name__})."
+        run = _run_line("Run", out / q / "manifest.json", q)
+        if (out / q / "manifest_empty_cache.json").exists():  # kept by hand beside a later run's (contract.md)
+            run += "\n\n" + _run_line("From an empty cache", out / q / "manifest_empty_cache.json", q)
         body = table.read_text().splitlines()
         title, body = ("#" + body[0], body[1:]) if body and body[0].startswith("# ") else (f"## {q}", body)
         while body and not body[0].strip():
