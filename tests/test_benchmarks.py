@@ -34,6 +34,7 @@ SMOKE = {
     "bench_mapping.py": "test_mapping", "bench_learning_curves.py": "test_learning_curves",
     "bench_map_completeness.py": "test_map_completeness",
     "bench_encoder.py": "test_encoder", "bench_checksums.py": "test_checksums",
+    "bench_conveyor_closes.py": "test_conveyor_closes",
 }
 
 
@@ -140,6 +141,20 @@ def test_learning_curves(tiny_q5_local, tmp_path):
     assert "0 to compute" in out, out  # the point is q5's ff+fb cell, computed once per session
     doc = _json(tmp_path / "learning_curves.json", "mavp.bench_learning_curves")
     assert [(p["task"], p["variant"], p["steps"]) for p in doc["points"]] == [("conveyor_picking", "map-pose-aug", 4)]
+
+
+def test_conveyor_closes(tiny_q5_local, tmp_path):
+    """The tiny bench's conveyor demos and its two evaluations (1 s rollouts: no close in them)."""
+    bench, _ = tiny_q5_local
+    demos = next((bench / "cache" / "record").iterdir())
+    evals = sorted((bench / "cache" / "eval").iterdir())
+    out = _run("bench_conveyor_closes.py", "--demos", demos, *[a for k, e in enumerate(evals)
+                                                              for a in ("--eval", f"cell {k}={e}")],
+               "--out", tmp_path / "closes.json")
+    doc = _json(tmp_path / "closes.json", "mavp.bench_conveyor_closes")
+    assert doc["demos"]["n"] == 2 and all(1.0 < t < 60.0 for t in doc["demos"]["close_t_range_s"]), out
+    assert sorted(doc["rollouts"]) == [f"cell {k}" for k in range(len(evals))]
+    assert all(r["n"] == 1 and r["closed"] == len(r["rows"]) for r in doc["rollouts"].values())
 
 
 def _learning_curves_module():
