@@ -480,7 +480,7 @@ def test_tiny_bench_writes_tables_figures_and_manifest(tiny_q5_local, monkeypatc
     # during the run, so the manifest names the commit it started from and the one it ended on
     from mavp.eval import bench
 
-    commits = iter(["a" * 40, "b" * 40, "b" * 40])
+    commits = iter(["a" * 40, "b" * 40])
     monkeypatch.setattr(bench, "_git_commit", lambda: next(commits))
     res2 = run_bench("q5", out, profile="tiny")
     m2 = json.loads((out / "manifest.json").read_text())

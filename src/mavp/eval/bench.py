@@ -138,8 +138,9 @@ def run_bench(experiment: str, out: str | Path, profile: str | BenchProfile = "q
                 "machine": machine_info(), "versions": dependency_versions(),
                 "profile": p.name, "executor": executor, "sim_params_sha256": params_hash(_sim_params()),
                 "wall_s": time.time() - t0, "units": log.entries, "skipped": skipped}
-    if _git_commit() != commit:  # units that started after the checkout moved may have run its code
-        manifest["commit_at_end"] = _git_commit()
+    end = _git_commit()
+    if end != commit:  # units that started after the checkout moved may have run its code
+        manifest["commit_at_end"] = end
     out.mkdir(parents=True, exist_ok=True)
     (out / "manifest.json").write_text(json.dumps(manifest, indent=2))
     for q in units:  # each experiment keeps its own, so a later bench into the same OUT loses nothing
