@@ -560,7 +560,7 @@ def test_policy_tables_say_when_their_map_is_incomplete(tmp_path):
     """A policy experiment on the map names each task's map quality in its table and results,
     and an incomplete map is a warning, not a key to look up."""
     from mavp.eval.experiments import map_unit
-    from mavp.eval.tables import map_lines, policy_maps
+    from mavp.eval.tables import map_lines, policy_maps, with_map_lines
 
     quick = PROFILES["quick"]
     cache = U.Cache(tmp_path)
@@ -573,6 +573,10 @@ def test_policy_tables_say_when_their_map_is_incomplete(tmp_path):
                                                 "selected_images": 342, "points": 7058}}
     text = "\n".join(map_lines(maps))
     assert "340/342 images registered" in text and "**INCOMPLETE**" in text and "**Warning:**" in text
+    # under a table (q7's ends on its last row) the note is a paragraph of its own, not a row
+    table = ["| task | cell |", "|---|---|", "| disassemble_and_deliver | 10/10 |"]
+    assert with_map_lines(table, maps)[3:5] == ["", map_lines(maps)[0]]
+    assert with_map_lines(table + ["", ""], maps) == with_map_lines(table, maps)
     assert policy_maps(cache, quick, "q6") == {}  # q6 reports its maps itself
     from dataclasses import replace
 

@@ -27,7 +27,7 @@ from mavp.eval.experiments import (
     units_for,
     with_tasks,
 )
-from mavp.eval.tables import TABLES, map_lines, policy_maps, result_odometry, write_report
+from mavp.eval.tables import TABLES, policy_maps, result_odometry, with_map_lines, write_report
 from mavp.eval.units import Cache, Unit, closure, run_local, run_ray
 from mavp.provenance import dependency_versions, machine_info
 
@@ -123,7 +123,7 @@ def run_bench(experiment: str, out: str | Path, profile: str | BenchProfile = "q
         table = TABLES[q](cache, p, qdir)
         maps = policy_maps(cache, p, q)
         if maps:
-            table = table | {"lines": table["lines"] + map_lines(maps),
+            table = table | {"lines": with_map_lines(table["lines"], maps),
                              "extra": table.get("extra", {}) | {"maps": maps}}
         res = {"schema": f"mavp.bench/{q}/1", "profile": p.name, "map_frame": _RESULT_MAP_FRAME.get(q, p.map_frame),
                "odometry": {"q6": "none", "q8": p.odometry}.get(q, result_odometry(p)),

@@ -490,6 +490,15 @@ def policy_maps(cache: Cache, p: BenchProfile, q: str) -> dict:
     return out
 
 
+def with_map_lines(lines: list[str], maps: dict) -> list[str]:
+    """A table's ``lines`` followed by the note on its maps (``map_lines``), after one blank
+    line: a paragraph right under a Markdown table would render as one more row of it."""
+    body = list(lines)
+    while body and not body[-1].strip():
+        body.pop()
+    return body + [""] + map_lines(maps)
+
+
 def map_lines(maps: dict) -> list[str]:
     """The table's note on its maps; an incomplete one is said in capitals, not left to a key."""
     lines = ["Maps the labels and run-time localisation came from: " + "; ".join(
