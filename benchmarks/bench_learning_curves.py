@@ -40,6 +40,12 @@ the validation loss falls is capacity or the task (failures stopping at the same
 step); the same curve with and without the base error says whether the error model is what
 costs success.
 
+``--encoder KEY=VALUE,...`` (a profile with a frozen encoder, ``quick-frozen``) pretrains the
+bench's encoder with those ``PretrainConfig`` fields changed, e.g. ``image_size=[256,192]``: its own
+encoder unit, and so its own trainings; named in the JSON (``encoder``) and the plot. With
+``--overrides feature_pool=null`` the policies read every feature-map cell instead of the
+profile's pooled tokens: together, the visual-capacity question (resolution, tokens).
+
 A point's optional fifth field is the policy family (``act``, the default, ``dp`` or ``fm``),
 trained with its preset as ``mavp bench q7`` trains it.
 """
@@ -117,12 +123,28 @@ def parse_overrides(text: str | None) -> dict:
 
 
 def points(profile: str, wanted, rollouts: int | None, overrides: dict | None = None,
-           park_hold_m: float = 0.0):
+           park_hold_m: float = 0.0, encoder: dict | None = None):
     """[(task, variant, steps, base_error, policy, eval unit)] of every (task, variant, steps,
     base_error[, policy]) in ``wanted`` (policy: "act" when left out), on the simulator's true
     pose (``map_frame="ground-truth"``), each trained with ``overrides`` on top of what the
-    profile gives it, and rolled out with the runtime's park hold where ``park_hold_m`` > 0."""
+    profile gives it, and rolled out with the runtime's park hold where ``park_hold_m`` > 0.
+    ``encoder``: ``PretrainConfig`` fields that change the profile's frozen encoder."""
     p = replace(PROFILES[profile], map_frame="ground-truth")
+    if encoder:
+        if p.encoder is None:
+            frozen = sorted(k for k, v in PROFILES.items() if v.encoder is not None)
+            raise ValueError(f"--encoder changes a frozen encoder, which profile {profile!r} does not "
+                             f"pretrain; use one that does: {frozen}")
+        import dataclasses
+
+        from mavp.policy.pretrain import PretrainConfig
+
+        fields = sorted(f.name for f in dataclasses.fields(PretrainConfig))
+        unknown = sorted(set(encoder) - set(fields))
+        if unknown:
+            raise ValueError(f"--encoder: unknown PretrainConfig fields {unknown}; choose from {fields}")
+        PretrainConfig(**(p.encoder | encoder))  # a bad value is one line here, not in a worker
+        p = replace(p, encoder=p.encoder | encoder)
     if rollouts:
         p = replace(p, rollouts=rollouts)
     p = replace(p, tasks=tuple(dict.fromkeys(p.tasks + tuple(t for t, *_ in wanted))))
@@ -339,6 +361,9 @@ def main() -> None:
                     help="roll out with the runtime's park hold (RuntimeConfig.park_hold_m, m; 0: off)")
     ap.add_argument("--overrides", default=None,
                     help="key=value,... training overrides for every point (a recipe), e.g. lr=3e-4")
+    ap.add_argument("--encoder", default=None,
+                    help="key=value,... PretrainConfig fields of the frozen encoder (a frozen profile), "
+                         "e.g. image_size=[256,192]")
     ap.add_argument("--profile", default="quick", choices=sorted(PROFILES))
     ap.add_argument("--rollouts", type=int, default=None, help="rollouts per point (default: the profile's)")
     ap.add_argument("--executor", default="local", choices=("local", "ray"))
@@ -360,10 +385,10 @@ def main() -> None:
         except ValueError as exc:
             ap.error(str(exc))
     try:
-        overrides = parse_overrides(args.overrides)
+        overrides, encoder = parse_overrides(args.overrides), parse_overrides(args.encoder)
+        pts = points(args.profile, wanted, args.rollouts, overrides, args.park_hold, encoder)
     except ValueError as exc:
         ap.error(str(exc))
-    pts = points(args.profile, wanted, args.rollouts, overrides, args.park_hold)
     cache = Cache(args.out / "cache")
     units = closure([u for *_, u in pts])
     todo = [u for u in units if not cache.done(u)]
@@ -378,13 +403,13 @@ def main() -> None:
     rows = summarise(cache, pts)
     args.out.mkdir(parents=True, exist_ok=True)
     result = {"schema": SCHEMA, "profile": args.profile, "map_frame": "ground-truth", "odometry": "wheel",
-              "policies": sorted({r["policy"] for r in rows}), "overrides": overrides,
+              "policies": sorted({r["policy"] for r in rows}), "overrides": overrides, "encoder": encoder,
               "park_hold_m": args.park_hold, "points": rows,
               "wall_s": time.time() - t0, "units": log.entries,
               "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "machine": machine_info(),
               "versions": dependency_versions()}
     (args.out / "learning_curves.json").write_text(json.dumps(result, indent=1))
-    plot(rows, args.out / "learning_curves.png", overrides)
+    plot(rows, args.out / "learning_curves.png", overrides | {f"encoder.{k}": v for k, v in encoder.items()})
     print("| task | policy | variant | base error | steps | success | val L1 | failed at (step: rollouts) | "
           "first park: median abs forward / left cm, yaw deg (within 2 cm, 2 deg) | first missed close: median "
           "forward / left / up cm from the object (rollouts) | last release off its point: median forward / left / "

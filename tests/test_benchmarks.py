@@ -167,6 +167,29 @@ def _learning_curves_module():
     return blc
 
 
+def test_learning_curves_encoder_fields_give_the_points_their_own_encoder():
+    """``--encoder``: a frozen profile's encoder with changed fields is another encoder unit, so
+    every training on it is another unit; a profile without one, or a field PretrainConfig lacks,
+    is refused before anything runs."""
+    from mavp.eval.units import closure
+
+    blc = _learning_curves_module()
+    want = [("disassemble_and_deliver", "velocity", 100, "on")]
+
+    def encoders(pts):
+        return [u for u in closure([pts[0][-1]]) if u.stage == "encoder"]
+
+    base = blc.points("quick-frozen", want, None)
+    big = blc.points("quick-frozen", want, None, {"feature_pool": None}, 0.0, {"image_size": [256, 192]})
+    (enc_base,), (enc_big,) = encoders(base), encoders(big)
+    assert enc_big.config["image_size"] == [256, 192] and "image_size" not in enc_base.config
+    assert enc_big.key != enc_base.key and big[0][-1].key != base[0][-1].key
+    with pytest.raises(ValueError, match="quick-frozen"):
+        blc.points("quick", want, None, None, 0.0, {"image_size": [256, 192]})
+    with pytest.raises(ValueError, match=r"unknown PretrainConfig fields \['image_width'\]; choose from"):
+        blc.points("quick-frozen", want, None, None, 0.0, {"image_width": 256})
+
+
 def test_learning_curves_first_park_ignores_a_pose_controllers_jitter():
     """``first_stop``: the first frame after driving from which the base stays within 1.5 cm
     for a second; 2 cm/s corrections while parked do not count as driving on."""
