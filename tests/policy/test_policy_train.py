@@ -155,8 +155,13 @@ def test_clear_errors_before_training(tmp_path):
     eps = make_episodes(2, length=8, seed=5)
     with pytest.raises(ValueError, match="pose_noise_sigma"):
         train_policy(eps, tmp_path / "a", variant="map-pose-aug", steps=1, overrides=SHORT)
-    with pytest.raises(ValueError, match="unknown override"):
+    with pytest.raises(ValueError, match=r"unknown override 'act.d_modle': act has no field 'd_modle'; "
+                                         r"its fields: \[.*'d_model'"):
         train_policy(eps, tmp_path / "b", steps=1, overrides={"act.d_modle": 8})
+    # another family's section (a recipe written for DP, given to an ACT training) names the sections there are
+    with pytest.raises(ValueError, match=r"unknown override 'dp.n_obs_steps': the sections of a 'act' training are "
+                                         r"\['encoder', 'act', 'train', 'variant'\]"):
+        train_policy(eps, tmp_path / "b", steps=1, overrides={"dp.n_obs_steps": 2})
     with pytest.raises(RuntimeError, match="CUDA"):
         if torch.cuda.is_available():
             raise RuntimeError("CUDA present: nothing to check")

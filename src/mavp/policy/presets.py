@@ -210,7 +210,13 @@ def _locate(key: str, policy: str) -> tuple[str, str]:
             return section, name
         if section in sections and name in _field_names(section):
             return section, name
-        raise ValueError(f"unknown override {key!r}")
+        if section in sections:
+            raise ValueError(f"unknown override {key!r}: {section} has no field {name!r}; its fields: "
+                             f"{sorted(_field_names(section))}")
+        if section == "variant":
+            raise ValueError(f"unknown override {key!r}: the variant's fields are {list(VARIANT_FIELDS)}")
+        raise ValueError(f"unknown override {key!r}: the sections of a {policy!r} training are "
+                         f"{[*sections, 'variant']} (a key without a section names its field alone)")
     if key in VARIANT_FIELDS:
         return "variant", key
     owners = [s for s in sections if key in _field_names(s)]
