@@ -292,6 +292,35 @@ def test_q8_localises_in_a_map_of_the_demos_and_shares_one_policy(tmp_path):
     assert (tmp_path / "session_drift.png").stat().st_size > 1000
 
 
+def test_q7_table_and_figure_from_the_cached_cells(tmp_path):
+    """q7's table holds one row per task with both variants of every family and the paper's
+    values, and its figure is linked under the table."""
+    from dataclasses import replace
+
+    from mavp.eval.tables import table_q7
+
+    p = replace(PROFILES["tiny"], families=("act", "dp"), q7_tasks=("disassemble_and_deliver", "bag_packing"),
+                tasks=("disassemble_and_deliver", "bag_packing"))
+    cache = U.Cache(tmp_path / "cache")
+    evals = units_for("q7", p)
+    assert len(evals) == 2 * 2 * 2  # tasks x families x (velocity, map-pose-aug)
+    for k, u in enumerate(evals):
+        d = cache.path(u)
+        d.mkdir(parents=True)
+        (d / "eval.json").write_text(json.dumps({"rollouts": 4, "successes": k % 5, "success_rate": (k % 5) / 4,
+                                                 "success_ci95": [0.0, 1.0]}))
+    t = table_q7(cache, p, tmp_path)
+    cells = t["cells"]
+    assert set(cells) == {"disassemble_and_deliver", "bag_packing"}
+    assert cells["bag_packing"]["dp"]["map-pose-aug"]["paper_value"] == 68
+    assert [c["successes"] for task in cells.values() for fam in task.values() for c in fam.values()] == \
+        [k % 5 for k in range(8)]
+    rows = [line for line in t["lines"] if line.startswith("| bag_packing")]
+    assert len(rows) == 1 and "18% / 66%" in rows[0] and "28% / 68%" in rows[0]
+    assert "![success per family and task against the paper (red ticks)](families.png)" in t["lines"]
+    assert (tmp_path / "families.png").stat().st_size > 1000
+
+
 def test_q6_variants_start_from_the_full_map_which_is_q8s():
     """q6's graph: one full map per task (the very map q8 localises in, from the policy demos'
     record) and each ablation built from a copy of it; every map localises the same held-out

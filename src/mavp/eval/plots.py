@@ -1,5 +1,5 @@
-"""The bench's figures beside its tables (``mavp.eval.tables``): q5's feedback ablation and q8's
-estimate drift over a session."""
+"""The bench's figures beside its tables (``mavp.eval.tables``): q5's feedback ablation, q7's
+policy families against the paper, and q8's estimate drift over a session."""
 
 from __future__ import annotations
 
@@ -61,6 +61,48 @@ def plot_session_drift(cells: dict, path: Path) -> bool:
             ax.grid(alpha=0.3)
             ax.legend(fontsize=8)
     fig.suptitle("initial alignment only vs ongoing map localisation", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
+
+
+def plot_policy_families(cells: dict, path: Path, title: str = "") -> bool:
+    """q7 (Table V) as bars: one panel per policy family (stacked), for each task the success of
+    velocity (V) and map-pose-aug (P) with their 95% intervals, the paper's value as a red tick.
+    ``cells``: {task: {family: {variant: cell}}} (``tables.table_q7``); False when empty."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = list(cells)
+    families = list(dict.fromkeys(f for t in tasks for f in cells[t]))
+    if not tasks or not families:
+        return False
+    variants = (("velocity", "V", "tab:gray"), ("map-pose-aug", "P", "tab:blue"))
+    fig, axes = plt.subplots(len(families), 1, figsize=(2.0 + 1.5 * len(tasks), 0.6 + 2.4 * len(families)),
+                             squeeze=False, sharex=True)
+    x = np.arange(len(tasks))
+    for ax, fam in zip(axes[:, 0], families, strict=True):
+        for k, (variant, short, colour) in enumerate(variants):
+            c = [cells[t].get(fam, {}).get(variant) for t in tasks]
+            rate = np.array([np.nan if v is None else 100 * v["success_rate"] for v in c])
+            lo = np.array([np.nan if v is None else 100 * v["success_ci95"][0] for v in c])
+            hi = np.array([np.nan if v is None else 100 * v["success_ci95"][1] for v in c])
+            pos = x + (k - 0.5) * 0.38
+            ax.bar(pos, np.nan_to_num(rate), width=0.36, color=colour, label=short,
+                   yerr=[np.nan_to_num(rate - lo), np.nan_to_num(hi - rate)], capsize=2,
+                   error_kw={"lw": 0.8, "ecolor": "0.35"})
+            paper = [np.nan if v is None or v.get("paper_value") is None else v["paper_value"] for v in c]
+            ax.scatter(pos, paper, marker="_", s=220, linewidths=2.2, color="tab:red", zorder=3,
+                       label="paper" if k == len(variants) - 1 else None)
+        ax.set_ylabel(f"{fam.upper()}: success (%)", fontsize=9)
+        ax.set_ylim(0, 105)
+        ax.grid(axis="y", alpha=0.3)
+    axes[-1, 0].set_xticks(x, [t.replace("_", " ") for t in tasks], fontsize=8)
+    axes[0, 0].legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    fig.suptitle(title or "Q7: policy families, velocity (V) vs map-pose-aug (P)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

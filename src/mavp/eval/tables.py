@@ -37,7 +37,7 @@ from mavp.eval.experiments import (
     train_unit,
     wrong_scene_task,
 )
-from mavp.eval.plots import plot_feedback_ablation, plot_session_drift
+from mavp.eval.plots import plot_feedback_ablation, plot_policy_families, plot_session_drift
 from mavp.eval.rollout import HELD_OUT_SEED
 from mavp.eval.units import Cache, Unit
 
@@ -437,6 +437,10 @@ def table_q7(cache: Cache, p: BenchProfile, out: Path) -> dict:
                 row.append(_fmt(c))
             row.append(f"{_paper(pv[0])} / {_paper(pv[1])}")
         lines.append("| " + " | ".join(row) + " |")
+    pose = "map" if p.map_frame == "map" else "simulator true pose"
+    if plot_policy_families(cells, out / "families.png", f"Q7, velocity (V) vs map-pose-aug (P): profile {p.name}, "
+                                                         f"pose source {pose}, {p.rollouts} rollouts per bar"):
+        lines += ["", "![success per family and task against the paper (red ticks)](families.png)", ""]
     return {"cells": cells, "lines": lines}
 
 
