@@ -53,6 +53,7 @@ trained with its preset as ``mavp bench q7`` trains it.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import time
 from dataclasses import replace
@@ -135,8 +136,6 @@ def points(profile: str, wanted, rollouts: int | None, overrides: dict | None = 
             frozen = sorted(k for k, v in PROFILES.items() if v.encoder is not None)
             raise ValueError(f"--encoder changes a frozen encoder, which profile {profile!r} does not "
                              f"pretrain; use one that does: {frozen}")
-        import dataclasses
-
         from mavp.policy.pretrain import PretrainConfig
 
         fields = sorted(f.name for f in dataclasses.fields(PretrainConfig))
