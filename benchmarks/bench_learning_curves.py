@@ -25,6 +25,9 @@ simulator's true base pose (``map_frame: ground-truth``), as in the quick bench'
 Each point also says where its rollouts first park against where the demos first park
 (``first_park``: forward / left cm and yaw deg in the frame of the demos' median first stop, by
 the simulator's true base pose), which is what a base that cannot park precisely shows first,
+beside how far the demos' own commands, executed exactly, would have parked from where the demos
+truly parked (``demo_command_drift_*``: the per-demo spread of it is the base error that the
+demonstrator corrected on the true pose, and that a velocity policy has to correct by sight),
 and how much of its start heading error each point keeps at that park (``start_yaw_kept``: 1
 = none of it corrected), and where the hand was at each failed rollout's first gripper close
 that held nothing (``missed_close``: forward / left / up cm from the nearest object's grasp
@@ -203,6 +206,22 @@ def start_yaw_kept(start_deg: np.ndarray, park_deg: np.ndarray) -> float | None:
     return round(float(np.linalg.lstsq(a, park_deg, rcond=None)[0][0]), 3)
 
 
+def command_drift(poses: np.ndarray, velocity: np.ndarray, hz: float, k: int) -> list[float]:
+    """Where a base that executed its commands exactly would be at frame ``k``, against where it
+    is (``poses``, (T, 3) true x, y, yaw): forward / left cm in the frame of ``poses[k]`` and yaw
+    deg. ``velocity``: (T, 3) commanded body-frame (vx, vy, wz), integrated from ``poses[0]``.
+    For a demo, the part of it that differs between demos is the correction its demonstrator
+    closed on the true pose, which a velocity policy must close by what it sees."""
+    from mavp.geometry import se2_relative
+
+    pose = np.asarray(poses[0], float).copy()
+    for vx, vy, wz in np.asarray(velocity, float)[:k]:
+        c, s = np.cos(pose[2]), np.sin(pose[2])
+        pose += np.array([c * vx - s * vy, s * vx + c * vy, wz]) / hz
+    d = se2_relative(np.asarray(poses[k], float), pose)
+    return [100 * float(d[0]), 100 * float(d[1]), float(np.degrees(d[2]))]
+
+
 def first_park(cache: Cache, labels: Unit, rollouts: list[dict]) -> dict:
     """Where each rollout first parks against where the demos first park (the median of their
     first stops, by the simulator's true base pose): forward and left offsets (cm) in the frame
@@ -213,14 +232,17 @@ def first_park(cache: Cache, labels: Unit, rollouts: list[dict]) -> dict:
     from mavp.geometry import se2_relative
 
     ds = Dataset(cache.path(labels))
-    stops = []
+    stops, drift = [], []
     for i in ds.episode_indices:
-        p = np.asarray(ds.episode(i).frames[F.BASE_POSE_MAP], float)
+        frames = ds.episode(i).frames
+        p = np.asarray(frames[F.BASE_POSE_MAP], float)
         k = first_stop(p, float(ds.fps))
         if k is not None:
             stops.append(p[k])
+            drift.append(command_drift(p, F.action_part(frames, F.BASE_VELOCITY), float(ds.fps), k))
     if not stops:
         return {}
+    drift = np.array(drift)
     s = np.array(stops)
     ref = np.array([np.median(s[:, 0]), np.median(s[:, 1]), np.arctan2(np.sin(s[:, 2]).mean(), np.cos(s[:, 2]).mean())])
 
@@ -241,6 +263,11 @@ def first_park(cache: Cache, labels: Unit, rollouts: list[dict]) -> dict:
     demo = np.array([ref_from(p) for p in s])
     return {"reference": ref.round(4).tolist(), "demos": len(s),
             "demo_spread_median_abs": np.median(np.abs(demo), 0).round(2).tolist(),
+            # the demos' commands alone, against their true first park: the median (what latency and
+            # acceleration limits do to every demo alike) and the median abs deviation from it (the
+            # per-demo correction of the base error that the demonstrator closed)
+            "demo_command_drift_median": np.median(drift, 0).round(2).tolist(),
+            "demo_command_drift_spread_median_abs": np.median(np.abs(drift - np.median(drift, 0)), 0).round(2).tolist(),
             "rollouts": offsets, "parked": int(len(got)),
             "start_yaw_kept": start_yaw_kept(np.array(start_yaw), got[:, 2]),
             "median_abs_forward_left_cm_yaw_deg": np.median(np.abs(got), 0).round(2).tolist() if len(got) else None,

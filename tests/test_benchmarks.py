@@ -202,6 +202,24 @@ def test_learning_curves_first_park_ignores_a_pose_controllers_jitter():
     assert blc.first_stop(np.zeros((30, 3)), 10.0) is None  # never moved
 
 
+def test_command_drift_is_zero_for_a_base_that_executes_its_commands_and_the_shortfall_otherwise():
+    blc = _learning_curves_module()
+    hz, n = 10.0, 40
+    cmd = np.tile([0.2, 0.05, 0.1], (n, 1))  # forward, left and turning, body frame
+
+    def drive(gain: float) -> np.ndarray:
+        poses = [np.array([1.0, -2.0, 0.3])]
+        for vx, vy, wz in gain * cmd[:-1]:
+            x, y, yaw = poses[-1]
+            c, s = np.cos(yaw), np.sin(yaw)
+            poses.append(np.array([x + (c * vx - s * vy) / hz, y + (s * vx + c * vy) / hz, yaw + wz / hz]))
+        return np.array(poses)
+
+    assert np.allclose(blc.command_drift(drive(1.0), cmd, hz, n - 1), 0.0, atol=1e-9)
+    short = blc.command_drift(drive(0.9), cmd, hz, n - 1)  # a base 10% slow: the commands would have gone further
+    assert short[0] > 0 and np.isclose(short[2], np.degrees(0.1 * 0.1 * (n - 1) / hz))
+
+
 def test_start_yaw_kept_is_one_for_a_base_that_never_turns_and_zero_for_one_that_corrects():
     blc = _learning_curves_module()
     start = np.array([-9.0, -4.0, 0.5, 3.0, 8.0])
