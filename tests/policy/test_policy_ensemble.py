@@ -49,3 +49,30 @@ def test_angles_average_on_the_circle():
 def test_rejects_bad_chunks():
     with pytest.raises(ValueError, match=r"\(4, D\)"):
         TemporalEnsembler(0.1, 4).update(np.zeros((3, 2)))
+
+
+def test_newest_dims_take_the_newest_prediction_and_the_others_the_average():
+    """A body-frame velocity (dim 0 here) goes stale as the robot moves: it takes the newest
+    chunk's value, while an absolute target (dim 1) keeps the ensemble's average."""
+    rng = np.random.default_rng(1)
+    chunks = rng.normal(size=(9, 4, 2))
+    both = TemporalEnsembler(m=0.3, chunk_size=4)
+    newest = TemporalEnsembler(m=0.3, chunk_size=4, newest_dims=(0,))
+    for t, c in enumerate(chunks):
+        avg, out = both.update(c), newest.update(c)
+        assert out[0] == c[0, 0]  # the chunk predicted now, at its first step
+        assert out[1] == pytest.approx(avg[1], rel=1e-12)
+        assert t == 0 or out[0] != pytest.approx(avg[0])
+    with pytest.raises(ValueError, match=r"newest_dims \[2\] out of range for chunks of 2 dims"):
+        TemporalEnsembler(0.1, 4, newest_dims=(2,)).update(np.zeros((4, 2)))
+
+
+def test_ensemble_newest_names_action_parts():
+    from mavp.policy.ensemble import check_ensemble_newest
+
+    assert check_ensemble_newest("base, arm,base", True) == ("base", "arm")
+    assert check_ensemble_newest(["gripper"], True) == ("gripper",) and check_ensemble_newest(None, False) == ()
+    with pytest.raises(ValueError, match=r"unknown action parts \['wheels'\]; choose from \['base', 'torso'"):
+        check_ensemble_newest(["wheels"], True)
+    with pytest.raises(ValueError, match="needs temporal ensembling"):
+        check_ensemble_newest(["base"], False)

@@ -82,6 +82,23 @@ def test_pose_targets_have_wrapped_yaw_and_step_ensembles(runs):
                                chunks[3]["arm"][0], atol=1e-6)
 
 
+def test_step_takes_the_newest_chunk_for_the_parts_named(runs):
+    """``ensemble_newest=("base",)``: the base part of ``step`` is the newest chunk's first step,
+    the arm still the ensemble's average."""
+    policy = load_policy(runs["pose"], temporal_ensemble_m=0.1, ensemble_newest=("base",))
+    ep = runs["eps"][0]
+    policy.reset()
+    chunks, actions = [], []
+    for t in range(3):
+        obs = _obs(ep, t, policy.cameras)
+        chunks.append(policy.predict(obs))
+        actions.append(policy.step(obs))
+    np.testing.assert_allclose(actions[2]["base"], chunks[2]["base"][0], atol=1e-6)
+    w = np.exp(-0.1 * np.arange(2))
+    expected = (w[0] * chunks[0]["arm"][1] + w[1] * chunks[1]["arm"][0]) / w.sum()
+    np.testing.assert_allclose(actions[1]["arm"], expected, atol=1e-6)
+
+
 def test_not_a_run_is_a_clear_error(tmp_path):
     with pytest.raises(FileNotFoundError, match="no config.json"):
         load_policy(tmp_path)

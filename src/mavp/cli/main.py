@@ -436,7 +436,7 @@ def policy_replay(run: Path = typer.Argument(..., help="training run folder"),
 # mavp eval's options in --print-config's order; their defaults are EvalConfig's
 _EVAL_OPTIONS = ("run", "task", "rollouts", "seed", "out", "map", "pose_noise", "pose_noise_model", "pose_noise_scale",
                  "controller", "localisation", "odometry", "pose_source", "localise_every", "video", "workers",
-                 "replan_every", "temporal_ensemble", "session_trials", "rerun", "park_hold_m")
+                 "replan_every", "temporal_ensemble", "ensemble_newest", "session_trials", "rerun", "park_hold_m")
 
 
 def _eval_defaults() -> dict:
@@ -473,6 +473,8 @@ def eval_cmd(run: Path = typer.Argument(..., help="training run folder"),
                                                            "trials the base drives back under its own estimate (Q8)"),
              temporal_ensemble: bool = typer.Option(None, "--temporal-ensemble", help="query every step, ACT "
                                                                                         "ensembling (as mavp bench)"),
+             ensemble_newest: str = typer.Option(None, help="with --temporal-ensemble: action parts (e.g. base) "
+                                                            "taken from the newest chunk, not averaged"),
              park_hold_m: float = typer.Option(None, "--park-hold", help="m: once parked, the base holds against "
                                                                          "targets that creep less than this (0: off)"),
              workers: int = typer.Option(None), as_json: bool = typer.Option(False, "--json"),
@@ -484,7 +486,8 @@ def eval_cmd(run: Path = typer.Argument(..., help="training run folder"),
                        localisation=localisation,
                        odometry=odometry, pose_source=pose_source,
                        localise_every=localise_every, video=video, workers=workers, session_trials=session_trials,
-                       rerun=rerun, temporal_ensemble=temporal_ensemble, park_hold_m=park_hold_m),
+                       rerun=rerun, temporal_ensemble=temporal_ensemble, ensemble_newest=ensemble_newest,
+                       park_hold_m=park_hold_m),
                   config, print_config, types={"replan_every": int})
     from mavp.eval.rollout import EvalConfig, claim_eval_dir, evaluate
 
@@ -506,7 +509,8 @@ def eval_cmd(run: Path = typer.Argument(..., help="training run folder"),
                       map=None if cfg["map"] is None else str(cfg["map"]), localise_every=int(cfg["localise_every"]),
                       video=int(cfg["video"]),
                       replan_every=None if cfg["replan_every"] is None else int(cfg["replan_every"]),
-                      temporal_ensemble=bool(cfg["temporal_ensemble"]), session_trials=int(cfg["session_trials"]),
+                      temporal_ensemble=bool(cfg["temporal_ensemble"]), ensemble_newest=cfg["ensemble_newest"] or (),
+                      session_trials=int(cfg["session_trials"]),
                       rerun=int(cfg["rerun"]), park_hold_m=float(cfg["park_hold_m"]))
     result = evaluate(ecfg, out_dir=out_dir, progress=not as_json)
     save_config(Path(out_dir) / "eval_config.json", "eval", cfg)

@@ -34,7 +34,9 @@ class RuntimeOptions:
     the alignment mode (``LOCALISATION_MODES``); ``localise_every``: control steps between map
     queries; ``controller``: ff | ff+fb; ``replan_every``: control steps run from a chunk (None:
     ACT ``ACT_REPLAN_EVERY``, DP / FM their ``action_steps``); ``temporal_ensemble``: query
-    every step, ACT's ensembling; ``pose_noise`` / ``pose_noise_model`` / ``pose_noise_sigma``:
+    every step, ACT's ensembling; ``ensemble_newest``: the action parts that take the newest
+    chunk's value instead of the ensemble's average (e.g. ``("base",)``: a velocity variant's
+    body-frame command, ``mavp.policy.ensemble``); ``pose_noise`` / ``pose_noise_model`` / ``pose_noise_sigma``:
     Q4's pose-input noise (``mavp.control.runtime.check_pose_noise``); ``max_speed_xy`` (m/s),
     ``max_yaw_rate`` (rad/s): the caps of the base command; ``policy_seed``: the policy's
     sampler's (DP / FM); ``park_hold_m``: the runtime's park hold (``RuntimeConfig.park_hold_m``;
@@ -48,6 +50,7 @@ class RuntimeOptions:
     controller: str = "ff+fb"
     replan_every: int | None = None
     temporal_ensemble: bool = False
+    ensemble_newest: tuple[str, ...] = ()
     pose_noise: str = "none"
     pose_noise_model: str = "fresh"
     pose_noise_sigma: tuple[float, float, float] | None = None
@@ -71,6 +74,11 @@ class RuntimeOptions:
                              f"feedback), got {self.controller!r}")
         if self.replan_every is not None and self.replan_every < 1:
             raise ValueError(f"replan_every must be >= 1 or None, got {self.replan_every}")
+        from mavp.policy.ensemble import check_ensemble_newest
+
+        # a list (from JSON or YAML) or "base,arm" becomes a tuple
+        object.__setattr__(self, "ensemble_newest", check_ensemble_newest(self.ensemble_newest,
+                                                                          self.temporal_ensemble))
         # a list (from JSON or YAML) becomes a tuple of floats
         object.__setattr__(self, "pose_noise_sigma",
                            check_pose_noise(self.pose_noise, self.pose_noise_model, self.pose_noise_sigma))
@@ -149,7 +157,8 @@ def assemble(run: str | Path, options: RuntimeOptions) -> Runtime:
     )
     from mavp.policy import load_policy
 
-    policy = load_policy(run, temporal_ensemble_m=0.01 if options.temporal_ensemble else None, seed=options.policy_seed)
+    policy = load_policy(run, temporal_ensemble_m=0.01 if options.temporal_ensemble else None, seed=options.policy_seed,
+                         ensemble_newest=options.ensemble_newest)
     kind = choose_pose_source(policy.spec, options)
     map_path = None
     if kind == "map":

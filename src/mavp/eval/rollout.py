@@ -50,6 +50,7 @@ class EvalConfig:
     localise_every: int = RuntimeOptions.localise_every  # control steps between map queries (pose_source="map")
     replan_every: int | None = None  # None: ACT 10, DP / FM their action_steps (24 in the paper)
     temporal_ensemble: bool = False
+    ensemble_newest: tuple[str, ...] = ()  # action parts taken from the newest chunk (RuntimeOptions)
     park_hold_m: float = RuntimeOptions.park_hold_m  # > 0: a parked base holds against targets that creep
     workers: int = 0  # 0: mavp.parallel.default_workers()
     max_duration_s: float | None = None
@@ -72,7 +73,8 @@ class EvalConfig:
         if self.pose_noise_scale and self.pose_noise != "none":
             raise ValueError(f"give either a pose_noise level or pose_noise_scale, not both "
                              f"(got {self.pose_noise!r} and {self.pose_noise_scale})")
-        self.runtime_options(None)  # the options the runtime shares with mavp serve: checked there
+        # the options the runtime shares with mavp serve: checked there (a list or "base,arm" -> a tuple)
+        object.__setattr__(self, "ensemble_newest", self.runtime_options(None).ensemble_newest)
 
     def runtime_options(self, frame: str | None, pose_noise_sigma=None) -> RuntimeOptions:
         """The runtime's options for a variant whose pose is in ``frame`` (``VariantSpec.pose_frame``);
@@ -80,7 +82,8 @@ class EvalConfig:
         return RuntimeOptions(pose_source=self.pose_source if frame == "map" else "auto", odometry=self.odometry,
                               map=self.map, localisation=self.localisation, localise_every=self.localise_every,
                               controller=self.controller, replan_every=self.replan_every,
-                              temporal_ensemble=self.temporal_ensemble, pose_noise=self.pose_noise,
+                              temporal_ensemble=self.temporal_ensemble, ensemble_newest=self.ensemble_newest,
+                              pose_noise=self.pose_noise,
                               pose_noise_model=self.pose_noise_model, pose_noise_sigma=pose_noise_sigma,
                               park_hold_m=self.park_hold_m)
 

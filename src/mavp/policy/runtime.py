@@ -29,7 +29,7 @@ import torch
 from mavp.data.features import STATE_DIM
 from mavp.policy import checkpoint as ckpt_io
 from mavp.policy.encoder import images_to_float
-from mavp.policy.ensemble import TemporalEnsembler
+from mavp.policy.ensemble import TemporalEnsembler, check_ensemble_newest
 from mavp.policy.families import action_steps, build_policy, chunk_size, obs_steps
 from mavp.policy.frozen import FrozenEncoder, load_run_encoder
 from mavp.policy.normalize import Normalizer, wrap_angle
@@ -41,13 +41,15 @@ class LoadedPolicy:
 
     ``temporal_ensemble_m``: if set, ``step(obs)`` returns one temporally ensembled action
     per call (ACT's exponential weights w_i = exp(-m i)); ``predict`` always returns chunks.
+    ``ensemble_newest``: action parts (``ACTION_PARTS`` names) that ``step`` takes from the
+    newest chunk instead of the average (``TemporalEnsembler.newest_dims``).
     ``action_steps``: how many steps of a chunk the family is meant to execute (DP / FM: 24
     of 32 in the paper; ACT: the whole chunk).
     """
 
     def __init__(self, model: torch.nn.Module, normalizer: Normalizer, config: dict,
                  spec: VariantSpec, step: int, temporal_ensemble_m: float | None = None,
-                 seed: int = 0, frozen: FrozenEncoder | None = None):
+                 seed: int = 0, frozen: FrozenEncoder | None = None, ensemble_newest: tuple[str, ...] = ()):
         self.model, self.normalizer, self.config = model.eval(), normalizer, config
         self.spec, self.variant, self.step_trained = spec, config["variant"], step
         self.policy = config["policy"]
@@ -61,8 +63,10 @@ class LoadedPolicy:
         self.action_steps = action_steps(self.policy, config["hyper"])
         self.generator = torch.Generator().manual_seed(int(seed))
         self._history: list[dict[str, torch.Tensor]] = []
+        newest = tuple(d for part in check_ensemble_newest(ensemble_newest, temporal_ensemble_m is not None)
+                       for d in range(ACTION_PARTS[part].start, ACTION_PARTS[part].stop))
         self._ensembler = (TemporalEnsembler(temporal_ensemble_m, self.chunk_size,
-                                             spec.action_angle_dims)
+                                             spec.action_angle_dims, newest)
                            if temporal_ensemble_m is not None else None)
 
     def reset(self, seed: int | None = None) -> None:
@@ -168,11 +172,11 @@ def _vector(value, dim: int, name: str) -> np.ndarray:
 
 def load_policy(run_dir, checkpoint: str | Path | None = None,
                 temporal_ensemble_m: float | None = None, use_ema: bool = True,
-                seed: int = 0) -> LoadedPolicy:
+                seed: int = 0, ensemble_newest: tuple[str, ...] = ()) -> LoadedPolicy:
     """Load the newest checkpoint of ``run_dir`` (or ``checkpoint``) on the CPU.
 
     use_ema: take the EMA weights where the checkpoint has them (DP / FM); seed: of the
-    generator DP / FM sample their chunks with."""
+    generator DP / FM sample their chunks with; ensemble_newest: see ``LoadedPolicy``."""
     run_dir = Path(run_dir)
     config_path = run_dir / "config.json"
     if not config_path.is_file():
@@ -198,4 +202,4 @@ def load_policy(run_dir, checkpoint: str | Path | None = None,
     else:
         ckpt_io.load_model(ckpt, model)
     return LoadedPolicy(model, Normalizer.from_json(state["normalizer"]), config, spec,
-                        int(state["step"]), temporal_ensemble_m, seed, frozen)
+                        int(state["step"]), temporal_ensemble_m, seed, frozen, ensemble_newest)
