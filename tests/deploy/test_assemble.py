@@ -33,6 +33,20 @@ def test_the_odometry_is_wheel_or_vo_everywhere_and_old_spellings_say_so():
         RuntimeOptions(pose_source="true")
 
 
+def test_ensemble_newest_is_checked_alike_in_eval_serve_and_the_runtime(run):
+    """The parts a runtime takes from the newest chunk: a list or "a,b" becomes a tuple everywhere,
+    they need temporal ensembling, and the loaded policy's ensembler takes exactly their dims."""
+    for make in (lambda **k: RuntimeOptions(**k), lambda **k: EvalConfig(run="r", task="t", **k),
+                 lambda **k: ServeConfig(**k)):
+        assert make(temporal_ensemble=True, ensemble_newest="base, gripper").ensemble_newest == ("base", "gripper")
+        assert make(temporal_ensemble=True, ensemble_newest=["base"]).ensemble_newest == ("base",)
+        with pytest.raises(ValueError, match="needs temporal ensembling"):
+            make(ensemble_newest=["base"])
+    rt = assemble(run, RuntimeOptions(temporal_ensemble=True, ensemble_newest=("base", "gripper"),
+                                      pose_source="ground-truth"))
+    assert rt.policy._ensembler.newest_dims == (0, 1, 2, 19, 20)
+
+
 def test_the_pose_source_follows_the_variant():
     auto, vo = RuntimeOptions(), RuntimeOptions(odometry="vo")
     assert [choose_pose_source(s, auto) for s in (MAP, ODOM, BODY)] == ["map", "odometry", "odometry"]

@@ -40,6 +40,7 @@ class ServeConfig:
     controller: str = RuntimeOptions.controller
     replan_every: int | None = None
     temporal_ensemble: bool = False
+    ensemble_newest: tuple[str, ...] = ()  # action parts taken from the newest chunk (RuntimeOptions)
     control_hz: float | None = None
     seed: int = 0
     dry_run: bool = False
@@ -51,7 +52,8 @@ class ServeConfig:
     max_yaw_rate: float = RuntimeOptions.max_yaw_rate  # rad/s
 
     def __post_init__(self):
-        self.runtime_options()  # checks the options the runtime shares with mavp eval
+        # checks the options the runtime shares with mavp eval (a list or "base,arm" -> a tuple)
+        object.__setattr__(self, "ensemble_newest", self.runtime_options().ensemble_newest)
         if self.control_hz is not None and not self.control_hz > 0:
             raise ValueError(f"control_hz must be > 0, got {self.control_hz}")
         for name in ("observation_timeout_s", "future_tolerance_s"):
@@ -62,7 +64,8 @@ class ServeConfig:
         return RuntimeOptions(pose_source=self.pose_source, odometry=self.odometry, map=self.map,
                               localisation=self.localisation, localise_every=self.localise_every,
                               controller=self.controller, replan_every=self.replan_every,
-                              temporal_ensemble=self.temporal_ensemble, max_speed_xy=self.max_speed_xy,
+                              temporal_ensemble=self.temporal_ensemble, ensemble_newest=self.ensemble_newest,
+                              max_speed_xy=self.max_speed_xy,
                               max_yaw_rate=self.max_yaw_rate, policy_seed=self.seed)
 
 
