@@ -19,6 +19,7 @@ from mavp.control.base_controller import BaseControllerConfig
 from mavp.control.runtime import RuntimeConfig, check_pose_noise
 from mavp.localisation.config import LOCALISATION_MODES
 from mavp.localisation.online import ODOMETRY, check_odometry
+from mavp.policy.ensemble import check_ensemble_newest
 from mavp.robot.interface import PoseSource
 
 # auto: map for a map-frame variant, the odometry otherwise; ground-truth: SIMULATION ONLY
@@ -74,12 +75,9 @@ class RuntimeOptions:
                              f"feedback), got {self.controller!r}")
         if self.replan_every is not None and self.replan_every < 1:
             raise ValueError(f"replan_every must be >= 1 or None, got {self.replan_every}")
-        from mavp.policy.ensemble import check_ensemble_newest
-
-        # a list (from JSON or YAML) or "base,arm" becomes a tuple
+        # a list (from JSON or YAML) becomes a tuple (of part names: "base,arm" too; of floats)
         object.__setattr__(self, "ensemble_newest", check_ensemble_newest(self.ensemble_newest,
                                                                           self.temporal_ensemble))
-        # a list (from JSON or YAML) becomes a tuple of floats
         object.__setattr__(self, "pose_noise_sigma",
                            check_pose_noise(self.pose_noise, self.pose_noise_model, self.pose_noise_sigma))
         for name in ("max_speed_xy", "max_yaw_rate"):
