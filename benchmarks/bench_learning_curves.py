@@ -49,6 +49,10 @@ encoder unit, and so its own trainings; named in the JSON (``encoder``) and the 
 ``--overrides feature_pool=null`` the policies read every feature-map cell instead of the
 profile's pooled tokens: together, the visual-capacity question (resolution, tokens).
 
+``--ensemble-newest PARTS`` rolls every point out with those action parts taken from the newest
+chunk instead of the temporal ensemble's average (``mavp eval --ensemble-newest``; e.g. ``base``
+for a velocity policy): new eval units on the same trainings.
+
 A point's optional fifth field is the policy family (``act``, the default, ``dp`` or ``fm``),
 trained with its preset as ``mavp bench q7`` trains it.
 """
@@ -66,6 +70,7 @@ import numpy as np
 
 from mavp.eval.experiments import PROFILES, eval_unit, train_unit
 from mavp.eval.units import Cache, Unit, closure, run_local, run_ray
+from mavp.policy.ensemble import check_ensemble_newest
 from mavp.provenance import dependency_versions, machine_info
 
 SCHEMA = "mavp.bench_learning_curves/1"
@@ -127,12 +132,14 @@ def parse_overrides(text: str | None) -> dict:
 
 
 def points(profile: str, wanted, rollouts: int | None, overrides: dict | None = None,
-           park_hold_m: float = 0.0, encoder: dict | None = None):
+           park_hold_m: float = 0.0, encoder: dict | None = None, ensemble_newest: str | None = None):
     """[(task, variant, steps, base_error, policy, eval unit)] of every (task, variant, steps,
     base_error[, policy]) in ``wanted`` (policy: "act" when left out), on the simulator's true
     pose (``map_frame="ground-truth"``), each trained with ``overrides`` on top of what the
     profile gives it, and rolled out with the runtime's park hold where ``park_hold_m`` > 0.
-    ``encoder``: ``PretrainConfig`` fields that change the profile's frozen encoder."""
+    ``encoder``: ``PretrainConfig`` fields that change the profile's frozen encoder;
+    ``ensemble_newest``: action parts the rollouts take from the newest chunk (ensembled families)."""
+    newest = check_ensemble_newest(ensemble_newest, True)
     p = replace(PROFILES[profile], map_frame="ground-truth")
     if encoder:
         if p.encoder is None:
@@ -160,6 +167,11 @@ def points(profile: str, wanted, rollouts: int | None, overrides: dict | None = 
             train = Unit("train", train.config | {"overrides": train.config["overrides"] | overrides},
                          train.deps, label=f"{train.label} ({tag})")
         hold = {"park_hold_m": park_hold_m} if park_hold_m else {}  # off: the bench's own eval keys
+        if newest:
+            if policy not in p.temporal_ensemble:
+                raise ValueError(f"--ensemble-newest needs temporally ensembled rollouts; profile {profile!r} "
+                                 f"ensembles {list(p.temporal_ensemble)}, not {policy!r}")
+            hold["ensemble_newest"] = list(newest)
         out.append((task, variant, n, be, policy,
                     eval_unit(pn, task, variant, policy, sim_params=sim, train=train, **hold)))
     return out
@@ -390,6 +402,9 @@ def main() -> None:
     ap.add_argument("--encoder", default=None,
                     help="key=value,... PretrainConfig fields of the frozen encoder (a frozen profile), "
                          "e.g. image_size=[256,192]")
+    ap.add_argument("--ensemble-newest", default=None, metavar="PARTS",
+                    help="roll out with these action parts (e.g. base) from the newest chunk, not the "
+                         "ensemble's average")
     ap.add_argument("--profile", default="quick", choices=sorted(PROFILES))
     ap.add_argument("--rollouts", type=int, default=None, help="rollouts per point (default: the profile's)")
     ap.add_argument("--executor", default="local", choices=("local", "ray"))
@@ -412,7 +427,7 @@ def main() -> None:
             ap.error(str(exc))
     try:
         overrides, encoder = parse_overrides(args.overrides), parse_overrides(args.encoder)
-        pts = points(args.profile, wanted, args.rollouts, overrides, args.park_hold, encoder)
+        pts = points(args.profile, wanted, args.rollouts, overrides, args.park_hold, encoder, args.ensemble_newest)
     except ValueError as exc:
         ap.error(str(exc))
     cache = Cache(args.out / "cache")
@@ -430,12 +445,15 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     result = {"schema": SCHEMA, "profile": args.profile, "map_frame": "ground-truth", "odometry": "wheel",
               "policies": sorted({r["policy"] for r in rows}), "overrides": overrides, "encoder": encoder,
-              "park_hold_m": args.park_hold, "points": rows,
+              "park_hold_m": args.park_hold, "ensemble_newest": list(check_ensemble_newest(args.ensemble_newest, True)),
+              "points": rows,
               "wall_s": time.time() - t0, "units": log.entries,
               "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "machine": machine_info(),
               "versions": dependency_versions()}
     (args.out / "learning_curves.json").write_text(json.dumps(result, indent=1))
-    plot(rows, args.out / "learning_curves.png", overrides | {f"encoder.{k}": v for k, v in encoder.items()})
+    newest = ",".join(check_ensemble_newest(args.ensemble_newest, True))
+    plot(rows, args.out / "learning_curves.png", overrides | {f"encoder.{k}": v for k, v in encoder.items()}
+         | ({"rollouts' ensemble_newest": newest} if newest else {}))
     print("| task | policy | variant | base error | steps | success | val L1 | failed at (step: rollouts) | "
           "first park: median abs forward / left cm, yaw deg (within 2 cm, 2 deg) | first missed close: median "
           "forward / left / up cm from the object (rollouts) | last release off its point: median forward / left / "

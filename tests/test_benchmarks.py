@@ -190,6 +190,22 @@ def test_learning_curves_encoder_fields_give_the_points_their_own_encoder():
         blc.points("quick-frozen", want, None, None, 0.0, {"image_width": 256})
 
 
+def test_learning_curves_ensemble_newest_gives_new_evals_of_the_same_trainings():
+    """``--ensemble-newest base``: the rollouts take the base from the newest chunk, so each point
+    is a new eval unit on the very training the default points have; a family the profile does
+    not ensemble, or an unknown part, is refused before anything runs."""
+    blc = _learning_curves_module()
+    want = [("disassemble_and_deliver", "velocity", 100, "on")]
+    (*_, plain), = blc.points("quick", want, None)
+    (*_, newest), = blc.points("quick", want, None, ensemble_newest="base")
+    assert newest.config["ensemble_newest"] == ["base"] and "ensemble_newest" not in plain.config
+    assert newest.key != plain.key and newest.deps[0].key == plain.deps[0].key
+    with pytest.raises(ValueError, match="ensembles \\['act'\\], not 'dp'"):
+        blc.points("quick", [("disassemble_and_deliver", "velocity", 100, "on", "dp")], None, ensemble_newest="base")
+    with pytest.raises(ValueError, match="unknown action parts \\['wheels'\\]"):
+        blc.points("quick", want, None, ensemble_newest="wheels")
+
+
 def test_learning_curves_first_park_ignores_a_pose_controllers_jitter():
     """``first_stop``: the first frame after driving from which the base stays within 1.5 cm
     for a second; 2 cm/s corrections while parked do not count as driving on."""
