@@ -132,7 +132,7 @@ def parse_overrides(text: str | None) -> dict:
 
 
 def points(profile: str, wanted, rollouts: int | None, overrides: dict | None = None,
-           park_hold_m: float = 0.0, encoder: dict | None = None, ensemble_newest: str | None = None):
+           park_hold_m: float = 0.0, encoder: dict | None = None, ensemble_newest=()):
     """[(task, variant, steps, base_error, policy, eval unit)] of every (task, variant, steps,
     base_error[, policy]) in ``wanted`` (policy: "act" when left out), on the simulator's true
     pose (``map_frame="ground-truth"``), each trained with ``overrides`` on top of what the
@@ -224,13 +224,12 @@ def command_drift(poses: np.ndarray, velocity: np.ndarray, hz: float, k: int) ->
     deg. ``velocity``: (T, 3) commanded body-frame (vx, vy, wz), integrated from ``poses[0]``.
     For a demo, the part of it that differs between demos is the correction its demonstrator
     closed on the true pose, which a velocity policy must close by what it sees."""
-    from mavp.geometry import se2_relative
+    from mavp.geometry import se2_compose, se2_relative
 
-    pose = np.asarray(poses[0], float).copy()
-    for vx, vy, wz in np.asarray(velocity, float)[:k]:
-        c, s = np.cos(pose[2]), np.sin(pose[2])
-        pose += np.array([c * vx - s * vy, s * vx + c * vy, wz]) / hz
-    d = se2_relative(np.asarray(poses[k], float), pose)
+    world_from_base = np.asarray(poses[0], float)
+    for step in np.asarray(velocity, float)[:k] / hz:  # each command's motion in the body frame
+        world_from_base = se2_compose(world_from_base, step)
+    d = se2_relative(np.asarray(poses[k], float), world_from_base)
     return [100 * float(d[0]), 100 * float(d[1]), float(np.degrees(d[2]))]
 
 
@@ -427,7 +426,8 @@ def main() -> None:
             ap.error(str(exc))
     try:
         overrides, encoder = parse_overrides(args.overrides), parse_overrides(args.encoder)
-        pts = points(args.profile, wanted, args.rollouts, overrides, args.park_hold, encoder, args.ensemble_newest)
+        newest = check_ensemble_newest(args.ensemble_newest, True)
+        pts = points(args.profile, wanted, args.rollouts, overrides, args.park_hold, encoder, newest)
     except ValueError as exc:
         ap.error(str(exc))
     cache = Cache(args.out / "cache")
@@ -445,15 +445,14 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     result = {"schema": SCHEMA, "profile": args.profile, "map_frame": "ground-truth", "odometry": "wheel",
               "policies": sorted({r["policy"] for r in rows}), "overrides": overrides, "encoder": encoder,
-              "park_hold_m": args.park_hold, "ensemble_newest": list(check_ensemble_newest(args.ensemble_newest, True)),
+              "park_hold_m": args.park_hold, "ensemble_newest": list(newest),
               "points": rows,
               "wall_s": time.time() - t0, "units": log.entries,
               "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "machine": machine_info(),
               "versions": dependency_versions()}
     (args.out / "learning_curves.json").write_text(json.dumps(result, indent=1))
-    newest = ",".join(check_ensemble_newest(args.ensemble_newest, True))
     plot(rows, args.out / "learning_curves.png", overrides | {f"encoder.{k}": v for k, v in encoder.items()}
-         | ({"rollouts' ensemble_newest": newest} if newest else {}))
+         | ({"rollouts' ensemble_newest": ",".join(newest)} if newest else {}))
     print("| task | policy | variant | base error | steps | success | val L1 | failed at (step: rollouts) | "
           "first park: median abs forward / left cm, yaw deg (within 2 cm, 2 deg) | first missed close: median "
           "forward / left / up cm from the object (rollouts) | last release off its point: median forward / left / "
