@@ -61,22 +61,31 @@ def test_velocity_variant_needs_no_pose_and_images_of_any_size(runs):
     np.testing.assert_array_equal(out["base"], same["base"])
 
 
-def test_pose_targets_have_wrapped_yaw_and_step_ensembles(runs):
-    policy = load_policy(runs["pose"], temporal_ensemble_m=0.1)
-    ep = runs["eps"][0]
+def _chunks_and_steps(policy, ep, n: int) -> tuple[list[dict], list[dict]]:
+    """From a reset: the chunk ``predict`` gives and the action ``step`` gives at frames 0 .. n-1."""
     policy.reset()
     chunks, actions = [], []
-    for t in range(4):
+    for t in range(n):
         obs = _obs(ep, t, policy.cameras)
         chunks.append(policy.predict(obs))
         actions.append(policy.step(obs))
+    return chunks, actions
+
+
+def _ensembled_arm_at_step_1(chunks: list[dict], m: float) -> np.ndarray:
+    w = np.exp(-m * np.arange(2))  # the oldest prediction weighs most
+    return (w[0] * chunks[0]["arm"][1] + w[1] * chunks[1]["arm"][0]) / w.sum()
+
+
+def test_pose_targets_have_wrapped_yaw_and_step_ensembles(runs):
+    policy = load_policy(runs["pose"], temporal_ensemble_m=0.1)
+    ep = runs["eps"][0]
+    chunks, actions = _chunks_and_steps(policy, ep, 4)
     for out in chunks:
         assert (np.abs(out["base"][:, 2]) <= np.pi).all()
     assert actions[0]["arm"].shape == (14,)
     np.testing.assert_allclose(actions[0]["arm"], chunks[0]["arm"][0], atol=1e-6)
-    w = np.exp(-0.1 * np.arange(2))
-    expected = (w[0] * chunks[0]["arm"][1] + w[1] * chunks[1]["arm"][0]) / w.sum()
-    np.testing.assert_allclose(actions[1]["arm"], expected, atol=1e-6)
+    np.testing.assert_allclose(actions[1]["arm"], _ensembled_arm_at_step_1(chunks, 0.1), atol=1e-6)
     policy.reset()
     np.testing.assert_allclose(policy.step(_obs(ep, 3, policy.cameras))["arm"],
                                chunks[3]["arm"][0], atol=1e-6)
@@ -86,17 +95,9 @@ def test_step_takes_the_newest_chunk_for_the_parts_named(runs):
     """``ensemble_newest=("base",)``: the base part of ``step`` is the newest chunk's first step,
     the arm still the ensemble's average."""
     policy = load_policy(runs["pose"], temporal_ensemble_m=0.1, ensemble_newest=("base",))
-    ep = runs["eps"][0]
-    policy.reset()
-    chunks, actions = [], []
-    for t in range(3):
-        obs = _obs(ep, t, policy.cameras)
-        chunks.append(policy.predict(obs))
-        actions.append(policy.step(obs))
+    chunks, actions = _chunks_and_steps(policy, runs["eps"][0], 3)
     np.testing.assert_allclose(actions[2]["base"], chunks[2]["base"][0], atol=1e-6)
-    w = np.exp(-0.1 * np.arange(2))
-    expected = (w[0] * chunks[0]["arm"][1] + w[1] * chunks[1]["arm"][0]) / w.sum()
-    np.testing.assert_allclose(actions[1]["arm"], expected, atol=1e-6)
+    np.testing.assert_allclose(actions[1]["arm"], _ensembled_arm_at_step_1(chunks, 0.1), atol=1e-6)
 
 
 def test_not_a_run_is_a_clear_error(tmp_path):
