@@ -73,7 +73,7 @@ def test_quick_runs_q1_on_both_tasks_q4_q7_on_dd_and_tasks_adds_lbp_without_chan
     bag = with_tasks(quick, ["bag_packing"])
     assert "bag_packing" in bag.tasks and {u.config["task"] for u in units_for("q7", bag)} == {"bag_packing"}
     rec = [u for u in U.closure(units_for("q1", bag)) if u.stage == "record"]
-    assert sorted(u.config["episodes"] for u in rec) == [quick.map_episodes, quick.episodes]
+    assert sorted(u.config["episodes"] for u in rec) == [quick.q6_episodes, quick.map_episodes, quick.episodes]
     for bad in ("", "nope", [dd, "nope"]):
         with pytest.raises(ValueError, match="task"):
             with_tasks(quick, bad)
@@ -170,9 +170,16 @@ def test_quick_frozen_trains_every_policy_on_one_encoder_of_all_six_tasks_demos(
     enc = trains[0].deps[-1]
     assert [r.config["task"] for r in enc.deps] == list(ALL_TASKS)
     assert all(t.config["overrides"].items() >= FROZEN_TRAIN_OVERRIDES.items() for t in trains)
-    # the encoder's demos are the maps' records, shared with q6 and the relabels
+    # the encoder's demos: the first map_episodes of each task, the policy tasks' map records and
+    # continuations of the other four's q6 records, so nothing is recorded twice
+    assert all(r.config["episodes"] == frozen.map_episodes for r in enc.deps)
     q6_records = {u.key for u in U.closure(units_for("q6", frozen)) if u.stage == "record"}
-    assert {r.key for r in enc.deps} <= q6_records
+    assert all(r.key in q6_records or {d.key for d in r.deps} <= q6_records for r in enc.deps)
+    # --tasks changes neither the encoder nor the trainings of the task it shares
+    six = with_tasks(frozen, ALL_TASKS)
+    six_trains = {u.key: u for u in U.closure(units_for("q7", six)) if u.stage == "train"}
+    assert {t.deps[-1].key for t in six_trains.values()} == {enc.key}
+    assert {t.key for t in trains} <= set(six_trains)
     # the from-scratch profile is untouched: no encoder anywhere, its own keys
     scratch = U.closure(units_for("q7", quick))
     assert not any(u.stage == "encoder" or "encoder" in u.config for u in scratch)
@@ -373,9 +380,10 @@ def test_quick_q6_maps_the_other_tasks_from_fewer_demos_and_keeps_q8s_maps():
         assert policy_record.deps == (m.deps[0],) and m.deps[0].config["episodes"] == p.map_episodes
     # so does q5's conveyor record, from its q6 map's fewer demos: q5 records 20 demos, not 24
     q5_records = [u for u in U.closure(units_for("q5", p)) if u.stage == "record"]
-    assert sorted(u.config["episodes"] for u in q5_records) == [p.q6_episodes, p.episodes]
-    assert [u.deps for u in q5_records if u.config["episodes"] == p.episodes] == [
-        tuple(u for u in q5_records if u.config["episodes"] == p.q6_episodes)]
+    # (x4 -> x8 -> x20, the steps every task's record takes, so --tasks keeps the keys)
+    by_n = {u.config["episodes"]: u for u in q5_records}
+    assert sorted(by_n) == [p.q6_episodes, p.map_episodes, p.episodes]
+    assert by_n[p.episodes].deps == (by_n[p.map_episodes],) and by_n[p.map_episodes].deps == (by_n[p.q6_episodes],)
     q6_records = [u for u in U.closure(units_for("q6", p)) if u.stage == "record"]
     assert all(u.config["episodes"] in (2, p.map_episodes, p.q6_episodes) for u in q6_records)
     assert "8 demos for" in _q6_demos(p) and "4 for the other tasks" in _q6_demos(p)

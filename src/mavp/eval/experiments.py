@@ -181,13 +181,17 @@ def map_demos(p: BenchProfile, task: str) -> int:
 
 def record_unit(p: BenchProfile, task: str, episodes: int | None = None, seed: int = 0,
                 sim_params: dict | None = None, what: str = "") -> Unit:
-    """``episodes`` demos of ``task`` (episode k has seed ``seed + k``). A task's full record
-    continues from a copy of its map's record (its first ``map_demos``), so an experiment that
-    needs only the map (q6) records only those, and the two never record an episode twice."""
+    """``episodes`` demos of ``task`` (episode k has seed ``seed + k``). Records grow in steps:
+    the first ``q6_episodes`` (q6's map of a task the policies do not take), the first
+    ``map_episodes`` (a policy task's map, the encoder's demos) and all ``episodes``, each
+    continuing from a copy of the one below it. So an experiment that needs only a map records
+    only its demos, no episode is recorded twice, and a record's key does not depend on which
+    tasks the policy experiments take."""
     n = episodes or p.episodes
     deps: tuple[Unit, ...] = ()
-    first = map_demos(p, task)
-    if seed == 0 and sim_params is None and 0 < first < n:
+    steps = (p.q6_episodes, min(p.map_episodes, p.episodes)) if p.map_episodes else ()  # no map: one record
+    first = max((k for k in steps if 0 < k < n), default=0)
+    if seed == 0 and sim_params is None and first:
         deps = (record_unit(p, task, first),)
         what += f", continuing the x{first} record"
     cfg = {"task": task, "episodes": n, "seed": seed, "sim_params": sim_params or _sim_params(),
@@ -236,8 +240,12 @@ def map_unit(p: BenchProfile, task: str, variant: str, rec: Unit | None = None, 
 
 def encoder_unit(p: BenchProfile) -> Unit:
     """One frozen image encoder for every policy of ``p``, pretrained (``p.encoder``: PretrainConfig
-    fields) on the frames of the map demos of all six tasks: the records maps and q6 use."""
-    recs = tuple(record_unit(p, t, map_demos(p, t)) for t in ALL_TASKS)
+    fields) on the frames of the first ``map_episodes`` demos of each of the six tasks: a policy
+    task's map record, which the other four tasks' q6 records continue into. The same demos
+    whichever tasks the policy experiments take (``with_tasks``), so that ``--tasks`` changes
+    neither the encoder nor the trainings of the tasks it shares."""
+    n = min(p.map_episodes, p.episodes)
+    recs = tuple(record_unit(p, t, n) for t in ALL_TASKS)
     return Unit("encoder", dict(p.encoder or {}) | {"progress": p.progress}, recs,
                 label=f"image encoder pretrained on {len(recs)} tasks' map demos")
 
@@ -413,9 +421,10 @@ GATE_PROFILES = {
 # task allows 45 (the demo's successes end well before; a failed rollout would otherwise run
 # the full 45). The figures: docs/results/results.md, "Early gate, `mavp demo` and the components".
 # The map of the first 8 demos is built alone (all cores) and relabelling localises in
-# default_workers() processes. Its demos, map and map labels are the quick bench's units.
+# default_workers() processes. Its demos, map and map labels are the quick bench's units
+# (q6_episodes: the quick bench's record steps, ``record_unit``).
 _DEMO = dict(episodes=20, steps=1500, rollouts=12, tasks=(GATE_TASK,), max_duration_s=35.0, map_threads=-1,
-             relabel_workers=0)
+             relabel_workers=0, q6_episodes=PROFILES["quick"].q6_episodes)
 DEMO_PROFILES = {
     "demo": BenchProfile("demo", **_DEMO),
     "tiny": BenchProfile("tiny", episodes=2, steps=4, rollouts=2, tasks=(GATE_TASK,), map_episodes=1,
