@@ -304,6 +304,7 @@ def test_q7_table_and_figure_from_the_cached_cells(tmp_path):
     values, and its figure is linked under the table."""
     from dataclasses import replace
 
+    from mavp.eval.stats import wilson_interval
     from mavp.eval.tables import table_q7
 
     p = replace(PROFILES["tiny"], families=("act", "dp"), q7_tasks=("disassemble_and_deliver", "bag_packing"),
@@ -314,14 +315,16 @@ def test_q7_table_and_figure_from_the_cached_cells(tmp_path):
     for k, u in enumerate(evals):
         d = cache.path(u)
         d.mkdir(parents=True)
-        (d / "eval.json").write_text(json.dumps({"rollouts": 4, "successes": k % 5, "success_rate": (k % 5) / 4,
-                                                 "success_ci95": [0.0, 1.0]}))
+        # the evaluation's own interval: at 10/10 its upper bound is a rounding error below the rate
+        (d / "eval.json").write_text(json.dumps({"rollouts": 10, "successes": (10 if k == 4 else k % 5),
+                                                 "success_rate": ((10 if k == 4 else k % 5)) / 10,
+                                                 "success_ci95": list(wilson_interval((10 if k == 4 else k % 5), 10))}))
     t = table_q7(cache, p, tmp_path)
     cells = t["cells"]
     assert set(cells) == {"disassemble_and_deliver", "bag_packing"}
     assert cells["bag_packing"]["dp"]["map-pose-aug"]["paper_value"] == 68
     assert [c["successes"] for task in cells.values() for fam in task.values() for c in fam.values()] == \
-        [k % 5 for k in range(8)]
+        [(10 if k == 4 else k % 5) for k in range(8)]
     rows = [line for line in t["lines"] if line.startswith("| bag_packing")]
     assert len(rows) == 1 and "18% / 66%" in rows[0] and "28% / 68%" in rows[0]
     assert "![success per family and task against the paper (red ticks)](families.png)" in t["lines"]

@@ -17,8 +17,9 @@ def plot_feedback_ablation(cells: dict, path: Path) -> None:
     fig, axes = plt.subplots(1, 3, figsize=(9, 3))
     names = list(cells)
     rates = [100 * cells[n]["success_rate"] for n in names]
-    err = [[100 * (cells[n]["success_rate"] - cells[n]["success_ci95"][0]) for n in names],
-           [100 * (cells[n]["success_ci95"][1] - cells[n]["success_rate"]) for n in names]]
+    # clipped at 0: a Wilson bound at 0 or 1 can sit a rounding error inside the rate
+    err = [[max(0.0, 100 * (cells[n]["success_rate"] - cells[n]["success_ci95"][0])) for n in names],
+           [max(0.0, 100 * (cells[n]["success_ci95"][1] - cells[n]["success_rate"])) for n in names]]
     axes[0].bar(names, rates, yerr=err, color=["tab:gray", "tab:blue"], capsize=4)
     axes[0].set_ylabel("success (%)")
     panels = ((axes[1], "position_rmse_cm", "position RMSE (cm)"), (axes[2], "yaw_rmse_deg", "yaw RMSE (deg)"))
@@ -92,7 +93,8 @@ def plot_policy_families(cells: dict, path: Path, title: str = "") -> bool:
             hi = np.array([np.nan if v is None else 100 * v["success_ci95"][1] for v in c])
             pos = x + (k - 0.5) * 0.38
             ax.bar(pos, np.nan_to_num(rate), width=0.36, color=colour, label=short,
-                   yerr=[np.nan_to_num(rate - lo), np.nan_to_num(hi - rate)], capsize=2,
+                   yerr=[np.clip(np.nan_to_num(rate - lo), 0, None), np.clip(np.nan_to_num(hi - rate), 0, None)],
+                   capsize=2,
                    error_kw={"lw": 0.8, "ecolor": "0.35"})
             paper = [np.nan if v is None or v.get("paper_value") is None else v["paper_value"] for v in c]
             ax.scatter(pos, paper, marker="_", s=220, linewidths=2.2, color="tab:red", zorder=3,
