@@ -316,9 +316,9 @@ def test_q7_table_and_figure_from_the_cached_cells(tmp_path):
         d = cache.path(u)
         d.mkdir(parents=True)
         # the evaluation's own interval: at 10/10 its upper bound is a rounding error below the rate
-        (d / "eval.json").write_text(json.dumps({"rollouts": 10, "successes": (10 if k == 4 else k % 5),
-                                                 "success_rate": ((10 if k == 4 else k % 5)) / 10,
-                                                 "success_ci95": list(wilson_interval((10 if k == 4 else k % 5), 10))}))
+        hits = 10 if k == 4 else k % 5
+        (d / "eval.json").write_text(json.dumps({"rollouts": 10, "successes": hits, "success_rate": hits / 10,
+                                                 "success_ci95": list(wilson_interval(hits, 10))}))
     t = table_q7(cache, p, tmp_path)
     cells = t["cells"]
     assert set(cells) == {"disassemble_and_deliver", "bag_packing"}
