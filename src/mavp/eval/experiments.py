@@ -240,8 +240,8 @@ def map_unit(p: BenchProfile, task: str, variant: str, rec: Unit | None = None, 
 
 def encoder_unit(p: BenchProfile) -> Unit:
     """One frozen image encoder for every policy of ``p``, pretrained (``p.encoder``: PretrainConfig
-    fields) on the frames of the first ``map_episodes`` demos of each of the six tasks: a policy
-    task's map record, which the other four tasks' q6 records continue into. The same demos
+    fields) on the frames of the first ``map_episodes`` demos of each of the six tasks (a policy
+    task's map record; for the other tasks, a continuation of their q6 record). The same demos
     whichever tasks the policy experiments take (``with_tasks``), so that ``--tasks`` changes
     neither the encoder nor the trainings of the tasks it shares."""
     n = min(p.map_episodes, p.episodes)
