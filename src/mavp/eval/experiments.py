@@ -189,8 +189,8 @@ def record_unit(p: BenchProfile, task: str, episodes: int | None = None, seed: i
     tasks the policy experiments take."""
     n = episodes or p.episodes
     deps: tuple[Unit, ...] = ()
-    steps = (p.q6_episodes, min(p.map_episodes, p.episodes)) if p.map_episodes else ()  # no map: one record
-    first = max((k for k in steps if 0 < k < n), default=0)
+    sizes = (p.q6_episodes, min(p.map_episodes, p.episodes)) if p.map_episodes else ()  # no map: one record
+    first = max((k for k in sizes if 0 < k < n), default=0)
     if seed == 0 and sim_params is None and first:
         deps = (record_unit(p, task, first),)
         what += f", continuing the x{first} record"
